@@ -1,0 +1,172 @@
+"""What every scripted subtask expert shares: a read-only view of the kitchen and motion primitives.
+
+An expert is a generator function `plan(scene, style) -> Iterator[Target]`: it yields one
+`Target` per control step, reading the live simulator state through `scene` between steps,
+and returns when its motion is over. Writing experts as generators keeps each one a short,
+top-to-bottom script (reach, grasp, pull, release, retreat) instead of a state machine.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from loki_gym.experts.controller import N_ARM, CartesianController, Target, rotation_error
+
+#: Side-grasp orientation of the `end_effector` site: approach along world +y, fingers
+#: closing along world x, the hand turned 180 degrees about the approach axis from the
+#: start pose so that joint 7 stays clear of its limit. Columns are the site's axes.
+SIDE_GRASP = np.column_stack([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+Plan = Iterator[Target]
+
+
+@dataclass(frozen=True)
+class Style:
+    """How one demonstration of a subtask varies: tempo, offsets, pauses (drawn under a seed)."""
+
+    speed: float = 1.0
+    """Scales every step cap; 1 is the controller's nominal tempo."""
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Shift of the approach waypoints, metres."""
+    pause: int = 0
+    """Steps of stillness inserted after the grasp (a hesitation)."""
+    overshoot: float = 0.0
+    """Extra travel beyond the minimum that completes the subtask, as a fraction."""
+    posture_jitter: tuple[float, ...] = (0.0,) * N_ARM
+    """Noise added to the joint-space pre-grasp posture, radians."""
+
+    @classmethod
+    def sample(cls, rng: np.random.Generator) -> Style:
+        return cls(
+            speed=float(rng.uniform(0.75, 1.15)),
+            offset=tuple(float(x) for x in rng.uniform(-0.012, 0.012, size=3)),
+            pause=int(rng.integers(0, 5)) if rng.random() < 0.5 else 0,
+            overshoot=float(rng.uniform(0.0, 1.0)),
+            posture_jitter=tuple(float(x) for x in rng.normal(0.0, 0.04, size=N_ARM)),
+        )
+
+
+class Scene:
+    """Read-only access to the kitchen's simulator for experts (positions, joints, the hand)."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData):
+        self.model, self.data = model, data
+        self.ctrl = CartesianController(model, data)
+        self._scratch = mujoco.MjData(model)
+
+    def site(self, name: str) -> np.ndarray:
+        return self.data.site(name).xpos.copy()
+
+    def joint(self, name: str) -> np.ndarray:
+        """Position(s) of a joint: a scalar joint gives shape (1,), the kettle's free joint (7,)."""
+        return np.atleast_1d(self.data.joint(name).qpos.copy())
+
+    def body_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        body = self.data.body(name)
+        return body.xpos.copy(), body.xmat.reshape(3, 3).copy()
+
+    @property
+    def hand(self) -> np.ndarray:
+        return self.ctrl.ee_pos
+
+    @property
+    def gripper(self) -> float:
+        """Finger opening, 0 (closed) .. 1 (open)."""
+        return float(self.data.qpos[7:9].sum() / 0.08)
+
+    def posture(self, pos: np.ndarray, rot: np.ndarray, iters: int = 200) -> np.ndarray:
+        """An arm posture (7,) that puts the hand at `pos`, `rot`, by IK on a scratch copy.
+
+        Solved from the kitchen's start posture, so the answer does not depend on where the
+        previous subtask left the arm; the live simulator is not touched.
+        """
+        m, d = self.model, self._scratch
+        d.qpos[:] = self.data.qpos
+        d.qpos[:N_ARM] = KITCHEN_START_POSTURE
+        ctrl = CartesianController(m, d)
+        for _ in range(iters):
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            dq = ctrl.joint_step(Target(pos=pos, rot=rot, speed=2.0))
+            d.qpos[:N_ARM] += dq
+            pos_err = np.linalg.norm(pos - d.site_xpos[ctrl.site])
+            rot_err = np.linalg.norm(rotation_error(rot, d.site_xmat[ctrl.site].reshape(3, 3)))
+            if pos_err < 1e-3 and rot_err < 1e-2:
+                break
+        return d.qpos[:N_ARM].copy()
+
+
+#: The arm posture `FrankaKitchen-v1` resets to.
+KITCHEN_START_POSTURE = np.array([0.148388, -1.768486, 1.843903, -2.476858, 0.260252, 0.712533, 1.595154])
+
+
+# -- motion primitives ----------------------------------------------------------------------
+def reach(
+    scene: Scene,
+    pos: np.ndarray | Callable[[], np.ndarray],
+    rot: np.ndarray,
+    grip: float,
+    style: Style,
+    tol: float = 0.01,
+    max_steps: int = 60,
+    speed: float = 1.0,
+) -> Plan:
+    """Move the hand to `pos` (a point, or a function giving one each step) until within `tol`."""
+    for _ in range(max_steps):
+        goal = pos() if callable(pos) else pos
+        if np.linalg.norm(scene.hand - goal) < tol:
+            return
+        yield Target(pos=goal, rot=rot, grip=grip, speed=style.speed * speed)
+
+
+def move_joints(
+    scene: Scene, posture: np.ndarray, grip: float, style: Style, tol: float = 0.05, max_steps: int = 60
+) -> Plan:
+    """Move the arm to a joint-space `posture` until every joint is within `tol` rad."""
+    posture = np.clip(posture, scene.ctrl.lo, scene.ctrl.hi)
+    progress = Progress(window=4, min_gain=0.01)
+    for _ in range(max_steps):
+        error = float(np.max(np.abs(scene.ctrl.arm_q - posture)))
+        if error < tol or progress.stalled(-error):
+            return
+        yield Target(joints=posture, grip=grip, speed=style.speed)
+
+
+def back_off(scene: Scene, distance: float, grip: float, style: Style, lift: float = 0.0) -> Plan:
+    """Withdraw the open hand `distance` metres along its approach axis (and up by `lift`)."""
+    rot = scene.ctrl.ee_rot
+    goal = scene.hand - distance * rot[:, 2] + np.array([0.0, 0.0, lift])
+    yield from reach(scene, goal, rot, grip, style, tol=0.02, max_steps=20)
+
+
+def hold(
+    scene: Scene, steps: int, grip: float, rot: np.ndarray | None = None, pos: np.ndarray | None = None
+) -> Plan:
+    """Keep the hand where it is (or at `pos`) for `steps` steps while the fingers go to `grip`."""
+    here = scene.hand if pos is None else pos
+    for _ in range(steps):
+        yield Target(pos=here, rot=rot, grip=grip)
+
+
+def arc_point(center: np.ndarray, point: np.ndarray, angle: float) -> np.ndarray:
+    """`point` rotated by `angle` about the vertical axis through `center`."""
+    c, s = np.cos(angle), np.sin(angle)
+    dx, dy = point[0] - center[0], point[1] - center[1]
+    return np.array([center[0] + c * dx - s * dy, center[1] + s * dx + c * dy, point[2]])
+
+
+class Progress:
+    """Tells when a monotone quantity (a door angle, a slide) has stopped improving."""
+
+    def __init__(self, window: int = 6, min_gain: float = 0.004):
+        self.window, self.min_gain, self.history = window, min_gain, []
+
+    def stalled(self, value: float) -> bool:
+        self.history.append(value)
+        if len(self.history) <= self.window:
+            return False
+        return self.history[-1] - self.history[-1 - self.window] < self.min_gain

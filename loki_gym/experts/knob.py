@@ -1,0 +1,36 @@
+"""Turning an oven knob, shared by the bottom- and top-burner experts.
+
+The knob is a 2.8 cm bar standing out of the oven front; the closed fingers grip it and the
+wrist rolls about world +y (a negative knob angle is a positive roll).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from loki_gym.experts.base import SIDE_GRASP, Plan, Progress, Scene, Style, back_off, hold, move_joints, reach
+from loki_gym.experts.controller import Target, rot_y
+
+GOAL = -0.88  # knob angle the env's goal asks for
+LEAD = 0.25  # the wrist roll runs this far (rad) ahead of the knob
+
+
+def turn_knob(scene: Scene, style: Style, site: str, joint: str) -> Plan:
+    off = np.asarray(style.offset)
+    # Pads over the bar, fingertips short of the knob's base disc.
+    knob = scene.site(site) + np.array([0.0, -0.006, 0.0])
+    front = knob + np.array([off[0] * 0.5, -0.11, off[2] * 0.5])
+    yield from move_joints(scene, scene.posture(front, SIDE_GRASP) + style.posture_jitter, 1.0, style)
+    yield from reach(scene, front, SIDE_GRASP, 1.0, style, tol=0.012)
+    yield from reach(scene, knob, SIDE_GRASP, 1.0, style, tol=0.008, max_steps=25)
+    yield from hold(scene, 5 + style.pause, 0.0, SIDE_GRASP, knob)
+    final = GOAL + 0.12 - 0.15 * style.overshoot
+    progress = Progress()
+    for _ in range(60):
+        angle = float(scene.joint(joint)[0])
+        if angle <= final or progress.stalled(-angle):
+            break
+        roll = min(-angle + LEAD, -final)
+        yield Target(pos=knob, rot=rot_y(roll) @ SIDE_GRASP, grip=0.0, speed=style.speed)
+    yield from hold(scene, 4, 1.0, None)
+    yield from back_off(scene, 0.1, 1.0, style)
