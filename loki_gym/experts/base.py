@@ -123,6 +123,32 @@ def reach(
         yield Target(pos=goal, rot=rot, grip=grip, speed=style.speed * speed)
 
 
+def transit(
+    scene: Scene,
+    pos: np.ndarray,
+    rot: np.ndarray,
+    grip: float,
+    style: Style,
+    tol: float = 0.015,
+    max_steps: int = 60,
+) -> Plan:
+    """Carry the hand in a straight line to `pos`, the arm settling into the IK posture for it.
+
+    A straight hand path keeps clear of what the previous subtask left open (a joint-space
+    path swings the hand through the microwave door); drifting towards a posture solved from
+    the kitchen's start pose makes the arrival independent of where the arm came from.
+    """
+    posture = np.clip(
+        scene.posture(pos, rot) + np.asarray(style.posture_jitter), scene.ctrl.lo, scene.ctrl.hi
+    )
+    for _ in range(max_steps):
+        turned = np.linalg.norm(rotation_error(rot, scene.ctrl.ee_rot)) < 0.05
+        settled = np.max(np.abs(scene.ctrl.arm_q - posture)) < 0.1
+        if turned and settled and np.linalg.norm(scene.hand - pos) < tol:
+            return
+        yield Target(pos=pos, rot=rot, grip=grip, speed=style.speed, posture=posture)
+
+
 def move_joints(
     scene: Scene, posture: np.ndarray, grip: float, style: Style, tol: float = 0.05, max_steps: int = 60
 ) -> Plan:

@@ -45,6 +45,8 @@ class ControllerConfig:
     """Weight of orientation against position rows in the least-squares step (position wins)."""
     null_gain: float = 0.05
     """Null-space pull towards the middle of the joint ranges, per step."""
+    posture_gain: float = 0.5
+    """Null-space pull towards a target's preferred posture, per step."""
     track: tuple[float, ...] = field(default=(0.55, 0.55, 0.55, 0.55, 0.65, 0.65, 0.65))
     """Fraction of a commanded joint change a position servo achieves in one step."""
 
@@ -61,6 +63,8 @@ class Target:
     """1 opens the fingers, 0 closes them, values between move them part way."""
     joints: np.ndarray | None = None
     """A 7-D arm posture to move to in joint space instead of a Cartesian pose."""
+    posture: np.ndarray | None = None
+    """With a pose: a 7-D arm posture the redundant joints drift towards on the way."""
     speed: float = 1.0
     """Scales the step caps, so that demonstrations vary in tempo."""
 
@@ -123,6 +127,8 @@ class CartesianController:
         span = self.hi - self.lo
         closeness = np.clip(1.0 - np.minimum(q - self.lo, self.hi - q) / (0.15 * span), 0.0, 1.0)
         pull = cfg.null_gain * (self.mid - q) * (0.2 + closeness)
+        if target.posture is not None:
+            pull = pull + cfg.posture_gain * (np.asarray(target.posture) - q)
         free = np.ones(N_ARM, dtype=bool)
         dq = np.zeros(N_ARM)
         for _ in range(N_ARM):

@@ -13,8 +13,8 @@ from loki_gym.experts.base import (
     arc_point,
     back_off,
     hold,
-    move_joints,
     reach,
+    transit,
 )
 from loki_gym.experts.controller import Target, rot_z
 
@@ -32,8 +32,7 @@ def plan(scene: Scene, style: Style) -> Plan:
     # between the centre and the lower mount keeps the hand well inside the arm's reach.
     handle = scene.site("hinge_site2") + np.array([0.0, 0.0, -0.055])
     front = handle + np.array([0.0, -0.12, 0.0]) + off
-    yield from move_joints(scene, scene.posture(front, SIDE_GRASP) + style.posture_jitter, 1.0, style)
-    yield from reach(scene, front, SIDE_GRASP, 1.0, style, tol=0.015)
+    yield from transit(scene, front, SIDE_GRASP, 1.0, style, tol=0.015)
     yield from reach(scene, handle + np.array([0.0, 0.005, off[2]]), SIDE_GRASP, 1.0, style, tol=0.008)
     yield from hold(scene, 6 + style.pause, 0.0, SIDE_GRASP)
     grasp = scene.hand

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from loki_gym.experts.base import SIDE_GRASP, Plan, Scene, Style, hold, move_joints, reach
+from loki_gym.experts.base import SIDE_GRASP, Plan, Scene, Style, hold, reach, transit
 from loki_gym.experts.controller import Target
 
 NAME = "kettle"
@@ -24,8 +24,7 @@ def plan(scene: Scene, style: Style) -> Plan:
     base, rot = scene.body_pose("kettleroot")
     post = base + rot @ (POST + np.array([0.0, 0.0, 0.18 + 0.02 * off[2] / 0.012]))
     above_behind = post + np.array([0.0, -0.16, 0.07])
-    yield from move_joints(scene, scene.posture(above_behind, SIDE_GRASP) + style.posture_jitter, 1.0, style)
-    yield from reach(scene, above_behind, SIDE_GRASP, 1.0, style, tol=0.015)
+    yield from transit(scene, above_behind, SIDE_GRASP, 1.0, style, tol=0.015)
     yield from reach(scene, post + np.array([0.0, -0.14, 0.0]), SIDE_GRASP, 1.0, style, tol=0.012)
     yield from reach(scene, post, SIDE_GRASP, 1.0, style, tol=0.007, max_steps=30)
     yield from hold(scene, 6 + style.pause, 0.0, SIDE_GRASP, post)

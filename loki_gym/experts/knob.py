@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from loki_gym.experts.base import SIDE_GRASP, Plan, Progress, Scene, Style, back_off, hold, move_joints, reach
+from loki_gym.experts.base import SIDE_GRASP, Plan, Progress, Scene, Style, back_off, hold, reach, transit
 from loki_gym.experts.controller import Target, rot_y
 
 GOAL = -0.88  # knob angle the env's goal asks for
@@ -20,8 +20,7 @@ def turn_knob(scene: Scene, style: Style, site: str, joint: str) -> Plan:
     # Pads over the bar, fingertips short of the knob's base disc.
     knob = scene.site(site) + np.array([0.0, -0.006, 0.0])
     front = knob + np.array([off[0] * 0.5, -0.11, off[2] * 0.5])
-    yield from move_joints(scene, scene.posture(front, SIDE_GRASP) + style.posture_jitter, 1.0, style)
-    yield from reach(scene, front, SIDE_GRASP, 1.0, style, tol=0.012)
+    yield from transit(scene, front, SIDE_GRASP, 1.0, style, tol=0.012)
     yield from reach(scene, knob, SIDE_GRASP, 1.0, style, tol=0.008, max_steps=25)
     yield from hold(scene, 5 + style.pause, 0.0, SIDE_GRASP, knob)
     final = GOAL + 0.12 - 0.15 * style.overshoot

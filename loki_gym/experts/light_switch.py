@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from loki_gym.experts.base import SIDE_GRASP, Plan, Progress, Scene, Style, hold, move_joints, reach
+from loki_gym.experts.base import SIDE_GRASP, Plan, Progress, Scene, Style, hold, reach, transit
 from loki_gym.experts.controller import Target
 
 NAME = "light switch"
@@ -17,8 +17,7 @@ def plan(scene: Scene, style: Style) -> Plan:
     lever = scene.site("light_site")
     start = np.array([lever[0] + 0.075, 0.605, lever[2]]) + np.array([0.0, 0.0, 0.5 * off[2]])
     front = start + np.array([0.0, -0.12, 0.0])
-    yield from move_joints(scene, scene.posture(front, SIDE_GRASP) + style.posture_jitter, 0.0, style)
-    yield from reach(scene, front, SIDE_GRASP, 0.0, style, tol=0.015)
+    yield from transit(scene, front, SIDE_GRASP, 0.0, style, tol=0.015)
     yield from reach(scene, start, SIDE_GRASP, 0.0, style, tol=0.008)
     yield from hold(scene, style.pause, 0.0, SIDE_GRASP)
     final = GOAL + 0.12 - 0.1 * style.overshoot

@@ -13,8 +13,8 @@ from loki_gym.experts.base import (
     arc_point,
     back_off,
     hold,
-    move_joints,
     reach,
+    transit,
 )
 from loki_gym.experts.controller import Target
 
@@ -29,8 +29,7 @@ def plan(scene: Scene, style: Style) -> Plan:
     off = np.asarray(style.offset)
     handle = scene.site("microhandle_site")
     front = handle + np.array([0.0, -0.12, 0.0]) + off
-    yield from move_joints(scene, scene.posture(front, SIDE_GRASP) + style.posture_jitter, 1.0, style)
-    yield from reach(scene, front, SIDE_GRASP, 1.0, style, tol=0.015)
+    yield from transit(scene, front, SIDE_GRASP, 1.0, style, tol=0.015)
     yield from reach(scene, handle + np.array([0.0, 0.005, off[2]]), SIDE_GRASP, 1.0, style, tol=0.008)
     yield from hold(scene, 6 + style.pause, 0.0, SIDE_GRASP)
     grasp = scene.hand
@@ -45,3 +44,7 @@ def plan(scene: Scene, style: Style) -> Plan:
         yield Target(pos=arc_point(HINGE, grasp, aim - start), rot=SIDE_GRASP, grip=0.0, speed=style.speed)
     yield from hold(scene, 4, 1.0, SIDE_GRASP)
     yield from back_off(scene, 0.1, 1.0, style)
+    # Clear the open door's free edge before whatever comes next swings the arm round.
+    yield from reach(
+        scene, scene.hand + np.array([0.1, -0.1, 0.0]), SIDE_GRASP, 1.0, style, tol=0.02, max_steps=15
+    )
