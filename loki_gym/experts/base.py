@@ -142,11 +142,15 @@ def transit(
         scene.posture(pos, rot) + np.asarray(style.posture_jitter), scene.ctrl.lo, scene.ctrl.hi
     )
     for _ in range(max_steps):
-        turned = np.linalg.norm(rotation_error(rot, scene.ctrl.ee_rot)) < 0.05
+        turn = float(np.linalg.norm(rotation_error(rot, scene.ctrl.ee_rot)))
         settled = np.max(np.abs(scene.ctrl.arm_q - posture)) < 0.1
-        if turned and settled and np.linalg.norm(scene.hand - pos) < tol:
+        if turn < 0.05 and settled and np.linalg.norm(scene.hand - pos) < tol:
             return
-        yield Target(pos=pos, rot=rot, grip=grip, speed=style.speed, posture=posture)
+        # A large turn (near 180 degrees about the approach axis) has no clear direction and
+        # can wind the wrist into its limit: leave the orientation to the posture pull until
+        # the remaining turn is small.
+        aim = rot if turn < 1.0 else None
+        yield Target(pos=pos, rot=aim, grip=grip, speed=style.speed, posture=posture)
 
 
 def move_joints(
