@@ -176,6 +176,7 @@ def run_episode(
     subtasks = parse_task(list(subtasks))
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
+    obs = _copy_observation(obs)
     unwrapped = env.unwrapped
     scene = Scene(unwrapped.model, unwrapped.data)
     episode = Episode(seed=seed, subtasks=tuple(subtasks))
@@ -191,8 +192,9 @@ def run_episode(
         executed = np.clip(executed, -1.0, 1.0)
         nonlocal obs
         obs, reward, _, truncated, info = env.step(executed)
-        episode.actions.append(np.asarray(recorded, dtype=np.float32))
-        episode.executed.append(np.asarray(executed, dtype=np.float32))
+        obs = _copy_observation(obs)
+        episode.actions.append(np.asarray(recorded, dtype=np.float64))
+        episode.executed.append(np.asarray(executed, dtype=np.float64))
         episode.rewards.append(float(reward))
         episode.observations.append(obs)
         episode.subtask_index.append(index)
@@ -221,6 +223,15 @@ def run_episode(
                 break
     episode.success = _in_order(episode) and all(completed(unwrapped.data.qpos, n) for n in subtasks)
     return episode
+
+
+def _copy_observation(obs: dict) -> dict:
+    """The kitchen returns its goal dict by reference; keep a copy of what is recorded."""
+    return {
+        "observation": obs["observation"].copy(),
+        "achieved_goal": {k: np.array(v) for k, v in obs["achieved_goal"].items()},
+        "desired_goal": {k: np.array(v) for k, v in obs["desired_goal"].items()},
+    }
 
 
 def _in_order(episode: Episode) -> bool:

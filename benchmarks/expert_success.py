@@ -1,0 +1,78 @@
+"""Success rate of the scripted experts: tasks in order and single subtasks, plain and perturbed starts.
+
+    python benchmarks/expert_success.py --seeds 30 --workers 2
+
+An attempt succeeds when every subtask was completed in the given order and is still
+completed when the episode ends. Seeds are 0..N-1 (the demonstration seeds are the same
+range: this measures the experts, not a learned model).
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _machine import machine  # noqa: E402
+
+from loki_gym.experts.task import SUBTASKS, DemoConfig, make_kitchen, parse_task, run_episode, task_label
+
+TASKS = [
+    "MKSH",
+    "MBTH",
+    "MSSH",
+    "kettle,microwave,top burner,light switch",
+    "bottom burner,top burner,slide cabinet,microwave",
+    "light switch,kettle,microwave,hinge cabinet",
+    "top burner,kettle,slide cabinet,bottom burner",
+]
+
+
+def _attempt(job: tuple[str, int, int]) -> tuple[str, int, int, bool, int]:
+    task, seed, perturb = job
+    env = make_kitchen()
+    try:
+        ep = run_episode(env, parse_task(task), seed, DemoConfig(perturb_start=perturb))
+    finally:
+        env.close()
+    return task, perturb, seed, ep.success, len(ep)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--seeds", type=int, default=30)
+    parser.add_argument("--perturb", type=int, default=8, help="random actions before the expert")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--no-subtasks", action="store_true", help="skip the single-subtask rows")
+    args = parser.parse_args()
+    rows = TASKS + ([] if args.no_subtasks else list(SUBTASKS))
+    jobs = [(t, s, p) for t in rows for p in (0, args.perturb) for s in range(args.seeds)]
+    start = time.perf_counter()
+    with mp.Pool(args.workers) as pool:
+        results = pool.map(_attempt, jobs, chunksize=1)
+    wall = time.perf_counter() - start
+    print(f"machine: {machine()}")
+    print(f"seeds 0..{args.seeds - 1}, perturbed start = {args.perturb} random actions, {wall:.0f} s wall")
+    print(f"{'task':52s} {'plain':>12s} {'perturbed':>12s} {'mean steps':>11s}")
+    worst = 1.0
+    for task in rows:
+        cells = []
+        steps = []
+        for p in (0, args.perturb):
+            r = [x for x in results if x[0] == task and x[1] == p]
+            ok = sum(x[3] for x in r)
+            worst = min(worst, ok / len(r))
+            steps += [x[4] for x in r]
+            cells.append(f"{ok}/{len(r)} {100 * ok / len(r):3.0f}%")
+        label = task_label(parse_task(task))
+        print(f"{label:52s} {cells[0]:>12s} {cells[1]:>12s} {sum(steps) / len(steps):11.0f}")
+    print(f"worst row: {100 * worst:.1f}%")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,81 @@
+"""The `loki` command: one subcommand per stage of the pipeline."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from loki_gym.data.generate import DEFAULT_DATASET_ID, DEFAULT_TASKS, GenerateConfig, generate
+from loki_gym.data.load import DatasetError
+from loki_gym.experts.task import TASK_CODES, DemoConfig
+
+
+def _generate(args: argparse.Namespace) -> int:
+    config = GenerateConfig(
+        tasks=tuple(args.task) if args.task else DEFAULT_TASKS,
+        episodes=args.episodes,
+        seed=args.seed,
+        dataset_id=args.dataset_id,
+        keep_failures=args.keep_failures,
+        demo=DemoConfig(
+            perturb_start=args.perturb_start,
+            perturb_actions=args.perturb_actions,
+            action_noise=args.action_noise,
+        ),
+    )
+    start = time.perf_counter()
+    summary = generate(config, progress=not args.quiet)
+    for line in summary.lines():
+        print(line)
+    elapsed = time.perf_counter() - start
+    print(f"done in {elapsed:.0f} s; open it with minari.load_dataset({args.dataset_id!r})")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="loki", description="LOKI skill discovery on the Franka kitchen.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    gen = sub.add_parser(
+        "generate",
+        help="scripted demonstrations -> a Minari dataset",
+        description="Run the scripted experts in FrankaKitchen-v1 and write a Minari dataset "
+        "(MINARI_DATASETS_PATH chooses where).",
+    )
+    gen.add_argument(
+        "--task",
+        action="append",
+        metavar="T",
+        help=f"a code ({', '.join(TASK_CODES)}) or a comma-separated subtask order; repeat for more "
+        f"(default: {' '.join(DEFAULT_TASKS)})",
+    )
+    gen.add_argument("--episodes", type=int, default=24, help="episodes per task (default 24)")
+    gen.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    gen.add_argument("--dataset-id", default=DEFAULT_DATASET_ID, help=f"default {DEFAULT_DATASET_ID}")
+    gen.add_argument("--perturb-start", type=int, default=0, metavar="N", help="N random actions first")
+    gen.add_argument(
+        "--perturb-actions",
+        type=float,
+        default=0.0,
+        metavar="SIGMA",
+        help="noise on the executed action only; the recorded action stays the expert's",
+    )
+    gen.add_argument("--action-noise", type=float, default=DemoConfig.action_noise, metavar="SIGMA")
+    gen.add_argument("--keep-failures", action="store_true", help="keep failed episodes, marked failed")
+    gen.add_argument("--quiet", action="store_true", help="no progress bar")
+    gen.set_defaults(func=_generate)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, DatasetError, RuntimeError) as error:
+        print(f"loki {args.command}: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

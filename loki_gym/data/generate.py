@@ -1,0 +1,249 @@
+"""Scripted demonstrations -> a standard Minari dataset, written atomically.
+
+Each kept episode becomes one Minari episode with
+- `seed`: the seed of its env reset (replaying its actions from that reset reproduces it);
+- `options`: the weak task label, ``{"task": "MKSH", "subtasks": "microwave,kettle,..."}``;
+- `infos["subtask_index"]` (T+1 ints): ground truth, the position in the task of the subtask
+  the expert was working on at each observation (-1 during a perturbed start);
+- `infos["completed"]` (T+1, 7 bools, in `SUBTASKS` order): ground truth, which subtasks
+  count as done at each observation, by the env's own rule;
+- `infos["executed_action"]` (T+1, 9): the action actually sent to the env for the step that
+  led to this observation (row 0 is zeros); it differs from `actions` only with
+  `perturb_actions`, where the recorded action is the expert's clean one.
+Discovery reads only observations, actions and the task label; the annotations are there
+for evaluation, through `loki_gym.data.truth`.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import uuid
+from collections import Counter
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import minari
+import numpy as np
+from minari.data_collector.episode_buffer import EpisodeBuffer
+from minari.dataset.minari_dataset import parse_dataset_id
+from minari.namespace import create_namespace, list_local_namespaces
+from tqdm.auto import tqdm
+
+from loki_gym.data.truth import completion_matrix, qpos_from_observation
+from loki_gym.experts.task import (
+    SUBTASKS,
+    DemoConfig,
+    Episode,
+    completed,
+    make_kitchen,
+    parse_task,
+    run_episode,
+    task_label,
+)
+
+DEFAULT_DATASET_ID = "loki/kitchen-scripted-v0"
+DEFAULT_TASKS = ("MKSH", "MBTH", "MSSH")
+#: Seeds of task i, attempt j are `seed + SEED_STRIDE * i + j`; evaluation uses seeds from
+#: `EVAL_SEED_BASE` on, so it never meets a demonstration's start.
+SEED_STRIDE = 1000
+EVAL_SEED_BASE = 1_000_000
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    """What to demonstrate and how."""
+
+    tasks: tuple[str, ...] = DEFAULT_TASKS
+    """Task codes or comma-separated subtask orders."""
+    episodes: int = 24
+    """Kept episodes per task (with `keep_failures`: attempts per task)."""
+    seed: int = 0
+    dataset_id: str = DEFAULT_DATASET_ID
+    demo: DemoConfig = field(default_factory=DemoConfig)
+    keep_failures: bool = False
+    """Keep failed attempts too (marked `success: False`), to measure the experts from the data."""
+    max_attempts: int = 4
+    """At most this many attempts per wanted episode before giving up on a task."""
+
+
+@dataclass
+class GenerateSummary:
+    """What a generation run produced."""
+
+    dataset_id: str
+    path: Path
+    kept: int = 0
+    discarded: int = 0
+    steps: int = 0
+    attempts_by_subtask: Counter = field(default_factory=Counter)
+    successes_by_subtask: Counter = field(default_factory=Counter)
+    kept_by_task: Counter = field(default_factory=Counter)
+
+    def lines(self) -> list[str]:
+        out = [
+            f"dataset {self.dataset_id} at {self.path}",
+            f"episodes kept {self.kept}, discarded {self.discarded} (failed a subtask), steps {self.steps}",
+        ]
+        out += [f"  {task}: {n} episodes" for task, n in self.kept_by_task.items()]
+        out.append("per-subtask success over all attempts:")
+        for name in SUBTASKS:
+            n = self.attempts_by_subtask[name]
+            if n:
+                ok = self.successes_by_subtask[name]
+                out.append(f"  {name:14s} {ok}/{n} ({100 * ok / n:.1f}%)")
+        return out
+
+
+def episode_buffer(episode: Episode, episode_id: int) -> EpisodeBuffer:
+    """A Minari episode buffer from whole-episode arrays (no jax, no DataCollector needed)."""
+    obs = episode.observations
+    observations = {
+        "observation": np.stack([o["observation"] for o in obs]),
+        "achieved_goal": {k: np.stack([o["achieved_goal"][k] for o in obs]) for k in obs[0]["achieved_goal"]},
+        "desired_goal": {k: np.stack([o["desired_goal"][k] for o in obs]) for k in obs[0]["desired_goal"]},
+    }
+    n = len(episode)
+    terminations = np.zeros(n, dtype=bool)
+    truncations = np.zeros(n, dtype=bool)
+    if n:
+        terminations[-1] = episode.success
+        truncations[-1] = not episode.success
+    executed = np.zeros((n + 1, 9))
+    executed[1:] = np.asarray(episode.executed, dtype=np.float64)
+    infos = {
+        "subtask_index": np.asarray(episode.subtask_index, dtype=np.int64),
+        "completed": completion_matrix(observations["observation"]),
+        "executed_action": executed,
+    }
+    return EpisodeBuffer(
+        id=episode_id,
+        seed=episode.seed,
+        options={"task": episode.task, "subtasks": ",".join(episode.subtasks)},
+        observations=observations,
+        actions=np.asarray(episode.actions, dtype=np.float64),
+        rewards=list(np.asarray(episode.rewards, dtype=np.float64)),
+        terminations=list(terminations),
+        truncations=list(truncations),
+        infos=infos,
+    )
+
+
+def generate(config: GenerateConfig | None = None, progress: bool = True) -> GenerateSummary:
+    """Run the experts and write the dataset `config.dataset_id` (replacing an older one).
+
+    Nothing is written where Minari looks until the whole dataset is complete: it is built in
+    a hidden folder beside the datasets and moved into place at the end.
+    """
+    config = config or GenerateConfig()
+    tasks = [parse_task(t) for t in config.tasks]
+    if config.episodes < 1:
+        raise ValueError(f"episodes must be at least 1, got {config.episodes}")
+    root = minari.storage.get_dataset_path()
+    summary = GenerateSummary(dataset_id=config.dataset_id, path=root / config.dataset_id)
+    env = make_kitchen(max_steps=config.demo.max_steps)
+    buffers: list[EpisodeBuffer] = []
+    total = config.episodes * len(tasks)
+    bar = tqdm(total=total, desc="demonstrations", unit="ep", disable=not progress)
+    try:
+        for i, subtasks in enumerate(tasks):
+            kept = 0
+            for attempt in range(config.episodes * config.max_attempts):
+                if kept == config.episodes:
+                    break
+                seed = config.seed + SEED_STRIDE * i + attempt
+                episode = run_episode(env, subtasks, seed, config.demo)
+                _count(summary, episode)
+                if episode.success or config.keep_failures:
+                    buffers.append(episode_buffer(episode, len(buffers)))
+                    kept += 1
+                    summary.kept_by_task[episode.task] += 1
+                    summary.steps += len(episode)
+                    bar.update(1)
+                else:
+                    summary.discarded += 1
+                bar.set_postfix(discarded=summary.discarded)
+            if kept < config.episodes:
+                raise RuntimeError(
+                    f"task {task_label(subtasks)}: only {kept} of {config.episodes} episodes succeeded in "
+                    f"{config.episodes * config.max_attempts} attempts; nothing was written"
+                )
+    finally:
+        bar.close()
+        env.close()
+    summary.kept = len(buffers)
+    _write_atomically(config.dataset_id, buffers, config)
+    return summary
+
+
+def _count(summary: GenerateSummary, episode: Episode) -> None:
+    final = episode.observations[-1]["observation"]
+    qpos = qpos_from_observation(final[None])[0]
+    previous = -1
+    for name in episode.subtasks:
+        summary.attempts_by_subtask[name] += 1
+        step = episode.completion_steps.get(name)
+        if step is not None and step > previous and completed(qpos, name):
+            summary.successes_by_subtask[name] += 1
+            previous = step
+        else:
+            break  # later subtasks of a failed chain are not attempted from a fair state
+
+
+@contextmanager
+def _datasets_path(path: Path) -> Iterator[None]:
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(path)
+    try:
+        yield
+    finally:
+        if old is None:
+            del os.environ["MINARI_DATASETS_PATH"]
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = old
+
+
+def _write_atomically(dataset_id: str, buffers: Sequence[EpisodeBuffer], config: GenerateConfig) -> None:
+    root = minari.storage.get_dataset_path()
+    staging = root / f".staging-{uuid.uuid4().hex[:8]}"
+    env = make_kitchen(max_steps=config.demo.max_steps)
+    try:
+        with _datasets_path(staging):
+            minari.create_dataset_from_buffers(
+                dataset_id=dataset_id,
+                buffer=list(buffers),
+                env=env,
+                algorithm_name="loki-gym scripted experts",
+                author="loki-gym",
+                code_permalink="https://github.com/loki-gym/loki-gym",
+                description=_description(config),
+                requirements=["gymnasium-robotics==1.4.2", "mujoco>=3.3,<3.12"],
+            )
+        namespace = parse_dataset_id(dataset_id)[0]
+        if namespace is not None and namespace not in list_local_namespaces():
+            create_namespace(namespace)
+        final = root / dataset_id
+        final.parent.mkdir(parents=True, exist_ok=True)
+        old = None
+        if final.exists():
+            old = final.with_name(f".{final.name}.old-{uuid.uuid4().hex[:8]}")
+            final.rename(old)
+        (staging / dataset_id).rename(final)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    finally:
+        env.close()
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def _description(config: GenerateConfig) -> str:
+    tasks = ", ".join(task_label(parse_task(t)) for t in config.tasks)
+    demo = config.demo
+    return (
+        f"Scripted FrankaKitchen-v1 demonstrations by loki-gym: {config.episodes} per task of {tasks}; "
+        f"seed {config.seed}; perturb_start {demo.perturb_start}; action_noise {demo.action_noise}; "
+        f"perturb_actions {demo.perturb_actions}. Weak task label in each episode's options; "
+        "ground truth in infos['subtask_index'] and infos['completed']."
+    )

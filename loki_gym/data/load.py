@@ -1,0 +1,143 @@
+"""Any Minari kitchen dataset -> trajectories as plain arrays plus weak task labels.
+
+Works on the project's own datasets and on `D4RL/kitchen/{complete,partial,mixed}-v2` for
+users who downloaded them (`minari download D4RL/kitchen/mixed-v2`). Ground truth is not
+returned here: ask `load_truth` for it explicitly.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import minari
+import numpy as np
+
+from loki_gym.data.truth import EpisodeTruth, completion_matrix, order_of_completion, truth_from_arrays
+from loki_gym.experts.task import TASK_CODES, parse_task, task_label
+
+KITCHEN_ENV_PREFIX = "FrankaKitchen"
+OBS_DIM = 59
+
+
+class DatasetError(ValueError):
+    """A dataset that does not exist or is not a kitchen dataset."""
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """One episode as arrays: what skill discovery may read."""
+
+    episode_id: int
+    task: str
+    """Weak task label: a code (MKSH, MBTH, MSSH) or the comma-joined subtask order."""
+    observations: np.ndarray
+    """(T+1, 59) kitchen observations."""
+    actions: np.ndarray
+    """(T, 9) actions."""
+    seed: int | None = None
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+
+def open_dataset(dataset_id: str) -> minari.MinariDataset:
+    """Load a Minari dataset and check it is a FrankaKitchen one, with errors that name it."""
+    path = minari.storage.get_dataset_path(dataset_id)
+    if not (path / "data").exists():
+        local = ", ".join(sorted(minari.list_local_datasets())) or "none"
+        raise DatasetError(
+            f"no Minari dataset {dataset_id!r} under {minari.storage.get_dataset_path()} "
+            f"(MINARI_DATASETS_PATH); local datasets: {local}. Make one with `loki generate`, "
+            f"or `minari download D4RL/kitchen/mixed-v2` for the human demonstrations."
+        )
+    dataset = minari.load_dataset(dataset_id)
+    spec = dataset.spec.env_spec
+    env_id = getattr(spec, "id", None) or ""
+    obs_space = dataset.observation_space
+    obs_ok = hasattr(obs_space, "spaces") and "observation" in obs_space.spaces
+    if not env_id.startswith(KITCHEN_ENV_PREFIX) or not obs_ok:
+        raise DatasetError(
+            f"dataset {dataset_id!r} is not a kitchen dataset: env {env_id or 'unknown'!r}, expected "
+            f"FrankaKitchen-v1 with a Dict observation holding a 59-D 'observation'"
+        )
+    shape = obs_space.spaces["observation"].shape
+    if shape != (OBS_DIM,):
+        raise DatasetError(f"dataset {dataset_id!r}: observation has shape {shape}, expected ({OBS_DIM},)")
+    return dataset
+
+
+def _episode_task(dataset: minari.MinariDataset, episode, metadata: dict) -> str:
+    options = metadata.get("options") or {}
+    if "subtasks" in options:
+        return task_label(parse_task(str(options["subtasks"])))
+    # Unannotated data (D4RL): the weak label is the order in which subtasks got done.
+    order = order_of_completion(completion_matrix(np.asarray(episode.observations["observation"])))
+    return task_label(order) if order else "none"
+
+
+def load_trajectories(
+    dataset_id: str,
+    tasks: Sequence[str] | None = None,
+    per_task: int | None = None,
+    successful_only: bool = True,
+) -> list[Trajectory]:
+    """Trajectories of a kitchen dataset, optionally only some tasks and at most `per_task` each.
+
+    `tasks` takes codes or subtask orders (for D4RL data, the paper's selection is
+    ``tasks=["MKSH", "MBTH", "MSSH"]``). Episodes marked failed (``--keep-failures``) are
+    skipped unless `successful_only` is False.
+    """
+    dataset = open_dataset(dataset_id)
+    wanted = None if tasks is None else {task_label(parse_task(t)) for t in tasks}
+    ids = list(dataset.episode_indices)
+    metadata = list(dataset.storage.get_episode_metadata(ids))
+    counts: Counter = Counter()
+    out = []
+    for episode_id, meta in zip(ids, metadata, strict=True):
+        episode = dataset[int(episode_id)]
+        if successful_only and len(episode.terminations) and not bool(episode.terminations[-1]):
+            if meta.get("options", {}).get("subtasks"):  # our data marks failures this way
+                continue
+        task = _episode_task(dataset, episode, meta)
+        if wanted is not None and task not in wanted:
+            continue
+        if per_task is not None and counts[task] >= per_task:
+            continue
+        counts[task] += 1
+        out.append(
+            Trajectory(
+                episode_id=int(episode_id),
+                task=task,
+                observations=np.asarray(episode.observations["observation"], dtype=np.float64),
+                actions=np.asarray(episode.actions, dtype=np.float64),
+                seed=meta.get("seed"),
+            )
+        )
+    if not out:
+        raise DatasetError(
+            f"dataset {dataset_id!r} has no episodes of tasks {sorted(wanted or [])}; "
+            f"known codes: {', '.join(TASK_CODES)}"
+        )
+    return out
+
+
+def load_truth(dataset_id: str, episode_ids: Sequence[int] | None = None) -> dict[int, EpisodeTruth]:
+    """Ground truth per episode id: subtask order, completion steps, and annotations if recorded."""
+    dataset = open_dataset(dataset_id)
+    ids = list(dataset.episode_indices) if episode_ids is None else list(episode_ids)
+    metadata = list(dataset.storage.get_episode_metadata(ids))
+    out = {}
+    for episode_id, meta in zip(ids, metadata, strict=True):
+        episode = dataset[int(episode_id)]
+        observations = np.asarray(episode.observations["observation"])
+        options = meta.get("options") or {}
+        infos = dict(episode.infos) if options.get("subtasks") else {}
+        subtasks = (
+            parse_task(str(options["subtasks"]))
+            if "subtasks" in options
+            else order_of_completion(completion_matrix(observations))
+        )
+        out[int(episode_id)] = truth_from_arrays(subtasks, observations, infos)
+    return out

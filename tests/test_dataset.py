@@ -1,0 +1,151 @@
+"""Minari round trip, replay, ground truth, the D4RL-style derivation, and bad datasets."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import gymnasium as gym
+import minari
+import numpy as np
+import pytest
+from minari.data_collector.episode_buffer import EpisodeBuffer
+
+from loki_gym.data import generate as gen
+from loki_gym.data.load import DatasetError, load_trajectories, load_truth, open_dataset
+from loki_gym.experts.task import SUBTASKS, make_kitchen
+
+
+def test_minari_round_trip(small_dataset):
+    dataset = minari.load_dataset(small_dataset)
+    assert dataset.total_episodes == 2
+    assert dataset.spec.env_spec.id == "FrankaKitchen-v1"
+    meta = list(dataset.storage.get_episode_metadata([0, 1]))
+    assert [m["options"]["task"] for m in meta] == ["MKSH", "kettle,microwave,top burner,light switch"]
+    assert [m["seed"] for m in meta] == [7, 7 + gen.SEED_STRIDE]
+    episode = dataset[0]
+    n = len(episode.actions)
+    assert episode.observations["observation"].shape == (n + 1, 59)
+    assert episode.actions.shape == (n, 9)
+    assert episode.infos["subtask_index"].shape == (n + 1,)
+    assert episode.infos["completed"].shape == (n + 1, len(SUBTASKS))
+    assert bool(episode.terminations[-1]) and not episode.truncations.any()
+
+
+def test_loader_returns_arrays_and_weak_labels_only(small_dataset):
+    trajectories = load_trajectories(small_dataset)
+    assert [t.task for t in trajectories] == ["MKSH", "kettle,microwave,top burner,light switch"]
+    for t in trajectories:
+        assert t.observations.shape == (len(t) + 1, 59) and t.actions.shape == (len(t), 9)
+        assert not hasattr(t, "infos")
+    assert [t.task for t in load_trajectories(small_dataset, tasks=["MKSH"])] == ["MKSH"]
+
+
+def test_replaying_recorded_actions_reproduces_the_completions(small_dataset):
+    dataset = minari.load_dataset(small_dataset)
+    truth = load_truth(small_dataset)
+    env = make_kitchen()
+    try:
+        for episode_id, meta in zip(
+            dataset.episode_indices,
+            dataset.storage.get_episode_metadata(dataset.episode_indices),
+            strict=True,
+        ):
+            episode = dataset[int(episode_id)]
+            obs, _ = env.reset(seed=meta["seed"])
+            np.testing.assert_allclose(obs["observation"], episode.observations["observation"][0])
+            completions = {}
+            for t, action in enumerate(episode.infos["executed_action"][1:], start=1):
+                obs, *_, info = env.step(action)
+                for name in info["episode_task_completions"]:
+                    completions.setdefault(name, t)
+            np.testing.assert_allclose(obs["observation"], episode.observations["observation"][-1])
+            expected = truth[int(episode_id)].completion_steps
+            assert {k: completions[k] for k in expected} == expected
+    finally:
+        env.close()
+
+
+def test_truth_boundaries_follow_the_expert_switches(small_dataset):
+    truth = load_truth(small_dataset)[0]
+    assert truth.subtasks == ("microwave", "kettle", "light switch", "hinge cabinet")
+    bounds = truth.boundaries()
+    assert len(bounds) == 4  # perturbed start -> microwave, then three switches
+    steps = [truth.completion_steps[n] for n in truth.subtasks]
+    assert steps == sorted(steps)
+    for done, start_next in zip(steps[:-1], bounds[1:], strict=True):
+        assert done <= start_next  # each subtask is done before the next expert starts
+
+
+def _strip_annotations(source_id: str, target_id: str) -> None:
+    """Copy a dataset as D4RL would have it: no options, no infos, no our-own metadata."""
+    source = minari.load_dataset(source_id)
+    buffers = []
+    for i, episode in enumerate(source):
+        buffers.append(
+            EpisodeBuffer(
+                id=i,
+                observations=episode.observations,
+                actions=episode.actions,
+                rewards=list(episode.rewards),
+                terminations=list(episode.terminations),
+                truncations=list(episode.truncations),
+                infos={},
+            )
+        )
+    env = make_kitchen()
+    minari.create_dataset_from_buffers(target_id, buffers, env=env)
+    env.close()
+
+
+def test_d4rl_style_data_derives_labels_and_completions(small_dataset):
+    _strip_annotations(small_dataset, "loki/test-stripped-v0")
+    stripped = load_trajectories("loki/test-stripped-v0")
+    assert [t.task for t in stripped] == [t.task for t in load_trajectories(small_dataset)]
+    with_gt, derived = load_truth(small_dataset), load_truth("loki/test-stripped-v0")
+    for i in with_gt:
+        assert derived[i].subtask_index is None
+        assert derived[i].completion_steps == with_gt[i].completion_steps
+        assert derived[i].subtasks == with_gt[i].subtasks
+        assert len(derived[i].boundaries()) == 3
+
+
+def test_unknown_dataset_id_is_named(minari_root):
+    with pytest.raises(DatasetError, match="no Minari dataset 'loki/nothing-v0'"):
+        load_trajectories("loki/nothing-v0")
+
+
+def test_non_kitchen_dataset_is_refused(minari_root):
+    env = gym.make("CartPole-v1")
+    obs, _ = env.reset(seed=0)
+    observations, actions = [obs], []
+    for _ in range(3):
+        obs, *_ = env.step(0)
+        observations.append(obs)
+        actions.append(0)
+    buffer = EpisodeBuffer(
+        id=0,
+        observations=np.stack(observations),
+        actions=np.array(actions),
+        rewards=[1.0] * 3,
+        terminations=[False] * 3,
+        truncations=[False, False, True],
+        infos={},
+    )
+    minari.create_dataset_from_buffers("other/cartpole-v0", [buffer], env=env)
+    with pytest.raises(DatasetError, match="'other/cartpole-v0' is not a kitchen dataset"):
+        open_dataset("other/cartpole-v0")
+
+
+def test_a_failed_write_leaves_nothing_behind(small_dataset, monkeypatch):
+    root = Path(os.environ["MINARI_DATASETS_PATH"])
+    before = minari.load_dataset(small_dataset).total_steps
+
+    def boom(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(gen.minari, "create_dataset_from_buffers", boom)
+    with pytest.raises(OSError, match="disk full"):
+        gen.generate(gen.GenerateConfig(tasks=("light switch",), episodes=1, dataset_id=small_dataset), False)
+    assert minari.load_dataset(small_dataset).total_steps == before  # the old dataset is intact
+    assert not [p for p in root.iterdir() if p.name.startswith(".staging")]

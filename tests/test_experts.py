@@ -1,0 +1,82 @@
+"""The scripted experts in the real kitchen: each subtask, chained tasks, determinism."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from loki_gym.experts.task import (
+    SUBTASKS,
+    TASK_CODES,
+    DemoConfig,
+    completed,
+    make_kitchen,
+    parse_task,
+    run_episode,
+)
+
+
+@pytest.fixture(scope="module")
+def env():
+    env = make_kitchen()
+    yield env
+    env.close()
+
+
+@pytest.mark.parametrize("subtask", SUBTASKS)
+def test_each_expert_completes_its_subtask(env, subtask):
+    for seed, perturb in ((11, 0), (12, 8)):
+        episode = run_episode(env, [subtask], seed, DemoConfig(perturb_start=perturb))
+        assert episode.success, (subtask, seed, perturb, episode.completion_steps)
+        assert completed(env.unwrapped.data.qpos, subtask)
+
+
+def test_an_unseen_order_is_completed_in_order(env):
+    episode = run_episode(env, parse_task("kettle,microwave,top burner,light switch"), 3)
+    assert episode.success
+    steps = [episode.completion_steps[n] for n in episode.subtasks]
+    assert steps == sorted(steps)
+
+
+def test_annotations_agree_with_the_env_s_own_completions(env):
+    episode = run_episode(env, TASK_CODES["MBTH"], 5, DemoConfig(perturb_start=3))
+    assert episode.success
+    for name, step in episode.completion_steps.items():
+        # env_completions[t - 1] is the env's list after the step that produced observation t
+        first = next(t for t, done in enumerate(episode.env_completions, start=1) if name in done)
+        assert first == step, name
+    index = np.asarray(episode.subtask_index)
+    assert len(index) == len(episode) + 1
+    assert (index[:3] == -1).all() and index[3] == 0
+    assert list(np.unique(index)) == [-1, 0, 1, 2, 3]
+    assert (np.diff(index) >= 0).all()
+
+
+def test_same_seed_same_episode_and_different_seeds_differ(env):
+    a = run_episode(env, ["light switch"], 21)
+    b = run_episode(env, ["light switch"], 21)
+    c = run_episode(env, ["light switch"], 22)
+    assert np.array_equal(np.stack(a.actions), np.stack(b.actions))
+    assert len(a) != len(c) or not np.allclose(np.stack(a.actions), np.stack(c.actions))
+
+
+def test_perturbed_actions_execute_noise_but_record_the_clean_action(env):
+    episode = run_episode(env, ["slide cabinet"], 4, DemoConfig(perturb_actions=0.1))
+    recorded, executed = np.stack(episode.actions), np.stack(episode.executed)
+    assert not np.allclose(recorded, executed)
+    assert np.abs(recorded - executed).max() < 1.0
+
+
+@pytest.mark.parametrize(
+    "bad, fragment",
+    [("MKSX", "unknown task"), ("kettle,oven", "unknown subtask 'oven'"), ("", "at least one subtask")],
+)
+def test_bad_task_names_list_what_is_valid(bad, fragment):
+    with pytest.raises(ValueError, match=fragment) as info:
+        parse_task(bad)
+    assert "microwave" in str(info.value)  # the valid names are listed
+
+
+def test_a_repeated_subtask_is_refused():
+    with pytest.raises(ValueError, match="repeats a subtask"):
+        parse_task("kettle,kettle")
