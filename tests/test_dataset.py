@@ -149,3 +149,24 @@ def test_a_failed_write_leaves_nothing_behind(small_dataset, monkeypatch):
         gen.generate(gen.GenerateConfig(tasks=("light switch",), episodes=1, dataset_id=small_dataset), False)
     assert minari.load_dataset(small_dataset).total_steps == before  # the old dataset is intact
     assert not [p for p in root.iterdir() if p.name.startswith(".staging")]
+
+
+def test_keep_failures_marks_them_and_the_loader_skips_them(minari_root):
+    from loki_gym.experts.task import DemoConfig
+
+    config = gen.GenerateConfig(
+        tasks=("light switch",),
+        episodes=1,
+        dataset_id="loki/test-failures-v0",
+        keep_failures=True,
+        demo=DemoConfig(max_steps=15),  # too short to finish: the attempt fails
+    )
+    summary = gen.generate(config, progress=False)
+    assert summary.kept == 1 and summary.successes_by_subtask["light switch"] == 0
+    dataset = minari.load_dataset("loki/test-failures-v0")
+    meta = next(iter(dataset.storage.get_episode_metadata([0])))
+    assert meta["success"] is False or meta["success"] == 0
+    assert bool(dataset[0].truncations[-1]) and not dataset[0].terminations.any()
+    with pytest.raises(DatasetError, match="no episodes"):
+        load_trajectories("loki/test-failures-v0")
+    assert len(load_trajectories("loki/test-failures-v0", successful_only=False)) == 1

@@ -80,3 +80,8 @@ def test_bad_task_names_list_what_is_valid(bad, fragment):
 def test_a_repeated_subtask_is_refused():
     with pytest.raises(ValueError, match="repeats a subtask"):
         parse_task("kettle,kettle")
+
+
+def test_the_one_blocked_order_is_refused_with_a_reason(env):
+    with pytest.raises(ValueError, match="cannot do 'hinge cabinet' before 'slide cabinet'"):
+        run_episode(env, ["hinge cabinet", "light switch", "slide cabinet"], 0)

@@ -2,6 +2,8 @@
 
 Each kept episode becomes one Minari episode with
 - `seed`: the seed of its env reset (replaying its actions from that reset reproduces it);
+- `success`: whether every subtask was completed in order (False only with `keep_failures`;
+  a failed episode also ends truncated rather than terminated);
 - `options`: the weak task label, ``{"task": "MKSH", "subtasks": "microwave,kettle,..."}``;
 - `infos["subtask_index"]` (T+1 ints): ground truth, the position in the task of the subtask
   the expert was working on at each observation (-1 during a perturbed start);
@@ -19,6 +21,7 @@ from __future__ import annotations
 import os
 import shutil
 import uuid
+import warnings
 from collections import Counter
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -37,6 +40,7 @@ from loki_gym.experts.task import (
     SUBTASKS,
     DemoConfig,
     Episode,
+    check_feasible,
     completed,
     make_kitchen,
     parse_task,
@@ -139,12 +143,15 @@ def generate(config: GenerateConfig | None = None, progress: bool = True) -> Gen
     """
     config = config or GenerateConfig()
     tasks = [parse_task(t) for t in config.tasks]
+    for subtasks in tasks:
+        check_feasible(subtasks)
     if config.episodes < 1:
         raise ValueError(f"episodes must be at least 1, got {config.episodes}")
     root = minari.storage.get_dataset_path()
     summary = GenerateSummary(dataset_id=config.dataset_id, path=root / config.dataset_id)
     env = make_kitchen(max_steps=config.demo.max_steps)
     buffers: list[EpisodeBuffer] = []
+    successes: list[bool] = []
     total = config.episodes * len(tasks)
     bar = tqdm(total=total, desc="demonstrations", unit="ep", disable=not progress)
     try:
@@ -158,6 +165,7 @@ def generate(config: GenerateConfig | None = None, progress: bool = True) -> Gen
                 _count(summary, episode)
                 if episode.success or config.keep_failures:
                     buffers.append(episode_buffer(episode, len(buffers)))
+                    successes.append(episode.success)
                     kept += 1
                     summary.kept_by_task[episode.task] += 1
                     summary.steps += len(episode)
@@ -174,7 +182,7 @@ def generate(config: GenerateConfig | None = None, progress: bool = True) -> Gen
         bar.close()
         env.close()
     summary.kept = len(buffers)
-    _write_atomically(config.dataset_id, buffers, config)
+    _write_atomically(config.dataset_id, buffers, successes, config)
     return summary
 
 
@@ -205,13 +213,16 @@ def _datasets_path(path: Path) -> Iterator[None]:
             os.environ["MINARI_DATASETS_PATH"] = old
 
 
-def _write_atomically(dataset_id: str, buffers: Sequence[EpisodeBuffer], config: GenerateConfig) -> None:
+def _write_atomically(
+    dataset_id: str, buffers: Sequence[EpisodeBuffer], successes: Sequence[bool], config: GenerateConfig
+) -> None:
     root = minari.storage.get_dataset_path()
     staging = root / f".staging-{uuid.uuid4().hex[:8]}"
     env = make_kitchen(max_steps=config.demo.max_steps)
     try:
-        with _datasets_path(staging):
-            minari.create_dataset_from_buffers(
+        with _datasets_path(staging), warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=".*(author_email|eval_env).*")
+            dataset = minari.create_dataset_from_buffers(
                 dataset_id=dataset_id,
                 buffer=list(buffers),
                 env=env,
@@ -220,6 +231,9 @@ def _write_atomically(dataset_id: str, buffers: Sequence[EpisodeBuffer], config:
                 code_permalink="https://github.com/loki-gym/loki-gym",
                 description=_description(config),
                 requirements=["gymnasium-robotics==1.4.2", "mujoco>=3.3,<3.12"],
+            )
+            dataset.storage.update_episode_metadata(
+                [{"success": bool(ok)} for ok in successes], range(len(buffers))
             )
         namespace = parse_dataset_id(dataset_id)[0]
         if namespace is not None and namespace not in list_local_namespaces():

@@ -68,7 +68,7 @@ def open_dataset(dataset_id: str) -> minari.MinariDataset:
     return dataset
 
 
-def _episode_task(dataset: minari.MinariDataset, episode, metadata: dict) -> str:
+def _episode_task(episode, metadata: dict) -> str:
     options = metadata.get("options") or {}
     if "subtasks" in options:
         return task_label(parse_task(str(options["subtasks"])))
@@ -96,11 +96,10 @@ def load_trajectories(
     counts: Counter = Counter()
     out = []
     for episode_id, meta in zip(ids, metadata, strict=True):
+        if successful_only and not bool(meta.get("success", True)):
+            continue
         episode = dataset[int(episode_id)]
-        if successful_only and len(episode.terminations) and not bool(episode.terminations[-1]):
-            if meta.get("options", {}).get("subtasks"):  # our data marks failures this way
-                continue
-        task = _episode_task(dataset, episode, meta)
+        task = _episode_task(episode, meta)
         if wanted is not None and task not in wanted:
             continue
         if per_task is not None and counts[task] >= per_task:

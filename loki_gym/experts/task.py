@@ -54,6 +54,13 @@ from gymnasium_robotics.envs.franka_kitchen.kitchen_env import (  # noqa: E402
 )
 
 ENV_ID = "FrankaKitchen-v1"
+#: Orders the experts cannot do, and why: (earlier subtask, later subtask) -> reason.
+BLOCKED_ORDERS: dict[tuple[str, str], str] = {
+    (
+        "hinge cabinet",
+        "slide cabinet",
+    ): "the open hinge door stands where the hand pushes the slide cabinet from",
+}
 
 
 def parse_task(task: str | Sequence[str]) -> tuple[str, ...]:
@@ -84,6 +91,15 @@ def parse_task(task: str | Sequence[str]) -> tuple[str, ...]:
     if len(set(names)) != len(names):
         raise ValueError(f"task {task!r} repeats a subtask; each subtask can be done once per episode")
     return tuple(names)
+
+
+def check_feasible(subtasks: Sequence[str]) -> None:
+    """Raise ValueError if the experts cannot do `subtasks` in this order, saying why."""
+    for (first, later), reason in BLOCKED_ORDERS.items():
+        if first in subtasks and later in subtasks and subtasks.index(first) < subtasks.index(later):
+            raise ValueError(
+                f"the scripted experts cannot do {first!r} before {later!r}: {reason}; put {later!r} first"
+            )
 
 
 def task_label(subtasks: Sequence[str]) -> str:
@@ -174,6 +190,7 @@ def run_episode(
     """
     config = config or DemoConfig()
     subtasks = parse_task(list(subtasks))
+    check_feasible(subtasks)
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
     obs = _copy_observation(obs)
