@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
+import random
 import sys
 import time
 from pathlib import Path
@@ -18,7 +19,15 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine  # noqa: E402
 
-from loki_gym.experts.task import SUBTASKS, DemoConfig, make_kitchen, parse_task, run_episode, task_label
+from loki_gym.experts.task import (
+    SUBTASKS,
+    DemoConfig,
+    check_feasible,
+    make_kitchen,
+    parse_task,
+    run_episode,
+    task_label,
+)
 
 TASKS = [
     "MKSH",
@@ -41,6 +50,21 @@ def _attempt(job: tuple[str, int, int]) -> tuple[str, int, int, bool, int]:
     return task, perturb, seed, ep.success, len(ep)
 
 
+def random_orders(n: int, seed: int = 1) -> list[str]:
+    """`n` distinct feasible orders of four subtasks, drawn with a fixed seed."""
+    rng = random.Random(seed)
+    out: list[str] = []
+    while len(out) < n:
+        order = rng.sample(SUBTASKS, 4)
+        try:
+            check_feasible(order)
+        except ValueError:
+            continue
+        if ",".join(order) not in out + TASKS:
+            out.append(",".join(order))
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -49,8 +73,11 @@ def main() -> None:
     parser.add_argument("--perturb", type=int, default=8, help="random actions before the expert")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--no-subtasks", action="store_true", help="skip the single-subtask rows")
+    parser.add_argument(
+        "--random-orders", type=int, default=0, metavar="N", help="add N random 4-subtask orders"
+    )
     args = parser.parse_args()
-    rows = TASKS + ([] if args.no_subtasks else list(SUBTASKS))
+    rows = TASKS + ([] if args.no_subtasks else list(SUBTASKS)) + random_orders(args.random_orders)
     jobs = [(t, s, p) for t in rows for p in (0, args.perturb) for s in range(args.seeds)]
     start = time.perf_counter()
     with mp.Pool(args.workers) as pool:

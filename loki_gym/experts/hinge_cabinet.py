@@ -48,3 +48,6 @@ def plan(scene: Scene, style: Style) -> Plan:
         yield Target(pos=arc_point(HINGE, grasp, aim - start), rot=turn, grip=0.0, speed=style.speed)
     yield from hold(scene, 4, 1.0, None)
     yield from back_off(scene, 0.12, 1.0, style)
+    # Drop below the open door's lower edge, so the next transit cannot catch it.
+    below = scene.hand + np.array([0.0, -0.08, -0.22])
+    yield from reach(scene, below, scene.ctrl.ee_rot, 1.0, style, tol=0.02, max_steps=20)
