@@ -4,10 +4,15 @@ from __future__ import annotations
 
 import contextlib
 import io
+import warnings
 
 # gymnasium-robotics prints a notice about its Adroit envs to stderr on import; it has
 # nothing to do with the kitchen, so it is kept out of every `loki` command's output.
 with contextlib.redirect_stderr(io.StringIO()):
     import gymnasium_robotics  # noqa: F401
+
+# FrankaKitchen-v1 returns its goal dict by reference, and Gymnasium's passive checker warns
+# about it on every new env; loki-gym copies every observation it keeps.
+warnings.filterwarnings("ignore", message=r".*share an object.*", category=UserWarning)
 
 __version__ = "0.1.0"

@@ -33,6 +33,23 @@ def _generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _discover(args: argparse.Namespace) -> int:
+    from loki_gym.discovery import DiscoverConfig, discover
+
+    start = time.perf_counter()
+    config = DiscoverConfig(dataset_id=args.dataset_id, seed=args.seed)
+    model, segments = discover(config, args.out, progress=not args.quiet)
+    n_test = sum(v["split"] == "test" for v in segments.values())
+    print(
+        f"discovered {model.n_skills_} skills ({len(model.intrinsic_skills_)} shared across tasks) "
+        f"from {len(segments) - n_test} episodes; {n_test} held out"
+    )
+    for task, seq in model.canonical_sequences_.items():
+        print(f"  {task}: canonical skill sequence {list(seq)}")
+    print(f"wrote {args.out}/segments.json and skills.json in {time.perf_counter() - start:.0f} s")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="loki", description="LOKI skill discovery on the Franka kitchen.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -64,6 +81,17 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--keep-failures", action="store_true", help="keep failed episodes, marked failed")
     gen.add_argument("--quiet", action="store_true", help="no progress bar")
     gen.set_defaults(func=_generate)
+    dis = sub.add_parser(
+        "discover",
+        help="stages 1-2: segment the demonstrations into skills",
+        description="Fit LOKI's skill discovery on a kitchen dataset (a held-out third of each task "
+        "is only segmented, not fitted) and write segments.json and skills.json.",
+    )
+    dis.add_argument("--dataset-id", default=DEFAULT_DATASET_ID)
+    dis.add_argument("--out", default="out/discovery", help="output folder (default out/discovery)")
+    dis.add_argument("--seed", type=int, default=0)
+    dis.add_argument("--quiet", action="store_true")
+    dis.set_defaults(func=_discover)
     return parser
 
 

@@ -1,0 +1,202 @@
+"""LOKI skill discovery, stages 1 and 2 end to end, as one estimator.
+
+    discovery = SkillDiscovery(macro=EVQVAESegmenter(encoder_features=range(18)))
+    discovery.fit(observations, actions, tasks)
+    result = discovery.segment(obs, act, task)      # any trajectory, given its weak label
+
+`fit` runs macro-segmentation, trains the sequential VAE inside the macro segments, refines
+the candidate splits by K-means merging, assigns skill ids by task-skill alignment, picks a
+canonical skill sequence per task and force-aligns every trajectory to it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from skills.align import (
+    assign_skills,
+    canonical_sequence,
+    collapse,
+    edges,
+    force_align,
+    refine,
+    segment_embeddings,
+)
+from skills.features import check_trajectories
+from skills.macro import EVQVAESegmenter, MacroSegments
+from skills.micro import SequenceVAESegmenter
+
+
+@dataclass(frozen=True)
+class Segmentation:
+    """Discovered segments of one trajectory."""
+
+    boundaries: list[int]
+    """Steps at which a new segment starts (0 excluded)."""
+    skills: list[int]
+    """One skill id per segment."""
+    embeddings: np.ndarray
+    """(n_segments, latent) mean skill embedding of each segment."""
+    candidates: list[int]
+    """Candidate splits from the reconstruction error, before refinement and alignment."""
+    macro: MacroSegments | None = None
+    error: np.ndarray | None = None
+    """(T,) smoothed reconstruction error."""
+
+
+class SkillDiscovery:
+    """Stages 1 and 2 of LOKI.
+
+    Parameters
+    ----------
+    macro : the stage-1 estimator (default `EVQVAESegmenter()`).
+    micro : the stage-2 estimator (default `SequenceVAESegmenter()`).
+    n_intrinsic : reusable skill ids shared across tasks (the paper's set-up: 3).
+    refine_clusters : K of the K-means that merges candidate splits.
+    refine_rounds : most rounds of merging.
+    align_rounds : rounds of forced alignment and centroid re-estimation.
+    split_bonus : how much cheaper (in units of the median per-step cost) the forced alignment
+        makes a split at a candidate or macro boundary.
+    min_segment : shortest segment the alignment may produce.
+    random_state : seed handed to both stages and to K-means.
+    """
+
+    def __init__(
+        self,
+        *,
+        macro: EVQVAESegmenter | None = None,
+        micro: SequenceVAESegmenter | None = None,
+        n_intrinsic: int = 3,
+        refine_clusters: int = 7,
+        refine_rounds: int = 10,
+        align_rounds: int = 3,
+        split_bonus: float = 0.0,
+        min_segment: int = 10,
+        random_state: int = 0,
+        progress: bool = False,
+    ):
+        self.macro = macro
+        self.micro = micro
+        self.n_intrinsic = n_intrinsic
+        self.refine_clusters = refine_clusters
+        self.refine_rounds = refine_rounds
+        self.align_rounds = align_rounds
+        self.split_bonus = split_bonus
+        self.min_segment = min_segment
+        self.random_state = random_state
+        self.progress = progress
+
+    def fit(
+        self, observations: Sequence[np.ndarray], actions: Sequence[np.ndarray], tasks: Sequence[Hashable]
+    ) -> SkillDiscovery:
+        """Discover skills. observations: (T_i+1, D) arrays; actions: (T_i, A); tasks: weak labels."""
+        self.macro_ = self.macro or EVQVAESegmenter(random_state=self.random_state)
+        self.micro_ = self.micro or SequenceVAESegmenter(random_state=self.random_state)
+        check_trajectories(observations, actions, tasks, min_length=self.micro_.window)
+        counts = {t: list(tasks).count(t) for t in set(tasks)}
+        if min(counts.values()) < 2:
+            lonely = sorted(str(t) for t, c in counts.items() if c < 2)
+            raise ValueError(f"every task needs at least two trajectories to align; too few for: {lonely}")
+        self.macro_.progress = self.micro_.progress = self.progress
+        self.macro_.fit(observations, actions, tasks)
+        macro = [self.macro_.segment(o, a) for o, a in zip(observations, actions, strict=True)]
+        self.micro_.fit(
+            observations, actions, tasks, [m.boundaries for m in macro], scaler=self.macro_.scaler_
+        )
+        emb, err, cand = [], [], []
+        for o, a in tqdm(
+            list(zip(observations, actions, strict=True)), desc="signals", disable=not self.progress
+        ):
+            e = self.micro_.step_error(o, a)
+            err.append(e)
+            cand.append(self.micro_.candidates(o, a, e))
+            emb.append(self.micro_.embeddings(o, a))
+        refined = refine(
+            emb,
+            cand,
+            [m.boundaries for m in macro],
+            self.refine_clusters,
+            self.refine_rounds,
+            self.random_state,
+        )
+        intrinsic = [self._intrinsic_flags(m.entropy, b) for m, b in zip(macro, refined, strict=True)]
+        seg_emb = [segment_embeddings(e, b) for e, b in zip(emb, refined, strict=True)]
+        ids, centroids = assign_skills(seg_emb, intrinsic, tasks, self.n_intrinsic, self.random_state)
+        self.refined_boundaries_ = refined
+        self.refined_skills_ = ids
+        self.tasks_ = sorted(set(tasks), key=str)
+        self.canonical_sequences_ = {
+            t: canonical_sequence([collapse(ids[i]) for i, ti in enumerate(tasks) if ti == t])
+            for t in self.tasks_
+        }
+        self.intrinsic_skills_ = sorted(
+            {s for i, f in zip(ids, intrinsic, strict=True) for s, x in zip(i, f, strict=True) if x}
+        )
+        bonuses = [self._bonus(c, m.boundaries, len(e)) for c, m, e in zip(cand, macro, emb, strict=True)]
+        self.centroids_ = centroids
+        for _ in range(self.align_rounds):
+            self._typical_cost = self._median_cost(emb)
+            aligned = [
+                force_align(
+                    e,
+                    self.canonical_sequences_[t],
+                    self.centroids_,
+                    self.split_bonus * self._typical_cost * b,
+                    self.min_segment,
+                )
+                for e, t, b in zip(emb, tasks, bonuses, strict=True)
+            ]
+            self.centroids_ = self._reestimate(emb, aligned, tasks)
+        self.boundaries_ = aligned
+        self.skills_ = [list(self.canonical_sequences_[t]) for t in tasks]
+        self.segment_embeddings_ = [segment_embeddings(e, b) for e, b in zip(emb, aligned, strict=True)]
+        self.n_skills_ = len(self.centroids_)
+        self._typical_cost = self._median_cost(emb)
+        self.train_signals_ = {"error": err, "candidates": cand, "macro": macro}
+        return self
+
+    def _intrinsic_flags(self, entropy: np.ndarray, boundaries: Sequence[int]) -> list[bool]:
+        return [
+            float(entropy[a:b].mean()) > self.macro_.threshold_ for a, b in edges(boundaries, len(entropy))
+        ]
+
+    def _bonus(self, candidates: Sequence[int], macro_bounds: Sequence[int], n: int) -> np.ndarray:
+        bonus = np.zeros(n)
+        for c in [*candidates, *macro_bounds]:
+            bonus[max(c - 2, 0) : c + 3] = 1.0
+        return bonus
+
+    def _median_cost(self, emb: Sequence[np.ndarray]) -> float:
+        x = np.concatenate(emb)
+        d = ((x[:, None, :] - self.centroids_[None, :, :]) ** 2).sum(axis=2).min(axis=1)
+        return float(np.median(d)) or 1.0
+
+    def _reestimate(self, emb, aligned, tasks) -> np.ndarray:
+        sums = np.zeros_like(self.centroids_)
+        counts = np.zeros(len(self.centroids_))
+        for e, b, t in zip(emb, aligned, tasks, strict=True):
+            for (start, end), skill in zip(edges(b, len(e)), self.canonical_sequences_[t], strict=True):
+                sums[skill] += e[start:end].sum(axis=0)
+                counts[skill] += end - start
+        out = self.centroids_.copy()
+        used = counts > 0
+        out[used] = sums[used] / counts[used, None]
+        return out
+
+    def segment(self, obs: np.ndarray, act: np.ndarray, task: Hashable) -> Segmentation:
+        """Segment one trajectory of a known task into that task's canonical skill sequence."""
+        if task not in self.canonical_sequences_:
+            raise ValueError(f"unknown task {task!r}; this model knows {self.tasks_}")
+        check_trajectories([obs], [act], min_length=self.micro_.window)
+        macro = self.macro_.segment(obs, act)
+        error = self.micro_.step_error(obs, act)
+        cand = self.micro_.candidates(obs, act, error)
+        emb = self.micro_.embeddings(obs, act)
+        sequence = self.canonical_sequences_[task]
+        bonus = self.split_bonus * self._typical_cost * self._bonus(cand, macro.boundaries, len(emb))
+        bounds = force_align(emb, sequence, self.centroids_, bonus, self.min_segment)
+        return Segmentation(bounds, list(sequence), segment_embeddings(emb, bounds), cand, macro, error)

@@ -1,0 +1,111 @@
+"""Turning raw trajectories into the normalised transition features every stage learns from.
+
+Arrays in, arrays out. A trajectory is `observations` of shape (T+1, D) and `actions` of
+shape (T, A); a transition is (s_t, a_t, s_{t+1}).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def check_trajectories(
+    observations: Sequence[np.ndarray],
+    actions: Sequence[np.ndarray],
+    tasks: Sequence | None = None,
+    min_length: int = 1,
+) -> None:
+    """Raise ValueError naming the first trajectory whose arrays are unusable."""
+    if len(observations) != len(actions):
+        raise ValueError(f"got {len(observations)} observation arrays but {len(actions)} action arrays")
+    if tasks is not None and len(tasks) != len(observations):
+        raise ValueError(f"got {len(tasks)} task labels for {len(observations)} trajectories")
+    if not observations:
+        raise ValueError("no trajectories given")
+    dims = None
+    for i, (obs, act) in enumerate(zip(observations, actions, strict=True)):
+        obs, act = np.asarray(obs), np.asarray(act)
+        if obs.ndim != 2 or act.ndim != 2:
+            raise ValueError(
+                f"trajectory {i}: observations must be (T+1, D) and actions (T, A), got "
+                f"{obs.shape} and {act.shape}"
+            )
+        if len(obs) != len(act) + 1:
+            raise ValueError(
+                f"trajectory {i}: {len(obs)} observations for {len(act)} actions; expected T+1 for T"
+            )
+        if dims is None:
+            dims = (obs.shape[1], act.shape[1])
+        elif (obs.shape[1], act.shape[1]) != dims:
+            raise ValueError(
+                f"trajectory {i}: dimensions {(obs.shape[1], act.shape[1])} differ from "
+                f"trajectory 0's {dims} (observation, action)"
+            )
+        if not (np.isfinite(obs).all() and np.isfinite(act).all()):
+            raise ValueError(f"trajectory {i}: contains NaN or inf")
+        if len(act) < min_length:
+            raise ValueError(
+                f"trajectory {i}: {len(act)} steps, shorter than the {min_length} this stage needs"
+            )
+
+
+@dataclass
+class TransitionScaler:
+    """Drops near-constant observation dimensions and z-scores the rest, fitted on training data.
+
+    Dimensions with std below `min_std` (unused objects, pure sensor noise) are dropped: z-scoring
+    them would amplify noise. State changes are scaled by their own std, since raw s_{t+1}
+    is dominated by s_t.
+    """
+
+    min_std: float = 0.01
+
+    def fit(self, observations: Sequence[np.ndarray], actions: Sequence[np.ndarray]) -> TransitionScaler:
+        obs = np.concatenate(observations)
+        act = np.concatenate(actions)
+        deltas = np.concatenate([np.diff(o, axis=0) for o in observations])
+        std = obs.std(axis=0)
+        self.keep_ = np.flatnonzero(std >= self.min_std)
+        if len(self.keep_) == 0:
+            raise ValueError(f"every observation dimension has std below min_std={self.min_std}")
+        self.obs_mean_ = obs.mean(axis=0)[self.keep_]
+        self.obs_std_ = std[self.keep_]
+        self.delta_std_ = np.maximum(deltas.std(axis=0)[self.keep_], 1e-6)
+        self.act_mean_ = act.mean(axis=0)
+        self.act_std_ = np.maximum(act.std(axis=0), 1e-6)
+        return self
+
+    def states(self, observations: np.ndarray) -> np.ndarray:
+        """(T+1, d) normalised kept observation dimensions."""
+        return (np.asarray(observations)[:, self.keep_] - self.obs_mean_) / self.obs_std_
+
+    def deltas(self, observations: np.ndarray) -> np.ndarray:
+        """(T, d) state changes s_{t+1} - s_t over their std."""
+        return np.diff(np.asarray(observations)[:, self.keep_], axis=0) / self.delta_std_
+
+    def actions(self, actions: np.ndarray) -> np.ndarray:
+        return (np.asarray(actions) - self.act_mean_) / self.act_std_
+
+    def kept_index(self, features: Sequence[int] | None) -> np.ndarray:
+        """Positions, among the kept dimensions, of the raw observation dimensions `features`."""
+        if features is None:
+            return np.arange(len(self.keep_))
+        wanted = set(int(f) for f in features)
+        return np.array([i for i, k in enumerate(self.keep_) if int(k) in wanted], dtype=int)
+
+    def to_dict(self) -> dict:
+        return {
+            k: np.asarray(getattr(self, k)).tolist()
+            for k in ("keep_", "obs_mean_", "obs_std_", "delta_std_", "act_mean_", "act_std_")
+        } | {"min_std": self.min_std}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TransitionScaler:
+        scaler = cls(min_std=float(d["min_std"]))
+        for k in ("obs_mean_", "obs_std_", "delta_std_", "act_mean_", "act_std_"):
+            setattr(scaler, k, np.asarray(d[k], dtype=np.float64))
+        scaler.keep_ = np.asarray(d["keep_"], dtype=int)
+        return scaler

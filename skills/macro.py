@@ -1,0 +1,262 @@
+"""Stage 1, macro-segmentation: the enforced VQ-VAE and change points of its code entropy.
+
+`EVQVAESegmenter.fit` learns, from transitions and weak task labels, a codebook whose codes
+belong to tasks; the chosen code of a transition is the nearest code *of its task*. Motions
+that only one task contains end up close to that task's code (low entropy of the code
+distribution); motions several tasks share sit between codes (high entropy). Pelt with an
+RBF cost cuts the entropy curve into macro segments, each marked intrinsic (shared, high
+entropy) or extrinsic (task-specific, low entropy).
+
+Deviations from the paper, each a constructor option so both forms can be measured
+(docs/method.md): the divergence term is capped (``divergence="hinge"``), entropy distances are
+scaled by their training median (``temperature="median"``), the encoder may read a subset of
+observation dimensions (``encoder_features``), and the decoder also sees s_t.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import ruptures as rpt
+import torch
+from scipy.ndimage import uniform_filter1d
+from sklearn.cluster import KMeans
+from tqdm.auto import tqdm
+
+from skills.features import TransitionScaler, check_trajectories
+from skills.nets import EVQVAE
+
+
+@dataclass(frozen=True)
+class MacroSegments:
+    """Macro segmentation of one trajectory."""
+
+    boundaries: list[int]
+    """Steps at which a new macro segment starts (0 excluded)."""
+    intrinsic: list[bool]
+    """One flag per segment: shared across tasks (high entropy) or task-specific."""
+    entropy: np.ndarray
+    """(T,) entropy of the code distribution per transition (smoothed)."""
+    log_probs: np.ndarray
+    """(T, K) log p_t(k) per code."""
+
+
+class EVQVAESegmenter:
+    """Enforced VQ-VAE on transitions (s_t, a_t, s_{t+1}) with weak task labels.
+
+    Parameters
+    ----------
+    codes_per_task : codebook vectors reserved for each task.
+    latent_dim, hidden : sizes of the networks.
+    epochs, batch_size, lr : training.
+    commitment : beta, weight of the commitment loss.
+    divergence : gamma, weight of the divergence loss.
+    divergence_form : "hinge" caps each pairwise squared distance at `divergence_margin`
+        (bounded); "paper" is the paper's unbounded negative sum of squared distances.
+    enforce : quantise to the nearest code of the transition's task (EVQ-VAE); False gives a
+        plain VQ-VAE (nearest of all codes), the baseline.
+    encoder_features : raw observation dimensions the encoder reads (None: all kept ones).
+    temperature : "median" scales squared distances by their training median to the
+        assigned code before the softmax; a float divides by that number (1.0: the paper).
+    penalty, min_size, smooth : Pelt penalty, shortest macro segment, moving-average width
+        applied to the entropy before Pelt.
+    random_state : seed for torch and K-means.
+    """
+
+    def __init__(
+        self,
+        *,
+        codes_per_task: int = 1,
+        latent_dim: int = 8,
+        hidden: int = 128,
+        epochs: int = 20,
+        batch_size: int = 512,
+        lr: float = 1e-3,
+        commitment: float = 1.0,
+        divergence: float = 1.0,
+        divergence_form: str = "hinge",
+        divergence_margin: float = 4.0,
+        enforce: bool = True,
+        encoder_features: Sequence[int] | None = None,
+        temperature: str | float = "median",
+        penalty: float = 3.0,
+        min_size: int = 10,
+        smooth: int = 5,
+        random_state: int = 0,
+        progress: bool = False,
+    ):
+        self.codes_per_task = codes_per_task
+        self.latent_dim = latent_dim
+        self.hidden = hidden
+        self.epochs = epochs
+        self.batch_size = batch_size
+        self.lr = lr
+        self.commitment = commitment
+        self.divergence = divergence
+        self.divergence_form = divergence_form
+        self.divergence_margin = divergence_margin
+        self.enforce = enforce
+        self.encoder_features = encoder_features
+        self.temperature = temperature
+        self.penalty = penalty
+        self.min_size = min_size
+        self.smooth = smooth
+        self.random_state = random_state
+        self.progress = progress
+
+    # -- features -------------------------------------------------------------------------
+    def _inputs(self, obs: np.ndarray, act: np.ndarray):
+        s = self.scaler_.states(obs)
+        d = self.scaler_.deltas(obs)
+        a = self.scaler_.actions(act)
+        enc = np.concatenate([s[:-1, self.enc_idx_], a, d[:, self.enc_idx_]], axis=1)
+        target = np.concatenate([a, d], axis=1)
+        return enc, s[:-1], target
+
+    # -- fitting ----------------------------------------------------------------------------
+    def fit(
+        self, observations: Sequence[np.ndarray], actions: Sequence[np.ndarray], tasks: Sequence[Hashable]
+    ) -> EVQVAESegmenter:
+        """Learn the codebook and the intrinsic/extrinsic entropy threshold.
+
+        observations : list of arrays of shape (T_i + 1, D); actions : list of (T_i, A);
+        tasks : one weak label per trajectory.
+        """
+        if self.divergence_form not in ("hinge", "paper"):
+            raise ValueError(f"divergence_form must be 'hinge' or 'paper', got {self.divergence_form!r}")
+        check_trajectories(observations, actions, tasks, min_length=2)
+        self.tasks_ = sorted(set(tasks), key=str)
+        if len(self.tasks_) < 2:
+            raise ValueError(f"the EVQ-VAE needs at least two tasks to contrast, got {self.tasks_}")
+        self.scaler_ = TransitionScaler().fit(observations, actions)
+        self.enc_idx_ = self.scaler_.kept_index(self.encoder_features)
+        if len(self.enc_idx_) == 0:
+            raise ValueError(f"encoder_features {self.encoder_features} keeps no usable dimension")
+        torch.manual_seed(self.random_state)
+        rng = np.random.default_rng(self.random_state)
+        parts = [self._inputs(o, a) for o, a in zip(observations, actions, strict=True)]
+        enc = torch.tensor(np.concatenate([p[0] for p in parts]), dtype=torch.float32)
+        state = torch.tensor(np.concatenate([p[1] for p in parts]), dtype=torch.float32)
+        target = torch.tensor(np.concatenate([p[2] for p in parts]), dtype=torch.float32)
+        task_idx = torch.tensor(
+            np.concatenate([[self.tasks_.index(t)] * len(p[0]) for t, p in zip(tasks, parts, strict=True)])
+        )
+        n_tasks = len(self.tasks_)
+        n_codes = n_tasks * self.codes_per_task
+        self.code_task_ = np.repeat(np.arange(n_tasks), self.codes_per_task)
+        allowed_by_task = torch.tensor(self.code_task_[None, :] == np.arange(n_tasks)[:, None])
+        onehot = torch.eye(n_tasks)
+        self.model_ = EVQVAE(
+            enc.shape[1], state.shape[1], target.shape[1], n_tasks, n_codes, self.latent_dim, self.hidden
+        )
+        optimiser = torch.optim.Adam(self.model_.parameters(), lr=self.lr)
+        n = len(enc)
+        self.history_ = []
+        for _ in tqdm(range(self.epochs), desc="stage 1 EVQ-VAE", disable=not self.progress):
+            order = torch.tensor(rng.permutation(n))
+            totals = np.zeros(4)
+            for start in range(0, n, self.batch_size):
+                b = order[start : start + self.batch_size]
+                z_e = self.model_.encoder(enc[b])
+                allowed = (
+                    allowed_by_task[task_idx[b]] if self.enforce else torch.ones(len(b), n_codes, dtype=bool)
+                )
+                z_q, _ = self.model_.quantise(z_e, allowed)
+                z_st = z_e + (z_q - z_e).detach()  # straight-through gradient
+                recon = self.model_.decode(z_st, onehot[task_idx[b]], state[b])
+                l_rec = (recon - target[b]).pow(2).sum(dim=1).mean()
+                l_code = (z_e.detach() - z_q).pow(2).sum(dim=1).mean()
+                l_commit = (z_e - z_q.detach()).pow(2).sum(dim=1).mean()
+                l_div = self._divergence_loss()
+                loss = l_rec + l_code + self.commitment * l_commit + self.divergence * l_div
+                optimiser.zero_grad()
+                loss.backward()
+                optimiser.step()
+                totals += np.array([l_rec.item(), l_code.item(), l_commit.item(), l_div.item()]) * len(b)
+            self.history_.append(
+                dict(
+                    zip(
+                        ("loss/recon", "loss/codebook", "loss/commit", "loss/divergence"),
+                        (totals / n).tolist(),
+                        strict=True,
+                    )
+                )
+            )
+        with torch.no_grad():
+            z_e = self.model_.encoder(enc)
+            allowed = allowed_by_task[task_idx] if self.enforce else torch.ones(n, n_codes, dtype=bool)
+            _, idx = self.model_.quantise(z_e, allowed)
+            d_assigned = self.model_.distances(z_e).gather(1, idx[:, None]).squeeze(1)
+        if self.temperature == "median":
+            self.tau_ = float(max(d_assigned.median().item(), 1e-6))
+        else:
+            self.tau_ = float(self.temperature)
+        entropies = np.concatenate([self.entropy(o, a) for o, a in zip(observations, actions, strict=True)])
+        self.threshold_ = _lowest_level_threshold(entropies, n_levels=n_tasks, seed=self.random_state)
+        return self
+
+    def _divergence_loss(self) -> torch.Tensor:
+        codes = self.model_.codebook
+        d = torch.pdist(codes).pow(2)
+        if self.divergence_form == "hinge":
+            d = d.clamp(max=self.divergence_margin)
+        return -d.sum()
+
+    # -- using it ---------------------------------------------------------------------------
+    def code_log_probs(self, obs: np.ndarray, act: np.ndarray) -> np.ndarray:
+        """(T, K) log p_t(k) = log softmax(-||z_e(x_t) - e_k||^2 / tau)."""
+        enc, _, _ = self._inputs(np.asarray(obs), np.asarray(act))
+        with torch.no_grad():
+            d = self.model_.distances(self.model_.encoder(torch.tensor(enc, dtype=torch.float32)))
+            return torch.log_softmax(-d / self.tau_, dim=1).numpy()
+
+    def entropy(self, obs: np.ndarray, act: np.ndarray) -> np.ndarray:
+        """(T,) smoothed entropy of the code distribution along a trajectory."""
+        logp = self.code_log_probs(obs, act)
+        h = -(np.exp(logp) * logp).sum(axis=1)
+        return uniform_filter1d(h, size=self.smooth, mode="nearest") if self.smooth > 1 else h
+
+    def _segment_means(self, obs, act) -> tuple[list[int], list[float], np.ndarray]:
+        h = self.entropy(obs, act)
+        bounds = change_points(h, self.penalty, self.min_size)
+        edges = [0, *bounds, len(h)]
+        means = [float(h[a:b].mean()) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+        return bounds, means, h
+
+    def segment(self, obs: np.ndarray, act: np.ndarray) -> MacroSegments:
+        """Macro segments of one trajectory (no task label needed)."""
+        check_trajectories([obs], [act], min_length=2)
+        bounds, means, h = self._segment_means(np.asarray(obs), np.asarray(act))
+        return MacroSegments(bounds, [m > self.threshold_ for m in means], h, self.code_log_probs(obs, act))
+
+
+def change_points(signal: np.ndarray, penalty: float, min_size: int) -> list[int]:
+    """Pelt (RBF cost) change points of a 1-D signal, as segment starts (0 and len excluded)."""
+    x = np.asarray(signal, dtype=float).reshape(-1, 1)
+    if len(x) < 2 * min_size:
+        return []
+    scale = x.std() or 1.0
+    bkps = rpt.Pelt(model="rbf", min_size=min_size, jump=1).fit(x / scale).predict(pen=penalty)
+    return [int(b) for b in bkps[:-1]]
+
+
+def _lowest_level_threshold(
+    values: np.ndarray, n_levels: int, seed: int = 0, max_points: int = 20000
+) -> float:
+    """Entropy above which a stretch counts as shared across tasks.
+
+    A motion that m of the M tasks contain sits between m codes, so per-step entropies form
+    up to M levels (about log m). Task-specific motion is the lowest level: the threshold is
+    the midpoint between the lowest and the next 1-D K-means centre of the entropies.
+    """
+    values = np.asarray(values, dtype=float)
+    if len(values) > max_points:
+        values = np.random.default_rng(seed).choice(values, max_points, replace=False)
+    k = min(n_levels, len(np.unique(values)))
+    if k < 2:
+        return float(values.mean()) if len(values) else 0.0
+    fit = KMeans(n_clusters=k, n_init=10, random_state=seed).fit(values.reshape(-1, 1))
+    centres = np.sort(fit.cluster_centers_.ravel())
+    return float(0.5 * (centres[0] + centres[1]))

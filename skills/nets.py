@@ -1,0 +1,96 @@
+"""Torch modules only: the networks of the two discovery stages. No training loops here."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+def mlp(n_in: int, n_out: int, hidden: int = 128, layers: int = 2) -> nn.Sequential:
+    """A plain MLP with ReLU between `layers` hidden layers."""
+    mods: list[nn.Module] = []
+    width = n_in
+    for _ in range(layers):
+        mods += [nn.Linear(width, hidden), nn.ReLU()]
+        width = hidden
+    mods.append(nn.Linear(width, n_out))
+    return nn.Sequential(*mods)
+
+
+class EVQVAE(nn.Module):
+    """Encoder, codebook and task-conditioned decoder of the enforced VQ-VAE (paper, III A).
+
+    The encoder sees `x_enc` (what the transition looks like); the decoder reconstructs the
+    targets from the quantised code, the task one-hot and the current state.
+    """
+
+    def __init__(
+        self,
+        n_enc: int,
+        n_state: int,
+        n_out: int,
+        n_tasks: int,
+        n_codes: int,
+        latent: int = 8,
+        hidden: int = 128,
+    ):
+        super().__init__()
+        self.encoder = mlp(n_enc, latent, hidden)
+        self.codebook = nn.Parameter(torch.randn(n_codes, latent) * 0.5)
+        self.decoder = mlp(latent + n_tasks + n_state, n_out, hidden)
+
+    def distances(self, z_e: torch.Tensor) -> torch.Tensor:
+        """(N, K) squared distances from each embedding to each code."""
+        return torch.cdist(z_e, self.codebook).pow(2)
+
+    def quantise(self, z_e: torch.Tensor, allowed: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Nearest code among the `allowed` ones (N, K) bool; returns (codes (N, latent), index (N,))."""
+        d = self.distances(z_e).masked_fill(~allowed, float("inf"))
+        index = d.argmin(dim=1)
+        return self.codebook[index], index
+
+    def decode(self, z: torch.Tensor, task_onehot: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        return self.decoder(torch.cat([z, task_onehot, state], dim=1))
+
+
+class SequenceVAE(nn.Module):
+    """Sequential VAE on fixed windows (paper, III B).
+
+    Posterior q(z | window) from a bidirectional GRU over the window's steps; prior
+    p(z | s_i, c) from the window's first state and the task; a GRU decoder that unrolls the
+    window from z and the first state alone, so that the window's course must live in z.
+    """
+
+    def __init__(
+        self, n_step: int, n_state: int, n_out: int, n_tasks: int, latent: int = 8, hidden: int = 128
+    ):
+        super().__init__()
+        self.posterior_rnn = nn.GRU(n_step, hidden, batch_first=True, bidirectional=True)
+        self.posterior_head = nn.Linear(2 * hidden, 2 * latent)
+        self.prior = mlp(n_state + n_tasks, 2 * latent, hidden)
+        self.decoder_init = nn.Linear(latent + n_state, hidden)
+        self.decoder_rnn = nn.GRU(latent, hidden, batch_first=True)
+        self.decoder_head = nn.Linear(hidden, n_out)
+
+    def encode(self, steps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Posterior mean and log-variance (B, latent) of windows `steps` (B, W, n_step)."""
+        _, h = self.posterior_rnn(steps)
+        mu, logvar = self.posterior_head(torch.cat([h[0], h[1]], dim=1)).chunk(2, dim=1)
+        return mu, logvar.clamp(-8.0, 6.0)
+
+    def prior_params(self, first_state: torch.Tensor, task_onehot: torch.Tensor):
+        mu, logvar = self.prior(torch.cat([first_state, task_onehot], dim=1)).chunk(2, dim=1)
+        return mu, logvar.clamp(-8.0, 6.0)
+
+    def decode(self, z: torch.Tensor, first_state: torch.Tensor, length: int) -> torch.Tensor:
+        """(B, length, n_out) reconstruction of a window from its code and first state."""
+        h0 = torch.tanh(self.decoder_init(torch.cat([z, first_state], dim=1))).unsqueeze(0)
+        out, _ = self.decoder_rnn(z.unsqueeze(1).expand(-1, length, -1).contiguous(), h0)
+        return self.decoder_head(out)
+
+
+def gaussian_kl(mu_q, logvar_q, mu_p, logvar_p) -> torch.Tensor:
+    """KL(q || p) per row for diagonal Gaussians."""
+    return 0.5 * (logvar_p - logvar_q + (logvar_q.exp() + (mu_q - mu_p).pow(2)) / logvar_p.exp() - 1.0).sum(
+        dim=1
+    )
