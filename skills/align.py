@@ -31,11 +31,13 @@ def refine(
     n_clusters: int,
     rounds: int = 10,
     random_state: int = 0,
+    min_length: int = 0,
 ) -> list[list[int]]:
     """Drop candidate splits between consecutive segments that K-means puts in one cluster.
 
-    `hard` boundaries (the macro ones) are never dropped. Repeats until nothing changes or
-    `rounds` is reached. Returns the kept boundaries per trajectory.
+    `hard` boundaries (the macro ones) are never dropped by the clustering. Repeats until
+    nothing changes or `rounds` is reached; then segments shorter than `min_length` are
+    merged into a neighbour (`merge_short`). Returns the kept boundaries per trajectory.
     """
     splits = [sorted(set(c) | set(h)) for c, h in zip(candidates, hard, strict=True)]
     for _ in range(rounds):
@@ -55,7 +57,38 @@ def refine(
         splits = new_splits
         if not changed:
             break
+    if min_length:
+        splits = [merge_short(e, s, min_length) for e, s in zip(embeddings, splits, strict=True)]
     return splits
+
+
+def merge_short(embeddings: np.ndarray, boundaries: Sequence[int], min_length: int) -> list[int]:
+    """Merge every segment shorter than `min_length` into the neighbour it is more like.
+
+    A skill is a purposeful stretch of behaviour, not a few steps of transition between two:
+    the shortest segment goes first, into the neighbour whose mean embedding is closer.
+    """
+    bounds = sorted(boundaries)
+    while bounds:
+        spans = edges(bounds, len(embeddings))
+        lengths = [b - a for a, b in spans]
+        j = int(np.argmin(lengths))
+        if lengths[j] >= min_length:
+            break
+        mean = embeddings[spans[j][0] : spans[j][1]].mean(axis=0)
+
+        def gap(k: int, spans=spans, mean=mean) -> float:
+            a, b = spans[k]
+            return float(((embeddings[a:b].mean(axis=0) - mean) ** 2).sum())
+
+        if j == 0:
+            drop = 0  # merge into the next segment: remove this segment's end
+        elif j == len(spans) - 1:
+            drop = j - 1
+        else:
+            drop = j - 1 if gap(j - 1) <= gap(j + 1) else j
+        del bounds[drop]
+    return bounds
 
 
 def collapse(ids: Sequence[int]) -> tuple[int, ...]:

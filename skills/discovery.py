@@ -62,6 +62,7 @@ class SkillDiscovery:
     split_bonus : how much cheaper (in units of the median per-step cost) the forced alignment
         makes a split at a candidate or macro boundary.
     min_segment : shortest segment the alignment may produce.
+    min_skill_length : after refinement, segments shorter than this merge into a neighbour (0: off).
     random_state : seed handed to both stages and to K-means.
     """
 
@@ -76,6 +77,7 @@ class SkillDiscovery:
         align_rounds: int = 3,
         split_bonus: float = 0.0,
         min_segment: int = 10,
+        min_skill_length: int = 0,
         random_state: int = 0,
         progress: bool = False,
     ):
@@ -87,6 +89,7 @@ class SkillDiscovery:
         self.align_rounds = align_rounds
         self.split_bonus = split_bonus
         self.min_segment = min_segment
+        self.min_skill_length = min_skill_length
         self.random_state = random_state
         self.progress = progress
 
@@ -122,6 +125,7 @@ class SkillDiscovery:
             self.refine_clusters,
             self.refine_rounds,
             self.random_state,
+            self.min_skill_length,
         )
         intrinsic = [self._intrinsic_flags(m.entropy, b) for m, b in zip(macro, refined, strict=True)]
         seg_emb = [segment_embeddings(e, b) for e, b in zip(emb, refined, strict=True)]

@@ -39,3 +39,56 @@ def small_dataset(minari_root) -> str:
         progress=False,
     )
     return dataset_id
+
+
+@pytest.fixture(scope="session")
+def discovery_dataset(minari_root) -> str:
+    """Two short tasks, three episodes each: enough for discovery to run end to end."""
+    from loki_gym.data.generate import GenerateConfig, generate
+
+    dataset_id = "loki/test-discovery-v0"
+    generate(
+        GenerateConfig(
+            tasks=("light switch,slide cabinet", "light switch,bottom burner"),
+            episodes=3,
+            seed=3,
+            dataset_id=dataset_id,
+        ),
+        progress=False,
+    )
+    return dataset_id
+
+
+def strip_annotations(source_id: str, target_id: str) -> None:
+    """Copy a dataset as D4RL would have it: no options, no infos, none of our metadata."""
+    import minari
+    from minari.data_collector.episode_buffer import EpisodeBuffer
+
+    from loki_gym.experts.task import make_kitchen
+
+    source = minari.load_dataset(source_id)
+    buffers = [
+        EpisodeBuffer(
+            id=i,
+            observations=ep.observations,
+            actions=ep.actions,
+            rewards=list(ep.rewards),
+            terminations=list(ep.terminations),
+            truncations=list(ep.truncations),
+            infos={},
+        )
+        for i, ep in enumerate(source)
+    ]
+    env = make_kitchen()
+    minari.create_dataset_from_buffers(
+        target_id,
+        buffers,
+        env=env,
+        algorithm_name="stripped copy",
+        description="annotations removed",
+        eval_env=env.spec,
+    )
+    env.close()
+
+
+TINY = {"macro": {"epochs": 2, "hidden": 32}, "micro": {"epochs": 1, "hidden": 16, "window": 10}}

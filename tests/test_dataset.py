@@ -14,6 +14,7 @@ from minari.data_collector.episode_buffer import EpisodeBuffer
 from loki_gym.data import generate as gen
 from loki_gym.data.load import DatasetError, load_trajectories, load_truth, open_dataset
 from loki_gym.experts.task import SUBTASKS, make_kitchen
+from tests.conftest import strip_annotations
 
 
 def test_minari_round_trip(small_dataset):
@@ -77,29 +78,8 @@ def test_truth_boundaries_follow_the_expert_switches(small_dataset):
         assert done <= start_next  # each subtask is done before the next expert starts
 
 
-def _strip_annotations(source_id: str, target_id: str) -> None:
-    """Copy a dataset as D4RL would have it: no options, no infos, no our-own metadata."""
-    source = minari.load_dataset(source_id)
-    buffers = []
-    for i, episode in enumerate(source):
-        buffers.append(
-            EpisodeBuffer(
-                id=i,
-                observations=episode.observations,
-                actions=episode.actions,
-                rewards=list(episode.rewards),
-                terminations=list(episode.terminations),
-                truncations=list(episode.truncations),
-                infos={},
-            )
-        )
-    env = make_kitchen()
-    minari.create_dataset_from_buffers(target_id, buffers, env=env)
-    env.close()
-
-
 def test_d4rl_style_data_derives_labels_and_completions(small_dataset):
-    _strip_annotations(small_dataset, "loki/test-stripped-v0")
+    strip_annotations(small_dataset, "loki/test-stripped-v0")
     stripped = load_trajectories("loki/test-stripped-v0")
     assert [t.task for t in stripped] == [t.task for t in load_trajectories(small_dataset)]
     with_gt, derived = load_truth(small_dataset), load_truth("loki/test-stripped-v0")

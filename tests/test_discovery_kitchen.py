@@ -1,0 +1,41 @@
+"""`loki discover` on generated kitchen data: the output format, and that it never reads truth."""
+
+from __future__ import annotations
+
+import json
+
+from loki_gym.discovery import DiscoverConfig, discover, make_discovery
+from tests.conftest import TINY, strip_annotations
+
+
+def test_segments_json_format(discovery_dataset, tmp_path):
+    out = tmp_path / "run"
+    model, _ = discover(
+        DiscoverConfig(dataset_id=discovery_dataset, seed=1),
+        out,
+        progress=False,
+        discovery=make_discovery(1, **TINY),
+    )
+    segments = json.loads((out / "segments.json").read_text())
+    skills = json.loads((out / "skills.json").read_text())
+    assert sorted(segments, key=int) == [str(i) for i in range(6)]
+    assert {v["split"] for v in segments.values()} == {"train", "test"}
+    for entry in segments.values():
+        assert len(entry["skills"]) == len(entry["boundaries"]) + 1
+        assert all(0 < b for b in entry["boundaries"]) and entry["boundaries"] == sorted(entry["boundaries"])
+        assert entry["skills"] == skills["canonical_sequences"][entry["task"]]
+    assert set(skills["canonical_sequences"]) == {"light switch,slide cabinet", "light switch,bottom burner"}
+
+
+def test_discovery_gives_the_same_result_without_annotations(discovery_dataset, tmp_path):
+    strip_annotations(discovery_dataset, "loki/test-discovery-stripped-v0")
+    _, with_truth = discover(
+        DiscoverConfig(dataset_id=discovery_dataset, seed=2), tmp_path / "a", False, make_discovery(2, **TINY)
+    )
+    _, without = discover(
+        DiscoverConfig(dataset_id="loki/test-discovery-stripped-v0", seed=2),
+        tmp_path / "b",
+        False,
+        make_discovery(2, **TINY),
+    )
+    assert with_truth == without

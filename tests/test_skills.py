@@ -1,0 +1,112 @@
+"""The discovery toolkit: input checks, alignment, metrics, and a tiny end-to-end fit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from skills.align import canonical_sequence, collapse, edit_distance, force_align, merge_short
+from skills.discovery import SkillDiscovery
+from skills.macro import EVQVAESegmenter
+from skills.metrics import boundary_scores, canonical_correct, hungarian_accuracy, step_labels
+from skills.micro import SequenceVAESegmenter
+
+
+def synthetic(n: int = 4, length: int = 60, seed: int = 0):
+    """Trajectories that switch between two motions halfway, for two tasks."""
+    rng = np.random.default_rng(seed)
+    obs, act, tasks = [], [], []
+    for i in range(n):
+        a = np.vstack([np.tile([1.0, 0.0], (length // 2, 1)), np.tile([0.0, 1.0 + i % 2], (length // 2, 1))])
+        a += rng.normal(0, 0.05, a.shape)
+        o = np.vstack([np.zeros((1, 2)), np.cumsum(a, axis=0)]) + rng.normal(0, 0.01, (length + 1, 2))
+        obs.append(o)
+        act.append(a)
+        tasks.append("AB"[i % 2])
+    return obs, act, tasks
+
+
+@pytest.mark.parametrize(
+    "mutate, message",
+    [
+        (lambda o, a: (o[:1] + [o[1][:, :1]] + o[2:], a), "dimensions"),
+        (lambda o, a: ([x.copy() for x in o], a), None),
+        (lambda o, a: (o, a[:-1]), "observation arrays but"),
+        (lambda o, a: ([o[0][:-1]] + o[1:], a), "expected T\\+1"),
+    ],
+)
+def test_bad_trajectories_are_named(mutate, message):
+    obs, act, tasks = synthetic()
+    obs, act = mutate(obs, act)
+    model = EVQVAESegmenter(epochs=1, hidden=8)
+    if message is None:
+        model.fit(obs, act, tasks)  # a valid copy fits
+    else:
+        with pytest.raises(ValueError, match=message):
+            model.fit(obs, act, tasks)
+
+
+def test_nan_short_and_lonely_inputs_get_clear_errors():
+    obs, act, tasks = synthetic()
+    bad = [o.copy() for o in obs]
+    bad[2][5, 1] = np.nan
+    with pytest.raises(ValueError, match="trajectory 2: contains NaN"):
+        EVQVAESegmenter(epochs=1).fit(bad, act, tasks)
+    with pytest.raises(ValueError, match="shorter than"):
+        SequenceVAESegmenter(window=100, epochs=1).fit(obs, act, tasks)
+    with pytest.raises(ValueError, match="at least two tasks"):
+        EVQVAESegmenter(epochs=1).fit(obs, act, ["A"] * len(obs))
+    with pytest.raises(ValueError, match="at least two trajectories"):
+        SkillDiscovery().fit(obs[:3], act[:3], ["A", "B", "A"])
+
+
+def test_force_align_finds_clean_switches():
+    centroids = np.array([[0.0, 0.0], [5.0, 0.0], [0.0, 5.0]])
+    emb = np.vstack(
+        [np.tile(centroids[2], (20, 1)), np.tile(centroids[0], (30, 1)), np.tile(centroids[1], (25, 1))]
+    )
+    emb += np.random.default_rng(0).normal(0, 0.3, emb.shape)
+    assert force_align(emb, [2, 0, 1], centroids, min_length=5) == [20, 50]
+
+
+def test_sequences_and_merging():
+    assert collapse([3, 3, 1, 1, 2, 2, 2]) == (3, 1, 2)
+    assert edit_distance([1, 2, 3], [1, 3]) == 1
+    assert canonical_sequence([(1, 2), (1, 2), (1, 3)]) == (1, 2)
+    emb = np.vstack([np.zeros((30, 1)), np.ones((3, 1)) * 0.9, np.ones((30, 1))])
+    assert merge_short(emb, [30, 33], min_length=10) == [30]
+
+
+def test_metrics_on_hand_made_cases():
+    score = boundary_scores([[10, 50, 90]], [[12, 60]], tolerance=4)
+    assert (score.precision, score.recall) == (pytest.approx(1 / 3), 0.5)
+    assert boundary_scores([[10, 11]], [[10]], tolerance=4).precision == 0.5  # one match per truth
+    labels = step_labels([3], [7, 9], 6)
+    assert labels.tolist() == [7, 7, 7, 9, 9, 9]
+    acc, match = hungarian_accuracy([labels], [np.array(list("aaabbb"))])
+    assert acc == 1.0 and match == {7: "a", 9: "b"}
+    right = canonical_correct({"X": [0, 1], "Y": [0, 2]}, {"X": ["m", "k"], "Y": ["m", "h"]})
+    wrong = canonical_correct({"X": [0, 1], "Y": [1, 2]}, {"X": ["m", "k"], "Y": ["m", "h"]})
+    assert right == {"X": True, "Y": True} and not all(wrong.values())
+
+
+def test_discovery_end_to_end_on_synthetic_data_is_repeatable():
+    obs, act, tasks = synthetic(n=6)
+
+    def fit():
+        return SkillDiscovery(
+            macro=EVQVAESegmenter(epochs=2, hidden=16, min_size=5),
+            micro=SequenceVAESegmenter(epochs=2, hidden=16, window=8),
+            n_intrinsic=1,
+            refine_clusters=3,
+            random_state=3,
+        ).fit(obs, act, tasks)
+
+    a, b = fit(), fit()
+    assert a.canonical_sequences_ == b.canonical_sequences_
+    assert a.boundaries_ == b.boundaries_
+    seg = a.segment(obs[0], act[0], "A")
+    assert len(seg.boundaries) == len(a.canonical_sequences_["A"]) - 1
+    assert seg.embeddings.shape[0] == len(seg.skills)
+    with pytest.raises(ValueError, match="unknown task 'Z'"):
+        a.segment(obs[0], act[0], "Z")
