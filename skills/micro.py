@@ -36,16 +36,18 @@ class SequenceVAESegmenter:
         second derivative (the paper's form).
     prominence : a peak must stand this many robust standard deviations above its surroundings.
     min_distance : closest two candidate splits may be.
+    decoder_sees_state : give the decoder the window's first state as well as z. Off by
+        default: with the state in hand the decoder ignores z (the latent goes unused).
     random_state : seed.
     """
 
     def __init__(
         self,
         *,
-        window: int = 30,
-        latent_dim: int = 8,
+        window: int = 15,
+        latent_dim: int = 16,
         hidden: int = 64,
-        epochs: int = 6,
+        epochs: int = 20,
         batch_size: int = 512,
         lr: float = 1e-3,
         kl_weight: float = 0.1,
@@ -53,7 +55,8 @@ class SequenceVAESegmenter:
         smooth: float = 2.0,
         peak_signal: str = "error",
         prominence: float = 1.0,
-        min_distance: int = 15,
+        min_distance: int = 10,
+        decoder_sees_state: bool = False,
         random_state: int = 0,
         progress: bool = False,
     ):
@@ -69,6 +72,7 @@ class SequenceVAESegmenter:
         self.peak_signal = peak_signal
         self.prominence = prominence
         self.min_distance = min_distance
+        self.decoder_sees_state = decoder_sees_state
         self.random_state = random_state
         self.progress = progress
 
@@ -77,7 +81,8 @@ class SequenceVAESegmenter:
         d = self.scaler_.deltas(obs)
         a = self.scaler_.actions(act)
         steps = np.concatenate([s[:-1], a, d], axis=1)
-        return steps, s[:-1], np.concatenate([a, d], axis=1)
+        # Targets: the actions and next states (as the paper), plus the state changes.
+        return steps, s[:-1], np.concatenate([a, s[1:], d], axis=1)
 
     def _windows(self, arr: np.ndarray, starts: np.ndarray) -> np.ndarray:
         idx = starts[:, None] + np.arange(self.window)[None, :]
@@ -124,6 +129,7 @@ class SequenceVAESegmenter:
             len(self.tasks_),
             self.latent_dim,
             self.hidden,
+            self.decoder_sees_state,
         )
         optimiser = torch.optim.Adam(self.model_.parameters(), lr=self.lr)
         n = len(steps_t)

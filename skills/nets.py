@@ -58,17 +58,26 @@ class SequenceVAE(nn.Module):
 
     Posterior q(z | window) from a bidirectional GRU over the window's steps; prior
     p(z | s_i, c) from the window's first state and the task; a GRU decoder that unrolls the
-    window from z and the first state alone, so that the window's course must live in z.
+    window from z (and the first state, if `decoder_sees_state`), so that the window's course
+    must live in z.
     """
 
     def __init__(
-        self, n_step: int, n_state: int, n_out: int, n_tasks: int, latent: int = 8, hidden: int = 128
+        self,
+        n_step: int,
+        n_state: int,
+        n_out: int,
+        n_tasks: int,
+        latent: int = 8,
+        hidden: int = 128,
+        decoder_sees_state: bool = False,
     ):
         super().__init__()
         self.posterior_rnn = nn.GRU(n_step, hidden, batch_first=True, bidirectional=True)
         self.posterior_head = nn.Linear(2 * hidden, 2 * latent)
         self.prior = mlp(n_state + n_tasks, 2 * latent, hidden)
-        self.decoder_init = nn.Linear(latent + n_state, hidden)
+        self.decoder_sees_state = decoder_sees_state
+        self.decoder_init = nn.Linear(latent + (n_state if decoder_sees_state else 0), hidden)
         self.decoder_rnn = nn.GRU(latent, hidden, batch_first=True)
         self.decoder_head = nn.Linear(hidden, n_out)
 
@@ -84,7 +93,8 @@ class SequenceVAE(nn.Module):
 
     def decode(self, z: torch.Tensor, first_state: torch.Tensor, length: int) -> torch.Tensor:
         """(B, length, n_out) reconstruction of a window from its code and first state."""
-        h0 = torch.tanh(self.decoder_init(torch.cat([z, first_state], dim=1))).unsqueeze(0)
+        context = torch.cat([z, first_state], dim=1) if self.decoder_sees_state else z
+        h0 = torch.tanh(self.decoder_init(context)).unsqueeze(0)
         out, _ = self.decoder_rnn(z.unsqueeze(1).expand(-1, length, -1).contiguous(), h0)
         return self.decoder_head(out)
 
