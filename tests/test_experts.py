@@ -85,3 +85,11 @@ def test_a_repeated_subtask_is_refused():
 def test_the_one_blocked_order_is_refused_with_a_reason(env):
     with pytest.raises(ValueError, match="cannot do 'hinge cabinet' before 'slide cabinet'"):
         run_episode(env, ["hinge cabinet", "light switch", "slide cabinet"], 0)
+
+
+def test_the_last_subtask_ends_when_the_hand_has_done_its_work(env):
+    episode = run_episode(env, ["microwave", "slide cabinet"], 8)
+    assert episode.success
+    hand = env.unwrapped.data.site("end_effector").xpos
+    handle = env.unwrapped.data.site("slide_site").xpos
+    assert np.linalg.norm(hand - handle) < 0.12  # no withdrawal after the final subtask

@@ -166,6 +166,17 @@ def move_joints(
         yield Target(joints=posture, grip=grip, speed=style.speed)
 
 
+def withdrawing(plan: Plan) -> Plan:
+    """Mark a plan's targets as the withdrawal after the work is done.
+
+    The episode runner stops the last subtask of a task there: with nothing to do next,
+    the demonstration ends once the hand has let go (as the D4RL kitchen episodes do).
+    """
+    for target in plan:
+        target.withdraw = True
+        yield target
+
+
 def back_off(scene: Scene, distance: float, grip: float, style: Style, lift: float = 0.0) -> Plan:
     """Withdraw the open hand `distance` metres along its approach axis (and up by `lift`)."""
     rot = scene.ctrl.ee_rot

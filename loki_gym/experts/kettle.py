@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from loki_gym.experts.base import SIDE_GRASP, Plan, Scene, Style, hold, reach, transit
+from loki_gym.experts.base import SIDE_GRASP, Plan, Scene, Style, hold, reach, transit, withdrawing
 from loki_gym.experts.controller import Target
 
 NAME = "kettle"
@@ -46,9 +46,13 @@ def plan(scene: Scene, style: Style) -> Plan:
             break
         yield Target(pos=carry_to + (down - carry_to) * i / 12, rot=SIDE_GRASP, grip=0.0, speed=style.speed)
     yield from hold(scene, 5, 1.0, SIDE_GRASP)
-    yield from reach(
-        scene, scene.hand + np.array([0.0, -0.12, 0.0]), SIDE_GRASP, 1.0, style, tol=0.015, max_steps=20
+    yield from withdrawing(
+        reach(
+            scene, scene.hand + np.array([0.0, -0.12, 0.0]), SIDE_GRASP, 1.0, style, tol=0.015, max_steps=20
+        )
     )
-    yield from reach(
-        scene, scene.hand + np.array([0.0, -0.05, 0.12]), SIDE_GRASP, 1.0, style, tol=0.02, max_steps=20
+    yield from withdrawing(
+        reach(
+            scene, scene.hand + np.array([0.0, -0.05, 0.12]), SIDE_GRASP, 1.0, style, tol=0.02, max_steps=20
+        )
     )

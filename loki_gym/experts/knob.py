@@ -8,7 +8,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from loki_gym.experts.base import SIDE_GRASP, Plan, Progress, Scene, Style, back_off, hold, reach, transit
+from loki_gym.experts.base import (
+    SIDE_GRASP,
+    Plan,
+    Progress,
+    Scene,
+    Style,
+    back_off,
+    hold,
+    reach,
+    transit,
+    withdrawing,
+)
 from loki_gym.experts.controller import Target, rot_y
 
 GOAL = -0.88  # knob angle the env's goal asks for
@@ -32,4 +43,4 @@ def turn_knob(scene: Scene, style: Style, site: str, joint: str) -> Plan:
         roll = min(-angle + LEAD, -final)
         yield Target(pos=knob, rot=rot_y(roll) @ SIDE_GRASP, grip=0.0, speed=style.speed)
     yield from hold(scene, 4, 1.0, None)
-    yield from back_off(scene, 0.1, 1.0, style)
+    yield from withdrawing(back_off(scene, 0.1, 1.0, style))

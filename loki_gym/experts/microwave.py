@@ -15,6 +15,7 @@ from loki_gym.experts.base import (
     hold,
     reach,
     transit,
+    withdrawing,
 )
 from loki_gym.experts.controller import Target
 
@@ -43,8 +44,8 @@ def plan(scene: Scene, style: Style) -> Plan:
         aim = max(angle - LEAD, final)
         yield Target(pos=arc_point(HINGE, grasp, aim - start), rot=SIDE_GRASP, grip=0.0, speed=style.speed)
     yield from hold(scene, 4, 1.0, SIDE_GRASP)
-    yield from back_off(scene, 0.1, 1.0, style)
+    yield from withdrawing(back_off(scene, 0.1, 1.0, style))
     # Clear the open door's free edge before whatever comes next swings the arm round.
-    yield from reach(
-        scene, scene.hand + np.array([0.1, -0.1, 0.0]), SIDE_GRASP, 1.0, style, tol=0.02, max_steps=15
+    yield from withdrawing(
+        reach(scene, scene.hand + np.array([0.1, -0.1, 0.0]), SIDE_GRASP, 1.0, style, tol=0.02, max_steps=15)
     )

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from loki_gym.experts.base import SIDE_GRASP, Plan, Progress, Scene, Style, hold, reach, transit
+from loki_gym.experts.base import SIDE_GRASP, Plan, Progress, Scene, Style, hold, reach, transit, withdrawing
 from loki_gym.experts.controller import Target
 
 NAME = "slide cabinet"
@@ -28,6 +28,8 @@ def plan(scene: Scene, style: Style) -> Plan:
             break
         push = np.array([scene.hand[0] + 0.06, start[1], start[2]])
         yield Target(pos=push, rot=SIDE_GRASP, grip=0.0, speed=style.speed)
-    yield from reach(
-        scene, scene.hand + np.array([-0.03, -0.12, 0.0]), SIDE_GRASP, 0.0, style, tol=0.02, max_steps=20
+    yield from withdrawing(
+        reach(
+            scene, scene.hand + np.array([-0.03, -0.12, 0.0]), SIDE_GRASP, 0.0, style, tol=0.02, max_steps=20
+        )
     )

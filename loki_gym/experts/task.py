@@ -233,7 +233,10 @@ def run_episode(
             break
         episode.subtask_index[-1] = index  # the observation the expert first acts on
         plan: Plan = EXPERTS[name].plan(scene, Style.sample(rng))
+        last = index == len(subtasks) - 1
         for target in plan:
+            if last and target.withdraw and completed(unwrapped.data.qpos, name):
+                break  # nothing follows: the demonstration ends once the hand has let go
             action = scene.ctrl.action(target, obs["observation"])
             action[:7] += rng.normal(0.0, noise, size=7)
             if not step(np.clip(action, -1.0, 1.0), index):
