@@ -62,7 +62,8 @@ class SkillDiscovery:
     split_bonus : how much cheaper (in units of the median per-step cost) the forced alignment
         makes a split at a candidate or macro boundary.
     min_segment : shortest segment the alignment may produce.
-    min_skill_length : after refinement, segments shorter than this merge into a neighbour (0: off).
+    min_skill_length : after refinement, segments shorter than this merge into a neighbour (0: off;
+        the paper has no such step).
     random_state : seed handed to both stages and to K-means.
     """
 
@@ -72,12 +73,12 @@ class SkillDiscovery:
         macro: EVQVAESegmenter | None = None,
         micro: SequenceVAESegmenter | None = None,
         n_intrinsic: int = 3,
-        refine_clusters: int = 7,
+        refine_clusters: int = 4,
         refine_rounds: int = 10,
         align_rounds: int = 3,
         split_bonus: float = 0.0,
         min_segment: int = 10,
-        min_skill_length: int = 0,
+        min_skill_length: int = 40,
         random_state: int = 0,
         progress: bool = False,
     ):
