@@ -2,7 +2,9 @@
 
 The toolkit (`skills`) knows nothing of the kitchen; this module supplies what it needs to
 know: which observation dimensions are the robot's own readings (the EVQ-VAE encoder reads
-only those, so that it cannot read the task off the object states), and a held-out split.
+only those, so that it cannot read the task off the object states), which are its joint
+positions (appended, with their smoothed changes, to the sequence-VAE code in refinement and
+alignment), and a held-out split.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ from skills.micro import SequenceVAESegmenter
 
 #: Robot joint positions and velocities: the first 18 of the kitchen's 59 observation dims.
 ROBOT_FEATURES = tuple(range(18))
+#: Robot joint positions alone (arm and fingers): where the robot is.
+ROBOT_POSITIONS = tuple(range(9))
 FORMAT_VERSION = 1
 
 
@@ -57,6 +61,7 @@ def make_discovery(seed: int = 0, progress: bool = False, **overrides) -> SkillD
     """The default LOKI discovery for kitchen data."""
     macro = EVQVAESegmenter(encoder_features=ROBOT_FEATURES, random_state=seed, **overrides.pop("macro", {}))
     micro = SequenceVAESegmenter(random_state=seed, **overrides.pop("micro", {}))
+    overrides.setdefault("context_features", ROBOT_POSITIONS)
     return SkillDiscovery(macro=macro, micro=micro, random_state=seed, progress=progress, **overrides)
 
 
@@ -113,6 +118,7 @@ def _write_folder(out: Path, files: dict[str, dict]) -> None:
     out = out.resolve()
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    staging.chmod(0o755)  # mkdtemp makes it private; the result is an ordinary folder
     try:
         for name, content in files.items():
             (staging / name).write_text(json.dumps(content, indent=1))

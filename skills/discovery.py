@@ -15,6 +15,7 @@ from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import uniform_filter1d
 from tqdm.auto import tqdm
 
 from skills.align import (
@@ -64,6 +65,12 @@ class SkillDiscovery:
     min_segment : shortest segment the alignment may produce.
     min_skill_length : after refinement, segments shorter than this merge into a neighbour (0: off;
         the paper has no such step).
+    context_features : raw observation dimensions whose (standardised) values and smoothed
+        changes are appended to the sequence-VAE code to describe each step in refinement and
+        alignment: where the robot is and which way it moves. None: the code alone (the
+        paper's form).
+    context_weight : weight of that context against the (standardised) code.
+    context_smooth : width, in steps, of the moving average of the changes.
     random_state : seed handed to both stages and to K-means.
     """
 
@@ -80,6 +87,9 @@ class SkillDiscovery:
         min_segment: int = 10,
         min_skill_length: int = 40,
         random_state: int = 0,
+        context_features: Sequence[int] | None = None,
+        context_weight: float = 1.0,
+        context_smooth: int = 5,
         progress: bool = False,
     ):
         self.macro = macro
@@ -93,6 +103,9 @@ class SkillDiscovery:
         self.min_skill_length = min_skill_length
         self.random_state = random_state
         self.progress = progress
+        self.context_features = context_features
+        self.context_weight = context_weight
+        self.context_smooth = context_smooth
 
     def fit(
         self, observations: Sequence[np.ndarray], actions: Sequence[np.ndarray], tasks: Sequence[Hashable]
@@ -119,6 +132,10 @@ class SkillDiscovery:
             err.append(e)
             cand.append(self.micro_.candidates(o, a, e))
             emb.append(self.micro_.embeddings(o, a))
+        if self.context_features is not None:
+            self.code_scale_ = np.concatenate(emb).std(axis=0) + 1e-6
+            self.context_idx_ = self.macro_.scaler_.kept_index(self.context_features)
+            emb = [self._step_features(o, e) for o, e in zip(observations, emb, strict=True)]
         refined = refine(
             emb,
             cand,
@@ -164,6 +181,16 @@ class SkillDiscovery:
         self.train_signals_ = {"error": err, "candidates": cand, "macro": macro}
         return self
 
+    def _step_features(self, obs: np.ndarray, code: np.ndarray) -> np.ndarray:
+        """(T, d) per-step description: the code, plus the context if asked for."""
+        if self.context_features is None:
+            return code
+        scaler = self.macro_.scaler_
+        where = scaler.states(obs)[:-1][:, self.context_idx_]
+        moving = uniform_filter1d(scaler.deltas(obs)[:, self.context_idx_], self.context_smooth, axis=0)
+        w = self.context_weight
+        return np.hstack([code / self.code_scale_, w * where, w * moving / (moving.std(axis=0) + 1e-6)])
+
     def _intrinsic_flags(self, entropy: np.ndarray, boundaries: Sequence[int]) -> list[bool]:
         return [
             float(entropy[a:b].mean()) > self.macro_.threshold_ for a, b in edges(boundaries, len(entropy))
@@ -200,7 +227,7 @@ class SkillDiscovery:
         macro = self.macro_.segment(obs, act)
         error = self.micro_.step_error(obs, act)
         cand = self.micro_.candidates(obs, act, error)
-        emb = self.micro_.embeddings(obs, act)
+        emb = self._step_features(obs, self.micro_.embeddings(obs, act))
         sequence = self.canonical_sequences_[task]
         bonus = self.split_bonus * self._typical_cost * self._bonus(cand, macro.boundaries, len(emb))
         bounds = force_align(emb, sequence, self.centroids_, bonus, self.min_segment)
