@@ -1,6 +1,6 @@
 """Segmentation quality of LOKI stages 1-2 and the baselines on held-out trajectories.
 
-    python benchmarks/discovery_scores.py [--dataset-id loki/kitchen-scripted-v0] [--seed 0]
+    python benchmarks/discovery_scores.py [--dataset-id loki/kitchen-scripted-v0] [--seeds 0 1 2]
 
 Fits on the training split of `loki discover` (two thirds of each task), scores on the held
 out third against the ground truth: boundary precision/recall/F1 within +-4 and +-10 steps,
@@ -43,17 +43,29 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--dataset-id", default="loki/kitchen-scripted-v0")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="one split and fit per seed")
     args = parser.parse_args()
-    trajectories = load_trajectories(args.dataset_id)
-    truth = load_truth(args.dataset_id)
-    train, test = split_episodes(trajectories, 1 / 3, args.seed)
+    print(f"machine: {machine()}")
+    summary = [evaluate(args.dataset_id, seed) for seed in args.seeds]
+    f1, acc, canon = (np.array([s[k] for s in summary]) for k in range(3))
+    print(
+        f"\nLOKI over seeds {args.seeds}: F1@10 median {np.median(f1):.3f} "
+        f"(min {f1.min():.3f}, max {f1.max():.3f}), accuracy median {np.median(acc):.3f}, "
+        f"canonical sequences right {canon.sum()} of {3 * len(canon)}"
+    )
+
+
+def evaluate(dataset_id: str, seed: int) -> tuple[float, float, int]:
+    """One split, one fit, every method scored; returns LOKI's (F1@10, accuracy, canonical right)."""
+    trajectories = load_trajectories(dataset_id)
+    truth = load_truth(dataset_id)
+    train, test = split_episodes(trajectories, 1 / 3, seed)
     obs, act, tasks = [t.observations for t in train], [t.actions for t in train], [t.task for t in train]
     true_b = [truth[t.episode_id].boundaries() for t in test]
     true_l = [true_labels(truth[t.episode_id], len(t)) for t in test]
 
     start = time.perf_counter()
-    loki = make_discovery(args.seed).fit(obs, act, tasks)
+    loki = make_discovery(seed).fit(obs, act, tasks)
     fit_s = time.perf_counter() - start
     segs = [loki.segment(t.observations, t.actions, t.task) for t in test]
     acc, _ = hungarian_accuracy(
@@ -62,11 +74,7 @@ def main() -> None:
     orders = {t.task: truth[t.episode_id].subtasks for t in trajectories}
     canon = canonical_correct(loki.canonical_sequences_, orders)
 
-    print(f"machine: {machine()}")
-    print(
-        f"dataset {args.dataset_id}: {len(train)} training, {len(test)} held-out trajectories, "
-        f"seed {args.seed}"
-    )
+    print(f"\ndataset {dataset_id}: {len(train)} training, {len(test)} held-out trajectories, seed {seed}")
     print(f"{'method':28s} {'F1@4':>6s} {'P@10':>6s} {'R@10':>6s} {'F1@10':>6s} {'acc':>6s}")
     row(
         "LOKI (stages 1-2)",
@@ -80,17 +88,19 @@ def main() -> None:
 
     pelt = PeltBaseline().fit(obs, act, tasks)
     row("Pelt on raw observations", [pelt.segment(t.observations, t.actions) for t in test], true_b)
-    chunks = FixedChunkBaseline(random_state=args.seed).fit(obs, act, tasks)
+    chunks = FixedChunkBaseline(random_state=seed).fit(obs, act, tasks)
     chunk_out = [chunks.segment(t.observations, t.actions) for t in test]
     chunk_acc, _ = hungarian_accuracy(
         [step_labels(b, s, len(t)) for (b, s), t in zip(chunk_out, test, strict=True)], true_l
     )
     row("fixed chunks H=10 + K-means", [b for b, _ in chunk_out], true_b, chunk_acc)
-    vq = EVQVAESegmenter(enforce=False, encoder_features=ROBOT_FEATURES, random_state=args.seed).fit(
+    vq = EVQVAESegmenter(enforce=False, encoder_features=ROBOT_FEATURES, random_state=seed).fit(
         obs, act, tasks
     )
     row("plain VQ-VAE (stage 1)", [vq.segment(t.observations, t.actions).boundaries for t in test], true_b)
     print(f"LOKI stages 1-2 fit in {fit_s:.0f} s on {len(train)} trajectories (target < 300 s)")
+    f1_10 = boundary_scores([s.boundaries for s in segs], true_b, 10).f1
+    return f1_10, acc, sum(canon.values())
 
 
 if __name__ == "__main__":

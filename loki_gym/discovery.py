@@ -62,6 +62,7 @@ def make_discovery(seed: int = 0, progress: bool = False, **overrides) -> SkillD
     macro = EVQVAESegmenter(encoder_features=ROBOT_FEATURES, random_state=seed, **overrides.pop("macro", {}))
     micro = SequenceVAESegmenter(random_state=seed, **overrides.pop("micro", {}))
     overrides.setdefault("context_features", ROBOT_POSITIONS)
+    overrides.setdefault("n_skills", 7)  # the paper's set-up: 3 shared + 4 task-specific
     return SkillDiscovery(macro=macro, micro=micro, random_state=seed, progress=progress, **overrides)
 
 

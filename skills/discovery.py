@@ -11,11 +11,13 @@ canonical skill sequence per task and force-aligns every trajectory to it.
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.ndimage import uniform_filter1d
+from sklearn.cluster import KMeans
 from tqdm.auto import tqdm
 
 from skills.align import (
@@ -65,6 +67,9 @@ class SkillDiscovery:
     min_segment : shortest segment the alignment may produce.
     min_skill_length : after refinement, segments shorter than this merge into a neighbour (0: off;
         the paper has no such step).
+    n_skills : if given, skills are finally named by K-means (K = n_skills) over the aligned
+        segments of all tasks together, and a skill is shared when two tasks use it (a
+        deviation: the paper names them from the entropy's intrinsic/extrinsic split alone).
     context_features : raw observation dimensions whose (standardised) values and smoothed
         changes are appended to the sequence-VAE code to describe each step in refinement and
         alignment: where the robot is and which way it moves. None: the code alone (the
@@ -87,6 +92,7 @@ class SkillDiscovery:
         min_segment: int = 10,
         min_skill_length: int = 40,
         random_state: int = 0,
+        n_skills: int | None = None,
         context_features: Sequence[int] | None = None,
         context_weight: float = 1.0,
         context_smooth: int = 5,
@@ -104,6 +110,7 @@ class SkillDiscovery:
         self.random_state = random_state
         self.progress = progress
         self.context_features = context_features
+        self.n_skills = n_skills
         self.context_weight = context_weight
         self.context_smooth = context_smooth
 
@@ -173,6 +180,8 @@ class SkillDiscovery:
                 for e, t, b in zip(emb, tasks, bonuses, strict=True)
             ]
             self.centroids_ = self._reestimate(emb, aligned, tasks)
+        if self.n_skills is not None:
+            aligned = self._name_jointly(emb, aligned, tasks, bonuses)
         self.boundaries_ = aligned
         self.skills_ = [list(self.canonical_sequences_[t]) for t in tasks]
         self.segment_embeddings_ = [segment_embeddings(e, b) for e, b in zip(emb, aligned, strict=True)]
@@ -180,6 +189,54 @@ class SkillDiscovery:
         self._typical_cost = self._median_cost(emb)
         self.train_signals_ = {"error": err, "candidates": cand, "macro": macro}
         return self
+
+    def _align_all(self, emb, tasks, bonuses) -> list[list[int]]:
+        self._typical_cost = self._median_cost(emb)
+        return [
+            force_align(
+                e,
+                self.canonical_sequences_[t],
+                self.centroids_,
+                self.split_bonus * self._typical_cost * b,
+                self.min_segment,
+            )
+            for e, t, b in zip(emb, tasks, bonuses, strict=True)
+        ]
+
+    def _name_jointly(self, emb, aligned, tasks, bonuses) -> list[list[int]]:
+        """Name skills by clustering the aligned segments of all tasks together.
+
+        Each position of each task's canonical sequence becomes one point, the mean of its
+        aligned segments; K-means with K = `n_skills` over those points names the skills. A
+        skill is shared when it stands in the sequences of two tasks or more.
+        """
+        # A segment is described by its second half: the work on the object, not the approach,
+        # which depends on where the previous subtask left the arm.
+        seg = [
+            np.stack([e[(a + b) // 2 : b].mean(axis=0) for a, b in edges(bounds, len(e))])
+            for e, bounds in zip(emb, aligned, strict=True)
+        ]
+        # One point per (task, position): the mean over that task's trajectories.
+        slots = [(task, j) for task in self.tasks_ for j in range(len(self.canonical_sequences_[task]))]
+        points = np.stack(
+            [
+                np.mean([s[j] for s, t in zip(seg, tasks, strict=True) if t == task], axis=0)
+                for task, j in slots
+            ]
+        )
+        km = KMeans(n_clusters=min(self.n_skills, len(points)), n_init=50, random_state=self.random_state)
+        labels = km.fit_predict(points)
+        for task in self.tasks_:
+            self.canonical_sequences_[task] = tuple(
+                int(lab) for (t, _), lab in zip(slots, labels, strict=True) if t == task
+            )
+        uses = Counter(s for seq in self.canonical_sequences_.values() for s in set(seq))
+        self.intrinsic_skills_ = sorted(s for s, n in uses.items() if n >= 2)
+        self.centroids_ = km.cluster_centers_
+        for _ in range(self.align_rounds):
+            aligned = self._align_all(emb, tasks, bonuses)
+            self.centroids_ = self._reestimate(emb, aligned, tasks)
+        return aligned
 
     def _step_features(self, obs: np.ndarray, code: np.ndarray) -> np.ndarray:
         """(T, d) per-step description: the code, plus the context if asked for."""
