@@ -167,6 +167,19 @@ class SkillDiscovery:
         )
         bonuses = [self._bonus(c, m.boundaries, len(e)) for c, m, e in zip(cand, macro, emb, strict=True)]
         self.centroids_ = centroids
+        aligned = self._align_rounds(emb, tasks, bonuses)
+        if self.n_skills is not None:
+            aligned = self._name_jointly(emb, aligned, tasks, bonuses)
+        self.boundaries_ = aligned
+        self.skills_ = [list(self.canonical_sequences_[t]) for t in tasks]
+        self.segment_embeddings_ = [segment_embeddings(e, b) for e, b in zip(emb, aligned, strict=True)]
+        self.n_skills_ = len(self.centroids_)
+        self._typical_cost = self._median_cost(emb)
+        self.train_signals_ = {"error": err, "candidates": cand, "macro": macro}
+        return self
+
+    def _align_rounds(self, emb, tasks, bonuses) -> list[list[int]]:
+        """Force-align every trajectory to its task's sequence, re-estimating the centroids."""
         for _ in range(self.align_rounds):
             self._typical_cost = self._median_cost(emb)
             aligned = [
@@ -180,28 +193,7 @@ class SkillDiscovery:
                 for e, t, b in zip(emb, tasks, bonuses, strict=True)
             ]
             self.centroids_ = self._reestimate(emb, aligned, tasks)
-        if self.n_skills is not None:
-            aligned = self._name_jointly(emb, aligned, tasks, bonuses)
-        self.boundaries_ = aligned
-        self.skills_ = [list(self.canonical_sequences_[t]) for t in tasks]
-        self.segment_embeddings_ = [segment_embeddings(e, b) for e, b in zip(emb, aligned, strict=True)]
-        self.n_skills_ = len(self.centroids_)
-        self._typical_cost = self._median_cost(emb)
-        self.train_signals_ = {"error": err, "candidates": cand, "macro": macro}
-        return self
-
-    def _align_all(self, emb, tasks, bonuses) -> list[list[int]]:
-        self._typical_cost = self._median_cost(emb)
-        return [
-            force_align(
-                e,
-                self.canonical_sequences_[t],
-                self.centroids_,
-                self.split_bonus * self._typical_cost * b,
-                self.min_segment,
-            )
-            for e, t, b in zip(emb, tasks, bonuses, strict=True)
-        ]
+        return aligned
 
     def _name_jointly(self, emb, aligned, tasks, bonuses) -> list[list[int]]:
         """Name skills by clustering the aligned segments of all tasks together.
@@ -233,10 +225,7 @@ class SkillDiscovery:
         uses = Counter(s for seq in self.canonical_sequences_.values() for s in set(seq))
         self.intrinsic_skills_ = sorted(s for s, n in uses.items() if n >= 2)
         self.centroids_ = km.cluster_centers_
-        for _ in range(self.align_rounds):
-            aligned = self._align_all(emb, tasks, bonuses)
-            self.centroids_ = self._reestimate(emb, aligned, tasks)
-        return aligned
+        return self._align_rounds(emb, tasks, bonuses)
 
     def _step_features(self, obs: np.ndarray, code: np.ndarray) -> np.ndarray:
         """(T, d) per-step description: the code, plus the context if asked for."""
