@@ -63,6 +63,7 @@ def make_discovery(seed: int = 0, progress: bool = False, **overrides) -> SkillD
     micro = SequenceVAESegmenter(random_state=seed, **overrides.pop("micro", {}))
     overrides.setdefault("context_features", ROBOT_POSITIONS)
     overrides.setdefault("n_skills", 7)  # the paper's set-up: 3 shared + 4 task-specific
+    overrides.setdefault("phases_per_skill", 2)  # approach, then work on the object
     return SkillDiscovery(macro=macro, micro=micro, random_state=seed, progress=progress, **overrides)
 
 

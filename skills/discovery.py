@@ -70,6 +70,9 @@ class SkillDiscovery:
     n_skills : if given, skills are finally named by K-means (K = n_skills) over the aligned
         segments of all tasks together, and a skill is shared when two tasks use it (a
         deviation: the paper names them from the entropy's intrinsic/extrinsic split alone).
+    phases_per_skill : in the forced alignment a skill is this many centroids in a row (its
+        approach, then its work, ...), so that a skill made of distinct phases is not forced
+        onto one point; 1 is the paper's single prototype per skill.
     context_features : raw observation dimensions whose (standardised) values and smoothed
         changes are appended to the sequence-VAE code to describe each step in refinement and
         alignment: where the robot is and which way it moves. None: the code alone (the
@@ -93,6 +96,7 @@ class SkillDiscovery:
         min_skill_length: int = 40,
         random_state: int = 0,
         n_skills: int | None = None,
+        phases_per_skill: int = 1,
         context_features: Sequence[int] | None = None,
         context_weight: float = 1.0,
         context_smooth: int = 5,
@@ -111,6 +115,7 @@ class SkillDiscovery:
         self.progress = progress
         self.context_features = context_features
         self.n_skills = n_skills
+        self.phases_per_skill = phases_per_skill
         self.context_weight = context_weight
         self.context_smooth = context_smooth
 
@@ -183,17 +188,22 @@ class SkillDiscovery:
         for _ in range(self.align_rounds):
             self._typical_cost = self._median_cost(emb)
             aligned = [
-                force_align(
-                    e,
-                    self.canonical_sequences_[t],
-                    self.centroids_,
-                    self.split_bonus * self._typical_cost * b,
-                    self.min_segment,
-                )
+                self._align_one(e, self.canonical_sequences_[t], self.split_bonus * self._typical_cost * b)
                 for e, t, b in zip(emb, tasks, bonuses, strict=True)
             ]
             self.centroids_ = self._reestimate(emb, aligned, tasks)
+            if self.phases_per_skill > 1:
+                self.phase_centroids_ = self._reestimate(emb, aligned, tasks, self.phases_per_skill)
         return aligned
+
+    def _align_one(self, emb: np.ndarray, sequence: Sequence[int], bonus: np.ndarray) -> list[int]:
+        """Forced alignment of one trajectory; with phases, each skill is P centroids in a row."""
+        phases = self.phases_per_skill
+        if phases == 1 or getattr(self, "phase_centroids_", None) is None:
+            return force_align(emb, sequence, self.centroids_, bonus, self.min_segment)
+        expanded = [k * phases + p for k in sequence for p in range(phases)]
+        sub = force_align(emb, expanded, self.phase_centroids_, None, max(1, self.min_segment // phases))
+        return sub[phases - 1 :: phases]
 
     def _name_jointly(self, emb, aligned, tasks, bonuses) -> list[list[int]]:
         """Name skills by clustering the aligned segments of all tasks together.
@@ -225,6 +235,7 @@ class SkillDiscovery:
         uses = Counter(s for seq in self.canonical_sequences_.values() for s in set(seq))
         self.intrinsic_skills_ = sorted(s for s, n in uses.items() if n >= 2)
         self.centroids_ = km.cluster_centers_
+        self.phase_centroids_ = None  # the ids changed: phases are estimated again
         return self._align_rounds(emb, tasks, bonuses)
 
     def _step_features(self, obs: np.ndarray, code: np.ndarray) -> np.ndarray:
@@ -253,14 +264,18 @@ class SkillDiscovery:
         d = ((x[:, None, :] - self.centroids_[None, :, :]) ** 2).sum(axis=2).min(axis=1)
         return float(np.median(d)) or 1.0
 
-    def _reestimate(self, emb, aligned, tasks) -> np.ndarray:
-        sums = np.zeros_like(self.centroids_)
-        counts = np.zeros(len(self.centroids_))
+    def _reestimate(self, emb, aligned, tasks, phases: int = 1) -> np.ndarray:
+        """Centroid of every skill (or of each of its `phases` equal parts) from the aligned segments."""
+        n = len(self.centroids_) * phases
+        sums = np.zeros((n, emb[0].shape[1]))
+        counts = np.zeros(n)
         for e, b, t in zip(emb, aligned, tasks, strict=True):
             for (start, end), skill in zip(edges(b, len(e)), self.canonical_sequences_[t], strict=True):
-                sums[skill] += e[start:end].sum(axis=0)
-                counts[skill] += end - start
-        out = self.centroids_.copy()
+                cuts = np.linspace(start, end, phases + 1).astype(int)
+                for p in range(phases):
+                    sums[skill * phases + p] += e[cuts[p] : cuts[p + 1]].sum(axis=0)
+                    counts[skill * phases + p] += cuts[p + 1] - cuts[p]
+        out = np.repeat(self.centroids_, phases, axis=0)
         used = counts > 0
         out[used] = sums[used] / counts[used, None]
         return out
@@ -276,5 +291,5 @@ class SkillDiscovery:
         emb = self._step_features(obs, self.micro_.embeddings(obs, act))
         sequence = self.canonical_sequences_[task]
         bonus = self.split_bonus * self._typical_cost * self._bonus(cand, macro.boundaries, len(emb))
-        bounds = force_align(emb, sequence, self.centroids_, bonus, self.min_segment)
+        bounds = self._align_one(emb, sequence, bonus)
         return Segmentation(bounds, list(sequence), segment_embeddings(emb, bounds), cand, macro, error)
