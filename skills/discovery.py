@@ -229,7 +229,8 @@ class SkillDiscovery:
         km = KMeans(n_clusters=min(self.n_skills, len(points)), n_init=50, random_state=self.random_state)
         labels = km.fit_predict(points)
         for task in self.tasks_:
-            self.canonical_sequences_[task] = tuple(
+            # Neighbouring positions named alike are one skill: their runs merge.
+            self.canonical_sequences_[task] = collapse(
                 int(lab) for (t, _), lab in zip(slots, labels, strict=True) if t == task
             )
         uses = Counter(s for seq in self.canonical_sequences_.values() for s in set(seq))
