@@ -140,10 +140,10 @@ class SkillDiscovery:
         for o, a in tqdm(
             list(zip(observations, actions, strict=True)), desc="signals", disable=not self.progress
         ):
-            e = self.micro_.step_error(o, a)
+            e, z = self.micro_.signals(o, a)
             err.append(e)
             cand.append(self.micro_.candidates(o, a, e))
-            emb.append(self.micro_.embeddings(o, a))
+            emb.append(z)
         if self.context_features is not None:
             self.code_scale_ = np.concatenate(emb).std(axis=0) + 1e-6
             self.context_idx_ = self.macro_.scaler_.kept_index(self.context_features)
@@ -287,9 +287,9 @@ class SkillDiscovery:
             raise ValueError(f"unknown task {task!r}; this model knows {self.tasks_}")
         check_trajectories([obs], [act], min_length=self.micro_.window)
         macro = self.macro_.segment(obs, act)
-        error = self.micro_.step_error(obs, act)
+        error, code = self.micro_.signals(obs, act)
         cand = self.micro_.candidates(obs, act, error)
-        emb = self._step_features(obs, self.micro_.embeddings(obs, act))
+        emb = self._step_features(obs, code)
         sequence = self.canonical_sequences_[task]
         bonus = self.split_bonus * self._typical_cost * self._bonus(cand, macro.boundaries, len(emb))
         bounds = self._align_one(emb, sequence, bonus)

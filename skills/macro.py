@@ -214,22 +214,21 @@ class EVQVAESegmenter:
 
     def entropy(self, obs: np.ndarray, act: np.ndarray) -> np.ndarray:
         """(T,) smoothed entropy of the code distribution along a trajectory."""
-        logp = self.code_log_probs(obs, act)
+        return self._entropy(self.code_log_probs(obs, act))
+
+    def _entropy(self, logp: np.ndarray) -> np.ndarray:
         h = -(np.exp(logp) * logp).sum(axis=1)
         return uniform_filter1d(h, size=self.smooth, mode="nearest") if self.smooth > 1 else h
-
-    def _segment_means(self, obs, act) -> tuple[list[int], list[float], np.ndarray]:
-        h = self.entropy(obs, act)
-        bounds = change_points(h, self.penalty, self.min_size)
-        edges = [0, *bounds, len(h)]
-        means = [float(h[a:b].mean()) for a, b in zip(edges[:-1], edges[1:], strict=True)]
-        return bounds, means, h
 
     def segment(self, obs: np.ndarray, act: np.ndarray) -> MacroSegments:
         """Macro segments of one trajectory (no task label needed)."""
         check_trajectories([obs], [act], min_length=2)
-        bounds, means, h = self._segment_means(np.asarray(obs), np.asarray(act))
-        return MacroSegments(bounds, [m > self.threshold_ for m in means], h, self.code_log_probs(obs, act))
+        logp = self.code_log_probs(obs, act)
+        h = self._entropy(logp)
+        bounds = change_points(h, self.penalty, self.min_size)
+        cuts = [0, *bounds, len(h)]
+        means = [float(h[a:b].mean()) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+        return MacroSegments(bounds, [m > self.threshold_ for m in means], h, logp)
 
 
 def change_points(signal: np.ndarray, penalty: float, min_size: int) -> list[int]:

@@ -167,10 +167,14 @@ class SequenceVAESegmenter:
         centre = np.clip(np.arange(n) - self.window // 2, 0, n - self.window)
         return err[centre], mu.numpy()[centre]
 
+    def signals(self, obs: np.ndarray, act: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Both per-step signals from one pass over the windows: `step_error`, `embeddings`."""
+        err, mu = self._centred(obs, act)
+        return (gaussian_filter1d(err, self.smooth) if self.smooth > 0 else err), mu
+
     def step_error(self, obs: np.ndarray, act: np.ndarray) -> np.ndarray:
         """(T,) smoothed reconstruction error of the window centred at each step."""
-        err, _ = self._centred(obs, act)
-        return gaussian_filter1d(err, self.smooth) if self.smooth > 0 else err
+        return self.signals(obs, act)[0]
 
     def embeddings(self, obs: np.ndarray, act: np.ndarray) -> np.ndarray:
         """(T, latent) posterior mean of the window centred at each step."""

@@ -153,19 +153,6 @@ def transit(
         yield Target(pos=pos, rot=aim, grip=grip, speed=style.speed, posture=posture)
 
 
-def move_joints(
-    scene: Scene, posture: np.ndarray, grip: float, style: Style, tol: float = 0.05, max_steps: int = 60
-) -> Plan:
-    """Move the arm to a joint-space `posture` until every joint is within `tol` rad."""
-    posture = np.clip(posture, scene.ctrl.lo, scene.ctrl.hi)
-    progress = Progress(window=4, min_gain=0.01)
-    for _ in range(max_steps):
-        error = float(np.max(np.abs(scene.ctrl.arm_q - posture)))
-        if error < tol or progress.stalled(-error):
-            return
-        yield Target(joints=posture, grip=grip, speed=style.speed)
-
-
 def withdrawing(plan: Plan) -> Plan:
     """Mark a plan's targets as the withdrawal after the work is done.
 

@@ -53,7 +53,7 @@ class ControllerConfig:
 
 @dataclass
 class Target:
-    """What the hand should do this step: a pose (or a joint posture) and the gripper."""
+    """What the hand should do this step: a pose and the gripper."""
 
     pos: np.ndarray | None = None
     """World position of the `end_effector` site, shape (3,)."""
@@ -61,8 +61,6 @@ class Target:
     """World orientation of the site, rotation matrix of shape (3, 3); None keeps it free."""
     grip: float = 1.0
     """1 opens the fingers, 0 closes them, values between move them part way."""
-    joints: np.ndarray | None = None
-    """A 7-D arm posture to move to in joint space instead of a Cartesian pose."""
     posture: np.ndarray | None = None
     """With a pose: a 7-D arm posture the redundant joints drift towards on the way."""
     speed: float = 1.0
@@ -106,10 +104,6 @@ class CartesianController:
     def joint_step(self, target: Target) -> np.ndarray:
         """The arm joint change (7,) that moves one step towards `target`."""
         cfg, q = self.config, self.data.qpos[:N_ARM]
-        if target.joints is not None:
-            err = np.asarray(target.joints, dtype=float) - q
-            cap = 0.1 * target.speed
-            return np.clip(0.6 * err, -cap, cap)
         twist = np.zeros(6)
         rows = []
         if target.pos is not None:
