@@ -9,6 +9,7 @@ import time
 from loki_gym.data.generate import DEFAULT_DATASET_ID, DEFAULT_TASKS, GenerateConfig, generate
 from loki_gym.data.load import DatasetError
 from loki_gym.experts.task import TASK_CODES, DemoConfig
+from skills.library import LibraryError
 
 
 def _generate(args: argparse.Namespace) -> int:
@@ -38,15 +39,17 @@ def _discover(args: argparse.Namespace) -> int:
 
     start = time.perf_counter()
     config = DiscoverConfig(dataset_id=args.dataset_id, seed=args.seed)
-    model, segments = discover(config, args.out, progress=not args.quiet)
+    model, segments, library = discover(config, args.out, progress=not args.quiet)
     n_test = sum(v["split"] == "test" for v in segments.values())
     print(
-        f"discovered {model.n_skills_} skills ({len(model.intrinsic_skills_)} shared across tasks) "
+        f"discovered {library.n_skills} skills ({len(model.intrinsic_skills_)} shared across tasks) "
         f"from {len(segments) - n_test} episodes; {n_test} held out"
     )
-    for task, seq in model.canonical_sequences_.items():
-        print(f"  {task}: canonical skill sequence {list(seq)}")
-    print(f"wrote {args.out}/segments.json and skills.json in {time.perf_counter() - start:.0f} s")
+    for k, name in enumerate(library.skill_names):
+        print(f"  skill {k}: {name}")
+    for task, seq in library.canonical_sequences.items():
+        print(f"  {task}: {' -> '.join(library.skill_names[k] for k in seq)}")
+    print(f"wrote the skill library to {library.path} in {time.perf_counter() - start:.0f} s")
     return 0
 
 
@@ -83,12 +86,13 @@ def build_parser() -> argparse.ArgumentParser:
     gen.set_defaults(func=_generate)
     dis = sub.add_parser(
         "discover",
-        help="stages 1-2: segment the demonstrations into skills",
-        description="Fit LOKI's skill discovery on a kitchen dataset (a held-out third of each task "
-        "is only segmented, not fitted) and write segments.json and skills.json.",
+        help="stages 1-3: demonstrations -> a skill library",
+        description="Fit LOKI's skill discovery and stage 3 (termination, policies) on a kitchen "
+        "dataset (a held-out third of each task is only segmented, not fitted) and write the skill "
+        "library folder (manifest.json, weights, segments.json).",
     )
     dis.add_argument("--dataset-id", default=DEFAULT_DATASET_ID)
-    dis.add_argument("--out", default="out/discovery", help="output folder (default out/discovery)")
+    dis.add_argument("--out", default="out/library", help="library folder (default out/library)")
     dis.add_argument("--seed", type=int, default=0)
     dis.add_argument("--quiet", action="store_true")
     dis.set_defaults(func=_discover)
@@ -100,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, DatasetError, RuntimeError) as error:
+    except (ValueError, DatasetError, LibraryError, RuntimeError) as error:
         print(f"loki {args.command}: error: {error}", file=sys.stderr)
         return 2
 

@@ -11,24 +11,25 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from loki_gym.data.load import Trajectory, load_trajectories
+from loki_gym.experts.task import ENV_ID
+from loki_gym.naming import kitchen_segment_name
 from skills.discovery import SkillDiscovery
+from skills.hierarchy import HierarchyConfig, fit_hierarchy, skill_embeddings
+from skills.library import SkillLibrary
 from skills.macro import EVQVAESegmenter
 from skills.micro import SequenceVAESegmenter
+from skills.naming import name_skills
 
 #: Robot joint positions and velocities: the first 18 of the kitchen's 59 observation dims.
 ROBOT_FEATURES = tuple(range(18))
 #: Robot joint positions alone (arm and fingers): where the robot is.
 ROBOT_POSITIONS = tuple(range(9))
-FORMAT_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -72,15 +73,17 @@ def discover(
     out: str | os.PathLike,
     progress: bool = True,
     discovery: SkillDiscovery | None = None,
-) -> tuple[SkillDiscovery, dict]:
-    """Fit discovery on the training split and write `segments.json` and `skills.json` to `out`.
+    hierarchy: HierarchyConfig | None = None,
+) -> tuple[SkillDiscovery, dict, SkillLibrary]:
+    """Stages 1-3 on the training split; writes the skill library (with `segments.json`) to `out`.
 
     The folder is written whole or not at all (built beside it, then renamed).
     """
     trajectories = load_trajectories(config.dataset_id)
     train, test = split_episodes(trajectories, config.test_fraction, config.seed)
     model = discovery or make_discovery(config.seed, progress)
-    model.fit([t.observations for t in train], [t.actions for t in train], [t.task for t in train])
+    obs, act, tasks = [t.observations for t in train], [t.actions for t in train], [t.task for t in train]
+    model.fit(obs, act, tasks)
     segments = {}
     for t, bounds, skills, emb in zip(
         train, model.boundaries_, model.skills_, model.segment_embeddings_, strict=True
@@ -90,20 +93,61 @@ def discover(
         seg = model.segment(t.observations, t.actions, t.task)
         segments[str(t.episode_id)] = _entry(t.task, "test", seg.boundaries, seg.skills, seg.embeddings)
     segments = dict(sorted(segments.items(), key=lambda kv: int(kv[0])))
-    skills = {
-        "format_version": FORMAT_VERSION,
-        "dataset_id": config.dataset_id,
-        "seed": config.seed,
-        "tasks": list(model.tasks_),
-        "n_skills": int(model.n_skills_),
-        "intrinsic_skills": [int(s) for s in model.intrinsic_skills_],
-        "canonical_sequences": {t: [int(s) for s in seq] for t, seq in model.canonical_sequences_.items()},
-        "centroids": np.round(model.centroids_, 6).tolist(),
+    library = make_library(model, obs, act, tasks, config, hierarchy, progress)
+    library.metadata |= {
         "train_episodes": [t.episode_id for t in train],
         "test_episodes": [t.episode_id for t in test],
     }
-    _write_folder(Path(out), {"segments.json": segments, "skills.json": skills})
-    return model, segments
+    library.save(out, extra_files={"segments.json": json.dumps(segments, indent=1)})
+    return model, segments, library
+
+
+def make_library(
+    model: SkillDiscovery,
+    observations: Sequence[np.ndarray],
+    actions: Sequence[np.ndarray],
+    tasks: Sequence[str],
+    config: DiscoverConfig,
+    hierarchy: HierarchyConfig | None = None,
+    progress: bool = False,
+) -> SkillLibrary:
+    """Stage 3 on a fitted discovery: beta, LOKI-O, LOKI-E and flat BC, skill names."""
+    latent = model.micro_.latent_dim
+    embeddings = skill_embeddings(
+        [e[:, :latent] for e in model.segment_embeddings_], model.skills_, model.n_skills_
+    )
+    parts = fit_hierarchy(
+        observations,
+        actions,
+        tasks,
+        model.boundaries_,
+        model.skills_,
+        model.n_skills_,
+        embeddings,
+        model.macro_.scaler_,
+        hierarchy,
+        random_state=config.seed,
+        progress=progress,
+    )
+    names = name_skills(observations, model.boundaries_, model.skills_, model.n_skills_, kitchen_segment_name)
+    return SkillLibrary(
+        env_id=ENV_ID,
+        tasks=list(parts.tasks),
+        skill_names=names,
+        canonical_sequences={t: [int(s) for s in seq] for t, seq in model.canonical_sequences_.items()},
+        scaler=model.macro_.scaler_,
+        skill_embeddings=embeddings,
+        termination=parts.termination,
+        policy=parts.policy,
+        embedding_policy=parts.embedding_policy,
+        flat_bc=parts.flat_bc,
+        metadata={
+            "dataset_id": config.dataset_id,
+            "seed": config.seed,
+            "intrinsic_skills": [int(s) for s in model.intrinsic_skills_],
+            "discovery_centroids": np.round(model.centroids_, 6).tolist(),
+        },
+    )
 
 
 def _entry(task: str, split: str, bounds, skills, embeddings) -> dict:
@@ -114,23 +158,3 @@ def _entry(task: str, split: str, bounds, skills, embeddings) -> dict:
         "skills": [int(s) for s in skills],
         "embeddings": np.round(np.asarray(embeddings), 5).tolist(),
     }
-
-
-def _write_folder(out: Path, files: dict[str, dict]) -> None:
-    out = out.resolve()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
-    staging.chmod(0o755)  # mkdtemp makes it private; the result is an ordinary folder
-    try:
-        for name, content in files.items():
-            (staging / name).write_text(json.dumps(content, indent=1))
-        if out.exists():
-            old = out.with_name(f".{out.name}-old")
-            shutil.rmtree(old, ignore_errors=True)
-            out.rename(old)
-            staging.rename(out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            staging.rename(out)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)

@@ -79,6 +79,13 @@ class SkillDiscovery:
         paper's form).
     context_weight : weight of that context against the (standardised) code.
     context_smooth : width, in steps, of the moving average of the changes.
+    effect_features : raw observation dimensions of the world (not the robot) whose smoothed
+        absolute change is appended to each step's description: which part of the world the
+        step moves. A skill is defined by its effect, so this keeps one skill's phases
+        together and tells apart skills with similar motions on different objects. None: off
+        (the paper's form).
+    effect_weight : weight of that effect description.
+    effect_smooth : width, in steps, of the moving average of the absolute changes.
     random_state : seed handed to both stages and to K-means.
     """
 
@@ -100,6 +107,9 @@ class SkillDiscovery:
         context_features: Sequence[int] | None = None,
         context_weight: float = 1.0,
         context_smooth: int = 5,
+        effect_features: Sequence[int] | None = None,
+        effect_weight: float = 1.0,
+        effect_smooth: int = 31,
         progress: bool = False,
     ):
         self.macro = macro
@@ -118,6 +128,9 @@ class SkillDiscovery:
         self.phases_per_skill = phases_per_skill
         self.context_weight = context_weight
         self.context_smooth = context_smooth
+        self.effect_features = effect_features
+        self.effect_weight = effect_weight
+        self.effect_smooth = effect_smooth
 
     def fit(
         self, observations: Sequence[np.ndarray], actions: Sequence[np.ndarray], tasks: Sequence[Hashable]
@@ -144,9 +157,13 @@ class SkillDiscovery:
             err.append(e)
             cand.append(self.micro_.candidates(o, a, e))
             emb.append(z)
+        self.code_scale_ = np.concatenate(emb).std(axis=0) + 1e-6
         if self.context_features is not None:
-            self.code_scale_ = np.concatenate(emb).std(axis=0) + 1e-6
             self.context_idx_ = self.macro_.scaler_.kept_index(self.context_features)
+        if self.effect_features is not None:
+            self.effect_idx_ = self.macro_.scaler_.kept_index(self.effect_features)
+            self.effect_scale_ = np.concatenate([self._effect(o) for o in observations]).std(axis=0) + 1e-6
+        if self.context_features is not None or self.effect_features is not None:
             emb = [self._step_features(o, e) for o, e in zip(observations, emb, strict=True)]
         refined = refine(
             emb,
@@ -241,13 +258,23 @@ class SkillDiscovery:
 
     def _step_features(self, obs: np.ndarray, code: np.ndarray) -> np.ndarray:
         """(T, d) per-step description: the code, plus the context if asked for."""
-        if self.context_features is None:
+        if self.context_features is None and self.effect_features is None:
             return code
+        parts = [code / self.code_scale_]
         scaler = self.macro_.scaler_
-        where = scaler.states(obs)[:-1][:, self.context_idx_]
-        moving = uniform_filter1d(scaler.deltas(obs)[:, self.context_idx_], self.context_smooth, axis=0)
-        w = self.context_weight
-        return np.hstack([code / self.code_scale_, w * where, w * moving / (moving.std(axis=0) + 1e-6)])
+        if self.context_features is not None:
+            where = scaler.states(obs)[:-1][:, self.context_idx_]
+            moving = uniform_filter1d(scaler.deltas(obs)[:, self.context_idx_], self.context_smooth, axis=0)
+            w = self.context_weight
+            parts += [w * where, w * moving / (moving.std(axis=0) + 1e-6)]
+        if self.effect_features is not None:
+            parts.append(self.effect_weight * self._effect(obs) / self.effect_scale_)
+        return np.hstack(parts)
+
+    def _effect(self, obs: np.ndarray) -> np.ndarray:
+        """(T, e) smoothed absolute change of the effect dimensions."""
+        moved = np.abs(self.macro_.scaler_.deltas(obs)[:, self.effect_idx_])
+        return uniform_filter1d(moved, self.effect_smooth, axis=0)
 
     def _intrinsic_flags(self, entropy: np.ndarray, boundaries: Sequence[int]) -> list[bool]:
         return [

@@ -4,38 +4,56 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+
+from loki_gym.data.load import load_trajectories
 from loki_gym.discovery import DiscoverConfig, discover, make_discovery
+from skills.library import SkillLibrary
 from tests.conftest import TINY, strip_annotations
+from tests.test_stage3 import FAST
 
 
 def test_segments_json_format(discovery_dataset, tmp_path):
     out = tmp_path / "run"
-    model, _ = discover(
+    model, _, library = discover(
         DiscoverConfig(dataset_id=discovery_dataset, seed=1),
         out,
         progress=False,
         discovery=make_discovery(1, **TINY),
+        hierarchy=FAST,
     )
     segments = json.loads((out / "segments.json").read_text())
-    skills = json.loads((out / "skills.json").read_text())
+    manifest = json.loads((out / "manifest.json").read_text())
     assert sorted(segments, key=int) == [str(i) for i in range(6)]
     assert {v["split"] for v in segments.values()} == {"train", "test"}
     for entry in segments.values():
         assert len(entry["skills"]) == len(entry["boundaries"]) + 1
         assert all(0 < b for b in entry["boundaries"]) and entry["boundaries"] == sorted(entry["boundaries"])
-        assert entry["skills"] == skills["canonical_sequences"][entry["task"]]
-    assert set(skills["canonical_sequences"]) == {"light switch,slide cabinet", "light switch,bottom burner"}
+        assert entry["skills"] == manifest["canonical_sequences"][entry["task"]]
+    assert set(manifest["canonical_sequences"]) == {
+        "light switch,slide cabinet",
+        "light switch,bottom burner",
+    }
+    assert manifest["env_id"] == "FrankaKitchen-v1" and len(manifest["skills"]) == library.n_skills
+    loaded = SkillLibrary.load(out)
+    first = load_trajectories(discovery_dataset)[0].observations[0]
+    np.testing.assert_array_equal(loaded.act(first, 0), library.act(first, 0))
 
 
 def test_discovery_gives_the_same_result_without_annotations(discovery_dataset, tmp_path):
     strip_annotations(discovery_dataset, "loki/test-discovery-stripped-v0")
-    _, with_truth = discover(
-        DiscoverConfig(dataset_id=discovery_dataset, seed=2), tmp_path / "a", False, make_discovery(2, **TINY)
+    _, with_truth, _ = discover(
+        DiscoverConfig(dataset_id=discovery_dataset, seed=2),
+        tmp_path / "a",
+        False,
+        make_discovery(2, **TINY),
+        FAST,
     )
-    _, without = discover(
+    _, without, _ = discover(
         DiscoverConfig(dataset_id="loki/test-discovery-stripped-v0", seed=2),
         tmp_path / "b",
         False,
         make_discovery(2, **TINY),
+        FAST,
     )
     assert with_truth == without

@@ -1,0 +1,251 @@
+"""The skill library: one folder with everything needed to run the discovered skills.
+
+    library.save("out/library")            # written beside, then renamed: whole or not at all
+    library = SkillLibrary.load("out/library")
+    a = library.act(observation, skill)     # raw observation in, raw action out
+    done = library.should_stop(observation, skill, steps_run)
+
+Layout (format version 1):
+
+- `manifest.json`: format version, env id, tasks the library was made from, skill ids and
+  names, canonical sequence per task, normalisation statistics, hyper-parameters and the
+  network shapes, skill embeddings, and the SHA-256 of every weight file;
+- `termination.pt`, `policy.pt` (LOKI-O), `policy_embedding.pt` (LOKI-E), `flat_bc.pt`:
+  plain tensor state dicts, read with `torch.load(..., weights_only=True)`, so loading never
+  unpickles arbitrary objects;
+- anything else the maker adds (`segments.json` from discovery).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from skills.features import TransitionScaler
+from skills.nets import mlp
+from skills.policy import BCConfig, ConditionedPolicy, GaussianPolicyNet
+from skills.termination import TerminationConfig, TerminationFunction
+
+FORMAT_VERSION = 1
+MANIFEST = "manifest.json"
+WEIGHTS = {
+    "termination": "termination.pt",
+    "policy": "policy.pt",
+    "embedding_policy": "policy_embedding.pt",
+    "flat_bc": "flat_bc.pt",
+}
+
+
+class LibraryError(ValueError):
+    """A skill-library folder that cannot be used; the message names the file."""
+
+
+@dataclass
+class SkillLibrary:
+    """Discovered skills, their termination function and low-level policies."""
+
+    env_id: str
+    tasks: list[str]
+    skill_names: list[str]
+    canonical_sequences: dict[str, list[int]]
+    scaler: TransitionScaler
+    skill_embeddings: np.ndarray
+    """(K, latent) each skill's mean sequential-VAE code: LOKI-E's condition."""
+    termination: TerminationFunction
+    policy: ConditionedPolicy
+    """LOKI-O: pi(a | s, one-hot k)."""
+    embedding_policy: ConditionedPolicy | None = None
+    """LOKI-E: pi(a | s, embedding of k)."""
+    flat_bc: ConditionedPolicy | None = None
+    """The reference: pi(a | s, one-hot task), tasks in `tasks` order."""
+    metadata: dict = field(default_factory=dict)
+    """Free-form provenance (dataset id, seed, episodes used, discovery settings, ...)."""
+    path: Path | None = None
+
+    @property
+    def n_skills(self) -> int:
+        return len(self.skill_names)
+
+    # -- run time ---------------------------------------------------------------------------
+
+    def state(self, observation: np.ndarray) -> np.ndarray:
+        """Normalised policy input for raw observations (d,) or (n, d)."""
+        obs = np.atleast_2d(np.asarray(observation, dtype=np.float64))
+        return self.scaler.states(obs).astype(np.float32)
+
+    def skill_condition(self, skill: int | np.ndarray, embedding: bool = False) -> np.ndarray:
+        skill = np.atleast_1d(np.asarray(skill, dtype=int))
+        if embedding:
+            return self.skill_embeddings[skill].astype(np.float32)
+        return np.eye(self.n_skills, dtype=np.float32)[skill]
+
+    def _check_skill(self, skill: int) -> None:
+        if not 0 <= int(skill) < self.n_skills:
+            raise ValueError(f"skill {skill} is not in this library; valid ids are 0..{self.n_skills - 1}")
+
+    def act(self, observation: np.ndarray, skill: int, embedding: bool = False) -> np.ndarray:
+        """pi's mean action for one raw observation, in the env's action units, clipped to [-1, 1]."""
+        self._check_skill(skill)
+        policy = self.embedding_policy if embedding else self.policy
+        if policy is None:
+            raise LibraryError("this library has no embedding-conditioned policy (LOKI-E)")
+        a = policy.act(self.state(observation), self.skill_condition(skill, embedding))[0]
+        return np.clip(a * self.scaler.act_std_ + self.scaler.act_mean_, -1.0, 1.0)
+
+    def beta(self, observation: np.ndarray, skill: int) -> float:
+        self._check_skill(skill)
+        return float(self.termination.probability(self.state(observation), skill)[0])
+
+    def should_stop(self, observation: np.ndarray, skill: int, steps_run: int) -> bool:
+        self._check_skill(skill)
+        return self.termination.should_stop(self.state(observation), skill, steps_run)
+
+    def skill_id(self, name: str) -> int:
+        """The id of the skill called `name`; the error lists the names the library has."""
+        if name not in self.skill_names:
+            raise ValueError(f"no skill named {name!r}; this library has {self.skill_names}")
+        return self.skill_names.index(name)
+
+    # -- files ------------------------------------------------------------------------------
+
+    def save(self, path: str | os.PathLike, extra_files: dict[str, str] | None = None) -> Path:
+        """Write the library folder atomically (built beside `path`, then renamed into place)."""
+        out = Path(path).resolve()
+        out.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+        staging.chmod(0o755)
+        try:
+            hashes = {}
+            for attr, filename in WEIGHTS.items():
+                est = getattr(self, attr)
+                if est is None:
+                    continue
+                torch.save(est.net_.state_dict(), staging / filename)
+                hashes[filename] = _sha256(staging / filename)
+            for filename, text in (extra_files or {}).items():
+                (staging / filename).write_text(text)
+            (staging / MANIFEST).write_text(json.dumps(self._manifest(hashes), indent=1))
+            _replace(staging, out)
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
+        self.path = out
+        return out
+
+    def _manifest(self, hashes: dict[str, str]) -> dict:
+        state_dim = len(self.scaler.keep_)
+        return {
+            "format_version": FORMAT_VERSION,
+            "env_id": self.env_id,
+            "tasks": list(self.tasks),
+            "skills": [{"id": i, "name": n} for i, n in enumerate(self.skill_names)],
+            "canonical_sequences": {t: [int(s) for s in seq] for t, seq in self.canonical_sequences.items()},
+            "normalisation": self.scaler.to_dict(),
+            "skill_embeddings": np.asarray(self.skill_embeddings).tolist(),
+            "shapes": {"state": state_dim, "action": len(self.scaler.act_mean_)},
+            "hyper_parameters": {
+                "termination": self.termination.hyper_parameters(),
+                "policy": self.policy.hyper_parameters(),
+            },
+            "metadata": self.metadata,
+            "files": hashes,
+        }
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> SkillLibrary:
+        """Read a library folder; any problem raises `LibraryError` naming the file."""
+        root = Path(path)
+        manifest_path = root / MANIFEST
+        if not root.is_dir():
+            raise LibraryError(f"{root}: no such skill-library folder")
+        if not manifest_path.is_file():
+            raise LibraryError(f"{manifest_path}: missing; a skill library holds {MANIFEST} and weight files")
+        try:
+            m = json.loads(manifest_path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as error:
+            raise LibraryError(f"{manifest_path}: not valid JSON ({error})") from None
+        version = m.get("format_version")
+        if not isinstance(version, int) or version > FORMAT_VERSION:
+            raise LibraryError(
+                f"{manifest_path}: format version {version!r} is newer than this loki-gym reads "
+                f"({FORMAT_VERSION}); upgrade loki-gym or remake the library"
+            )
+        try:
+            scaler = TransitionScaler.from_dict(m["normalisation"])
+            names = [s["name"] for s in sorted(m["skills"], key=lambda s: s["id"])]
+            hp = m["hyper_parameters"]
+            n_state, n_action = int(m["shapes"]["state"]), int(m["shapes"]["action"])
+            embeddings = np.asarray(m["skill_embeddings"], dtype=np.float64)
+            files = dict(m["files"])
+        except (KeyError, TypeError, ValueError) as error:
+            raise LibraryError(f"{manifest_path}: malformed ({type(error).__name__}: {error})") from None
+        n_skills, n_tasks = len(names), len(m["tasks"])
+
+        def weights(filename: str, net: torch.nn.Module) -> torch.nn.Module:
+            file = root / filename
+            if not file.is_file():
+                raise LibraryError(f"{file}: missing (listed in {MANIFEST})")
+            if _sha256(file) != files[filename]:
+                raise LibraryError(f"{file}: corrupted (its SHA-256 differs from the one in {MANIFEST})")
+            try:
+                state = torch.load(file, weights_only=True, map_location="cpu")
+                net.load_state_dict(state)
+            except Exception as error:  # torch raises several types for bad or mismatched files
+                raise LibraryError(f"{file}: cannot be loaded into the network ({error})") from None
+            return net.eval()
+
+        if WEIGHTS["policy"] not in files or WEIGHTS["termination"] not in files:
+            raise LibraryError(f"{manifest_path}: lists no {WEIGHTS['policy']} or {WEIGHTS['termination']}")
+        term_hp = {k: v for k, v in hp["termination"].items() if k != "random_state"}
+        termination = TerminationFunction(TerminationConfig(**term_hp))
+        termination.n_skills_ = n_skills
+        n_in = n_state + (n_skills if termination.config.conditioned else 0)
+        termination.net_ = weights(
+            WEIGHTS["termination"], mlp(n_in, 1, termination.config.hidden, termination.config.layers)
+        )
+        bc = BCConfig(**{k: v for k, v in hp["policy"].items() if k != "random_state"})
+
+        def policy(filename: str, n_condition: int) -> ConditionedPolicy | None:
+            if filename not in files:
+                return None
+            p = ConditionedPolicy(bc)
+            p.net_ = weights(filename, GaussianPolicyNet(n_state, n_condition, n_action, bc))
+            return p
+
+        return cls(
+            env_id=m["env_id"],
+            tasks=list(m["tasks"]),
+            skill_names=names,
+            canonical_sequences={t: [int(s) for s in seq] for t, seq in m["canonical_sequences"].items()},
+            scaler=scaler,
+            skill_embeddings=embeddings,
+            termination=termination,
+            policy=policy(WEIGHTS["policy"], n_skills),
+            embedding_policy=policy(WEIGHTS["embedding_policy"], embeddings.shape[1]),
+            flat_bc=policy(WEIGHTS["flat_bc"], n_tasks),
+            metadata=dict(m.get("metadata", {})),
+            path=root.resolve(),
+        )
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _replace(staging: Path, out: Path) -> None:
+    """Move `staging` to `out`, replacing an existing folder without a moment with neither."""
+    if out.exists():
+        old = out.with_name(f".{out.name}-old")
+        shutil.rmtree(old, ignore_errors=True)
+        out.rename(old)
+        staging.rename(out)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        staging.rename(out)

@@ -1,0 +1,125 @@
+"""Stage 3 termination: beta(s, k), the probability that skill k is done in state s.
+
+The paper trains beta(s) as a binary classifier: the final state of each discovered segment
+is positive, the other states of the segment negative. We condition it on the running skill
+as well (the option framework's beta_o(s) is per option): with one skill-free beta, the state
+that ends the microwave skill looks much like any other state with the microwave open.
+`conditioned=False` is the paper's skill-free form. The positives are a few hundred against
+tens of thousands of negatives, so the loss weighs positives by the class ratio.
+
+At run time a skill ends at the first step, after at least `min_steps`, where beta exceeds
+`threshold`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm.auto import trange
+
+from skills.align import edges
+from skills.nets import mlp
+
+
+@dataclass(frozen=True)
+class TerminationConfig:
+    """Hyper-parameters of beta and of its run-time rule."""
+
+    hidden: int = 128
+    layers: int = 2
+    epochs: int = 40
+    batch_size: int = 256
+    lr: float = 1e-3
+    positive_steps: int = 1
+    """States counted positive at each segment's end (1: the final state only, the paper's form)."""
+    threshold: float = 0.5
+    min_steps: int = 10
+    conditioned: bool = True
+
+
+class TerminationFunction:
+    """beta(s, k) in [0, 1] from segmented trajectories; states are expected normalised."""
+
+    def __init__(
+        self, config: TerminationConfig | None = None, *, random_state: int = 0, progress: bool = False
+    ):
+        self.config = config or TerminationConfig()
+        self.random_state = random_state
+        self.progress = progress
+
+    def _inputs(self, states: np.ndarray, skills: np.ndarray) -> torch.Tensor:
+        states = np.asarray(states, dtype=np.float32)
+        if not self.config.conditioned:
+            return torch.from_numpy(states)
+        onehot = np.eye(self.n_skills_, dtype=np.float32)[np.asarray(skills, dtype=int)]
+        return torch.from_numpy(np.hstack([states, onehot]))
+
+    def fit(
+        self,
+        states: Sequence[np.ndarray],
+        boundaries: Sequence[Sequence[int]],
+        skills: Sequence[Sequence[int]],
+        n_skills: int,
+    ) -> TerminationFunction:
+        """states: (T_i+1, d) per trajectory; boundaries/skills: its discovered segments."""
+        self.n_skills_ = int(n_skills)
+        x, k, y = [], [], []
+        for s, bounds, ids in zip(states, boundaries, skills, strict=True):
+            n = len(s) - 1
+            for (a, b), skill in zip(edges(bounds, n), ids, strict=True):
+                # States a+1 .. b of the segment; s_b, reached by its last action, is where it ends.
+                label = np.zeros(b - a, dtype=np.float32)
+                label[-self.config.positive_steps :] = 1.0
+                x.append(s[a + 1 : b + 1])
+                k.append(np.full(b - a, skill))
+                y.append(label)
+        inputs = self._inputs(np.concatenate(x), np.concatenate(k))
+        target = torch.from_numpy(np.concatenate(y))
+        positives = float(target.sum())
+        if positives == 0:
+            raise ValueError("no segment ends to learn from: every trajectory is empty")
+        torch.manual_seed(self.random_state)
+        rng = np.random.default_rng(self.random_state)
+        self.net_ = mlp(inputs.shape[1], 1, self.config.hidden, self.config.layers)
+        loss_fn = nn.BCEWithLogitsLoss(pos_weight=torch.tensor((len(target) - positives) / positives))
+        opt = torch.optim.Adam(self.net_.parameters(), lr=self.config.lr)
+        batch = self.config.batch_size
+        for _ in trange(self.config.epochs, desc="termination", disable=not self.progress, leave=False):
+            order = torch.from_numpy(rng.permutation(len(target)))
+            for i in range(0, len(target), batch):
+                idx = order[i : i + batch]
+                loss = loss_fn(self.net_(inputs[idx]).squeeze(-1), target[idx])
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+        self.net_.eval()
+        return self
+
+    @torch.no_grad()
+    def probability(self, states: np.ndarray, skills: np.ndarray | int) -> np.ndarray:
+        """beta for each state (n, d) given the running skill (scalar or (n,))."""
+        states = np.atleast_2d(states)
+        skills = np.broadcast_to(np.asarray(skills, dtype=int), (len(states),))
+        return torch.sigmoid(self.net_(self._inputs(states, skills)).squeeze(-1)).numpy()
+
+    def should_stop(self, state: np.ndarray, skill: int, steps_run: int) -> bool:
+        """The run-time rule: at least `min_steps` steps, then beta above `threshold`."""
+        if steps_run < self.config.min_steps:
+            return False
+        return bool(self.probability(state, skill)[0] > self.config.threshold)
+
+    def first_stop(self, states: np.ndarray, skill: int, start: int) -> int | None:
+        """The step t > start at which the skill started at `start` ends along a recorded
+        trajectory of states (T+1, d), or None if beta never fires."""
+        first = start + self.config.min_steps
+        if first >= len(states):
+            return None
+        fired = np.flatnonzero(self.probability(states[first:], skill) > self.config.threshold)
+        return int(first + fired[0]) if len(fired) else None
+
+    def hyper_parameters(self) -> dict:
+        return asdict(self.config) | {"random_state": self.random_state}

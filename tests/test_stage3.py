@@ -1,0 +1,135 @@
+"""Stage 3: termination, policies, baselines, naming, and the skill-library file."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from skills.features import TransitionScaler
+from skills.hierarchy import HierarchyConfig, fit_hierarchy, skill_embeddings, step_skills
+from skills.library import SkillLibrary
+from skills.naming import name_skills
+from skills.policy import BCConfig
+from skills.primitives import FixedHorizonPrimitives, SkillDynamicsPrimitives
+from skills.termination import TerminationConfig, TerminationFunction
+from tests.test_skills import synthetic
+
+FAST = HierarchyConfig(
+    termination=TerminationConfig(epochs=5, min_steps=3), policy=BCConfig(epochs=3, hidden=32)
+)
+
+
+def test_beta_fires_at_the_end_of_a_hand_made_skill():
+    """1-D states walk 0 -> 1 in 20 steps, then 1 -> 0: a skill ends wherever the state is 1 or 0."""
+    rng = np.random.default_rng(0)
+    up = np.linspace(0, 1, 21)
+    states, bounds, skills = [], [], []
+    for _ in range(8):
+        s = np.concatenate([up, up[::-1][1:]])[:, None] + rng.normal(0, 0.005, (41, 1))
+        states.append(s)
+        bounds.append([20])
+        skills.append([0, 1])
+    beta = TerminationFunction(TerminationConfig(epochs=150, hidden=32, min_steps=5)).fit(
+        states, bounds, skills, 2
+    )
+    test = np.concatenate([up, up[::-1][1:]])[:, None]
+    assert beta.first_stop(test, 0, 0) in range(16, 25)  # within the +-4 of the metric
+    assert beta.first_stop(test, 1, 20) in range(36, 41)
+    # the skill-conditioned beta does not end "going up" when the state is at the bottom
+    assert beta.probability(test[:1], 0)[0] < 0.5
+    assert beta.should_stop(test[20], 0, steps_run=20)
+    assert not beta.should_stop(test[20], 0, steps_run=2)  # min_steps holds it back
+
+
+def _library(tmp_path):
+    obs, act, tasks = synthetic(n=6)
+    scaler = TransitionScaler().fit(obs, act)
+    bounds, skills = [[30]] * 6, [[0, 1]] * 6
+    emb = skill_embeddings([np.eye(2)] * 6, skills, 2)
+    parts = fit_hierarchy(obs, act, tasks, bounds, skills, 2, emb, scaler, FAST)
+    library = SkillLibrary(
+        env_id="Test-v0",
+        tasks=parts.tasks,
+        skill_names=["first", "second"],
+        canonical_sequences={"A": [0, 1], "B": [0, 1]},
+        scaler=scaler,
+        skill_embeddings=emb,
+        termination=parts.termination,
+        policy=parts.policy,
+        embedding_policy=parts.embedding_policy,
+        flat_bc=parts.flat_bc,
+        metadata={"note": "test"},
+    )
+    library.save(tmp_path / "lib", extra_files={"segments.json": "{}"})
+    return library, obs
+
+
+def test_library_round_trip_gives_identical_actions(tmp_path):
+    library, obs = _library(tmp_path)
+    loaded = SkillLibrary.load(tmp_path / "lib")
+    for o in obs[0][:5]:
+        for k in (0, 1):
+            np.testing.assert_array_equal(library.act(o, k), loaded.act(o, k))
+            np.testing.assert_array_equal(library.act(o, k, embedding=True), loaded.act(o, k, embedding=True))
+            assert library.beta(o, k) == loaded.beta(o, k)
+    assert loaded.skill_names == ["first", "second"] and loaded.skill_id("second") == 1
+    assert loaded.metadata == {"note": "test"} and loaded.env_id == "Test-v0"
+    assert (tmp_path / "lib" / "segments.json").read_text() == "{}"
+    with pytest.raises(ValueError, match=r"no skill named 'third'; this library has \['first', 'second'\]"):
+        loaded.skill_id("third")
+    with pytest.raises(ValueError, match="valid ids are 0..1"):
+        loaded.act(obs[0][0], 2)
+
+
+def test_library_errors_name_the_file(tmp_path):
+    _library(tmp_path)
+    lib = tmp_path / "lib"
+    manifest = json.loads((lib / "manifest.json").read_text())
+
+    newer = dict(manifest, format_version=99)
+    (lib / "manifest.json").write_text(json.dumps(newer))
+    with pytest.raises(ValueError, match=r"manifest.json: format version 99 is newer"):
+        SkillLibrary.load(lib)
+    (lib / "manifest.json").write_text(json.dumps(manifest))
+
+    weights = (lib / "policy.pt").read_bytes()
+    (lib / "policy.pt").write_bytes(weights[:-10] + b"0123456789")
+    with pytest.raises(ValueError, match=r"policy.pt: corrupted"):
+        SkillLibrary.load(lib)
+    (lib / "policy.pt").write_bytes(weights)
+
+    wrong = dict(manifest, shapes={"state": manifest["shapes"]["state"] + 1, "action": 2})
+    (lib / "manifest.json").write_text(json.dumps(wrong))
+    with pytest.raises(ValueError, match=r"termination.pt: cannot be loaded"):
+        SkillLibrary.load(lib)
+    (lib / "manifest.json").write_text(json.dumps(manifest))
+
+    (lib / "termination.pt").unlink()
+    with pytest.raises(ValueError, match=r"termination.pt: missing"):
+        SkillLibrary.load(lib)
+    with pytest.raises(ValueError, match="no such skill-library folder"):
+        SkillLibrary.load(tmp_path / "nowhere")
+
+
+def test_names_come_from_the_callback_and_stay_unique():
+    obs = [np.arange(11.0)[:, None]] * 3
+    namer = lambda seg: "up" if seg[-1, 0] > seg[0, 0] else None  # noqa: E731
+    names = name_skills(obs, [[5]] * 3, [[0, 1]] * 3, 3, namer)
+    assert names == ["up", "up (2)", "skill 2"]
+    assert name_skills(obs, [[5]] * 3, [[0, 1]] * 3, 2) == ["skill 0", "skill 1"]
+
+
+def test_step_skills_and_baselines_fit():
+    assert step_skills([2, 5], [3, 1, 4], 7).tolist() == [3, 3, 1, 1, 1, 4, 4]
+    obs, act, _ = synthetic(n=4)
+    states = [o / 10 for o in obs]
+    opal = FixedHorizonPrimitives(latent=2, hidden=16, config=BCConfig(epochs=2, hidden=16)).fit(states, act)
+    cond = opal.conditions(states[0], act[0])
+    assert cond.shape == (len(act[0]), 2) and opal.act(states[0][:-1], cond).shape == act[0].shape
+    dads = SkillDynamicsPrimitives(
+        n_skills=2, hidden=16, em_rounds=1, dynamics_epochs=1, config=BCConfig(epochs=2, hidden=16)
+    ).fit(states, act)
+    onehot = dads.conditions(states[0], act[0])
+    assert onehot.shape == (len(act[0]), 2) and set(onehot.sum(axis=1)) == {1.0}
