@@ -16,3 +16,7 @@ with contextlib.redirect_stderr(io.StringIO()):
 warnings.filterwarnings("ignore", message=r".*share an object.*", category=UserWarning)
 
 __version__ = "0.1.0"
+
+import gymnasium as _gym  # noqa: E402
+
+_gym.register(id="LokiKitchenSkills-v0", entry_point="loki_gym.envs.skill_env:SkillEnv")

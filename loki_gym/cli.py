@@ -53,6 +53,41 @@ def _discover(args: argparse.Namespace) -> int:
     return 0
 
 
+def _play_or_compose(args: argparse.Namespace) -> int:
+    import gymnasium as gym
+
+    from loki_gym.envs.programs import canonical_program, compose_program, play
+
+    kwargs = {"perturb_start": args.perturb_start}
+    if args.library:
+        kwargs["library"] = args.library
+    if args.command == "play":
+        env = gym.make("LokiKitchenSkills-v0", tasks_to_complete=args.task, **kwargs)
+        program = canonical_program(env.unwrapped, args.task)
+    else:
+        env = gym.make("LokiKitchenSkills-v0", tasks_to_complete=args.subtasks, **kwargs)
+        program = compose_program(env.unwrapped, env.unwrapped.tasks_to_complete)
+    names = env.unwrapped.skill_names
+    print(f"library {env.unwrapped.library_path}")
+    print(f"program: {' -> '.join(names[k] for k in program)}")
+    wins = 0
+    for episode in range(args.episodes):
+        result = play(env, program, seed=args.seed + episode)
+        wins += result.success
+        for s in result.skills:
+            done = ", ".join(s["completed"]) or "nothing"
+            print(f"  {s['name']:18s} {s['steps']:4d} steps, ended by {s['ended_by']:11s} completed {done}")
+        print(
+            f"episode seed {args.seed + episode}: completed {len(result.completed)} of "
+            f"{len(env.unwrapped.tasks_to_complete)} ({', '.join(result.completed) or 'none'}) "
+            f"in {result.low_level_steps} low-level steps{' - success' if result.success else ''}"
+        )
+    if args.episodes > 1:
+        print(f"success {wins}/{args.episodes}")
+    env.close()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="loki", description="LOKI skill discovery on the Franka kitchen.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -96,6 +131,20 @@ def build_parser() -> argparse.ArgumentParser:
     dis.add_argument("--seed", type=int, default=0)
     dis.add_argument("--quiet", action="store_true")
     dis.set_defaults(func=_discover)
+    for name, helptext in (
+        ("play", "canonical playback of a task's skill sequence in SkillEnv"),
+        ("compose", "play an order of subtasks, named, through the library's skills"),
+    ):
+        cmd = sub.add_parser(name, help=helptext, description=helptext)
+        if name == "play":
+            cmd.add_argument("task", help="a task the library was made from (MKSH, MBTH, MSSH by default)")
+        else:
+            cmd.add_argument("subtasks", help='comma-separated subtask names, e.g. "kettle,microwave"')
+        cmd.add_argument("--library", help="skill-library folder (default: the one shipped with loki-gym)")
+        cmd.add_argument("--episodes", type=int, default=1)
+        cmd.add_argument("--seed", type=int, default=0, help="reset seed of the first episode")
+        cmd.add_argument("--perturb-start", type=int, default=8, metavar="N", help="random actions first")
+        cmd.set_defaults(func=_play_or_compose)
     return parser
 
 

@@ -59,6 +59,24 @@ def discovery_dataset(minari_root) -> str:
     return dataset_id
 
 
+@pytest.fixture(scope="session")
+def tiny_library(discovery_dataset, tmp_path_factory):
+    """A skill library made by the real pipeline with tiny settings (fast, not good)."""
+    from loki_gym.discovery import DiscoverConfig, discover, make_discovery
+    from skills.hierarchy import HierarchyConfig
+    from skills.policy import BCConfig
+    from skills.termination import TerminationConfig
+
+    out = tmp_path_factory.mktemp("library") / "tiny"
+    fast = HierarchyConfig(
+        termination=TerminationConfig(epochs=3, min_steps=5), policy=BCConfig(epochs=2, hidden=32, layers=2)
+    )
+    _, _, library = discover(
+        DiscoverConfig(dataset_id=discovery_dataset, seed=0), out, False, make_discovery(0, **TINY), fast
+    )
+    return library
+
+
 def strip_annotations(source_id: str, target_id: str) -> None:
     """Copy a dataset as D4RL would have it: no options, no infos, none of our metadata."""
     import minari

@@ -1,0 +1,5 @@
+"""Gymnasium envs of loki-gym; `import loki_gym` registers them."""
+
+from loki_gym.envs.skill_env import SkillEnv
+
+__all__ = ["SkillEnv"]

@@ -1,0 +1,190 @@
+"""SkillEnv: the kitchen with discovered skills as actions.
+
+    env = gym.make("LokiKitchenSkills-v0", tasks_to_complete=["microwave", "kettle"])
+    obs, info = env.reset(seed=0)
+    obs, reward, terminated, truncated, info = env.step(env.unwrapped.skill_id("microwave"))
+
+One `step(k)` runs the library's low-level policy pi(a | s, k) in FrankaKitchen-v1 until
+beta(s, k) fires, the kitchen episode ends, or `max_skill_steps` low-level steps pass. The
+observation is the kitchen's 59-D `observation` followed by a 7-D mask of the subtasks still
+to do (in `SUBTASKS` order), so a high-level policy knows its goal.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from loki_gym.experts.task import ENV_ID, SUBTASKS, completed, parse_task
+from skills.library import SkillLibrary
+
+#: The library made by `loki discover` from the project's own MKSH/MBTH/MSSH demonstrations.
+DEFAULT_LIBRARY = Path(__file__).resolve().parent.parent / "library" / "default"
+KITCHEN_OBS = 59
+#: Scale of the random joint velocities of a perturbed start (the experts' demonstrations use the same).
+PERTURB_SCALE = 0.4
+
+
+class SkillEnv(gym.Env):
+    """Temporally-abstract FrankaKitchen-v1 whose actions are skill ids.
+
+    Parameters
+    ----------
+    library : a skill-library folder or a loaded `SkillLibrary` (default: the shipped one).
+    tasks_to_complete : subtask names, in order, or one of the task codes (MKSH, MBTH, MSSH).
+    max_episode_steps : low-level kitchen step limit of an episode.
+    max_skill_steps : low-level steps after which a skill ends even if beta never fired.
+    perturb_start : random low-level actions, drawn from the reset seed, before the first skill.
+    render_mode : None or "rgb_array" (passed to the kitchen).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 12}
+
+    def __init__(
+        self,
+        library: str | os.PathLike | SkillLibrary | None = None,
+        tasks_to_complete: Sequence[str] | str = "MKSH",
+        max_episode_steps: int = 600,
+        max_skill_steps: int = 200,
+        perturb_start: int = 0,
+        render_mode: str | None = None,
+    ):
+        if isinstance(library, SkillLibrary):
+            self.library = library
+        else:
+            self.library = SkillLibrary.load(library if library is not None else DEFAULT_LIBRARY)
+        self.tasks_to_complete = parse_task(tasks_to_complete)
+        for name, value in (("max_episode_steps", max_episode_steps), ("max_skill_steps", max_skill_steps)):
+            if int(value) < 1:
+                raise ValueError(f"{name} must be a positive number of low-level steps, got {value}")
+        if perturb_start < 0:
+            raise ValueError(f"perturb_start must be >= 0, got {perturb_start}")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}")
+        self.max_skill_steps = int(max_skill_steps)
+        self.perturb_start = int(perturb_start)
+        self.render_mode = render_mode
+        self.kitchen = gym.make(
+            ENV_ID,
+            tasks_to_complete=list(self.tasks_to_complete),
+            terminate_on_tasks_completed=True,
+            max_episode_steps=int(max_episode_steps),
+            render_mode=render_mode,
+        )
+        self.action_space = spaces.Discrete(self.library.n_skills)
+        inner = self.kitchen.observation_space["observation"]
+        low = np.concatenate([inner.low, np.zeros(len(SUBTASKS))]).astype(np.float64)
+        high = np.concatenate([inner.high, np.ones(len(SUBTASKS))]).astype(np.float64)
+        self.observation_space = spaces.Box(low, high, dtype=np.float64)
+        self._kitchen_obs = np.zeros(KITCHEN_OBS)
+        self._done: list[str] = []
+
+    # -- what the env holds -------------------------------------------------------------------
+
+    @property
+    def skill_names(self) -> list[str]:
+        return list(self.library.skill_names)
+
+    @property
+    def canonical_sequences(self) -> dict[str, list[int]]:
+        return {t: list(s) for t, s in self.library.canonical_sequences.items()}
+
+    @property
+    def library_path(self) -> Path | None:
+        return self.library.path
+
+    def skill_id(self, name: str) -> int:
+        return self.library.skill_id(name)
+
+    # -- Gymnasium API --------------------------------------------------------------------------
+
+    def _observation(self) -> np.ndarray:
+        todo = np.array([float(n in self.tasks_to_complete and n not in self._done) for n in SUBTASKS])
+        return np.concatenate([self._kitchen_obs, todo])
+
+    def _completed_now(self) -> list[str]:
+        qpos = self.kitchen.unwrapped.data.qpos
+        return [n for n in self.tasks_to_complete if n not in self._done and completed(qpos, n)]
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        obs, _ = self.kitchen.reset(seed=seed)
+        self._kitchen_obs = np.array(obs["observation"], dtype=np.float64)
+        self._done = []
+        self._steps = 0
+        self._episode_over = False
+        for _ in range(self.perturb_start):
+            action = np.concatenate(
+                [self.np_random.uniform(-PERTURB_SCALE, PERTURB_SCALE, 7), self.np_random.uniform(-1, 1, 2)]
+            )
+            obs, _, _, _, _ = self.kitchen.step(action)
+            self._steps += 1
+        self._kitchen_obs = np.array(obs["observation"], dtype=np.float64)
+        self._done += self._completed_now()
+        return self._observation(), {"completed": list(self._done), "low_level_steps": self._steps}
+
+    def step(self, action):
+        skill = self._check_action(action)
+        if self._episode_over:
+            raise RuntimeError("the episode is over (terminated or truncated); call reset() first")
+        total, ran, ended_by = 0.0, 0, "cap"
+        during: list[str] = []
+        terminated = truncated = False
+        beta = float("nan")
+        while ran < self.max_skill_steps:
+            a = self.library.act(self._kitchen_obs, skill)
+            obs, reward, terminated, truncated, _ = self.kitchen.step(a)
+            self._kitchen_obs = np.array(obs["observation"], dtype=np.float64)
+            total += float(reward)
+            ran += 1
+            new = self._completed_now()
+            during += new
+            self._done += new
+            if terminated or truncated:
+                ended_by = "episode end"
+                break
+            beta = self.library.beta(self._kitchen_obs, skill)
+            if (
+                ran >= self.library.termination.config.min_steps
+                and beta > self.library.termination.config.threshold
+            ):
+                ended_by = "beta"
+                break
+        self._steps += ran
+        terminated = bool(terminated) or all(n in self._done for n in self.tasks_to_complete)
+        self._episode_over = terminated or bool(truncated)
+        info = {
+            "skill": skill,
+            "skill_name": self.library.skill_names[skill],
+            "low_level_steps": ran,
+            "ended_by": ended_by,
+            "beta": beta,
+            "completed_during_skill": during,
+            "completed": list(self._done),
+            "episode_low_level_steps": self._steps,
+        }
+        return self._observation(), total, terminated, bool(truncated), info
+
+    def _check_action(self, action) -> int:
+        value = np.asarray(action)
+        if value.shape not in ((), (1,)) or not np.issubdtype(value.dtype, np.integer):
+            raise ValueError(
+                f"action must be one integer skill id in 0..{self.library.n_skills - 1}, got {action!r}"
+            )
+        skill = int(value.reshape(()))
+        if not self.action_space.contains(skill):
+            names = ", ".join(f"{i}: {n}" for i, n in enumerate(self.library.skill_names))
+            raise ValueError(f"skill id {skill} is out of range; this library has {names}")
+        return skill
+
+    def render(self):
+        return self.kitchen.render()
+
+    def close(self):
+        self.kitchen.close()
+        super().close()

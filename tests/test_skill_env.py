@@ -1,0 +1,104 @@
+"""SkillEnv: the Gymnasium API, registration, checkers, errors, programs."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import loki_gym  # noqa: F401
+from loki_gym.envs import SkillEnv
+from loki_gym.envs.programs import canonical_program, compose_program, play
+
+TASK = ["light switch", "slide cabinet"]
+
+
+@pytest.fixture
+def env(tiny_library):
+    e = gym.make(
+        "LokiKitchenSkills-v0", library=tiny_library.path, tasks_to_complete=TASK, max_skill_steps=15
+    )
+    yield e
+    e.close()
+
+
+def test_registered_env_tells_what_it_holds(env, tiny_library):
+    u = env.unwrapped
+    assert isinstance(u, SkillEnv)
+    assert u.library_path == tiny_library.path
+    assert u.skill_names == tiny_library.skill_names and env.action_space.n == len(u.skill_names)
+    assert u.canonical_sequences == tiny_library.canonical_sequences
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (66,) and env.observation_space.contains(obs)
+    assert obs[59:].tolist() == [0, 0, 1, 1, 0, 0, 0]  # light switch and slide cabinet still to do
+
+
+def test_step_reports_the_skill_and_caps_it(env):
+    env.reset(seed=1)
+    obs, reward, terminated, truncated, info = env.step(0)
+    assert info["skill"] == 0 and info["skill_name"] == env.unwrapped.skill_names[0]
+    assert 1 <= info["low_level_steps"] <= 15
+    assert info["ended_by"] in {"beta", "cap", "episode end"}
+    assert isinstance(reward, float) and isinstance(info["completed"], list)
+
+
+def test_beta_never_firing_ends_at_the_cap(tiny_library):
+    library = copy.deepcopy(tiny_library)
+    library.termination.config = dataclasses.replace(library.termination.config, threshold=2.0, min_steps=1)
+    env = SkillEnv(library, tasks_to_complete=TASK, max_skill_steps=7)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(1)
+    assert info["ended_by"] == "cap" and info["low_level_steps"] == 7
+    env.close()
+
+
+def test_perturbed_starts_differ_by_seed_and_repeat(tiny_library):
+    env = SkillEnv(tiny_library, tasks_to_complete=TASK, perturb_start=5)
+    a, _ = env.reset(seed=3)
+    b, _ = env.reset(seed=3)
+    c, _ = env.reset(seed=4)
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(a[:9] - c[:9]).max() > 0.01
+    env.close()
+
+
+@pytest.mark.parametrize("bad", [-1, 99, 1.5, "0", [0, 1]])
+def test_invalid_actions_get_clear_errors(env, bad):
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="skill id|integer skill id"):
+        env.step(bad)
+
+
+def test_gymnasium_and_sb3_checkers_pass(tiny_library):
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = SkillEnv(tiny_library, tasks_to_complete=TASK, max_skill_steps=5)
+    check_env(env, skip_render_check=True)
+    sb3_check_env(env, warn=True)
+    env.close()
+
+
+def test_programs_map_names_and_play(env, tiny_library):
+    u = env.unwrapped
+    task = next(iter(u.canonical_sequences))
+    assert canonical_program(u, task) == u.canonical_sequences[task]
+    with pytest.raises(ValueError, match="no canonical sequence for 'XYZ'"):
+        canonical_program(u, "XYZ")
+    with pytest.raises(ValueError, match="valid"):
+        compose_program(u, ["fridge"])
+    named = [n for n in u.skill_names if not n.startswith("skill ")]
+    if named:
+        assert compose_program(u, named[:1]) == [u.skill_id(named[0])]
+    result = play(env, u.canonical_sequences[task], seed=0)
+    assert len(result.skills) >= 1 and result.low_level_steps > 0
+
+
+def test_bad_settings_are_named(tiny_library):
+    with pytest.raises(ValueError, match="max_skill_steps"):
+        SkillEnv(tiny_library, tasks_to_complete=TASK, max_skill_steps=0)
+    with pytest.raises(ValueError, match="unknown subtask|valid"):
+        SkillEnv(tiny_library, tasks_to_complete=["fridge"])
