@@ -67,9 +67,7 @@ def main() -> None:
     start = time.perf_counter()
     library = make_library(model, obs, act, tasks, config)
     stage3_s = time.perf_counter() - start
-    print(
-        f"dataset {args.dataset_id}: {len(train)} training, {len(test)} held-out, seed {args.seed}"
-    )
+    print(f"dataset {args.dataset_id}: {len(train)} training, {len(test)} held-out, seed {args.seed}")
     print(
         f"discovery (stages 1-2) {discovery_s:.0f} s; "
         f"stage 3 (beta, LOKI-O, LOKI-E, flat BC) {stage3_s:.0f} s (target < 180 s)"

@@ -8,6 +8,7 @@ import time
 
 from loki_gym.data.generate import DEFAULT_DATASET_ID, DEFAULT_TASKS, GenerateConfig, generate
 from loki_gym.data.load import DatasetError
+from loki_gym.discovery import DiscoverConfig
 from loki_gym.experts.task import TASK_CODES, DemoConfig
 from skills.library import LibraryError
 
@@ -35,10 +36,10 @@ def _generate(args: argparse.Namespace) -> int:
 
 
 def _discover(args: argparse.Namespace) -> int:
-    from loki_gym.discovery import DiscoverConfig, discover
+    from loki_gym.discovery import discover
 
     start = time.perf_counter()
-    config = DiscoverConfig(dataset_id=args.dataset_id, seed=args.seed)
+    config = DiscoverConfig(dataset_id=args.dataset_id, seed=args.seed, test_fraction=args.test_fraction)
     model, segments, library = discover(config, args.out, progress=not args.quiet)
     n_test = sum(v["split"] == "test" for v in segments.values())
     print(
@@ -129,6 +130,12 @@ def build_parser() -> argparse.ArgumentParser:
     dis.add_argument("--dataset-id", default=DEFAULT_DATASET_ID)
     dis.add_argument("--out", default="out/library", help="library folder (default out/library)")
     dis.add_argument("--seed", type=int, default=0)
+    dis.add_argument(
+        "--test-fraction",
+        type=float,
+        default=DiscoverConfig.test_fraction,
+        help="share of each task's episodes held out from fitting (default 1/3; 0 fits on all)",
+    )
     dis.add_argument("--quiet", action="store_true")
     dis.set_defaults(func=_discover)
     for name, helptext in (

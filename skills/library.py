@@ -23,6 +23,7 @@ import json
 import os
 import shutil
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,7 +32,7 @@ import torch
 
 from skills.features import TransitionScaler
 from skills.nets import mlp
-from skills.policy import BCConfig, ConditionedPolicy, GaussianPolicyNet
+from skills.policy import BCConfig, ChunkedActor, ConditionedPolicy, GaussianPolicyNet
 from skills.termination import TerminationConfig, TerminationFunction
 
 FORMAT_VERSION = 1
@@ -99,6 +100,24 @@ class SkillLibrary:
             raise LibraryError("this library has no embedding-conditioned policy (LOKI-E)")
         a = policy.act(self.state(observation), self.skill_condition(skill, embedding))[0]
         return np.clip(a * self.scaler.act_std_ + self.scaler.act_mean_, -1.0, 1.0)
+
+    def actor(self, skill: int, embedding: bool = False) -> Callable[[np.ndarray], np.ndarray]:
+        """A stateful controller running `skill` from now on: raw observation -> raw action.
+
+        With an action-chunking policy it ensembles the overlapping chunks over time, so
+        make a new one whenever a skill starts."""
+        self._check_skill(skill)
+        policy = self.embedding_policy if embedding else self.policy
+        if policy is None:
+            raise LibraryError("this library has no embedding-conditioned policy (LOKI-E)")
+        condition = self.skill_condition(skill, embedding)
+        ensemble = ChunkedActor(policy)
+
+        def control(observation: np.ndarray) -> np.ndarray:
+            a = ensemble(self.state(observation), condition)
+            return np.clip(a * self.scaler.act_std_ + self.scaler.act_mean_, -1.0, 1.0)
+
+        return control
 
     def beta(self, observation: np.ndarray, skill: int) -> float:
         self._check_skill(skill)

@@ -33,6 +33,12 @@ class BCConfig:
     weight_decay: float = 1e-5
     min_log_std: float = -5.0
     max_log_std: float = 1.0
+    chunk: int = 10
+    """Actions predicted per state (the current and the next chunk-1); >1 is action chunking,
+    executed with temporal ensembling (`ChunkedActor`), against compounding errors and the
+    demonstrations' pauses. 1: the paper's one-step policy."""
+    ensemble_decay: float = 0.1
+    """Temporal ensembling weight exp(-decay * age) of older predictions of the same step."""
 
 
 class GaussianPolicyNet(nn.Module):
@@ -40,20 +46,65 @@ class GaussianPolicyNet(nn.Module):
 
     def __init__(self, n_state: int, n_condition: int, n_action: int, config: BCConfig):
         super().__init__()
-        self.body = mlp(n_state + n_condition, 2 * n_action, config.hidden, config.layers)
+        self.chunk = config.chunk
+        self.body = mlp(n_state + n_condition, 2 * n_action * config.chunk, config.hidden, config.layers)
         self.n_action = n_action
         self.log_std_range = (config.min_log_std, config.max_log_std)
 
     def forward(self, state: torch.Tensor, condition: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean and log-std, (..., chunk, n_action) if chunk > 1, else (..., n_action)."""
         out = self.body(torch.cat([state, condition], dim=-1))
+        if self.chunk > 1:
+            out = out.reshape(*out.shape[:-1], self.chunk, 2 * self.n_action)
         mean, log_std = out[..., : self.n_action], out[..., self.n_action :]
         return mean, log_std.clamp(*self.log_std_range)
 
 
-def gaussian_nll(mean: torch.Tensor, log_std: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """-log N(target | mean, exp(log_std)^2), summed over action dims, averaged over the batch."""
+def gaussian_nll(
+    mean: torch.Tensor, log_std: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None
+) -> torch.Tensor:
+    """-log N(target | mean, exp(log_std)^2), summed over action dims (and chunk steps, weighted
+    by `mask`), averaged over the batch."""
     z = (target - mean) * torch.exp(-log_std)
-    return (0.5 * z**2 + log_std + 0.5 * np.log(2 * np.pi)).sum(dim=-1).mean()
+    nll = (0.5 * z**2 + log_std + 0.5 * np.log(2 * np.pi)).sum(dim=-1)
+    if mask is not None:
+        nll = (nll * mask).sum(dim=-1)
+    return nll.mean()
+
+
+def _future(actions: np.ndarray, chunk: int) -> np.ndarray:
+    """(T, A) -> (T, chunk, A) with row t holding actions t..t+chunk-1 (the last repeated past
+    the end); chunk 1 keeps (T, A)."""
+    if chunk == 1:
+        return actions
+    idx = np.minimum(np.arange(len(actions))[:, None] + np.arange(chunk)[None, :], len(actions) - 1)
+    return actions[idx]
+
+
+def _future_mask(n: int, chunk: int) -> np.ndarray:
+    if chunk == 1:
+        return np.ones(n, dtype=np.float32)
+    return (np.arange(n)[:, None] + np.arange(chunk)[None, :] < n).astype(np.float32)
+
+
+class ChunkedActor:
+    """Runs a chunking policy step by step with temporal ensembling (as ACT does): the action
+    for now is the weighted mean of every stored prediction for now, newest weighted most."""
+
+    def __init__(self, policy: ConditionedPolicy):
+        self.policy = policy
+        self.reset()
+
+    def reset(self) -> None:
+        self._predictions: list[np.ndarray] = []  # newest last, each (chunk, A) from its step on
+
+    def __call__(self, state: np.ndarray, condition: np.ndarray) -> np.ndarray:
+        chunk = self.policy.act_chunk(state, condition)[0]
+        self._predictions = [p[1:] for p in self._predictions if len(p) > 1] + [chunk]
+        ages = np.arange(len(self._predictions))[::-1]
+        weights = np.exp(-self.policy.config.ensemble_decay * ages)
+        now = np.stack([p[0] for p in self._predictions])
+        return (weights[:, None] * now).sum(axis=0) / weights.sum()
 
 
 class ConditionedPolicy:
@@ -75,16 +126,21 @@ class ConditionedPolicy:
         conditions: Sequence[np.ndarray],
         desc: str = "behaviour cloning",
     ) -> ConditionedPolicy:
-        s, a, c = (np.concatenate(x).astype(np.float32) for x in (states, actions, conditions))
+        chunk = self.config.chunk
+        s, c = (np.concatenate(x).astype(np.float32) for x in (states, conditions))
+        # With chunking the target of step t is actions t .. t+chunk-1 of its own trajectory;
+        # past the end, the mask drops the missing ones from the likelihood.
+        a = np.concatenate([_future(np.asarray(x, dtype=np.float32), chunk) for x in actions])
+        m = np.concatenate([_future_mask(len(x), chunk) for x in actions])
         if not (len(s) == len(a) == len(c)):
             raise ValueError(f"states, actions and conditions differ in length: {len(s)}, {len(a)}, {len(c)}")
         torch.manual_seed(self.random_state)
         rng = np.random.default_rng(self.random_state)
-        self.net_ = GaussianPolicyNet(s.shape[1], c.shape[1], a.shape[1], self.config)
+        self.net_ = GaussianPolicyNet(s.shape[1], c.shape[1], a.shape[-1], self.config)
         opt = torch.optim.AdamW(
             self.net_.parameters(), lr=self.config.lr, weight_decay=self.config.weight_decay
         )
-        st, at, ct = (torch.from_numpy(x) for x in (s, a, c))
+        st, at, ct, mt = (torch.from_numpy(x) for x in (s, a, c, m))
         batch = self.config.batch_size
         self.losses_ = []
         for _ in trange(self.config.epochs, desc=desc, disable=not self.progress, leave=False):
@@ -92,7 +148,7 @@ class ConditionedPolicy:
             total = 0.0
             for i in range(0, len(s), batch):
                 idx = order[i : i + batch]
-                loss = gaussian_nll(*self.net_(st[idx], ct[idx]), at[idx])
+                loss = gaussian_nll(*self.net_(st[idx], ct[idx]), at[idx], mt[idx] if chunk > 1 else None)
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
@@ -102,12 +158,16 @@ class ConditionedPolicy:
         return self
 
     @torch.no_grad()
-    def act(self, state: np.ndarray, condition: np.ndarray) -> np.ndarray:
-        """The mean action for one state (d,) or a batch (n, d), with matching condition rows."""
-        s = torch.as_tensor(np.asarray(state, dtype=np.float32))
-        c = torch.as_tensor(np.asarray(condition, dtype=np.float32))
+    def act_chunk(self, state: np.ndarray, condition: np.ndarray) -> np.ndarray:
+        """Mean actions (n, chunk, A) for states (n, d) with matching condition rows."""
+        s = torch.as_tensor(np.atleast_2d(np.asarray(state, dtype=np.float32)))
+        c = torch.as_tensor(np.atleast_2d(np.asarray(condition, dtype=np.float32)))
         mean, _ = self.net_(s, c)
-        return mean.numpy()
+        return mean.numpy().reshape(len(s), self.net_.chunk, self.net_.n_action)
+
+    def act(self, state: np.ndarray, condition: np.ndarray) -> np.ndarray:
+        """The mean action (n, A) for states (n, d): with chunking, the chunk's first action."""
+        return self.act_chunk(state, condition)[:, 0]
 
     def hyper_parameters(self) -> dict:
         return asdict(self.config) | {"random_state": self.random_state}

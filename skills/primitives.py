@@ -15,6 +15,7 @@ States and actions are expected normalised.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 import torch
@@ -78,7 +79,7 @@ class FixedHorizonPrimitives:
         self.latent = latent
         self.hidden = hidden
         self.kl_weight = kl_weight
-        self.config = config or BCConfig()
+        self.config = replace(config or BCConfig(), chunk=1)  # one action per step, as OPAL
         self.random_state = random_state
         self.progress = progress
 
@@ -141,7 +142,7 @@ class SkillDynamicsPrimitives:
         self.hidden = hidden
         self.em_rounds = em_rounds
         self.dynamics_epochs = dynamics_epochs
-        self.config = config or BCConfig()
+        self.config = replace(config or BCConfig(), chunk=1)
         self.random_state = random_state
         self.progress = progress
 

@@ -136,8 +136,9 @@ class SkillEnv(gym.Env):
         during: list[str] = []
         terminated = truncated = False
         beta = float("nan")
+        control = self.library.actor(skill)
         while ran < self.max_skill_steps:
-            a = self.library.act(self._kitchen_obs, skill)
+            a = control(self._kitchen_obs)
             obs, reward, terminated, truncated, _ = self.kitchen.step(a)
             self._kitchen_obs = np.array(obs["observation"], dtype=np.float64)
             total += float(reward)
