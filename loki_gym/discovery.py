@@ -84,21 +84,35 @@ def discover(
     model = discovery or make_discovery(config.seed, progress)
     obs, act, tasks = [t.observations for t in train], [t.actions for t in train], [t.task for t in train]
     model.fit(obs, act, tasks)
-    segments = {}
-    for t, bounds, skills, emb in zip(
-        train, model.boundaries_, model.skills_, model.segment_embeddings_, strict=True
+    segments, signals = {}, {}
+    train_signals = model.train_signals_
+    for i, (t, bounds, skills, emb) in enumerate(
+        zip(train, model.boundaries_, model.skills_, model.segment_embeddings_, strict=True)
     ):
         segments[str(t.episode_id)] = _entry(t.task, "train", bounds, skills, emb)
+        macro = train_signals["macro"][i]
+        signals |= _signals(
+            t.episode_id,
+            macro,
+            train_signals["error"][i],
+            train_signals["candidates"][i],
+            model.refined_boundaries_[i],
+        )
     for t in test:
         seg = model.segment(t.observations, t.actions, t.task)
         segments[str(t.episode_id)] = _entry(t.task, "test", seg.boundaries, seg.skills, seg.embeddings)
+        signals |= _signals(t.episode_id, seg.macro, seg.error, seg.candidates, None)
     segments = dict(sorted(segments.items(), key=lambda kv: int(kv[0])))
     library = make_library(model, obs, act, tasks, config, hierarchy, progress)
     library.metadata |= {
         "train_episodes": [t.episode_id for t in train],
         "test_episodes": [t.episode_id for t in test],
     }
-    library.save(out, extra_files={"segments.json": json.dumps(segments, indent=1)})
+    library.save(
+        out,
+        extra_files={"segments.json": json.dumps(segments, indent=1)},
+        extra_arrays={"signals.npz": signals},
+    )
     return model, segments, library
 
 
@@ -148,6 +162,20 @@ def make_library(
             "discovery_centroids": np.round(model.centroids_, 6).tolist(),
         },
     )
+
+
+def _signals(episode_id: int, macro, error, candidates, refined) -> dict[str, np.ndarray]:
+    """The per-step discovery signals of one episode, for the paper's figures in `loki view`."""
+    out = {
+        f"{episode_id}/entropy": np.asarray(macro.entropy, dtype=np.float32),
+        f"{episode_id}/code_log_probs": np.asarray(macro.log_probs, dtype=np.float32),
+        f"{episode_id}/macro_boundaries": np.asarray(macro.boundaries, dtype=np.int64),
+        f"{episode_id}/error": np.asarray(error, dtype=np.float32),
+        f"{episode_id}/candidates": np.asarray(candidates, dtype=np.int64),
+    }
+    if refined is not None:
+        out[f"{episode_id}/refined_boundaries"] = np.asarray(refined, dtype=np.int64)
+    return out
 
 
 def _entry(task: str, split: str, bounds, skills, embeddings) -> dict:

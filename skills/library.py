@@ -13,7 +13,7 @@ Layout (format version 1):
 - `termination.pt`, `policy.pt` (LOKI-O), `policy_embedding.pt` (LOKI-E), `flat_bc.pt`:
   plain tensor state dicts, read with `torch.load(..., weights_only=True)`, so loading never
   unpickles arbitrary objects;
-- anything else the maker adds (`segments.json` from discovery).
+- anything else the maker adds (`segments.json` and `signals.npz` from discovery).
 """
 
 from __future__ import annotations
@@ -135,7 +135,12 @@ class SkillLibrary:
 
     # -- files ------------------------------------------------------------------------------
 
-    def save(self, path: str | os.PathLike, extra_files: dict[str, str] | None = None) -> Path:
+    def save(
+        self,
+        path: str | os.PathLike,
+        extra_files: dict[str, str] | None = None,
+        extra_arrays: dict[str, dict[str, np.ndarray]] | None = None,
+    ) -> Path:
         """Write the library folder atomically (built beside `path`, then renamed into place)."""
         out = Path(path).resolve()
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -151,6 +156,8 @@ class SkillLibrary:
                 hashes[filename] = _sha256(staging / filename)
             for filename, text in (extra_files or {}).items():
                 (staging / filename).write_text(text)
+            for filename, arrays in (extra_arrays or {}).items():
+                np.savez_compressed(staging / filename, **arrays)  # read back with allow_pickle=False
             (staging / MANIFEST).write_text(json.dumps(self._manifest(hashes), indent=1))
             _replace(staging, out)
         finally:

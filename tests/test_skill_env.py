@@ -102,3 +102,18 @@ def test_bad_settings_are_named(tiny_library):
         SkillEnv(tiny_library, tasks_to_complete=TASK, max_skill_steps=0)
     with pytest.raises(ValueError, match="unknown subtask|valid"):
         SkillEnv(tiny_library, tasks_to_complete=["fridge"])
+
+
+def test_default_env_loads_the_shipped_library():
+    from loki_gym.envs.skill_env import DEFAULT_LIBRARY
+
+    env = gym.make("LokiKitchenSkills-v0")
+    u = env.unwrapped
+    assert u.library_path == DEFAULT_LIBRARY
+    assert set(u.library.tasks) == {"MKSH", "MBTH", "MSSH"}  # made from the paper's set-up only
+    assert set(u.canonical_sequences) == {"MKSH", "MBTH", "MSSH"}
+    assert u.tasks_to_complete == ("microwave", "kettle", "light switch", "hinge cabinet")
+    obs, _ = env.reset(seed=0)
+    _, _, _, _, info = env.step(u.canonical_sequences["MKSH"][0])
+    assert info["low_level_steps"] >= 1
+    env.close()

@@ -41,6 +41,8 @@ class SkillEnv(gym.Env):
     max_skill_steps : low-level steps after which a skill ends even if beta never fired.
     perturb_start : random low-level actions, drawn from the reset seed, before the first skill.
     render_mode : None or "rgb_array" (passed to the kitchen).
+    rerun : None, a path ending in `.rrd` (the recording is written there) or "viewer" (a
+        live rerun viewer): the 3D kitchen every low-level step, skill spans, beta, events.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 12}
@@ -53,6 +55,7 @@ class SkillEnv(gym.Env):
         max_skill_steps: int = 200,
         perturb_start: int = 0,
         render_mode: str | None = None,
+        rerun: str | os.PathLike | None = None,
     ):
         if isinstance(library, SkillLibrary):
             self.library = library
@@ -83,6 +86,16 @@ class SkillEnv(gym.Env):
         self.observation_space = spaces.Box(low, high, dtype=np.float64)
         self._kitchen_obs = np.zeros(KITCHEN_OBS)
         self._done: list[str] = []
+        self._recorder = None
+        self._clock = 0  # low-level steps since the recording began (its "step" timeline)
+        if rerun is not None:
+            from loki_gym.viz.recorder import KitchenRecorder
+
+            self._recorder = KitchenRecorder.open(
+                rerun,
+                skill_names=self.library.skill_names,
+                threshold=self.library.termination.config.threshold,
+            )
 
     # -- what the env holds -------------------------------------------------------------------
 
@@ -126,6 +139,11 @@ class SkillEnv(gym.Env):
             self._steps += 1
         self._kitchen_obs = np.array(obs["observation"], dtype=np.float64)
         self._done += self._completed_now()
+        if self._recorder is not None:
+            self._recorder.flush()
+            self._clock += self._steps + 1
+            unwrapped = self.kitchen.unwrapped
+            self._recorder.start_episode(unwrapped.model, unwrapped.data, seed, step=self._clock)
         return self._observation(), {"completed": list(self._done), "low_level_steps": self._steps}
 
     def step(self, action):
@@ -137,6 +155,9 @@ class SkillEnv(gym.Env):
         terminated = truncated = False
         beta = float("nan")
         control = self.library.actor(skill)
+        recorder = self._recorder
+        if recorder is not None:
+            recorder.skill_started(self._clock, skill, self.library.skill_names[skill])
         while ran < self.max_skill_steps:
             a = control(self._kitchen_obs)
             obs, reward, terminated, truncated, _ = self.kitchen.step(a)
@@ -148,8 +169,15 @@ class SkillEnv(gym.Env):
             self._done += new
             if terminated or truncated:
                 ended_by = "episode end"
+            else:
+                beta = self.library.beta(self._kitchen_obs, skill)
+            if recorder is not None:
+                self._clock += 1
+                recorder.step(self._clock, self.kitchen.unwrapped.data, skill, beta)
+                if new:
+                    recorder.completed(self._clock, new)
+            if terminated or truncated:
                 break
-            beta = self.library.beta(self._kitchen_obs, skill)
             if (
                 ran >= self.library.termination.config.min_steps
                 and beta > self.library.termination.config.threshold
@@ -157,6 +185,8 @@ class SkillEnv(gym.Env):
                 ended_by = "beta"
                 break
         self._steps += ran
+        if recorder is not None:
+            recorder.flush()
         terminated = bool(terminated) or all(n in self._done for n in self.tasks_to_complete)
         self._episode_over = terminated or bool(truncated)
         info = {
@@ -187,5 +217,8 @@ class SkillEnv(gym.Env):
         return self.kitchen.render()
 
     def close(self):
+        if self._recorder is not None:
+            self._recorder.close()
+            self._recorder = None
         self.kitchen.close()
         super().close()

@@ -1,0 +1,218 @@
+"""`loki view`: one dataset episode in rerun, with the paper's figures beside the 3D replay.
+
+The episode is replayed in the simulator from its seed with its executed actions, so the
+kitchen is shown in 3D step by step. With a skill library (which holds discovery's
+`segments.json` and `signals.npz`) it also shows the codebook entropy and per-code log
+probabilities with the macro change points (the paper's Fig. 3), the reconstruction error
+with the candidate and refined split points (Fig. 4), the discovered skill spans beside the
+true subtask spans, and the 2-D PCA of all segment embeddings coloured by true subtask with
+the skill centres (Fig. 5). Ground truth is read here only to be shown.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+from sklearn.decomposition import PCA
+
+from loki_gym.data.load import load_trajectories, load_truth, open_dataset
+from loki_gym.experts.task import SUBTASKS, make_kitchen
+from loki_gym.viz.recorder import APP_ID, skill_colour
+from loki_gym.viz.scene import PoseBuffer, log_model
+from skills.align import edges
+
+
+def dataset_blueprint() -> rrb.Blueprint:
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="world", name="kitchen replay"),
+            rrb.Vertical(
+                rrb.TimeSeriesView(
+                    origin="macro", name="Fig. 3: code entropy, log p(k), macro change points"
+                ),
+                rrb.TimeSeriesView(origin="micro", name="Fig. 4: reconstruction error, splits"),
+                rrb.TimeSeriesView(origin="spans", name="true subtasks vs discovered skills"),
+            ),
+            rrb.Spatial2DView(origin="pca", name="Fig. 5: PCA of segment embeddings"),
+            column_shares=[3, 3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+def _series(rec, path: str, steps: np.ndarray, values: np.ndarray) -> None:
+    rr.send_columns(
+        path,
+        indexes=[rr.TimeColumn("step", sequence=np.asarray(steps))],
+        columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)),
+        recording=rec,
+    )
+
+
+def _style(rec, path: str, name: str, colour, points: bool = False) -> None:
+    kind = (
+        rr.SeriesPoints(colors=[colour], names=[name], marker_sizes=[4.0])
+        if points
+        else rr.SeriesLines(colors=[colour], names=[name])
+    )
+    rr.log(path, kind, static=True, recording=rec)
+
+
+def _spans(rec, root: str, bounds, ids, names, n_steps: int, n_colours: int) -> None:
+    for (a, b), k in zip(edges(bounds, n_steps), ids, strict=True):
+        path = f"{root}/{names[k].replace(' ', '_')}"
+        _style(rec, path, names[k], skill_colour(k, n_colours), points=True)
+        _series(rec, path, np.arange(a, b), np.full(b - a, float(k)))
+
+
+def record_episode(
+    dataset_id: str, episode_id: int, out: str | Path, library: str | Path | None = None
+) -> dict[str, int]:
+    """Write the recording of one episode to `out` (.rrd); returns entity -> rows logged."""
+    trajectories = {t.episode_id: t for t in load_trajectories(dataset_id)}
+    if episode_id not in trajectories:
+        raise ValueError(f"episode {episode_id} is not in {dataset_id}; it has 0..{max(trajectories)}")
+    traj = trajectories[episode_id]
+    executed = _executed_actions(dataset_id, episode_id, traj.actions)
+    rec = rr.RecordingStream(APP_ID)
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    rec.save(str(out))
+    rec.send_blueprint(dataset_blueprint())
+    counts: dict[str, int] = {}
+
+    env = make_kitchen(max_steps=len(executed) + 1)
+    env.reset(seed=traj.seed)
+    u = env.unwrapped
+    log_model(u.model, u.data, rec)
+    poses = PoseBuffer(u.model)
+    poses.add(0, u.data)
+    for t, a in enumerate(executed, start=1):
+        env.step(a)
+        poses.add(t, u.data)
+    counts["poses"] = poses.flush(rec)
+    env.close()
+    rec.set_time("step", sequence=0)
+    rr.log("log", rr.TextLog(f"{dataset_id} episode {episode_id}, task {traj.task}"), recording=rec)
+
+    n = len(traj.actions)
+    truth = load_truth(dataset_id).get(episode_id)
+    if truth is not None:
+        order = [SUBTASKS.index(s) for s in truth.subtasks]
+        bounds = truth.boundaries()
+        ids = order if len(bounds) + 1 == len(order) else [-1] * (len(bounds) + 1 - len(order)) + order
+        names = {SUBTASKS.index(s): f"true {s}" for s in SUBTASKS} | {-1: "true start"}
+        _spans(rec, "spans/true", bounds, ids, names, n, len(SUBTASKS))
+        counts["spans/true"] = n
+    if library is not None:
+        lengths = {str(k): len(t) for k, t in trajectories.items()}
+        counts |= _discovery(rec, Path(library), dataset_id, episode_id, n, lengths)
+    rec.flush()
+    rec.disconnect()
+    return counts
+
+
+def _executed_actions(dataset_id: str, episode_id: int, recorded: np.ndarray) -> np.ndarray:
+    """The actions the env really received (they differ from the recorded ones only with
+    --perturb-actions); other datasets replay their recorded actions."""
+    dataset = open_dataset(dataset_id)
+    episode = next(iter(dataset.iterate_episodes(episode_indices=[episode_id])))
+    executed = episode.infos.get("executed_action") if isinstance(episode.infos, dict) else None
+    return np.asarray(executed if executed is not None else recorded)
+
+
+def _discovery(rec, root: Path, dataset_id: str, episode_id: int, n: int, lengths: dict) -> dict[str, int]:
+    from skills.library import SkillLibrary
+
+    library = SkillLibrary.load(root)
+    segments = json.loads((root / "segments.json").read_text())
+    key = str(episode_id)
+    if key not in segments:
+        raise ValueError(f"{root}/segments.json has no episode {episode_id} (made from another dataset?)")
+    entry, counts = segments[key], {}
+    names = library.skill_names
+    _spans(rec, "spans/discovered", entry["boundaries"], entry["skills"], names, n, len(names))
+    counts["spans/discovered"] = n
+    signals_file = root / "signals.npz"
+    if signals_file.is_file():
+        with np.load(signals_file, allow_pickle=False) as sig:
+            steps = np.arange(n)
+            entropy = sig[f"{key}/entropy"]
+            _style(rec, "macro/entropy", "entropy", [30, 30, 30])
+            _series(rec, "macro/entropy", steps, entropy)
+            log_probs = sig[f"{key}/code_log_probs"]
+            for k in range(log_probs.shape[1]):
+                _style(rec, f"macro/log_p/{k}", f"log p(code {k})", skill_colour(k, log_probs.shape[1]))
+                _series(rec, f"macro/log_p/{k}", steps, log_probs[:, k])
+            macro = sig[f"{key}/macro_boundaries"]
+            _style(rec, "macro/change_points", "macro change points", [220, 30, 30], points=True)
+            _series(rec, "macro/change_points", macro, entropy[macro])
+            error = sig[f"{key}/error"]
+            _style(rec, "micro/error", "reconstruction error", [30, 30, 30])
+            _series(rec, "micro/error", steps, error)
+            for name, colour in (("candidates", [240, 160, 0]), ("refined_boundaries", [0, 120, 220])):
+                if f"{key}/{name}" in sig:
+                    at = sig[f"{key}/{name}"]
+                    _style(rec, f"micro/{name}", name.replace("_", " "), colour, points=True)
+                    _series(rec, f"micro/{name}", at, error[at])
+            final = np.asarray(entry["boundaries"], dtype=int)
+            _style(rec, "micro/final", "final boundaries", [0, 170, 60], points=True)
+            _series(rec, "micro/final", final, error[final])
+            counts["macro/entropy"] = n
+    counts |= _pca(rec, segments, library, dataset_id, lengths)
+    return counts
+
+
+def _pca(rec, segments: dict, library, dataset_id: str, lengths: dict) -> dict[str, int]:
+    """Fig. 5: every segment's embedding in 2-D, coloured by its majority true subtask."""
+    truth = load_truth(dataset_id)
+    points, colours, labels, skills = [], [], [], []
+    for key, entry in segments.items():
+        emb = np.asarray(entry["embeddings"])
+        episode_truth = truth.get(int(key))
+        if key not in lengths:
+            continue
+        n = lengths[key]
+        true_labels = episode_truth.labels(n) if episode_truth is not None else None
+        for j, (a, b) in enumerate(edges(entry["boundaries"], n)):
+            points.append(emb[j])
+            skills.append(entry["skills"][j])
+            if true_labels is None:
+                labels.append("?")
+                continue
+            votes = true_labels[a:b]
+            votes = votes[votes >= 0]
+            name = episode_truth.subtasks[int(np.bincount(votes).argmax())] if len(votes) else "start"
+            labels.append(name)
+    if len(points) < 2:
+        return {}
+    pca = PCA(n_components=2).fit(np.stack(points))
+    xy = pca.transform(np.stack(points))
+    for name in sorted(set(labels)):
+        k = SUBTASKS.index(name) if name in SUBTASKS else len(SUBTASKS)
+        colours = skill_colour(k, len(SUBTASKS) + 1)
+        mask = np.array([lab == name for lab in labels])
+        rr.log(
+            f"pca/segments/{name.replace(' ', '_')}",
+            rr.Points2D(xy[mask], colors=[colours], radii=[0.06], labels=[name] * int(mask.sum())),
+            static=True,
+            recording=rec,
+        )
+    skills = np.asarray(skills)
+    centres = np.stack([xy[skills == k].mean(axis=0) for k in np.unique(skills)])
+    rr.log(
+        "pca/centres",
+        rr.Points2D(
+            centres,
+            colors=[[0, 0, 0]],
+            radii=[0.15],
+            labels=[library.skill_names[k] for k in np.unique(skills)],
+            show_labels=True,
+        ),
+        static=True,
+        recording=rec,
+    )
+    return {"pca/segments": len(points)}
