@@ -62,6 +62,8 @@ def _play_or_compose(args: argparse.Namespace) -> int:
     kwargs = {"perturb_start": args.perturb_start}
     if args.library:
         kwargs["library"] = args.library
+    if args.rerun:
+        kwargs["rerun"] = args.rerun
     if args.command == "play":
         env = gym.make("LokiKitchenSkills-v0", tasks_to_complete=args.task, **kwargs)
         program = canonical_program(env.unwrapped, args.task)
@@ -86,6 +88,23 @@ def _play_or_compose(args: argparse.Namespace) -> int:
     if args.episodes > 1:
         print(f"success {wins}/{args.episodes}")
     env.close()
+    if args.rerun:
+        print(
+            f"rerun recording: {args.rerun}"
+            + (f" (open it with: rerun {args.rerun})" if args.rerun != "viewer" else "")
+        )
+    return 0
+
+
+def _view(args: argparse.Namespace) -> int:
+    from loki_gym.envs.skill_env import DEFAULT_LIBRARY
+    from loki_gym.viz.dataset_view import record_episode
+
+    library = args.library or (DEFAULT_LIBRARY if args.dataset_id == DEFAULT_DATASET_ID else None)
+    counts = record_episode(args.dataset_id, args.episode, args.out, library)
+    print(f"episode {args.episode} of {args.dataset_id}: {counts.get('poses', 0)} steps in 3D", end="")
+    print(f", discovery signals from {library}" if library else "")
+    print(f"wrote {args.out}; open it with: rerun {args.out}")
     return 0
 
 
@@ -151,7 +170,22 @@ def build_parser() -> argparse.ArgumentParser:
         cmd.add_argument("--episodes", type=int, default=1)
         cmd.add_argument("--seed", type=int, default=0, help="reset seed of the first episode")
         cmd.add_argument("--perturb-start", type=int, default=8, metavar="N", help="random actions first")
+        cmd.add_argument(
+            "--rerun", metavar="FILE.rrd", help="record to a rerun file (or 'viewer' for a live one)"
+        )
         cmd.set_defaults(func=_play_or_compose)
+    view = sub.add_parser(
+        "view",
+        help="one dataset episode in rerun: 3D replay, the paper's discovery figures, skill spans",
+        description="Replay a dataset episode in the simulator and write a rerun recording with the "
+        "3D kitchen, the true subtask spans and, from a skill library, the discovered spans and the "
+        "discovery signals (entropy, log-probs, change points, reconstruction error, PCA).",
+    )
+    view.add_argument("--dataset-id", default=DEFAULT_DATASET_ID)
+    view.add_argument("--episode", type=int, default=0)
+    view.add_argument("--library", help="skill library (default: the shipped one, for the default dataset)")
+    view.add_argument("--out", default="out/view.rrd", help="recording to write (default out/view.rrd)")
+    view.set_defaults(func=_view)
     return parser
 
 

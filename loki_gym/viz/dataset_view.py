@@ -121,7 +121,8 @@ def _executed_actions(dataset_id: str, episode_id: int, recorded: np.ndarray) ->
     dataset = open_dataset(dataset_id)
     episode = next(iter(dataset.iterate_episodes(episode_indices=[episode_id])))
     executed = episode.infos.get("executed_action") if isinstance(episode.infos, dict) else None
-    return np.asarray(executed if executed is not None else recorded)
+    # Row t+1 holds the action that led to observation t+1; row 0 is zeros.
+    return np.asarray(executed[1:] if executed is not None else recorded)
 
 
 def _discovery(rec, root: Path, dataset_id: str, episode_id: int, n: int, lengths: dict) -> dict[str, int]:

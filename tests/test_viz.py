@@ -1,0 +1,62 @@
+"""Rerun recordings, checked with the real `rerun rrd verify` and `rerun rrd print`."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+from collections import Counter
+from pathlib import Path
+
+from loki_gym.envs import SkillEnv
+from loki_gym.viz.dataset_view import record_episode
+
+TASK = ["light switch", "slide cabinet"]
+
+
+def rerun_cli() -> str:
+    here = Path(sys.executable).parent / "rerun"
+    return str(here) if here.exists() else shutil.which("rerun")
+
+
+def rows_by_entity(path: Path) -> Counter:
+    """(entity, archetype) -> rows logged, from `rerun rrd print`, after `rerun rrd verify`."""
+    subprocess.run([rerun_cli(), "rrd", "verify", str(path)], check=True, capture_output=True)
+    out = subprocess.run([rerun_cli(), "rrd", "print", str(path)], check=True, capture_output=True, text=True)
+    rows: Counter = Counter()
+    for line in out.stdout.splitlines():
+        m = re.search(r"with (\d+) rows .* - (\S+) - data columns: \[(\w+):", line)
+        if m:
+            rows[(m.group(2), m.group(3))] += int(m.group(1))
+    return rows
+
+
+def test_skill_env_recording(tiny_library, tmp_path):
+    rrd = tmp_path / "episode.rrd"
+    env = SkillEnv(tiny_library, tasks_to_complete=TASK, max_skill_steps=6, rerun=str(rrd))
+    env.reset(seed=0)
+    steps = sum(env.step(k)[4]["low_level_steps"] for k in (0, 1))
+    env.close()
+    rows = rows_by_entity(rrd)
+    link7 = [e for e, a in rows if "panda0_link7" in e and "geom" not in e and a == "Transform3D"]
+    assert len(link7) == 1 and rows[(link7[0], "Transform3D")] == steps + 1  # the start, then every step
+    assert rows[("/signals/beta", "Scalars")] == steps
+    assert rows[("/signals/threshold", "Scalars")] == steps
+    assert sum(n for (e, a), n in rows.items() if e.startswith("/timeline/") and a == "Scalars") == steps
+    assert rows[("/log", "TextLog")] >= 3  # episode start and two skills
+    assert sum(1 for e, a in rows if a == "Mesh3D") > 20  # the kitchen's meshes
+    assert sum(1 for e, a in rows if e.startswith("/world/ee_path/")) == 2  # one path per skill
+
+
+def test_dataset_episode_view(discovery_dataset, tiny_library, tmp_path):
+    rrd = tmp_path / "view.rrd"
+    counts = record_episode(discovery_dataset, 0, rrd, tiny_library.path)
+    rows = rows_by_entity(rrd)
+    n = counts["spans/true"]
+    assert counts["poses"] == n + 1
+    assert rows[("/macro/entropy", "Scalars")] == n and rows[("/micro/error", "Scalars")] == n
+    assert sum(v for (e, a), v in rows.items() if e.startswith("/spans/true/") and a == "Scalars") == n
+    assert sum(v for (e, a), v in rows.items() if e.startswith("/spans/discovered/") and a == "Scalars") == n
+    assert rows[("/macro/change_points", "Scalars")] >= 0
+    assert any(e.startswith("/pca/segments/") for e, _ in rows) and ("/pca/centres", "Points2D") in rows
