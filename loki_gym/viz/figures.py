@@ -1,0 +1,143 @@
+"""The paper's figures as PNG files, from a skill library and its dataset (matplotlib, no display).
+
+The same data as the rerun views (`loki view`), drawn for reports and the docs:
+Fig. 3 (code entropy, per-code log probabilities, macro change points), Fig. 4
+(reconstruction error with candidate, refined and final splits), Fig. 5 (2-D PCA of the
+segment embeddings by true subtask, with skill centres), and success bars.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from sklearn.decomposition import PCA  # noqa: E402
+
+from loki_gym.data.load import load_trajectories, load_truth  # noqa: E402
+from skills.align import edges  # noqa: E402
+
+
+def _true_spans(ax, truth, n: int) -> None:
+    colours = plt.get_cmap("tab10")
+    for j, ((a, b), name) in enumerate(
+        zip(edges(truth.boundaries(), n)[-len(truth.subtasks) :], truth.subtasks, strict=True)
+    ):
+        ax.axvspan(a, b, color=colours(j), alpha=0.12, lw=0)
+        ax.text(
+            (a + b) / 2, 1.0, name, transform=ax.get_xaxis_transform(), ha="center", va="bottom", fontsize=7
+        )
+
+
+def paper_figures(library: str | Path, dataset_id: str, episode_id: int, out_dir: str | Path) -> list[Path]:
+    """Write fig3_entropy.png, fig4_error.png and fig5_pca.png for one episode; returns the paths."""
+    library, out_dir = Path(library), Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    segments = json.loads((library / "segments.json").read_text())
+    manifest = json.loads((library / "manifest.json").read_text())
+    names = [s["name"] for s in manifest["skills"]]
+    truth = load_truth(dataset_id)
+    lengths = {str(t.episode_id): len(t) for t in load_trajectories(dataset_id)}
+    key = str(episode_id)
+    written = []
+    with np.load(library / "signals.npz", allow_pickle=False) as sig:
+        entropy, logp = sig[f"{key}/entropy"], sig[f"{key}/code_log_probs"]
+        macro, error = sig[f"{key}/macro_boundaries"], sig[f"{key}/error"]
+        cand = sig[f"{key}/candidates"]
+        refined = sig[f"{key}/refined_boundaries"] if f"{key}/refined_boundaries" in sig else None
+    n = len(entropy)
+    episode_truth = truth.get(episode_id)
+
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 4.5), sharex=True)
+    top.plot(entropy, color="k", lw=1.2, label="entropy of p(k)")
+    for b in macro:
+        top.axvline(b, color="r", ls="--", lw=0.8)
+    top.set_ylabel("entropy")
+    top.legend(loc="upper right", fontsize=7)
+    for k in range(logp.shape[1]):
+        bottom.plot(logp[:, k], lw=0.9, label=f"log p(code {k})")
+    bottom.set_ylabel("log p")
+    bottom.set_xlabel("step")
+    bottom.legend(loc="lower right", fontsize=7, ncol=3)
+    if episode_truth is not None:
+        _true_spans(top, episode_truth, n)
+    fig.suptitle(
+        f"Fig. 3: macro-segmentation, episode {episode_id} ({segments[key]['task']}); red: change points"
+    )
+    fig.tight_layout()
+    written.append(out_dir / "fig3_entropy.png")
+    fig.savefig(written[-1], dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(9, 3.2))
+    ax.plot(error, color="k", lw=1.0, label="reconstruction error")
+    ax.scatter(cand, error[cand], marker="v", color="orange", zorder=3, label="candidate splits")
+    if refined is not None and len(refined):
+        ax.scatter(refined, error[refined], marker="o", color="tab:blue", zorder=3, label="after refinement")
+    for b in segments[key]["boundaries"]:
+        ax.axvline(b, color="g", lw=1.2)
+    ax.plot([], [], color="g", label="final boundaries")
+    if episode_truth is not None:
+        _true_spans(ax, episode_truth, n)
+    ax.set_xlabel("step")
+    ax.legend(loc="upper right", fontsize=7)
+    ax.set_title("Fig. 4: micro-segmentation (shaded: true subtasks)", fontsize=10, pad=14)
+    fig.tight_layout()
+    written.append(out_dir / "fig4_error.png")
+    fig.savefig(written[-1], dpi=110)
+    plt.close(fig)
+
+    points, labels, skills = [], [], []
+    for k2, entry in segments.items():
+        t = truth.get(int(k2))
+        if t is None or k2 not in lengths:
+            continue
+        lab = t.labels(lengths[k2])
+        for j, (a, b) in enumerate(edges(entry["boundaries"], lengths[k2])):
+            votes = lab[a:b][lab[a:b] >= 0]
+            labels.append(t.subtasks[int(np.bincount(votes).argmax())] if len(votes) else "start")
+            points.append(entry["embeddings"][j])
+            skills.append(entry["skills"][j])
+    xy = PCA(n_components=2).fit_transform(np.asarray(points))
+    skills = np.asarray(skills)
+    fig, ax = plt.subplots(figsize=(6, 5))
+    for i, name in enumerate(sorted(set(labels))):
+        mask = np.array([lab == name for lab in labels])
+        ax.scatter(*xy[mask].T, s=12, alpha=0.6, color=plt.get_cmap("tab10")(i), label=name)
+    for k in np.unique(skills):
+        c = xy[skills == k].mean(axis=0)
+        ax.scatter(*c, marker="*", s=250, color="w", edgecolor="k", zorder=4)
+        ax.annotate(names[k], c, fontsize=7, xytext=(5, 5), textcoords="offset points")
+    ax.legend(fontsize=7, loc="best")
+    ax.set_title("Fig. 5: PCA of segment embeddings (colour: true subtask; stars: skills)", fontsize=9)
+    fig.tight_layout()
+    written.append(out_dir / "fig5_pca.png")
+    fig.savefig(written[-1], dpi=110)
+    plt.close(fig)
+    return written
+
+
+def success_bars(
+    rows: dict[str, dict[str, float]], out: str | Path, title: str = "closed-loop success"
+) -> Path:
+    """rows: label -> {"p1": .., "p2": .., "p3": .., "p4": ..}; a grouped bar chart."""
+    out = Path(out)
+    fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(rows)), 3.5))
+    levels = ["p1", "p2", "p3", "p4"]
+    width = 0.8 / len(levels)
+    for i, level in enumerate(levels):
+        values = [r.get(level, 0.0) for r in rows.values()]
+        ax.bar(np.arange(len(rows)) + i * width, values, width, label=level)
+    ax.set_xticks(np.arange(len(rows)) + 0.4 - width / 2, list(rows), rotation=20, ha="right", fontsize=7)
+    ax.set_ylim(0, 1)
+    ax.set_ylabel("share of episodes")
+    ax.legend(fontsize=7, ncol=4)
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
