@@ -108,9 +108,37 @@ def _view(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run(args: argparse.Namespace) -> int:
+    from loki_gym.run import RunConfig, run
+
+    config = RunConfig(
+        dataset_id=args.dataset_id, out=args.out, seed=args.seed, quick=args.quick, episodes=args.episodes
+    )
+    results = run(config, progress=not args.quiet)
+    print(
+        f"done in {results['wall_seconds']:.0f} s: report {results['outputs']['report']}, "
+        f"results {results['outputs']['results']}, recording {results['outputs']['recording']}"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="loki", description="LOKI skill discovery on the Franka kitchen.")
     sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser(
+        "run",
+        help="the whole method end to end: data, skills, policies, evaluation, report",
+        description="Generate (or reuse) demonstrations, discover skills, train beta and the policies, "
+        "evaluate on held-out data and in closed loop, and write a report, results.json, figures and a "
+        "rerun recording. Finished stages are reused when their inputs are unchanged.",
+    )
+    run.add_argument("--dataset", dest="dataset_id", default=DEFAULT_DATASET_ID, help="any Minari kitchen id")
+    run.add_argument("--out", default="out/run")
+    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--quick", action="store_true", help="a small run in about a minute")
+    run.add_argument("--episodes", type=int, default=10, help="closed-loop episodes per task (default 10)")
+    run.add_argument("--quiet", action="store_true")
+    run.set_defaults(func=_run)
     gen = sub.add_parser(
         "generate",
         help="scripted demonstrations -> a Minari dataset",

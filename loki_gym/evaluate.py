@@ -1,0 +1,295 @@
+"""Every measured figure, as functions returning plain dicts (for `loki run` and the benchmarks).
+
+All scores are on trajectories held out from fitting, against the ground truth (read here
+only, never by discovery), or in closed loop on seeds disjoint from the demonstrations.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter, defaultdict
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from loki_gym.data.generate import EVAL_SEED_BASE
+from loki_gym.data.load import Trajectory
+from loki_gym.discovery import ROBOT_FEATURES
+from loki_gym.envs.programs import canonical_program, compose_program, play
+from loki_gym.envs.skill_env import PERTURB_SCALE
+from loki_gym.experts.task import ENV_ID, completed, parse_task
+from skills.align import edges
+from skills.baselines import FixedChunkBaseline, PeltBaseline
+from skills.hierarchy import step_skills
+from skills.macro import EVQVAESegmenter
+from skills.metrics import boundary_scores, canonical_correct, hungarian_accuracy, step_labels
+from skills.policy import BCConfig
+from skills.primitives import FixedHorizonPrimitives, SkillDynamicsPrimitives
+
+TOLERANCE = 4
+#: Orders absent from the paper's three tasks (one does not start with the microwave).
+UNSEEN_ORDERS = (
+    "kettle,microwave,light switch,hinge cabinet",
+    "microwave,light switch,kettle,hinge cabinet",
+    "microwave,bottom burner,light switch,hinge cabinet",
+)
+
+
+def _true_labels(truth, n: int) -> np.ndarray:
+    return np.array([truth.subtasks[i] if i >= 0 else "start" for i in truth.labels(n)])
+
+
+def _boundary_row(pred, true, accuracy=None) -> dict:
+    s4, s10 = boundary_scores(pred, true, 4), boundary_scores(pred, true, 10)
+    row = {"f1_4": s4.f1, "precision_10": s10.precision, "recall_10": s10.recall, "f1_10": s10.f1}
+    if accuracy is not None:
+        row["accuracy"] = accuracy
+    return row
+
+
+@dataclass(frozen=True)
+class StoredSegmentation:
+    """What discovery wrote for one episode (its library's segments.json and signals.npz)."""
+
+    split: str
+    boundaries: list[int]
+    skills: list[int]
+    macro_boundaries: list[int]
+    candidates: list[int]
+
+
+def load_segmentations(library_path: str | Path) -> dict[int, StoredSegmentation]:
+    """Episode id -> its stored segmentation; evaluation needs nothing but the library folder."""
+    root = Path(library_path)
+    segments = json.loads((root / "segments.json").read_text())
+    out = {}
+    with np.load(root / "signals.npz", allow_pickle=False) as sig:
+        for key, e in segments.items():
+            out[int(key)] = StoredSegmentation(
+                e["split"],
+                list(e["boundaries"]),
+                list(e["skills"]),
+                sig[f"{key}/macro_boundaries"].tolist(),
+                sig[f"{key}/candidates"].tolist(),
+            )
+    return out
+
+
+def segmentation_scores(
+    library, stored, train: Sequence[Trajectory], test: Sequence[Trajectory], truth, seed: int
+) -> dict:
+    """LOKI and the baselines on the held-out trajectories (boundary F1, accuracy, canonical)."""
+    segs = [stored[t.episode_id] for t in test]
+    true_b = [truth[t.episode_id].boundaries() for t in test]
+    true_l = [_true_labels(truth[t.episode_id], len(t)) for t in test]
+    acc, _ = hungarian_accuracy(
+        [step_labels(s.boundaries, s.skills, len(t)) for s, t in zip(segs, test, strict=True)], true_l
+    )
+    orders = {t.task: truth[t.episode_id].subtasks for t in [*train, *test]}
+    canon = canonical_correct(library.canonical_sequences, orders)
+    obs, act, tasks = [t.observations for t in train], [t.actions for t in train], [t.task for t in train]
+    rows = {
+        "LOKI (stages 1-2)": _boundary_row([s.boundaries for s in segs], true_b, acc),
+        "stage 1 only (EVQ-VAE)": _boundary_row([s.macro_boundaries for s in segs], true_b),
+        "stage 2 candidates": _boundary_row([s.candidates for s in segs], true_b),
+    }
+    pelt = PeltBaseline().fit(obs, act, tasks)
+    rows["Pelt on raw observations"] = _boundary_row(
+        [pelt.segment(t.observations, t.actions) for t in test], true_b
+    )
+    chunks = FixedChunkBaseline(random_state=seed).fit(obs, act, tasks)
+    chunk_out = [chunks.segment(t.observations, t.actions) for t in test]
+    chunk_acc, _ = hungarian_accuracy(
+        [step_labels(b, s, len(t)) for (b, s), t in zip(chunk_out, test, strict=True)], true_l
+    )
+    rows["fixed chunks H=10 + K-means"] = _boundary_row([b for b, _ in chunk_out], true_b, chunk_acc)
+    vq = EVQVAESegmenter(enforce=False, encoder_features=ROBOT_FEATURES, random_state=seed).fit(
+        obs, act, tasks
+    )
+    rows["plain VQ-VAE (stage 1)"] = _boundary_row(
+        [vq.segment(t.observations, t.actions).boundaries for t in test], true_b
+    )
+    return {
+        "rows": rows,
+        "canonical_correct": {str(k): bool(v) for k, v in canon.items()},
+        "canonical_sequences": {str(k): [int(s) for s in v] for k, v in library.canonical_sequences.items()},
+    }
+
+
+def termination_scores(library, test: Sequence[Trajectory], segs, truth) -> dict:
+    """beta started at each segment's start fires within +-4 steps of its end: against the
+    discovered held-out segments and against the true subtask switches."""
+
+    def hits(states, bounds, skills) -> list[bool]:
+        out = []
+        for (a, b), k in zip(edges(bounds, len(states) - 1), skills, strict=True):
+            stop = library.termination.first_stop(states, k, a)
+            out.append(stop is not None and abs(stop - b) <= TOLERANCE)
+        return out
+
+    found, true_hits = [], []
+    for t, seg in zip(test, segs, strict=True):
+        states = library.scaler.states(t.observations)
+        found += hits(states, seg.boundaries, seg.skills)
+        true_bounds = truth[t.episode_id].boundaries()
+        if len(true_bounds) + 1 == len(seg.skills):
+            true_hits += hits(states, true_bounds, seg.skills)
+    return {
+        "discovered_ends": float(np.mean(found)),
+        "discovered_n": len(found),
+        "true_ends": float(np.mean(true_hits)) if true_hits else None,
+        "true_n": len(true_hits),
+    }
+
+
+def policy_table(
+    library,
+    train: Sequence[Trajectory],
+    test: Sequence[Trajectory],
+    segs,
+    seed: int,
+    epochs: int | None = None,
+) -> dict:
+    """The paper's Table I: one-step action MSE per task on held-out trajectories (x 1e-3)."""
+    scaler = library.scaler
+    states = [scaler.states(t.observations) for t in train]
+    acts = [scaler.actions(t.actions) for t in train]
+    config = BCConfig() if epochs is None else BCConfig(epochs=epochs)
+    opal = FixedHorizonPrimitives(config=config, random_state=seed).fit(states, acts)
+    dads = SkillDynamicsPrimitives(n_skills=library.n_skills, config=config, random_state=seed).fit(
+        states, acts
+    )
+    errors: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
+    for t, seg in zip(test, segs, strict=True):
+        full = scaler.states(t.observations)
+        s, a_n = full[:-1], scaler.actions(t.actions)
+        ids = step_skills(seg.boundaries, seg.skills, len(t.actions))
+        task_rows = np.eye(len(library.tasks), dtype=np.float32)[[library.tasks.index(t.task)] * len(ids)]
+        predictions = {
+            "LOKI-O": library.policy.act(s, library.skill_condition(ids)),
+            "LOKI-E": library.embedding_policy.act(s, library.skill_condition(ids, embedding=True)),
+            "flat BC": library.flat_bc.act(s, task_rows),
+            "OPAL-style": opal.act(s, opal.conditions(full, a_n)),
+            "DADS-style": dads.act(s, dads.conditions(full, a_n)),
+        }
+        for method, pred in predictions.items():
+            raw = np.clip(pred * scaler.act_std_ + scaler.act_mean_, -1, 1)
+            errors[method][t.task].append(((raw - t.actions) ** 2).mean(axis=1) * 1e3)
+    table = {}
+    for method, per_task in errors.items():
+        cells = {task: np.concatenate(v) for task, v in sorted(per_task.items())}
+        everything = np.concatenate(list(cells.values()))
+        table[method] = {task: [float(e.mean()), float(e.std())] for task, e in cells.items()} | {
+            "average": [float(everything.mean()), float(everything.std())]
+        }
+    ratio = table["LOKI-O"]["average"][0] / table["flat BC"]["average"][0]
+    return {"unit": "x 1e-3", "table": table, "loki_o_over_flat_bc": ratio}
+
+
+def naming_agreement(library, stored, train: Sequence[Trajectory], truth) -> dict:
+    """Each skill's name against the majority true subtask of its training steps."""
+    votes = [Counter() for _ in range(library.n_skills)]
+    for t in train:
+        bounds, skills = stored[t.episode_id].boundaries, stored[t.episode_id].skills
+        tr = truth[t.episode_id]
+        labels = tr.labels(len(t.actions))
+        for (a, b), k in zip(edges(bounds, len(t.actions)), skills, strict=True):
+            for j in labels[a:b]:
+                votes[k][tr.subtasks[j] if j >= 0 else "start"] += 1
+    rows = []
+    for k, name in enumerate(library.skill_names):
+        majority = votes[k].most_common(1)[0][0] if votes[k] else None
+        rows.append({"id": k, "name": name, "true_majority": majority, "agrees": name == majority})
+    return {"skills": rows, "agree": sum(r["agrees"] for r in rows), "of": len(rows)}
+
+
+def _p_levels(counts: Sequence[int], n: int) -> dict:
+    counts = np.asarray(counts)
+    return {f"p{k}": float(np.mean(counts >= k)) for k in range(1, n + 1)} | {
+        "all": float(np.mean(counts >= n))
+    }
+
+
+def flat_bc_episode(library, task: str, seed: int, perturb: int, max_steps: int) -> int:
+    """Subtasks the library's flat BC completes from SkillEnv's perturbed start for `seed`."""
+    subtasks = parse_task(task)
+    env = gym.make(ENV_ID, tasks_to_complete=list(subtasks), max_episode_steps=max_steps)
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.Generator(np.random.PCG64(seed))  # what SkillEnv's np_random draws for this seed
+    for _ in range(perturb):
+        obs, *_ = env.step(
+            np.concatenate([rng.uniform(-PERTURB_SCALE, PERTURB_SCALE, 7), rng.uniform(-1, 1, 2)])
+        )
+    condition = np.eye(len(library.tasks), dtype=np.float32)[[library.tasks.index(task)]]
+    done: set[str] = set()
+    for _ in range(max_steps - perturb):
+        s = library.state(obs["observation"])
+        a = library.flat_bc.act(s, condition)[0] * library.scaler.act_std_ + library.scaler.act_mean_
+        obs, _, terminated, truncated, _ = env.step(np.clip(a, -1, 1))
+        done |= {n for n in subtasks if completed(env.unwrapped.data.qpos, n)}
+        if terminated or truncated:
+            break
+    env.close()
+    return len(done)
+
+
+def closed_loop(
+    library,
+    episodes: int,
+    perturb_start: int = 8,
+    max_episode_steps: int = 600,
+    flat_bc: bool = True,
+    unseen: Sequence[str] = UNSEEN_ORDERS,
+    on_episode: Callable[[], None] | None = None,
+) -> dict:
+    """Canonical playback per task (with the flat BC reference on the same starts) and unseen
+    compositions, on seeds from EVAL_SEED_BASE; p1..p4 and each skill's own success."""
+    seeds = [EVAL_SEED_BASE + i for i in range(episodes)]
+    kwargs = dict(library=library, perturb_start=perturb_start, max_episode_steps=max_episode_steps)
+    skill_hits: dict[str, list[bool]] = defaultdict(list)
+    rows: dict[str, dict] = {}
+
+    def run(task, program_of) -> list[int]:
+        env = gym.make("LokiKitchenSkills-v0", tasks_to_complete=task, **kwargs)
+        program = program_of(env.unwrapped)
+        counts = []
+        for seed in seeds:
+            result = play(env, program, seed=seed)
+            counts.append(len(result.completed))
+            for s in result.skills:
+                skill_hits[s["name"]].append(s["name"] in s["completed"])
+            if on_episode:
+                on_episode()
+        env.close()
+        return counts
+
+    for task in library.tasks:
+        counts = run(task, lambda u, task=task: canonical_program(u, task))
+        rows[f"{task} canonical"] = _p_levels(counts, len(parse_task(task)))
+        if flat_bc and library.flat_bc is not None:
+            flat = []
+            for seed in seeds:
+                flat.append(flat_bc_episode(library, task, seed, perturb_start, max_episode_steps))
+                if on_episode:
+                    on_episode()
+            rows[f"{task} flat BC"] = _p_levels(flat, len(parse_task(task)))
+    for order in unseen:
+        try:
+            counts = run(order, lambda u, order=order: compose_program(u, order))
+        except ValueError as error:
+            rows[f"{order} (unseen)"] = {"error": str(error)}
+            continue
+        rows[f"{order} (unseen)"] = _p_levels(counts, len(parse_task(order)))
+    skills = {
+        name: {"success": float(np.mean(h)), "executions": len(h)} for name, h in sorted(skill_hits.items())
+    }
+    return {
+        "episodes": episodes,
+        "perturb_start": perturb_start,
+        "seeds_from": EVAL_SEED_BASE,
+        "rows": rows,
+        "skills": skills,
+    }

@@ -1,0 +1,158 @@
+"""The report of `loki run`: `results.json`, `report.md`, PNG figures, a rerun recording.
+
+Every number in the report is read from the same `results` dict that is written to
+`results.json`, so the two always agree.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+
+def _pct(x) -> str:
+    return "-" if x is None else f"{100 * x:.1f}%"
+
+
+def write_report(results: dict, out: Path, library_dir: Path, dataset_id: str, trajectories) -> None:
+    from loki_gym.viz.dataset_view import record_episode
+    from loki_gym.viz.figures import paper_figures, success_bars
+
+    figures = out / "figures"
+    figures.mkdir(parents=True, exist_ok=True)
+    segments = json.loads((library_dir / "segments.json").read_text())
+    held_out = [int(k) for k, v in segments.items() if v["split"] == "test"] or [int(next(iter(segments)))]
+    episode = held_out[0]
+    paper_figures(library_dir, dataset_id, episode, figures)
+    rows = {k: v for k, v in results["closed_loop"]["rows"].items() if "p1" in v}
+    if rows:
+        success_bars(rows, figures / "success.png", "closed-loop success (p_k: at least k subtasks)")
+    record_episode(dataset_id, episode, out / "recording.rrd", library_dir)
+    results["outputs"] = {
+        "report": str(out / "report.md"),
+        "results": str(out / "results.json"),
+        "figures": sorted(str(p) for p in figures.glob("*.png")),
+        "recording": str(out / "recording.rrd"),
+        "recorded_episode": episode,
+    }
+    _atomic_text(out / "results.json", json.dumps(results, indent=1, default=str))
+    _atomic_text(out / "report.md", markdown(results))
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}-", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def markdown(r: dict) -> str:
+    ev, loop, paper = r["evaluation"], r["closed_loop"], r["paper"]
+    lines = [
+        "# LOKI on the Franka kitchen: run report",
+        "",
+        f"Command `{r['command']}`, seed {r['config']['seed']}, quick: {r['config']['quick']}; "
+        f"wall time {r['wall_seconds']:.0f} s on {r['machine']}.",
+        "Versions: " + ", ".join(f"{k} {v}" for k, v in r["versions"].items()) + ".",
+        "",
+        "## Dataset",
+        "",
+        f"`{r['data']['dataset_id']}`: {sum(r['data']['tasks'].values())} episodes, "
+        f"{r['data']['steps']} steps; "
+        + ", ".join(f"{t}: {n}" for t, n in r["data"]["tasks"].items())
+        + f". Fitted on {ev['trained_on']}, evaluated on {ev['held_out']} held-out episodes.",
+        "",
+        "## Segmentation against the ground truth (held-out episodes)",
+        "",
+        "| method | F1 +-4 | P +-10 | R +-10 | F1 +-10 | per-step accuracy |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, row in ev["segmentation"]["rows"].items():
+        acc = f"{row['accuracy']:.3f}" if "accuracy" in row else "-"
+        lines.append(
+            f"| {name} | {row['f1_4']:.3f} | {row['precision_10']:.3f} | {row['recall_10']:.3f} | "
+            f"{row['f1_10']:.3f} | {acc} |"
+        )
+    canon = ev["segmentation"]["canonical_correct"]
+    lines += [
+        "",
+        f"Canonical sequences right: {sum(canon.values())} of {len(canon)} ({canon}). "
+        "Targets (issue): F1 +-10 >= 0.9, accuracy >= 0.9, all canonical sequences right.",
+        "",
+        "## Termination",
+        "",
+        f"beta fires within +-4 steps of the segment end: {_pct(ev['termination']['discovered_ends'])} of "
+        f"{ev['termination']['discovered_n']} discovered held-out segments; "
+        f"{_pct(ev['termination']['true_ends'])} of {ev['termination']['true_n']} true subtask ends. "
+        f"Paper: {_pct(paper['termination_accuracy'])}.",
+        "",
+        "## Table I: one-step action MSE on held-out episodes (x 1e-3, mean +- std over steps)",
+        "",
+    ]
+    table = ev["policies"]["table"]
+    tasks = [k for k in next(iter(table.values())) if k != "average"]
+    lines += ["| method | " + " | ".join([*tasks, "average", "paper average"]) + " |"]
+    lines += ["| --- " * (len(tasks) + 3) + "|"]
+    paper_names = {"OPAL-style": "OPAL", "DADS-style": "DADS"}
+    for method, cells in table.items():
+        p = paper["table_average"].get(paper_names.get(method, method))
+        lines.append(
+            f"| {method} | "
+            + " | ".join(f"{cells[c][0]:.2f} +- {cells[c][1]:.2f}" for c in [*tasks, "average"])
+            + f" | {p if p is not None else '-'} |"
+        )
+    lines += [
+        "",
+        f"LOKI-O / flat BC = {ev['policies']['loki_o_over_flat_bc']:.2f} "
+        "(target <= 1.5; the paper's ratio 3.3; the paper's units differ from ours).",
+        "",
+        "## Skill names",
+        "",
+        "| id | name | majority true subtask | agrees |",
+        "| --- | --- | --- | --- |",
+    ]
+    for s in ev["names"]["skills"]:
+        lines.append(f"| {s['id']} | {s['name']} | {s['true_majority']} | {'yes' if s['agrees'] else 'no'} |")
+    lines += [
+        "",
+        f"{ev['names']['agree']} of {ev['names']['of']} agree.",
+        "",
+        f"## Closed loop ({loop['episodes']} episodes per row, perturbed starts of {loop['perturb_start']} "
+        f"random actions, seeds from {loop['seeds_from']})",
+        "",
+        "| program | all | p1 | p2 | p3 | p4 |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, row in loop["rows"].items():
+        if "error" in row:
+            lines.append(f"| {name} | cannot compose: {row['error']} | | | | |")
+            continue
+        lines.append(
+            f"| {name} | {_pct(row['all'])} | "
+            + " | ".join(_pct(row.get(f"p{k}")) for k in range(1, 5))
+            + " |"
+        )
+    lines += ["", "Each skill's own success (its named subtask completed while it ran):", ""]
+    for name, s in loop["skills"].items():
+        lines.append(f"- {name}: {_pct(s['success'])} of {s['executions']} executions")
+    lines += [
+        "",
+        "## Figures and recording",
+        "",
+        "![Fig. 3](figures/fig3_entropy.png)",
+        "![Fig. 4](figures/fig4_error.png)",
+        "![Fig. 5](figures/fig5_pca.png)",
+        "![success](figures/success.png)",
+        "",
+        f"Rerun recording of held-out episode {r['outputs']['recorded_episode']}: `recording.rrd` "
+        "(open with `rerun recording.rrd`). Machine-readable results: `results.json`.",
+        "",
+        "## Reproduce",
+        "",
+        f"`{r['command']}` (stages are reused when unchanged; "
+        f"delete `{r['config']['out']}/stages` to redo them).",
+        "",
+    ]
+    return "\n".join(lines)

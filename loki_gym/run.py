@@ -1,0 +1,271 @@
+"""`loki run`: the whole method end to end, resumable, with a report.
+
+Stages, each written atomically and reused when its inputs and settings are unchanged
+(a stamp per stage in `<out>/stages/`):
+
+1. demonstrations (generated, or any existing Minari kitchen dataset);
+2. skill library: discovery (stages 1-2) and stage 3 on the training split;
+3. evaluation on the held-out split: segmentation against the ground truth with the
+   baselines, termination, the paper's Table I, skill names;
+4. closed loop: canonical playback, the flat BC reference and unseen compositions;
+5. report: `report.md`, `results.json`, PNG figures and a rerun recording.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from importlib.metadata import version
+from pathlib import Path
+
+from tqdm.auto import tqdm
+
+from loki_gym.data.generate import DEFAULT_DATASET_ID, DEFAULT_TASKS, GenerateConfig, generate
+from loki_gym.data.load import DatasetError, load_trajectories, load_truth, open_dataset
+
+QUICK_DATASET_ID = "loki/kitchen-quick-v0"
+#: The paper's figures (Table I and section IV) for the report.
+PAPER = {
+    "termination_accuracy": 0.937,
+    "table_average": {"LOKI-O": 6.94, "LOKI-E": 7.76, "DADS": 12.9, "OPAL": 10.6, "flat BC": 2.09},
+}
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    dataset_id: str = DEFAULT_DATASET_ID
+    out: str = "out/run"
+    seed: int = 0
+    quick: bool = False
+    episodes: int = 10
+    """Closed-loop episodes per task and per composition."""
+    perturb_start: int = 8
+
+    def effective(self) -> RunConfig:
+        if not self.quick:
+            return self
+        dataset = QUICK_DATASET_ID if self.dataset_id == DEFAULT_DATASET_ID else self.dataset_id
+        return RunConfig(dataset, self.out, self.seed, True, min(self.episodes, 1), self.perturb_start)
+
+
+def _atomic_json(path: Path, content: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}-", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        json.dump(content, f, indent=1)
+    os.replace(tmp, path)
+
+
+def _digest(obj) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+class Stages:
+    """Stamps: a stage is reused when its stamp (a digest of its inputs) is unchanged."""
+
+    def __init__(self, out: Path):
+        self.dir = out / "stages"
+
+    def done(self, name: str, inputs: dict) -> dict | None:
+        stamp = self.dir / f"{name}.json"
+        if not stamp.is_file():
+            return None
+        content = json.loads(stamp.read_text())
+        return content if content.get("inputs") == _digest(inputs) else None
+
+    def finish(self, name: str, inputs: dict, result: dict) -> dict:
+        _atomic_json(self.dir / f"{name}.json", {"inputs": _digest(inputs), "result": result})
+        return {"inputs": _digest(inputs), "result": result}
+
+
+def run(config: RunConfig, progress: bool = True) -> dict:
+    """Run (or resume) every stage; returns the results written to `results.json`."""
+    started = time.perf_counter()
+    config = config.effective()
+    out = Path(config.out)
+    stages = Stages(out)
+    timings: dict[str, float] = {}
+
+    def stage(name: str, inputs: dict, work):
+        t = time.perf_counter()
+        cached = stages.done(name, inputs)
+        if cached is not None:
+            print(f"[{name}] reused (inputs unchanged)")
+            return cached["result"]
+        result = work()
+        stages.finish(name, inputs, result)
+        timings[name] = time.perf_counter() - t
+        print(f"[{name}] done in {timings[name]:.0f} s")
+        return result
+
+    # 1. demonstrations -------------------------------------------------------------------
+    ours = config.dataset_id in (DEFAULT_DATASET_ID, QUICK_DATASET_ID)  # made here when missing
+    gen = GenerateConfig(
+        tasks=DEFAULT_TASKS,
+        episodes=6 if config.quick else 24,
+        seed=config.seed,
+        dataset_id=config.dataset_id,
+    )
+
+    def demonstrations() -> dict:
+        if ours and not _dataset_matches(config.dataset_id, gen):
+            summary = generate(gen, progress=progress)
+            return {"generated": True, "episodes": summary.kept}
+        try:
+            n = open_dataset(config.dataset_id).total_episodes
+        except DatasetError as error:
+            raise DatasetError(
+                f"{error}; for D4RL data run `minari download {config.dataset_id}` first"
+            ) from None
+        return {"generated": False, "episodes": int(n)}
+
+    data = stage(
+        "demonstrations", {"dataset": config.dataset_id, "gen": asdict(gen) if ours else None}, demonstrations
+    )
+    trajectories = load_trajectories(config.dataset_id)
+    data |= {
+        "dataset_id": config.dataset_id,
+        "tasks": {t: sum(x.task == t for x in trajectories) for t in sorted({x.task for x in trajectories})},
+        "steps": int(sum(len(x) for x in trajectories)),
+    }
+    print(f"[demonstrations] {config.dataset_id}: {len(trajectories)} episodes, {data['steps']} steps")
+
+    # 2. skill library ----------------------------------------------------------------------
+    from loki_gym.discovery import DiscoverConfig, discover, make_discovery, split_episodes
+
+    library_dir = out / "library"
+    discover_config = DiscoverConfig(dataset_id=config.dataset_id, seed=config.seed)
+    quick_overrides = _quick_discovery() if config.quick else {}
+
+    def build_library() -> dict:
+        model = make_discovery(config.seed, progress, **quick_overrides)
+        t = time.perf_counter()
+        _, _, library = discover(
+            discover_config, library_dir, progress, model, _quick_hierarchy() if config.quick else None
+        )
+        return {"seconds": time.perf_counter() - t, "skills": library.skill_names}
+
+    lib_info = stage(
+        "library", {"data": data, "discover": asdict(discover_config), "quick": config.quick}, build_library
+    )
+    from skills.library import SkillLibrary
+
+    library = SkillLibrary.load(library_dir)
+    print(f"[library] {library.n_skills} skills: {', '.join(library.skill_names)}")
+
+    # 3. evaluation on held-out trajectories -----------------------------------------------
+    from loki_gym import evaluate
+
+    manifest_digest = _digest((library_dir / "manifest.json").read_text())
+
+    def evaluation() -> dict:
+        truth = load_truth(config.dataset_id)
+        train, test = split_episodes(trajectories, discover_config.test_fraction, config.seed)
+        stored = evaluate.load_segmentations(library_dir)
+        seg = evaluate.segmentation_scores(library, stored, train, test, truth, config.seed)
+        segs = [stored[t.episode_id] for t in test]
+        return {
+            "segmentation": seg,
+            "termination": evaluate.termination_scores(library, test, segs, truth),
+            "policies": evaluate.policy_table(
+                library, train, test, segs, config.seed, epochs=5 if config.quick else None
+            ),
+            "names": evaluate.naming_agreement(library, stored, train, truth),
+            "held_out": len(test),
+            "trained_on": len(train),
+        }
+
+    results = stage("evaluation", {"library": manifest_digest}, evaluation)
+    loki = results["segmentation"]["rows"]["LOKI (stages 1-2)"]
+    print(
+        f"[evaluation] boundary F1@10 {loki['f1_10']:.3f}, accuracy {loki['accuracy']:.3f}, "
+        f"termination {results['termination']['discovered_ends']:.1%}, "
+        f"LOKI-O/flat BC MSE {results['policies']['loki_o_over_flat_bc']:.2f}, "
+        f"names {results['names']['agree']}/{results['names']['of']}"
+    )
+
+    # 4. closed loop ------------------------------------------------------------------------
+    n_runs = config.episodes * (2 * len(library.tasks) + len(evaluate.UNSEEN_ORDERS))
+    bar = tqdm(total=n_runs, desc="closed loop", unit="ep", disable=not progress)
+
+    def closed_loop() -> dict:
+        return evaluate.closed_loop(
+            library, config.episodes, config.perturb_start, on_episode=lambda: bar.update()
+        )
+
+    loop = stage(
+        "closed_loop",
+        {"library": manifest_digest, "episodes": config.episodes, "perturb": config.perturb_start},
+        closed_loop,
+    )
+    bar.close()
+    for name, row in loop["rows"].items():
+        if "all" in row:
+            print(f"[closed loop] {name}: all {row['all']:.0%}, p1 {row['p1']:.0%}")
+
+    # 5. report -----------------------------------------------------------------------------
+    from loki_gym.report import write_report
+
+    everything = {
+        "config": asdict(config),
+        "command": _command(),
+        "versions": _versions(),
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+        "data": data,
+        "library": lib_info | {"path": str(library_dir.resolve())},
+        "evaluation": results,
+        "closed_loop": loop,
+        "paper": PAPER,
+        "stage_seconds": timings,
+    }
+    everything["wall_seconds"] = time.perf_counter() - started
+    write_report(everything, out, library_dir, config.dataset_id, trajectories)
+    return everything
+
+
+def _dataset_matches(dataset_id: str, gen: GenerateConfig) -> bool:
+    """An existing dataset of ours is reused if it has the episodes this config would write."""
+    try:
+        dataset = open_dataset(dataset_id)
+    except DatasetError:
+        return False
+    tasks = {t.task for t in load_trajectories(dataset_id)}
+    return dataset.total_episodes == gen.episodes * len(gen.tasks) and tasks == set(gen.tasks)
+
+
+def _quick_discovery() -> dict:
+    return {"macro": {"epochs": 5}, "micro": {"epochs": 4}}
+
+
+def _quick_hierarchy():
+    from skills.hierarchy import HierarchyConfig
+    from skills.policy import BCConfig
+    from skills.termination import TerminationConfig
+
+    return HierarchyConfig(termination=TerminationConfig(epochs=10), policy=BCConfig(epochs=8))
+
+
+def _command() -> str:
+    if sys.argv and Path(sys.argv[0]).name == "loki":
+        return " ".join(["loki", *sys.argv[1:]])
+    return "loki run"
+
+
+def _versions() -> dict:
+    names = [
+        "loki-gym",
+        "gymnasium",
+        "gymnasium-robotics",
+        "mujoco",
+        "torch",
+        "minari",
+        "scikit-learn",
+        "rerun-sdk",
+    ]
+    return {"python": platform.python_version()} | {n: version(n) for n in names}
