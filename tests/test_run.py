@@ -17,7 +17,9 @@ def test_quick_run_report_agrees_and_resumes(discovery_dataset, tmp_path, capsys
     assert f"| LOKI (stages 1-2) | {loki['f1_4']:.3f} |" in report
     ratio = results["evaluation"]["policies"]["loki_o_over_flat_bc"]
     assert f"LOKI-O / flat BC = {ratio:.2f}" in report
-    assert f"{results['evaluation']['names']['agree']} of {results['evaluation']['names']['of']} agree" in report
+    assert (
+        f"{results['evaluation']['names']['agree']} of {results['evaluation']['names']['of']} agree" in report
+    )
     for name, row in results["closed_loop"]["rows"].items():
         if "all" in row:
             assert f"| {name} | {100 * row['all']:.1f}% |" in report
