@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -83,7 +84,9 @@ def discover(
     train, test = split_episodes(trajectories, config.test_fraction, config.seed)
     model = discovery or make_discovery(config.seed, progress)
     obs, act, tasks = [t.observations for t in train], [t.actions for t in train], [t.task for t in train]
+    start = time.perf_counter()
     model.fit(obs, act, tasks)
+    fit_seconds = time.perf_counter() - start
     segments, signals = {}, {}
     train_signals = model.train_signals_
     for i, (t, bounds, skills, emb) in enumerate(
@@ -103,8 +106,10 @@ def discover(
         segments[str(t.episode_id)] = _entry(t.task, "test", seg.boundaries, seg.skills, seg.embeddings)
         signals |= _signals(t.episode_id, seg.macro, seg.error, seg.candidates, None)
     segments = dict(sorted(segments.items(), key=lambda kv: int(kv[0])))
+    start = time.perf_counter()
     library = make_library(model, obs, act, tasks, config, hierarchy, progress)
     library.metadata |= {
+        "seconds": {"stages_1_2": round(fit_seconds, 1), "stage_3": round(time.perf_counter() - start, 1)},
         "train_episodes": [t.episode_id for t in train],
         "test_episodes": [t.episode_id for t in test],
     }
