@@ -65,7 +65,8 @@ def main() -> None:
     print(
         f"  subtasks completed per episode: PPO {learned.mean():.2f} "
         f"(p1 {np.mean(learned >= 1):.0%}), "
-        f"random skills {random.mean():.2f} (p1 {np.mean(random >= 1):.0%}), {args.eval_episodes} episodes each"
+        f"random skills {random.mean():.2f} (p1 {np.mean(random >= 1):.0%}), "
+        f"{args.eval_episodes} episodes each"
     )
 
 
