@@ -18,6 +18,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import torch
 from gymnasium import spaces
 
 from loki_gym.experts.task import ENV_ID, SUBTASKS, completed, parse_task
@@ -43,6 +44,8 @@ class SkillEnv(gym.Env):
     render_mode : None or "rgb_array" (passed to the kitchen).
     rerun : None, a path ending in `.rrd` (the recording is written there) or "viewer" (a
         live rerun viewer): the 3D kitchen every low-level step, skill spans, beta, events.
+    torch_threads : threads torch may use (process-wide); the networks see one state at a time,
+        which one thread does 5-8 times faster than two on a 2-core machine. None: leave as is.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 12}
@@ -56,7 +59,10 @@ class SkillEnv(gym.Env):
         perturb_start: int = 0,
         render_mode: str | None = None,
         rerun: str | os.PathLike | None = None,
+        torch_threads: int | None = 1,
     ):
+        if torch_threads is not None:
+            torch.set_num_threads(int(torch_threads))
         if isinstance(library, SkillLibrary):
             self.library = library
         else:
