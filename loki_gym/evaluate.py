@@ -79,7 +79,13 @@ def load_segmentations(library_path: str | Path) -> dict[int, StoredSegmentation
 
 
 def segmentation_scores(
-    library, stored, train: Sequence[Trajectory], test: Sequence[Trajectory], truth, seed: int
+    library,
+    stored,
+    train: Sequence[Trajectory],
+    test: Sequence[Trajectory],
+    truth,
+    seed: int,
+    vq_epochs: int | None = None,
 ) -> dict:
     """LOKI and the baselines on the held-out trajectories (boundary F1, accuracy, canonical)."""
     segs = [stored[t.episode_id] for t in test]

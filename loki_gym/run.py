@@ -168,7 +168,9 @@ def run(config: RunConfig, progress: bool = True) -> dict:
         truth = load_truth(config.dataset_id)
         train, test = split_episodes(trajectories, discover_config.test_fraction, config.seed)
         stored = evaluate.load_segmentations(library_dir)
-        seg = evaluate.segmentation_scores(library, stored, train, test, truth, config.seed)
+        seg = evaluate.segmentation_scores(
+            library, stored, train, test, truth, config.seed, vq_epochs=5 if config.quick else None
+        )
         segs = [stored[t.episode_id] for t in test]
         return {
             "segmentation": seg,
