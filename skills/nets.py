@@ -1,7 +1,8 @@
-"""Torch modules only: the networks of the two discovery stages. No training loops here."""
+"""Torch modules of the toolkit, and the two small helpers every training loop shares."""
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -104,3 +105,17 @@ def gaussian_kl(mu_q, logvar_q, mu_p, logvar_p) -> torch.Tensor:
     return 0.5 * (logvar_p - logvar_q + (logvar_q.exp() + (mu_q - mu_p).pow(2)) / logvar_p.exp() - 1.0).sum(
         dim=1
     )
+
+
+def minibatches(n: int, batch_size: int, rng: np.random.Generator):
+    """Index tensors of one shuffled pass over n samples, `batch_size` at a time."""
+    order = torch.from_numpy(rng.permutation(n))
+    for i in range(0, n, batch_size):
+        yield order[i : i + batch_size]
+
+
+def descend(optimiser: torch.optim.Optimizer, loss: torch.Tensor) -> None:
+    """One gradient step on `loss`."""
+    optimiser.zero_grad()
+    loss.backward()
+    optimiser.step()

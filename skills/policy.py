@@ -18,7 +18,7 @@ import torch
 from torch import nn
 from tqdm.auto import trange
 
-from skills.nets import mlp
+from skills.nets import descend, minibatches, mlp
 
 
 @dataclass(frozen=True)
@@ -144,14 +144,10 @@ class ConditionedPolicy:
         batch = self.config.batch_size
         self.losses_ = []
         for _ in trange(self.config.epochs, desc=desc, disable=not self.progress, leave=False):
-            order = torch.from_numpy(rng.permutation(len(s)))
             total = 0.0
-            for i in range(0, len(s), batch):
-                idx = order[i : i + batch]
+            for idx in minibatches(len(s), batch, rng):
                 loss = gaussian_nll(*self.net_(st[idx], ct[idx]), at[idx], mt[idx] if chunk > 1 else None)
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
+                descend(opt, loss)
                 total += loss.item() * len(idx)
             self.losses_.append(total / len(s))
         self.net_.eval()

@@ -23,7 +23,7 @@ from sklearn.cluster import KMeans
 from torch import nn
 from tqdm.auto import trange
 
-from skills.nets import gaussian_kl, mlp
+from skills.nets import descend, gaussian_kl, minibatches, mlp
 from skills.policy import BCConfig, ConditionedPolicy, GaussianPolicyNet, gaussian_nll
 
 
@@ -92,9 +92,7 @@ class FixedHorizonPrimitives:
         st, at = torch.from_numpy(s), torch.from_numpy(a)
         batch = max(1, self.config.batch_size // self.horizon)
         for _ in trange(self.config.epochs, desc="OPAL-style", disable=not self.progress, leave=False):
-            order = torch.from_numpy(rng.permutation(len(s)))
-            for i in range(0, len(s), batch):
-                idx = order[i : i + batch]
+            for idx in minibatches(len(s), batch, rng):
                 mu, log_var = self.net_.encode(st[idx], at[idx])
                 z = mu + torch.randn_like(mu) * torch.exp(0.5 * log_var)
                 p_mu, p_log_var = self.net_.prior(st[idx, 0]).chunk(2, dim=-1)
@@ -102,9 +100,7 @@ class FixedHorizonPrimitives:
                 nll = gaussian_nll(*self.net_.policy(st[idx, :-1], zs), at[idx])
                 kl = gaussian_kl(mu, log_var, p_mu, p_log_var).mean()
                 loss = nll + self.kl_weight * kl
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
+                descend(opt, loss)
         self.net_.eval()
         return self
 
@@ -153,13 +149,9 @@ class SkillDynamicsPrimitives:
         z = onehot[:, None, :].expand(-1, self.horizon, -1)
         batch = max(1, self.config.batch_size // self.horizon)
         for _ in range(self.dynamics_epochs):
-            order = torch.from_numpy(rng.permutation(len(s)))
-            for i in range(0, len(s), batch):
-                idx = order[i : i + batch]
+            for idx in minibatches(len(s), batch, rng):
                 loss = gaussian_nll(*self.dynamics_(x[idx], z[idx]), delta[idx])
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
+                descend(opt, loss)
 
     @torch.no_grad()
     def _most_predictive(self, s: torch.Tensor) -> np.ndarray:

@@ -22,7 +22,7 @@ from torch import nn
 from tqdm.auto import trange
 
 from skills.align import edges
-from skills.nets import mlp
+from skills.nets import descend, minibatches, mlp
 
 
 @dataclass(frozen=True)
@@ -89,13 +89,9 @@ class TerminationFunction:
         opt = torch.optim.Adam(self.net_.parameters(), lr=self.config.lr)
         batch = self.config.batch_size
         for _ in trange(self.config.epochs, desc="termination", disable=not self.progress, leave=False):
-            order = torch.from_numpy(rng.permutation(len(target)))
-            for i in range(0, len(target), batch):
-                idx = order[i : i + batch]
+            for idx in minibatches(len(target), batch, rng):
                 loss = loss_fn(self.net_(inputs[idx]).squeeze(-1), target[idx])
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
+                descend(opt, loss)
         self.net_.eval()
         return self
 
