@@ -168,20 +168,21 @@ def run(config: RunConfig, progress: bool = True) -> dict:
         truth = load_truth(config.dataset_id)
         train, test = split_episodes(trajectories, discover_config.test_fraction, config.seed)
         stored = evaluate.load_segmentations(library_dir)
-        seg = evaluate.segmentation_scores(
-            library, stored, train, test, truth, config.seed, vq_epochs=5 if config.quick else None
-        )
         segs = [stored[t.episode_id] for t in test]
-        return {
-            "segmentation": seg,
-            "termination": evaluate.termination_scores(library, test, segs, truth),
-            "policies": evaluate.policy_table(
+        parts = {
+            "segmentation": lambda: evaluate.segmentation_scores(
+                library, stored, train, test, truth, config.seed, vq_epochs=5 if config.quick else None
+            ),
+            "termination": lambda: evaluate.termination_scores(library, test, segs, truth),
+            "policies": lambda: evaluate.policy_table(
                 library, train, test, segs, config.seed, epochs=5 if config.quick else None
             ),
-            "names": evaluate.naming_agreement(library, stored, train, truth),
-            "held_out": len(test),
-            "trained_on": len(train),
+            "names": lambda: evaluate.naming_agreement(library, stored, train, truth),
         }
+        out = {}
+        for name, work in tqdm(parts.items(), desc="evaluation", disable=not progress):
+            out[name] = work()
+        return out | {"held_out": len(test), "trained_on": len(train)}
 
     results = stage("evaluation", {"library": manifest_digest}, evaluation)
     loki = results["segmentation"]["rows"]["LOKI (stages 1-2)"]
