@@ -194,7 +194,8 @@ def run(config: RunConfig, progress: bool = True) -> dict:
     )
 
     # 4. closed loop ------------------------------------------------------------------------
-    n_runs = config.episodes * (2 * len(library.tasks) + len(evaluate.UNSEEN_ORDERS))
+    composable = [o for o in evaluate.UNSEEN_ORDERS if all(n in library.skill_names for n in o.split(","))]
+    n_runs = config.episodes * (2 * len(library.tasks) + len(composable))
     bar = tqdm(total=n_runs, desc="closed loop", unit="ep", disable=not progress)
 
     def closed_loop() -> dict:
