@@ -1,5 +1,5 @@
-"""The kitchen's skill namer: a segment is named after the subtask element it moved most
-towards its goal (the toolkit's `name_skills` takes this as its callback)."""
+"""The kitchen's skill namer: a segment is named after the subtask element it moved towards
+its goal for the most steps (the toolkit's `name_skills` takes this as its callback)."""
 
 from __future__ import annotations
 
@@ -8,22 +8,24 @@ import numpy as np
 from loki_gym.data.truth import qpos_from_observation
 from loki_gym.experts.task import BONUS_THRESH, OBS_ELEMENT_GOALS, OBS_ELEMENT_INDICES, SUBTASKS
 
-#: Least share of its remaining distance to the goal an element must close to name a segment.
+#: Least share of its remaining distance to the goal an element must close to count at all.
 MIN_PROGRESS = 0.25
+#: A step moves an element towards its goal when its distance falls by more than this.
+MIN_STEP = 1e-3
 
 
 def kitchen_segment_name(observations: np.ndarray) -> str | None:
-    """The subtask whose element the segment (its observations, (n+1, 59)) brought closest to
-    its goal, as a share of the distance left at the segment's start; None if none moved."""
+    """Among the elements not yet done at the segment's start that it brought at least
+    `MIN_PROGRESS` of the way to their goal, the one moved towards its goal for the most
+    steps (so a segment that also flicks a switch on its way is named after its long work);
+    None if no element qualifies. `observations`: the segment's (n+1, 59) observations."""
     qpos = qpos_from_observation(observations)
-    best, best_progress = None, MIN_PROGRESS
+    best, best_steps = None, 0
     for name in SUBTASKS:
-        idx, goal = OBS_ELEMENT_INDICES[name], OBS_ELEMENT_GOALS[name]
-        start = np.linalg.norm(qpos[0, idx] - goal)
-        if start < BONUS_THRESH:  # already done when the segment began
+        distance = np.linalg.norm(qpos[:, OBS_ELEMENT_INDICES[name]] - OBS_ELEMENT_GOALS[name], axis=1)
+        if distance[0] < BONUS_THRESH or (distance[0] - distance.min()) / distance[0] < MIN_PROGRESS:
             continue
-        closest = np.linalg.norm(qpos[:, idx] - goal, axis=1).min()
-        progress = (start - closest) / start
-        if progress > best_progress:
-            best, best_progress = name, progress
+        steps = int((np.diff(distance) < -MIN_STEP).sum())
+        if steps > best_steps:
+            best, best_steps = name, steps
     return best
