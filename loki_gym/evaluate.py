@@ -19,7 +19,7 @@ from loki_gym.data.generate import EVAL_SEED_BASE
 from loki_gym.data.load import Trajectory
 from loki_gym.discovery import ROBOT_FEATURES
 from loki_gym.envs.programs import canonical_program, compose_program, play
-from loki_gym.envs.skill_env import PERTURB_SCALE
+from loki_gym.envs.skill_env import random_start_action
 from loki_gym.experts.task import ENV_ID, completed, parse_task
 from skills.align import edges
 from skills.baselines import FixedChunkBaseline, PeltBaseline
@@ -182,8 +182,7 @@ def policy_table(
             "DADS-style": dads.act(s, dads.conditions(full, a_n)),
         }
         for method, pred in predictions.items():
-            raw = np.clip(pred * scaler.act_std_ + scaler.act_mean_, -1, 1)
-            errors[method][t.task].append(((raw - t.actions) ** 2).mean(axis=1) * 1e3)
+            errors[method][t.task].append(((library.env_action(pred) - t.actions) ** 2).mean(axis=1) * 1e3)
     table = {}
     for method, per_task in errors.items():
         cells = {task: np.concatenate(v) for task, v in sorted(per_task.items())}
@@ -219,26 +218,22 @@ def _p_levels(counts: Sequence[int], n: int) -> dict:
     }
 
 
-def flat_bc_episode(library, task: str, seed: int, perturb: int, max_steps: int) -> int:
-    """Subtasks the library's flat BC completes from SkillEnv's perturbed start for `seed`."""
+def flat_bc_episode(library, env: gym.Env, task: str, seed: int, perturb: int) -> int:
+    """Subtasks the library's flat BC completes in `env` (a kitchen for `task`) from
+    SkillEnv's perturbed start for `seed`."""
     subtasks = parse_task(task)
-    env = gym.make(ENV_ID, tasks_to_complete=list(subtasks), max_episode_steps=max_steps)
     obs, _ = env.reset(seed=seed)
     rng = np.random.Generator(np.random.PCG64(seed))  # what SkillEnv's np_random draws for this seed
     for _ in range(perturb):
-        obs, *_ = env.step(
-            np.concatenate([rng.uniform(-PERTURB_SCALE, PERTURB_SCALE, 7), rng.uniform(-1, 1, 2)])
-        )
+        obs, *_ = env.step(random_start_action(rng))
     condition = np.eye(len(library.tasks), dtype=np.float32)[[library.tasks.index(task)]]
     done: set[str] = set()
-    for _ in range(max_steps - perturb):
-        s = library.state(obs["observation"])
-        a = library.flat_bc.act(s, condition)[0] * library.scaler.act_std_ + library.scaler.act_mean_
-        obs, _, terminated, truncated, _ = env.step(np.clip(a, -1, 1))
+    for _ in range(env.spec.max_episode_steps - perturb):
+        action = library.env_action(library.flat_bc.act(library.state(obs["observation"]), condition)[0])
+        obs, _, terminated, truncated, _ = env.step(action)
         done |= {n for n in subtasks if completed(env.unwrapped.data.qpos, n)}
         if terminated or truncated:
             break
-    env.close()
     return len(done)
 
 
@@ -276,11 +271,15 @@ def closed_loop(
         counts = run(task, lambda u, task=task: canonical_program(u, task))
         rows[f"{task} canonical"] = _p_levels(counts, len(parse_task(task)))
         if flat_bc and library.flat_bc is not None:
+            kitchen = gym.make(
+                ENV_ID, tasks_to_complete=list(parse_task(task)), max_episode_steps=max_episode_steps
+            )
             flat = []
             for seed in seeds:
-                flat.append(flat_bc_episode(library, task, seed, perturb_start, max_episode_steps))
+                flat.append(flat_bc_episode(library, kitchen, task, seed, perturb_start))
                 if on_episode:
                     on_episode()
+            kitchen.close()
             rows[f"{task} flat BC"] = _p_levels(flat, len(parse_task(task)))
     for order in unseen:
         try:

@@ -79,9 +79,8 @@ class Stages:
         content = json.loads(stamp.read_text())
         return content if content.get("inputs") == _digest(inputs) else None
 
-    def finish(self, name: str, inputs: dict, result: dict) -> dict:
+    def finish(self, name: str, inputs: dict, result: dict) -> None:
         _atomic_json(self.dir / f"{name}.json", {"inputs": _digest(inputs), "result": result})
-        return {"inputs": _digest(inputs), "result": result}
 
 
 def run(config: RunConfig, progress: bool = True) -> dict:

@@ -88,6 +88,10 @@ class SkillLibrary:
             return self.skill_embeddings[skill].astype(np.float32)
         return np.eye(self.n_skills, dtype=np.float32)[skill]
 
+    def env_action(self, normalised: np.ndarray) -> np.ndarray:
+        """A policy's normalised output in the env's action units, clipped to [-1, 1]."""
+        return np.clip(normalised * self.scaler.act_std_ + self.scaler.act_mean_, -1.0, 1.0)
+
     def _check_skill(self, skill: int) -> None:
         if not 0 <= int(skill) < self.n_skills:
             raise ValueError(f"skill {skill} is not in this library; valid ids are 0..{self.n_skills - 1}")
@@ -98,8 +102,7 @@ class SkillLibrary:
         policy = self.embedding_policy if embedding else self.policy
         if policy is None:
             raise LibraryError("this library has no embedding-conditioned policy (LOKI-E)")
-        a = policy.act(self.state(observation), self.skill_condition(skill, embedding))[0]
-        return np.clip(a * self.scaler.act_std_ + self.scaler.act_mean_, -1.0, 1.0)
+        return self.env_action(policy.act(self.state(observation), self.skill_condition(skill, embedding))[0])
 
     def actor(self, skill: int, embedding: bool = False) -> Callable[[np.ndarray], np.ndarray]:
         """A stateful controller running `skill` from now on: raw observation -> raw action.
@@ -114,8 +117,7 @@ class SkillLibrary:
         ensemble = ChunkedActor(policy)
 
         def control(observation: np.ndarray) -> np.ndarray:
-            a = ensemble(self.state(observation), condition)
-            return np.clip(a * self.scaler.act_std_ + self.scaler.act_mean_, -1.0, 1.0)
+            return self.env_action(ensemble(self.state(observation), condition))
 
         return control
 

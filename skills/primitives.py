@@ -33,12 +33,12 @@ def chunk_starts(n_steps: int, horizon: int) -> np.ndarray:
 
 
 def _chunks(states: Sequence[np.ndarray], actions: Sequence[np.ndarray], horizon: int):
-    s_out, a_out, n_out = [], [], []
+    s_out, a_out = [], []
     for s, a in zip(states, actions, strict=True):
         for t in chunk_starts(len(a), horizon):
             s_out.append(s[t : t + horizon + 1])
             a_out.append(a[t : t + horizon])
-    return np.stack(s_out).astype(np.float32), np.stack(a_out).astype(np.float32), n_out
+    return np.stack(s_out).astype(np.float32), np.stack(a_out).astype(np.float32)
 
 
 def per_step(conditions: np.ndarray, n_steps: int, horizon: int) -> np.ndarray:
@@ -84,7 +84,7 @@ class FixedHorizonPrimitives:
         self.progress = progress
 
     def fit(self, states: Sequence[np.ndarray], actions: Sequence[np.ndarray]) -> FixedHorizonPrimitives:
-        s, a, _ = _chunks(states, actions, self.horizon)
+        s, a = _chunks(states, actions, self.horizon)
         torch.manual_seed(self.random_state)
         rng = np.random.default_rng(self.random_state)
         self.net_ = _OPALNet(s.shape[2], a.shape[2], self.latent, self.hidden, self.config)
@@ -107,7 +107,7 @@ class FixedHorizonPrimitives:
     @torch.no_grad()
     def conditions(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """(T, latent) per-step primitive of a recorded trajectory: its chunk's posterior mean."""
-        s, a, _ = _chunks([states], [actions], self.horizon)
+        s, a = _chunks([states], [actions], self.horizon)
         mu, _ = self.net_.encode(torch.from_numpy(s), torch.from_numpy(a))
         return per_step(mu.numpy(), len(actions), self.horizon)
 
@@ -167,7 +167,7 @@ class SkillDynamicsPrimitives:
         return torch.stack(scores, dim=1).argmax(dim=1).numpy()
 
     def fit(self, states: Sequence[np.ndarray], actions: Sequence[np.ndarray]) -> SkillDynamicsPrimitives:
-        s_np, _, _ = _chunks(states, actions, self.horizon)
+        s_np, _ = _chunks(states, actions, self.horizon)
         torch.manual_seed(self.random_state)
         rng = np.random.default_rng(self.random_state)
         s = torch.from_numpy(s_np)
@@ -189,7 +189,7 @@ class SkillDynamicsPrimitives:
 
     def conditions(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """(T, K) per-step one-hot of the most predictive skill of each chunk."""
-        s, _, _ = _chunks([states], [actions], self.horizon)
+        s, _ = _chunks([states], [actions], self.horizon)
         labels = self._most_predictive(torch.from_numpy(s))
         return per_step(np.eye(self.n_skills, dtype=np.float32)[labels], len(actions), self.horizon)
 

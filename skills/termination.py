@@ -102,11 +102,15 @@ class TerminationFunction:
         skills = np.broadcast_to(np.asarray(skills, dtype=int), (len(states),))
         return torch.sigmoid(self.net_(self._inputs(states, skills)).squeeze(-1)).numpy()
 
-    def should_stop(self, state: np.ndarray, skill: int, steps_run: int) -> bool:
+    def stops(self, beta: float, steps_run: int) -> bool:
         """The run-time rule: at least `min_steps` steps, then beta above `threshold`."""
+        return steps_run >= self.config.min_steps and beta > self.config.threshold
+
+    def should_stop(self, state: np.ndarray, skill: int, steps_run: int) -> bool:
+        """The run-time rule applied to one state."""
         if steps_run < self.config.min_steps:
             return False
-        return bool(self.probability(state, skill)[0] > self.config.threshold)
+        return self.stops(float(self.probability(state, skill)[0]), steps_run)
 
     def first_stop(self, states: np.ndarray, skill: int, start: int) -> int | None:
         """The step t > start at which the skill started at `start` ends along a recorded

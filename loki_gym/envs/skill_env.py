@@ -31,6 +31,11 @@ KITCHEN_OBS = 59
 PERTURB_SCALE = 0.4
 
 
+def random_start_action(rng: np.random.Generator) -> np.ndarray:
+    """One action of a perturbed start: random joint velocities and finger commands."""
+    return np.concatenate([rng.uniform(-PERTURB_SCALE, PERTURB_SCALE, 7), rng.uniform(-1, 1, 2)])
+
+
 class SkillEnv(gym.Env):
     """Temporally-abstract FrankaKitchen-v1 whose actions are skill ids.
 
@@ -138,10 +143,7 @@ class SkillEnv(gym.Env):
         self._steps = 0
         self._episode_over = False
         for _ in range(self.perturb_start):
-            action = np.concatenate(
-                [self.np_random.uniform(-PERTURB_SCALE, PERTURB_SCALE, 7), self.np_random.uniform(-1, 1, 2)]
-            )
-            obs, _, _, _, _ = self.kitchen.step(action)
+            obs, _, _, _, _ = self.kitchen.step(random_start_action(self.np_random))
             self._steps += 1
         self._kitchen_obs = np.array(obs["observation"], dtype=np.float64)
         self._done += self._completed_now()
@@ -184,10 +186,7 @@ class SkillEnv(gym.Env):
                     recorder.completed(self._clock, new)
             if terminated or truncated:
                 break
-            if (
-                ran >= self.library.termination.config.min_steps
-                and beta > self.library.termination.config.threshold
-            ):
+            if self.library.termination.stops(beta, ran):
                 ended_by = "beta"
                 break
         self._steps += ran

@@ -21,6 +21,7 @@ from sklearn.decomposition import PCA
 
 from loki_gym.data.load import load_trajectories, load_truth, open_dataset
 from loki_gym.experts.task import SUBTASKS, make_kitchen
+from loki_gym.viz.figures import segment_points
 from loki_gym.viz.recorder import APP_ID, skill_colour
 from loki_gym.viz.scene import PoseBuffer, log_model
 from skills.align import edges
@@ -99,7 +100,8 @@ def record_episode(
     rr.log("log", rr.TextLog(f"{dataset_id} episode {episode_id}, task {traj.task}"), recording=rec)
 
     n = len(traj.actions)
-    truth = load_truth(dataset_id).get(episode_id)
+    all_truth = load_truth(dataset_id)
+    truth = all_truth.get(episode_id)
     if truth is not None:
         order = [SUBTASKS.index(s) for s in truth.subtasks]
         bounds = truth.boundaries()
@@ -109,7 +111,7 @@ def record_episode(
         counts["spans/true"] = n
     if library is not None:
         lengths = {str(k): len(t) for k, t in trajectories.items()}
-        counts |= _discovery(rec, Path(library), dataset_id, episode_id, n, lengths)
+        counts |= _discovery(rec, Path(library), all_truth, episode_id, n, lengths)
     rec.flush()
     rec.disconnect()
     return counts
@@ -125,7 +127,7 @@ def _executed_actions(dataset_id: str, episode_id: int, recorded: np.ndarray) ->
     return np.asarray(executed[1:] if executed is not None else recorded)
 
 
-def _discovery(rec, root: Path, dataset_id: str, episode_id: int, n: int, lengths: dict) -> dict[str, int]:
+def _discovery(rec, root: Path, truth: dict, episode_id: int, n: int, lengths: dict) -> dict[str, int]:
     from skills.library import SkillLibrary
 
     library = SkillLibrary.load(root)
@@ -163,35 +165,16 @@ def _discovery(rec, root: Path, dataset_id: str, episode_id: int, n: int, length
             _style(rec, "micro/final", "final boundaries", [0, 170, 60], points=True)
             _series(rec, "micro/final", final, error[final])
             counts["macro/entropy"] = n
-    counts |= _pca(rec, segments, library, dataset_id, lengths)
+    counts |= _pca(rec, segments, library, truth, lengths)
     return counts
 
 
-def _pca(rec, segments: dict, library, dataset_id: str, lengths: dict) -> dict[str, int]:
+def _pca(rec, segments: dict, library, truth: dict, lengths: dict) -> dict[str, int]:
     """Fig. 5: every segment's embedding in 2-D, coloured by its majority true subtask."""
-    truth = load_truth(dataset_id)
-    points, colours, labels, skills = [], [], [], []
-    for key, entry in segments.items():
-        emb = np.asarray(entry["embeddings"])
-        episode_truth = truth.get(int(key))
-        if key not in lengths:
-            continue
-        n = lengths[key]
-        true_labels = episode_truth.labels(n) if episode_truth is not None else None
-        for j, (a, b) in enumerate(edges(entry["boundaries"], n)):
-            points.append(emb[j])
-            skills.append(entry["skills"][j])
-            if true_labels is None:
-                labels.append("?")
-                continue
-            votes = true_labels[a:b]
-            votes = votes[votes >= 0]
-            name = episode_truth.subtasks[int(np.bincount(votes).argmax())] if len(votes) else "start"
-            labels.append(name)
+    points, skills, labels = segment_points(segments, truth, lengths)
     if len(points) < 2:
         return {}
-    pca = PCA(n_components=2).fit(np.stack(points))
-    xy = pca.transform(np.stack(points))
+    xy = PCA(n_components=2).fit_transform(points)
     for name in sorted(set(labels)):
         k = SUBTASKS.index(name) if name in SUBTASKS else len(SUBTASKS)
         colours = skill_colour(k, len(SUBTASKS) + 1)
@@ -202,7 +185,6 @@ def _pca(rec, segments: dict, library, dataset_id: str, lengths: dict) -> dict[s
             static=True,
             recording=rec,
         )
-    skills = np.asarray(skills)
     centres = np.stack([xy[skills == k].mean(axis=0) for k in np.unique(skills)])
     rr.log(
         "pca/centres",

@@ -33,6 +33,26 @@ def _true_spans(ax, truth, n: int) -> None:
         )
 
 
+def segment_points(segments: dict, truth: dict, lengths: dict[str, int]):
+    """Every segment of `segments.json` whose episode is in `lengths`: its embedding, its skill
+    id and its majority true subtask ("start" for a perturbed start, "?" without truth)."""
+    points, skills, labels = [], [], []
+    for key, entry in segments.items():
+        if key not in lengths:
+            continue
+        episode = truth.get(int(key))
+        steps = episode.labels(lengths[key]) if episode is not None else None
+        for j, (a, b) in enumerate(edges(entry["boundaries"], lengths[key])):
+            points.append(entry["embeddings"][j])
+            skills.append(entry["skills"][j])
+            if steps is None:
+                labels.append("?")
+                continue
+            votes = steps[a:b][steps[a:b] >= 0]
+            labels.append(episode.subtasks[int(np.bincount(votes).argmax())] if len(votes) else "start")
+    return np.asarray(points), np.asarray(skills), labels
+
+
 def paper_figures(library: str | Path, dataset_id: str, episode_id: int, out_dir: str | Path) -> list[Path]:
     """Write fig3_entropy.png, fig4_error.png and fig5_pca.png for one episode; returns the paths."""
     library, out_dir = Path(library), Path(out_dir)
@@ -91,19 +111,8 @@ def paper_figures(library: str | Path, dataset_id: str, episode_id: int, out_dir
     fig.savefig(written[-1], dpi=110)
     plt.close(fig)
 
-    points, labels, skills = [], [], []
-    for k2, entry in segments.items():
-        t = truth.get(int(k2))
-        if t is None or k2 not in lengths:
-            continue
-        lab = t.labels(lengths[k2])
-        for j, (a, b) in enumerate(edges(entry["boundaries"], lengths[k2])):
-            votes = lab[a:b][lab[a:b] >= 0]
-            labels.append(t.subtasks[int(np.bincount(votes).argmax())] if len(votes) else "start")
-            points.append(entry["embeddings"][j])
-            skills.append(entry["skills"][j])
-    xy = PCA(n_components=2).fit_transform(np.asarray(points))
-    skills = np.asarray(skills)
+    points, skills, labels = segment_points(segments, truth, lengths)
+    xy = PCA(n_components=2).fit_transform(points)
     fig, ax = plt.subplots(figsize=(6, 5))
     for i, name in enumerate(sorted(set(labels))):
         mask = np.array([lab == name for lab in labels])
