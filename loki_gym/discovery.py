@@ -4,7 +4,8 @@ The toolkit (`skills`) knows nothing of the kitchen; this module supplies what i
 know: which observation dimensions are the robot's own readings (the EVQ-VAE encoder reads
 only those, so that it cannot read the task off the object states), which are its joint
 positions (appended, with their smoothed changes, to the sequence-VAE code in refinement and
-alignment), and a held-out split.
+alignment, and deciding where one skill hands over to the next), which are the objects'
+positions (what the effect refinement segments by), and a held-out split.
 """
 
 from __future__ import annotations
@@ -31,6 +32,8 @@ from skills.naming import name_skills
 ROBOT_FEATURES = tuple(range(18))
 #: Robot joint positions alone (arm and fingers): where the robot is.
 ROBOT_POSITIONS = tuple(range(9))
+#: Object joint positions (observation dims 18-38): the world a skill acts on.
+OBJECT_POSITIONS = tuple(range(18, 39))
 
 
 @dataclass(frozen=True)
@@ -66,6 +69,11 @@ def make_discovery(seed: int = 0, progress: bool = False, **overrides) -> SkillD
     overrides.setdefault("context_features", ROBOT_POSITIONS)
     overrides.setdefault("n_skills", 7)  # the paper's set-up: 3 shared + 4 task-specific
     overrides.setdefault("phases_per_skill", 2)  # approach, then work on the object
+    # A skill is what it moves: split between the stretches in which one object moves,
+    # where the hand's position says the withdrawal gives way to the next approach.
+    overrides.setdefault("refinement", "effect")
+    overrides.setdefault("effect_features", OBJECT_POSITIONS)
+    overrides.setdefault("split_features", ROBOT_POSITIONS)
     return SkillDiscovery(macro=macro, micro=micro, random_state=seed, progress=progress, **overrides)
 
 

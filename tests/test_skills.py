@@ -7,6 +7,7 @@ import pytest
 
 from skills.align import canonical_sequence, collapse, edit_distance, force_align, merge_short
 from skills.discovery import SkillDiscovery
+from skills.effects import allowed_splits, displacement, effect_groups, noise_threshold
 from skills.macro import EVQVAESegmenter
 from skills.metrics import boundary_scores, canonical_correct, hungarian_accuracy, step_labels
 from skills.micro import SequenceVAESegmenter
@@ -110,3 +111,87 @@ def test_discovery_end_to_end_on_synthetic_data_is_repeatable():
     assert seg.embeddings.shape[0] == len(seg.skills)
     with pytest.raises(ValueError, match="unknown task 'Z'"):
         a.segment(obs[0], act[0], "Z")
+
+
+def world_trajectories(n: int = 6, seed: int = 0):
+    """A 2-D hand that moves object 1, then object 2 (tasks A, B) or object 3 (task C)."""
+    rng = np.random.default_rng(seed)
+    obs, act, tasks = [], [], []
+    for i in range(n):
+        task = "AB"[i % 2]
+        shift = int(rng.integers(-4, 5))
+        a = np.zeros((90, 2))
+        a[: 20 + shift] = [0.05, 0.0]  # reach object 1
+        a[20 + shift : 40 + shift] = [0.0, 0.05]  # push it
+        a[40 + shift : 65] = [-0.05, 0.0]  # reach the next object
+        a[65:] = [0.0, -0.05] if task == "A" else [0.0, 0.08]  # push it
+        a += rng.normal(0, 0.005, a.shape)
+        hand = np.vstack([np.zeros((1, 2)), np.cumsum(a, axis=0)])
+        world = np.zeros((91, 2))
+        world[21 + shift : 41 + shift, 0] = np.linspace(0, 1, 20)
+        world[41 + shift :, 0] = 1.0
+        world[66:, 1] = np.linspace(0, 1, 25) * (1 if task == "A" else -1)
+        world += rng.normal(0, 0.002, world.shape)
+        obs.append(np.hstack([hand, world]))
+        act.append(a)
+        tasks.append(task)
+    return obs, act, tasks
+
+
+def test_effect_groups_bridge_pauses_and_separate_objects():
+    world = np.zeros((101, 3))
+    world[10:19, 0] = np.linspace(0, 0.4, 9)
+    world[19:23, 0] = 0.4  # a short pause, bridged
+    world[23:31, 0] = np.linspace(0.4, 1.0, 8)
+    world[31:, 0] = 1.0
+    world[50:71, 2] = np.linspace(0, 1, 21)
+    world[71:, 2] = 1.0
+    world += np.random.default_rng(0).normal(0, 0.001, world.shape)
+    disp = displacement(world, lag=3)
+    groups = effect_groups(disp, noise_threshold([disp.sum(axis=1)]))
+    assert len(groups) == 2
+    assert [int(np.argmax(g.profile)) for g in groups] == [0, 2]
+    assert abs(groups[0].start - 8) <= 3 and abs(groups[0].end - 30) <= 3
+    assert abs(groups[1].start - 48) <= 3 and abs(groups[1].end - 70) <= 3
+    allowed = allowed_splits(groups, len(disp))
+    assert not allowed[20] and allowed[40]
+    with pytest.raises(ValueError, match="never move"):
+        noise_threshold([np.zeros(50)])
+
+
+def test_force_align_respects_allowed_cuts_and_drops_an_impossible_rule():
+    centroids = np.array([[0.0], [5.0]])
+    emb = np.vstack([np.zeros((30, 1)), np.full((30, 1), 5.0)])
+    allowed = np.ones(60, dtype=bool)
+    allowed[25:40] = False
+    assert force_align(emb, [0, 1], centroids, min_length=5) == [30]
+    assert force_align(emb, [0, 1], centroids, min_length=5, allowed=allowed) == [25 - 1]  # cheaper than 40
+    nowhere = np.zeros(60, dtype=bool)
+    assert force_align(emb, [0, 1], centroids, min_length=5, allowed=nowhere) == [30]
+
+
+def test_effect_refinement_splits_between_what_moves():
+    obs, act, tasks = world_trajectories(n=8)
+
+    def model(**kw):
+        return SkillDiscovery(
+            macro=EVQVAESegmenter(epochs=2, hidden=16, min_size=5),
+            micro=SequenceVAESegmenter(epochs=2, hidden=16, window=8),
+            n_intrinsic=1,
+            n_skills=3,
+            random_state=0,
+            **kw,
+        )
+
+    with pytest.raises(ValueError, match="needs effect_features"):
+        model(refinement="effect").fit(obs, act, tasks)
+    with pytest.raises(ValueError, match="refinement must be"):
+        model(refinement="merge").fit(obs, act, tasks)
+    fitted = model(refinement="effect", effect_features=[2, 3], split_features=[0, 1]).fit(
+        obs[:6], act[:6], tasks[:6]
+    )
+    a, b = fitted.canonical_sequences_["A"], fitted.canonical_sequences_["B"]
+    assert len(a) == len(b) == 2 and a[0] == b[0] and a[1] != b[1]  # object 1 is shared
+    for o, x, t in zip(obs[6:], act[6:], tasks[6:], strict=True):
+        (split,) = fitted.segment(o, x, t).boundaries
+        assert 40 <= split <= 66  # after object 1 stops, before the next object moves
