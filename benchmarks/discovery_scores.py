@@ -3,7 +3,8 @@
     python benchmarks/discovery_scores.py [--dataset-id loki/kitchen-scripted-v0] [--seeds 0 1 2]
 
 Fits on the training split of `loki discover` (two thirds of each task), scores on the held
-out third against the ground truth: boundary precision/recall/F1 within +-4 and +-10 steps,
+out third against the ground truth (LOKI with the default effect refinement, and with the
+paper's K-means merging in its place): boundary precision/recall/F1 within +-4 and +-10 steps,
 per-step skill accuracy after Hungarian matching, and whether each task's canonical
 sequence is the true one. Baselines in the same run: Pelt on raw observations, fixed
 H=10 chunks + K-means, and a plain VQ-VAE (no task enforcement) in stage 1.
@@ -85,6 +86,19 @@ def evaluate(dataset_id: str, seed: int) -> tuple[float, float, int]:
     )
     row("  stage 1 only (EVQ-VAE)", [s.macro.boundaries for s in segs], true_b)
     row("  stage 2 candidates", [s.candidates for s in segs], true_b)
+    paper = make_discovery(seed, refinement="kmeans").fit(obs, act, tasks)
+    paper_segs = [paper.segment(t.observations, t.actions, t.task) for t in test]
+    paper_acc, _ = hungarian_accuracy(
+        [step_labels(s.boundaries, s.skills, len(t)) for s, t in zip(paper_segs, test, strict=True)], true_l
+    )
+    paper_canon = canonical_correct(paper.canonical_sequences_, orders)
+    row(
+        "  paper's K-means refinement",
+        [s.boundaries for s in paper_segs],
+        true_b,
+        paper_acc,
+        f"canonical right: {sum(paper_canon.values())}/{len(paper_canon)}",
+    )
 
     pelt = PeltBaseline().fit(obs, act, tasks)
     row("Pelt on raw observations", [pelt.segment(t.observations, t.actions) for t in test], true_b)

@@ -74,6 +74,7 @@ def make_discovery(seed: int = 0, progress: bool = False, **overrides) -> SkillD
     overrides.setdefault("refinement", "effect")
     overrides.setdefault("effect_features", OBJECT_POSITIONS)
     overrides.setdefault("split_features", ROBOT_POSITIONS)
+    overrides.setdefault("action_snap", 10)
     return SkillDiscovery(macro=macro, micro=micro, random_state=seed, progress=progress, **overrides)
 
 

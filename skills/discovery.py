@@ -99,6 +99,9 @@ class SkillDiscovery:
         standardised values decide where, between two effect groups, one skill ends and the
         next begins (for a robot: its joint positions, where the hand is). None: the whole
         per-step description.
+    action_snap : with the effect refinement, each such split then moves to the largest
+        change of action within this many steps before it (the command changes before the
+        hand's position shows it). 0: off.
     random_state : seed handed to both stages and to K-means.
     """
 
@@ -127,6 +130,7 @@ class SkillDiscovery:
         effect_lag: int = 5,
         effect_name_weight: float = 10.0,
         split_features: Sequence[int] | None = None,
+        action_snap: int = 0,
         progress: bool = False,
     ):
         self.macro = macro
@@ -152,6 +156,7 @@ class SkillDiscovery:
         self.effect_lag = effect_lag
         self.effect_name_weight = effect_name_weight
         self.split_features = split_features
+        self.action_snap = action_snap
 
     def fit(
         self, observations: Sequence[np.ndarray], actions: Sequence[np.ndarray], tasks: Sequence[Hashable]
@@ -183,10 +188,14 @@ class SkillDiscovery:
             cand.append(self.micro_.candidates(o, a, e))
             codes.append(z)
         self.train_signals_ = {"error": err, "candidates": cand, "macro": macro}
-        return self._fit_structure(observations, codes, tasks)
+        return self._fit_structure(observations, actions, codes, tasks)
 
     def _fit_structure(
-        self, observations: Sequence[np.ndarray], codes: Sequence[np.ndarray], tasks: Sequence[Hashable]
+        self,
+        observations: Sequence[np.ndarray],
+        actions: Sequence[np.ndarray],
+        codes: Sequence[np.ndarray],
+        tasks: Sequence[Hashable],
     ) -> SkillDiscovery:
         """Refinement, task-skill alignment and forced alignment, on the fitted stages' signals."""
         err, cand, macro = (self.train_signals_[k] for k in ("error", "candidates", "macro"))
@@ -207,8 +216,8 @@ class SkillDiscovery:
             groups = [self._groups(w) for w in world]
             refined = [_split_gaps(g, e) for g, e in zip(groups, err, strict=True)]
             effects = [
-                _Effect(g, self._split_description(o, e))
-                for g, o, e in zip(groups, observations, emb, strict=True)
+                self._effect_track(g, o, a, e)
+                for g, o, a, e in zip(groups, observations, actions, emb, strict=True)
             ]
         else:
             refined = refine(
@@ -251,7 +260,7 @@ class SkillDiscovery:
         if self.refinement == "kmeans" and self.n_skills is not None:
             self._name_slots(emb, aligned, tasks, groups)
             aligned = self._align_rounds(emb, tasks, bonuses, effects)
-        self.boundaries_ = aligned
+        self.boundaries_ = [self._snap(b, x) for b, x in zip(aligned, effects, strict=True)]
         self.skills_ = [list(self.canonical_sequences_[t]) for t in tasks]
         self.segment_embeddings_ = [segment_embeddings(e, b) for e, b in zip(emb, aligned, strict=True)]
         self.n_skills_ = len(self.centroids_)
@@ -415,6 +424,23 @@ class SkillDiscovery:
     def _groups(self, disp: np.ndarray) -> list[EffectGroup]:
         return effect_groups(disp, self.effect_threshold_)
 
+    def _effect_track(self, groups, obs: np.ndarray, act: np.ndarray, emb: np.ndarray) -> _Effect:
+        change = np.linalg.norm(np.diff(self.macro_.scaler_.actions(act), axis=0), axis=1)
+        return _Effect(groups, self._split_description(obs, emb), np.r_[0.0, change])
+
+    def _snap(self, bounds: list[int], effect: _Effect | None) -> list[int]:
+        """Move each split between two effect groups to the largest change of action in the
+        `action_snap` steps before it, staying in its gap: the demonstrator changes its
+        command first, and the hand, by whose position the split was placed, follows."""
+        if effect is None or not self.action_snap:
+            return bounds
+        out = []
+        for b in bounds:
+            lo = max([g.end for g in effect.groups if g.end <= b], default=0)
+            start = max(lo + 1, b - self.action_snap)
+            out.append(start + int(np.argmax(effect.action_change[start : b + 1])) if b >= start else b)
+        return out
+
     def _split_description(self, obs: np.ndarray, emb: np.ndarray) -> np.ndarray:
         """(T, d) what the split between two effect groups is decided on."""
         if self.split_features is None:
@@ -466,8 +492,8 @@ class SkillDiscovery:
         bonus = self.split_bonus * self._typical_cost * self._bonus(cand, macro.boundaries, len(emb))
         effect = None
         if self.refinement == "effect":
-            effect = _Effect(self._groups(self._displacement(obs)), self._split_description(obs, emb))
-        bounds = self._align_one(emb, sequence, bonus, effect)
+            effect = self._effect_track(self._groups(self._displacement(obs)), obs, act, emb)
+        bounds = self._snap(self._align_one(emb, sequence, bonus, effect), effect)
         return Segmentation(bounds, list(sequence), segment_embeddings(emb, bounds), cand, macro, error)
 
 
@@ -477,6 +503,8 @@ class _Effect:
 
     groups: list[EffectGroup]
     where: np.ndarray
+    action_change: np.ndarray
+    """(T,) norm of the change of the (normalised) action into each step."""
 
 
 def _split_gaps(groups: Sequence[EffectGroup], error: np.ndarray, margin: int = 5) -> list[int]:
