@@ -15,6 +15,7 @@ temporary library, times stage 3, and scores on the held-out third with `loki_gy
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import tempfile
 from pathlib import Path
@@ -26,6 +27,7 @@ from loki_gym import evaluate
 from loki_gym.data.load import load_trajectories, load_truth
 from loki_gym.discovery import DiscoverConfig, discover, split_episodes
 from skills.library import SkillLibrary
+from skills.termination import TerminationFunction
 
 
 def main() -> None:
@@ -58,6 +60,22 @@ def main() -> None:
         print("  of the true subtask ends: not measurable (no canonical sequence of the true length)")
     else:
         print(f"  of the true subtask ends:       {term['true_ends']:.1%} of {term['true_n']}")
+    # The other labelling of beta's positives, trained on the same segments, scored the same way.
+    other = "end" if library.termination.config.positives == "after" else "after"
+    config_other = dataclasses.replace(library.termination.config, positives=other)
+    train_segs = [stored[t.episode_id] for t in train]
+    beta_other = TerminationFunction(config_other, random_state=args.seed).fit(
+        [library.scaler.states(t.observations) for t in train],
+        [s.boundaries for s in train_segs],
+        [s.skills for s in train_segs],
+        library.n_skills,
+    )
+    alt = evaluate.termination_scores(dataclasses.replace(library, termination=beta_other), test, segs, truth)
+    true_alt = "-" if alt["true_ends"] is None else f"{alt['true_ends']:.1%}"
+    print(
+        f"  with positives={other!r} instead of {library.termination.config.positives!r}: "
+        f"{alt['discovered_ends']:.1%} of the discovered ends, {true_alt} of the true ends"
+    )
 
     table = evaluate.policy_table(library, train, test, segs, args.seed)
     print(

@@ -10,6 +10,7 @@ import json
 from collections import Counter, defaultdict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import gymnasium as gym
@@ -18,7 +19,7 @@ import numpy as np
 from loki_gym.data.generate import EVAL_SEED_BASE
 from loki_gym.data.load import Trajectory
 from loki_gym.discovery import ROBOT_FEATURES
-from loki_gym.envs.programs import canonical_program, compose_program, play
+from loki_gym.envs.programs import canonical_program, compose_program, play_many
 from loki_gym.envs.skill_env import random_start_action
 from loki_gym.experts.task import ENV_ID, completed, parse_task
 from skills.align import edges
@@ -245,26 +246,31 @@ def closed_loop(
     flat_bc: bool = True,
     unseen: Sequence[str] = UNSEEN_ORDERS,
     on_episode: Callable[[], None] | None = None,
+    n_envs: int | None = None,
 ) -> dict:
     """Canonical playback per task (with the flat BC reference on the same starts) and unseen
-    compositions, on seeds from EVAL_SEED_BASE; p1..p4 and each skill's own success."""
+    compositions, on seeds from EVAL_SEED_BASE; p1..p4 and each skill's own success.
+
+    SkillEnv episodes run in `n_envs` worker processes (default one per core) through
+    `gymnasium.vector.AsyncVectorEnv` (`play_many`); the flat-BC reference runs in this one."""
     seeds = [EVAL_SEED_BASE + i for i in range(episodes)]
     kwargs = dict(library=library, perturb_start=perturb_start, max_episode_steps=max_episode_steps)
+    # Worker processes load the library from its folder (a path pickles; torch modules need not).
+    worker_kwargs = kwargs | {"library": str(library.path)}
     skill_hits: dict[str, list[bool]] = defaultdict(list)
     rows: dict[str, dict] = {}
 
     def run(task, program_of) -> list[int]:
         env = gym.make("LokiKitchenSkills-v0", tasks_to_complete=task, **kwargs)
         program = program_of(env.unwrapped)
+        env.close()
+        make = partial(gym.make, "loki_gym:LokiKitchenSkills-v0", tasks_to_complete=task, **worker_kwargs)
         counts = []
-        for seed in seeds:
-            result = play(env, program, seed=seed)
+        tick = (lambda _: on_episode()) if on_episode else None
+        for result in play_many(make, program, seeds, n_envs, on_episode=tick):
             counts.append(len(result.completed))
             for s in result.skills:
                 skill_hits[s["name"]].append(s["name"] in s["completed"])
-            if on_episode:
-                on_episode()
-        env.close()
         return counts
 
     for task in library.tasks:

@@ -36,6 +36,16 @@ class TerminationConfig:
     lr: float = 1e-3
     positive_steps: int = 1
     """States counted positive at each segment's end (1: the final state only, the paper's form)."""
+    positives: str = "after"
+    """"end": a skill's examples are its segment's states, the last `positive_steps` positive
+    (the paper's form). "after": its examples run on to the trajectory's end and every
+    state from the segment's end on is positive: beta answers "is this skill's work done?",
+    which holds on a whole region of states rather than on the few the demonstrations
+    ended in."""
+    after_steps: int | None = None
+    """With "after": how many states past the segment's end count (None: to the trajectory's
+    end). A short horizon keeps the positives to states like the skill's own end, not those
+    of much later skills."""
     threshold: float = 0.5
     min_steps: int = 10
     conditioned: bool = True
@@ -66,16 +76,22 @@ class TerminationFunction:
         n_skills: int,
     ) -> TerminationFunction:
         """states: (T_i+1, d) per trajectory; boundaries/skills: its discovered segments."""
+        if self.config.positives not in ("end", "after"):
+            raise ValueError(f"positives must be 'end' or 'after', got {self.config.positives!r}")
         self.n_skills_ = int(n_skills)
         x, k, y = [], [], []
         for s, bounds, ids in zip(states, boundaries, skills, strict=True):
             n = len(s) - 1
             for (a, b), skill in zip(edges(bounds, n), ids, strict=True):
                 # States a+1 .. b of the segment; s_b, reached by its last action, is where it ends.
-                label = np.zeros(b - a, dtype=np.float32)
-                label[-self.config.positive_steps :] = 1.0
-                x.append(s[a + 1 : b + 1])
-                k.append(np.full(b - a, skill))
+                last = b
+                if self.config.positives == "after":
+                    horizon = self.config.after_steps
+                    last = n if horizon is None else min(n, b + horizon)
+                label = np.zeros(last - a, dtype=np.float32)
+                label[b - a - self.config.positive_steps :] = 1.0
+                x.append(s[a + 1 : last + 1])
+                k.append(np.full(last - a, skill))
                 y.append(label)
         inputs = self._inputs(np.concatenate(x), np.concatenate(k))
         target = torch.from_numpy(np.concatenate(y))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 
 import gymnasium as gym
 import numpy as np
@@ -12,7 +13,7 @@ from gymnasium.utils.env_checker import check_env
 
 import loki_gym  # noqa: F401
 from loki_gym.envs import SkillEnv
-from loki_gym.envs.programs import canonical_program, compose_program, play
+from loki_gym.envs.programs import canonical_program, compose_program, play, play_many
 
 TASK = ["light switch", "slide cabinet"]
 
@@ -117,3 +118,23 @@ def test_default_env_loads_the_shipped_library():
     _, _, _, _, info = env.step(u.canonical_sequences["MKSH"][0])
     assert info["low_level_steps"] >= 1
     env.close()
+
+
+def test_play_many_matches_play_seed_for_seed(env, tiny_library):
+    u = env.unwrapped
+    program = list(next(iter(u.canonical_sequences.values())))
+    make = functools.partial(
+        gym.make,
+        "loki_gym:LokiKitchenSkills-v0",
+        library=str(tiny_library.path),
+        tasks_to_complete=TASK,
+        max_skill_steps=15,
+        perturb_start=3,
+    )
+    seeds = [5, 6, 7]
+    seen = []
+    many = play_many(make, program, seeds, n_envs=2, on_episode=seen.append)
+    one_by_one = [play(make(), program, seed=s) for s in seeds]
+    assert len(many) == len(seen) == 3
+    for a, b in zip(many, one_by_one, strict=True):
+        assert (a.completed, a.low_level_steps, a.skills) == (b.completed, b.low_level_steps, b.skills)

@@ -43,6 +43,27 @@ def test_beta_fires_at_the_end_of_a_hand_made_skill():
     assert not beta.should_stop(test[20], 0, steps_run=2)  # min_steps holds it back
 
 
+def test_beta_after_form_says_done_from_the_end_on():
+    """With positives='after', skill 0 counts as done on the whole rest of the trajectory.
+
+    The hand walks 0 -> 1 and back; an object it pushes near the top moves 0 -> 1 and stays:
+    what skill 0 did persists in the world, so "done" is a region of states, not one state.
+    """
+    rng = np.random.default_rng(1)
+    up = np.linspace(0, 1, 21)
+    hand = np.concatenate([up, up[::-1][1:]])
+    thing = np.clip((np.arange(41) - 14) / 6, 0, 1)
+    walk = np.stack([hand, thing], axis=1)
+    states = [walk + rng.normal(0, 0.005, walk.shape) for _ in range(8)]
+    config = TerminationConfig(epochs=150, hidden=32, min_steps=5, positives="after")
+    beta = TerminationFunction(config).fit(states, [[20]] * 8, [[0, 1]] * 8, 2)
+    assert beta.first_stop(walk, 0, 0) in range(16, 25)
+    assert (beta.probability(walk[24:], 0) > 0.5).all()  # on the way back, skill 0 is done
+    assert (beta.probability(walk[:15], 0) < 0.5).all()
+    with pytest.raises(ValueError, match="positives must be"):
+        TerminationFunction(TerminationConfig(positives="late")).fit(states, [[20]] * 8, [[0, 1]] * 8, 2)
+
+
 def _library(tmp_path):
     obs, act, tasks = synthetic(n=6)
     scaler = TransitionScaler().fit(obs, act)

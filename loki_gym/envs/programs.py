@@ -3,14 +3,18 @@
 program = canonical_program(env.unwrapped, "MKSH")          # the library's own sequence
 program = compose_program(env.unwrapped, ["kettle", "microwave"])   # an order never seen
 result = play(env, program, seed=0)
+results = play_many(partial(gym.make, "loki_gym:LokiKitchenSkills-v0"), program, seeds=range(50))
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import os
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
 import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AsyncVectorEnv, AutoresetMode
 
 from loki_gym.envs.skill_env import SkillEnv
 from loki_gym.experts.task import parse_task
@@ -77,3 +81,77 @@ def play(env: gym.Env, program: Sequence[int], seed: int | None = None) -> Playb
         low_level_steps=int(info.get("episode_low_level_steps", 0)),
         reward=reward,
     )
+
+
+def play_many(
+    make_env: Callable[[], gym.Env],
+    program: Sequence[int],
+    seeds: Iterable[int],
+    n_envs: int | None = None,
+    on_episode: Callable[[Playback], None] | None = None,
+) -> list[Playback]:
+    """`play` for many seeds at once, in `n_envs` worker processes (default: one per core).
+
+    The envs run in a `gymnasium.vector.AsyncVectorEnv` without autoreset: an env whose
+    episode ended (or whose program ran out) is reset with the next seed while the others
+    carry on. `make_env` must be picklable, and the workers are fresh processes: name the env
+    with its module, `partial(gym.make, "loki_gym:LokiKitchenSkills-v0", ...)`. Returns
+    one `Playback` per seed, in the order of `seeds`; the same seed gives the same result as
+    `play`.
+    """
+    seeds = [int(s) for s in seeds]
+    if not seeds or not program:
+        return []
+    queue = list(range(len(seeds)))  # episodes still to start, by position in `seeds`
+    n = max(1, min(n_envs or os.cpu_count() or 1, len(queue)))
+    results: list[Playback | None] = [None] * len(seeds)
+    envs = AsyncVectorEnv([make_env] * n, autoreset_mode=AutoresetMode.DISABLED, context="spawn")
+    try:
+        goal = envs.get_attr("tasks_to_complete")
+        current: list[int | None] = [queue.pop(0) for _ in range(n)]
+        step = [0] * n
+        records: list[list[dict]] = [[] for _ in range(n)]
+        rewards = [0.0] * n
+        envs.reset(seed=[seeds[c] for c in current])
+        while any(c is not None for c in current):
+            # An idle env (no seeds left) replays the program's first skill; its result is dropped.
+            actions = np.array([program[step[i]] if current[i] is not None else program[0] for i in range(n)])
+            _, reward, terminated, truncated, info = envs.step(actions)
+            done = np.zeros(n, dtype=bool)
+            for i in range(n):
+                over = bool(terminated[i] or truncated[i])
+                if current[i] is None:
+                    done[i] = over
+                    continue
+                rewards[i] += float(reward[i])
+                records[i].append(
+                    {
+                        "skill": int(info["skill"][i]),
+                        "name": str(info["skill_name"][i]),
+                        "steps": int(info["low_level_steps"][i]),
+                        "ended_by": str(info["ended_by"][i]),
+                        "completed": list(info["completed_during_skill"][i]),
+                    }
+                )
+                step[i] += 1
+                if over or step[i] >= len(program):
+                    completed = list(info["completed"][i])
+                    playback = Playback(
+                        completed=completed,
+                        success=all(g in completed for g in goal[i]),
+                        skills=records[i],
+                        low_level_steps=int(info["episode_low_level_steps"][i]),
+                        reward=rewards[i],
+                    )
+                    results[current[i]] = playback
+                    if on_episode:
+                        on_episode(playback)
+                    current[i] = queue.pop(0) if queue else None
+                    step[i], records[i], rewards[i] = 0, [], 0.0
+                    done[i] = True
+            if done.any():
+                reset_seeds = [seeds[c] if c is not None else 0 for c in current]
+                envs.reset(seed=reset_seeds, options={"reset_mask": done})
+    finally:
+        envs.close()
+    return [r for r in results if r is not None]
