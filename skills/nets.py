@@ -18,6 +18,45 @@ def mlp(n_in: int, n_out: int, hidden: int = 128, layers: int = 2) -> nn.Sequent
     return nn.Sequential(*mods)
 
 
+class NumpyMLP:
+    """The forward pass of an `mlp` in numpy, for a few inputs at a time.
+
+    At batch size 1 torch's per-call overhead costs more than the arithmetic; stepping an
+    env runs the policy and beta once a step, so they use this copy of their weights.
+    """
+
+    def __init__(self, net: nn.Sequential):
+        kinds = [type(m) for m in net]
+        expected = [nn.Linear, nn.ReLU] * (len(net) // 2) + [nn.Linear]
+        if kinds != expected:
+            raise TypeError(f"NumpyMLP handles Linear/ReLU stacks made by `mlp`, got {kinds}")
+        linears = [m for m in net if isinstance(m, nn.Linear)]
+        self.weights = [m.weight.detach().numpy().T.copy() for m in linears]
+        self.biases = [m.bias.detach().numpy().copy() for m in linears]
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=np.float32)
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = x @ w + b
+            if i < last:
+                np.maximum(x, 0.0, out=x)
+        return x
+
+
+#: Batches up to this size run through `NumpyMLP` rather than torch.
+SMALL_BATCH = 8
+
+
+def numpy_copy(owner: object, net: nn.Sequential) -> NumpyMLP:
+    """`owner`'s cached `NumpyMLP` of `net`, made again whenever `net` is another object."""
+    cached = getattr(owner, "_numpy_mlp", None)
+    if cached is None or cached[0] is not net:
+        cached = (net, NumpyMLP(net))
+        owner._numpy_mlp = cached
+    return cached[1]
+
+
 class EVQVAE(nn.Module):
     """Encoder, codebook and task-conditioned decoder of the enforced VQ-VAE (paper, III A).
 

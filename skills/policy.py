@@ -18,7 +18,7 @@ import torch
 from torch import nn
 from tqdm.auto import trange
 
-from skills.nets import descend, minibatches, mlp
+from skills.nets import SMALL_BATCH, descend, minibatches, mlp, numpy_copy
 
 
 @dataclass(frozen=True)
@@ -156,10 +156,14 @@ class ConditionedPolicy:
     @torch.no_grad()
     def act_chunk(self, state: np.ndarray, condition: np.ndarray) -> np.ndarray:
         """Mean actions (n, chunk, A) for states (n, d) with matching condition rows."""
-        s = torch.as_tensor(np.atleast_2d(np.asarray(state, dtype=np.float32)))
-        c = torch.as_tensor(np.atleast_2d(np.asarray(condition, dtype=np.float32)))
-        mean, _ = self.net_(s, c)
-        return mean.numpy().reshape(len(s), self.net_.chunk, self.net_.n_action)
+        s = np.atleast_2d(np.asarray(state, dtype=np.float32))
+        c = np.atleast_2d(np.asarray(condition, dtype=np.float32))
+        chunk, n_action = self.net_.chunk, self.net_.n_action
+        if len(s) <= SMALL_BATCH:  # one env step: numpy beats torch's per-call overhead
+            out = numpy_copy(self, self.net_.body)(np.hstack([s, c])).reshape(len(s), chunk, 2 * n_action)
+            return out[..., :n_action]
+        mean, _ = self.net_(torch.as_tensor(s), torch.as_tensor(c))
+        return mean.numpy().reshape(len(s), chunk, n_action)
 
     def act(self, state: np.ndarray, condition: np.ndarray) -> np.ndarray:
         """The mean action (n, A) for states (n, d): with chunking, the chunk's first action."""

@@ -18,11 +18,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
+from scipy.special import expit
 from torch import nn
 from tqdm.auto import trange
 
 from skills.align import edges
-from skills.nets import descend, minibatches, mlp
+from skills.nets import SMALL_BATCH, descend, minibatches, mlp, numpy_copy
 
 
 @dataclass(frozen=True)
@@ -116,7 +117,10 @@ class TerminationFunction:
         """beta for each state (n, d) given the running skill (scalar or (n,))."""
         states = np.atleast_2d(states)
         skills = np.broadcast_to(np.asarray(skills, dtype=int), (len(states),))
-        return torch.sigmoid(self.net_(self._inputs(states, skills)).squeeze(-1)).numpy()
+        inputs = self._inputs(states, skills)
+        if len(states) <= SMALL_BATCH:  # one env step: numpy beats torch's per-call overhead
+            return expit(numpy_copy(self, self.net_)(inputs.numpy())[:, 0])
+        return torch.sigmoid(self.net_(inputs).squeeze(-1)).numpy()
 
     def stops(self, beta: float, steps_run: int) -> bool:
         """The run-time rule: at least `min_steps` steps, then beta above `threshold`."""

@@ -11,7 +11,7 @@ from skills.features import TransitionScaler
 from skills.hierarchy import HierarchyConfig, fit_hierarchy, skill_embeddings, step_skills
 from skills.library import SkillLibrary
 from skills.naming import name_skills
-from skills.policy import BCConfig
+from skills.policy import BCConfig, ConditionedPolicy
 from skills.primitives import FixedHorizonPrimitives, SkillDynamicsPrimitives
 from skills.termination import TerminationConfig, TerminationFunction
 from tests.test_skills import synthetic
@@ -31,9 +31,10 @@ def test_beta_fires_at_the_end_of_a_hand_made_skill():
         states.append(s)
         bounds.append([20])
         skills.append([0, 1])
-    beta = TerminationFunction(TerminationConfig(epochs=150, hidden=32, min_steps=5)).fit(
-        states, bounds, skills, 2
-    )
+    # The paper's end-state form: the states themselves come back, so "done from here on"
+    # (the default) is not a function of the state in this 1-D walk.
+    config = TerminationConfig(epochs=150, hidden=32, min_steps=5, positives="end")
+    beta = TerminationFunction(config).fit(states, bounds, skills, 2)
     test = np.concatenate([up, up[::-1][1:]])[:, None]
     assert beta.first_stop(test, 0, 0) in range(16, 25)  # within the +-4 of the metric
     assert beta.first_stop(test, 1, 20) in range(36, 41)
@@ -154,3 +155,21 @@ def test_step_skills_and_baselines_fit():
     ).fit(states, act)
     onehot = dads.conditions(states[0], act[0])
     assert onehot.shape == (len(act[0]), 2) and set(onehot.sum(axis=1)) == {1.0}
+
+
+def test_numpy_forward_matches_torch_for_single_steps():
+    """SkillEnv's one-state calls run in numpy; they must agree with the batched torch path."""
+    obs, act, _ = synthetic(n=4)
+    states = [np.asarray(o, dtype=np.float32) for o in obs]
+    conditions = [np.tile(np.eye(2, dtype=np.float32)[i % 2], (len(a), 1)) for i, a in enumerate(act)]
+    policy = ConditionedPolicy(BCConfig(epochs=2, hidden=32, layers=2, chunk=3)).fit(
+        [s[:-1] for s in states], act, conditions
+    )
+    batch = np.vstack([s[:-1] for s in states])[:20]
+    cond = np.vstack(conditions)[:20]
+    one_by_one = np.stack([policy.act_chunk(x, c)[0] for x, c in zip(batch, cond, strict=True)])
+    np.testing.assert_allclose(one_by_one, policy.act_chunk(batch, cond), rtol=1e-4, atol=1e-5)
+    beta = TerminationFunction(TerminationConfig(epochs=2, hidden=16))
+    beta.fit(states, [[30]] * 4, [[0, 1]] * 4, 2)
+    single = np.array([beta.probability(x, 1)[0] for x in batch])
+    np.testing.assert_allclose(single, beta.probability(batch, 1), rtol=1e-4, atol=1e-6)

@@ -1,0 +1,90 @@
+"""Cost of SkillEnv over stepping bare FrankaKitchen-v1 for the same low-level steps.
+
+    python benchmarks/skill_env_overhead.py [--rounds 5] [--task MSSH]
+
+One round: a canonical-playback SkillEnv episode (reset with its perturbed start, then the
+skills: pi and beta every low-level step), its low-level actions recorded; then a bare
+`FrankaKitchen-v1` reset and stepped with exactly those actions. Rounds alternate; prints
+the median time of each and their ratio (target: SkillEnv costs at most 10% more).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _machine import machine  # noqa: E402
+
+import loki_gym  # noqa: F401
+from loki_gym.envs.programs import canonical_program, play
+from loki_gym.experts.task import ENV_ID, parse_task
+
+
+class RecordActions(gym.Wrapper):
+    """Keeps every action sent to the wrapped env."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.actions: list[np.ndarray] = []
+
+    def step(self, action):
+        self.actions.append(np.array(action, dtype=np.float64))
+        return self.env.step(action)
+
+
+def skill_env_episode(task: str, seed: int) -> tuple[float, list[np.ndarray]]:
+    env = gym.make("LokiKitchenSkills-v0", tasks_to_complete=task, perturb_start=8)
+    unwrapped = env.unwrapped
+    unwrapped.kitchen = RecordActions(unwrapped.kitchen)
+    program = canonical_program(unwrapped, task)
+    start = time.perf_counter()
+    play(env, program, seed=seed)
+    seconds = time.perf_counter() - start
+    actions = unwrapped.kitchen.actions
+    env.close()
+    return seconds, actions
+
+
+def bare_episode(task: str, seed: int, actions: list[np.ndarray]) -> float:
+    env = gym.make(ENV_ID, tasks_to_complete=list(parse_task(task)), max_episode_steps=len(actions) + 1)
+    start = time.perf_counter()
+    env.reset(seed=seed)
+    for a in actions:
+        env.step(a)
+    seconds = time.perf_counter() - start
+    env.close()
+    return seconds
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--task", default="MSSH")
+    parser.add_argument("--seed", type=int, default=1_000_000)
+    args = parser.parse_args()
+    print(f"machine: {machine()}")
+    skill_env_episode(args.task, args.seed)  # warm-up: imports, first env, torch
+    wrapped, bare = [], []
+    for _ in range(args.rounds):
+        seconds, actions = skill_env_episode(args.task, args.seed)
+        wrapped.append(seconds)
+        bare.append(bare_episode(args.task, args.seed, actions))
+    a, b = statistics.median(bare), statistics.median(wrapped)
+    n = len(actions)
+    print(f"{args.task} episode of {n} low-level steps, median of {args.rounds} rounds")
+    print(f"  bare FrankaKitchen-v1: {a:.2f} s ({1e3 * a / n:.2f} ms a step)")
+    print(f"  SkillEnv:              {b:.2f} s ({1e3 * b / n:.2f} ms a step)")
+    print(f"  overhead: {b / a - 1:+.1%} (target <= +10%)")
+
+
+if __name__ == "__main__":
+    main()
