@@ -96,15 +96,22 @@ class ChunkedActor:
         self.reset()
 
     def reset(self) -> None:
-        self._predictions: list[np.ndarray] = []  # newest last, each (chunk, A) from its step on
+        # Running weighted sums of every stored prediction for each of the next `chunk` steps,
+        # and their weights: one step older means exp(-ensemble_decay) times the weight.
+        self._sums: np.ndarray | None = None
+        self._weights: np.ndarray | None = None
 
     def __call__(self, state: np.ndarray, condition: np.ndarray) -> np.ndarray:
         chunk = self.policy.act_chunk(state, condition)[0]
-        self._predictions = [p[1:] for p in self._predictions if len(p) > 1] + [chunk]
-        ages = np.arange(len(self._predictions))[::-1]
-        weights = np.exp(-self.policy.config.ensemble_decay * ages)
-        now = np.stack([p[0] for p in self._predictions])
-        return (weights[:, None] * now).sum(axis=0) / weights.sum()
+        if self._sums is None:
+            self._sums, self._weights = np.zeros_like(chunk), np.zeros(len(chunk))
+        else:
+            fade = np.exp(-self.policy.config.ensemble_decay)
+            self._sums = np.vstack([self._sums[1:], np.zeros_like(chunk[:1])]) * fade
+            self._weights = np.r_[self._weights[1:], 0.0] * fade
+        self._sums += chunk
+        self._weights += 1.0
+        return self._sums[0] / self._weights[0]
 
 
 class ConditionedPolicy:
@@ -153,7 +160,6 @@ class ConditionedPolicy:
         self.net_.eval()
         return self
 
-    @torch.no_grad()
     def act_chunk(self, state: np.ndarray, condition: np.ndarray) -> np.ndarray:
         """Mean actions (n, chunk, A) for states (n, d) with matching condition rows."""
         s = np.atleast_2d(np.asarray(state, dtype=np.float32))
@@ -162,7 +168,8 @@ class ConditionedPolicy:
         if len(s) <= SMALL_BATCH:  # one env step: numpy beats torch's per-call overhead
             out = numpy_copy(self, self.net_.body)(np.hstack([s, c])).reshape(len(s), chunk, 2 * n_action)
             return out[..., :n_action]
-        mean, _ = self.net_(torch.as_tensor(s), torch.as_tensor(c))
+        with torch.no_grad():
+            mean, _ = self.net_(torch.as_tensor(s), torch.as_tensor(c))
         return mean.numpy().reshape(len(s), chunk, n_action)
 
     def act(self, state: np.ndarray, condition: np.ndarray) -> np.ndarray:

@@ -62,12 +62,15 @@ class TerminationFunction:
         self.random_state = random_state
         self.progress = progress
 
-    def _inputs(self, states: np.ndarray, skills: np.ndarray) -> torch.Tensor:
+    def _features(self, states: np.ndarray, skills: np.ndarray) -> np.ndarray:
         states = np.asarray(states, dtype=np.float32)
         if not self.config.conditioned:
-            return torch.from_numpy(states)
+            return states
         onehot = np.eye(self.n_skills_, dtype=np.float32)[np.asarray(skills, dtype=int)]
-        return torch.from_numpy(np.hstack([states, onehot]))
+        return np.hstack([states, onehot])
+
+    def _inputs(self, states: np.ndarray, skills: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(self._features(states, skills))
 
     def fit(
         self,
@@ -112,15 +115,15 @@ class TerminationFunction:
         self.net_.eval()
         return self
 
-    @torch.no_grad()
     def probability(self, states: np.ndarray, skills: np.ndarray | int) -> np.ndarray:
         """beta for each state (n, d) given the running skill (scalar or (n,))."""
         states = np.atleast_2d(states)
         skills = np.broadcast_to(np.asarray(skills, dtype=int), (len(states),))
-        inputs = self._inputs(states, skills)
+        features = self._features(states, skills)
         if len(states) <= SMALL_BATCH:  # one env step: numpy beats torch's per-call overhead
-            return expit(numpy_copy(self, self.net_)(inputs.numpy())[:, 0])
-        return torch.sigmoid(self.net_(inputs).squeeze(-1)).numpy()
+            return expit(numpy_copy(self, self.net_)(features)[:, 0])
+        with torch.no_grad():
+            return torch.sigmoid(self.net_(torch.from_numpy(features)).squeeze(-1)).numpy()
 
     def stops(self, beta: float, steps_run: int) -> bool:
         """The run-time rule: at least `min_steps` steps, then beta above `threshold`."""

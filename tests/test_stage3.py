@@ -11,7 +11,7 @@ from skills.features import TransitionScaler
 from skills.hierarchy import HierarchyConfig, fit_hierarchy, skill_embeddings, step_skills
 from skills.library import SkillLibrary
 from skills.naming import name_skills
-from skills.policy import BCConfig, ConditionedPolicy
+from skills.policy import BCConfig, ChunkedActor, ConditionedPolicy
 from skills.primitives import FixedHorizonPrimitives, SkillDynamicsPrimitives
 from skills.termination import TerminationConfig, TerminationFunction
 from tests.test_skills import synthetic
@@ -173,3 +173,24 @@ def test_numpy_forward_matches_torch_for_single_steps():
     beta.fit(states, [[30]] * 4, [[0, 1]] * 4, 2)
     single = np.array([beta.probability(x, 1)[0] for x in batch])
     np.testing.assert_allclose(single, beta.probability(batch, 1), rtol=1e-4, atol=1e-6)
+
+
+def test_chunked_actor_is_the_exponentially_weighted_mean_of_overlapping_chunks():
+    class Stub:
+        config = BCConfig(chunk=3, ensemble_decay=0.5)
+
+        def __init__(self):
+            self.calls = 0
+
+        def act_chunk(self, state, condition):
+            self.calls += 1
+            return np.arange(3, dtype=float)[None, :, None] + 10.0 * self.calls  # (1, chunk, 1)
+
+    actor = ChunkedActor(Stub())
+    out = [float(actor(None, None)[0]) for _ in range(4)]
+    # at step t the predictions made at t, t-1, t-2 (ages 0, 1, 2) cover now: 10(t+1), 10t+1, 10(t-1)+2
+    w = np.exp(-0.5 * np.arange(3))
+    expected = [10.0, (20 * w[0] + 11 * w[1]) / w[:2].sum()]
+    for t in (2, 3):
+        expected.append((10 * (t + 1) * w[0] + (10 * t + 1) * w[1] + (10 * (t - 1) + 2) * w[2]) / w.sum())
+    np.testing.assert_allclose(out, expected)

@@ -163,6 +163,7 @@ class SkillEnv(gym.Env):
         terminated = truncated = False
         beta = float("nan")
         control = self.library.actor(skill)
+        min_steps = self.library.termination.config.min_steps
         recorder = self._recorder
         if recorder is not None:
             recorder.skill_started(self._clock, skill, self.library.skill_names[skill])
@@ -177,7 +178,7 @@ class SkillEnv(gym.Env):
             self._done += new
             if terminated or truncated:
                 ended_by = "episode end"
-            else:
+            elif ran >= min_steps:  # beta cannot end the skill earlier: not computed
                 beta = self.library.beta(self._kitchen_obs, skill)
             if recorder is not None:
                 self._clock += 1
