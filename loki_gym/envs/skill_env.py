@@ -178,7 +178,7 @@ class SkillEnv(gym.Env):
             self._done += new
             if terminated or truncated:
                 ended_by = "episode end"
-            elif ran >= min_steps:  # beta cannot end the skill earlier: not computed
+            elif ran >= min_steps or recorder is not None:  # earlier it cannot end the skill
                 beta = self.library.beta(self._kitchen_obs, skill)
             if recorder is not None:
                 self._clock += 1
