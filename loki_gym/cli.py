@@ -23,6 +23,7 @@ def _generate(args: argparse.Namespace) -> int:
         demo=DemoConfig(
             perturb_start=args.perturb_start,
             perturb_actions=args.perturb_actions,
+            perturb_grip=args.perturb_grip,
             action_noise=args.action_noise,
         ),
     )
@@ -162,6 +163,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.0,
         metavar="SIGMA",
         help="noise on the executed action only; the recorded action stays the expert's",
+    )
+    gen.add_argument(
+        "--perturb-grip",
+        type=int,
+        default=0,
+        metavar="N",
+        help="at half the subtask switches, N steps in which the executed gripper command closes",
     )
     gen.add_argument("--action-noise", type=float, default=DemoConfig.action_noise, metavar="SIGMA")
     gen.add_argument("--keep-failures", action="store_true", help="keep failed episodes, marked failed")

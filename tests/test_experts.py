@@ -93,3 +93,18 @@ def test_the_last_subtask_ends_when_the_hand_has_done_its_work(env):
     hand = env.unwrapped.data.site("end_effector").xpos
     handle = env.unwrapped.data.site("slide_site").xpos
     assert np.linalg.norm(hand - handle) < 0.12  # no withdrawal after the final subtask
+
+
+def test_gripper_perturbation_closes_the_executed_fingers_and_records_the_expert(env):
+    drawn = 0
+    for seed in (6, 7, 8, 9):
+        episode = run_episode(env, ["light switch", "slide cabinet"], seed, DemoConfig(perturb_grip=5))
+        executed, recorded = np.array(episode.executed), np.array(episode.actions)
+        forced = (executed[:, 7:] == -1.0).all(axis=1) & (recorded[:, 7:] != -1.0).any(axis=1)
+        closing = np.flatnonzero(forced)
+        switch = episode.subtask_index.index(1)  # the observation the second expert first acts on
+        if len(closing):  # drawn at this switch, with probability 1/2: five steps from it on
+            drawn += 1
+            assert closing.tolist() == list(range(switch, switch + 5))
+        assert episode.success
+    assert drawn >= 1

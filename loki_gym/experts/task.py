@@ -127,6 +127,11 @@ class DemoConfig:
     """Std of Gaussian noise on the arm part of every recorded and executed action."""
     perturb_actions: float = 0.0
     """Std of extra noise on the *executed* action only; the recorded action stays clean."""
+    perturb_grip: int = 0
+    """At the start of every subtask after the first, with probability 1/2, this many steps in
+    which the *executed* finger command closes the gripper while the recorded action stays
+    the expert's: the demonstrations then show how the expert recovers a gripper it did not
+    close (a learned skill may end with it closed). 0: off."""
     max_steps: int = 800
     """Hard cap on an episode's length."""
 
@@ -201,11 +206,18 @@ def run_episode(
     episode.subtask_index.append(-1 if config.perturb_start else 0)
     noise = config.action_noise * rng.uniform(0.5, 1.5)
 
+    grip_left = 0  # steps of gripper perturbation still to come
+
     def step(recorded: np.ndarray, index: int) -> bool:
+        nonlocal grip_left
         executed = recorded
         if config.perturb_actions:
             executed = recorded.copy()
             executed[:7] += rng.normal(0.0, config.perturb_actions, size=7)
+        if grip_left > 0:
+            executed = executed.copy()
+            executed[7:] = -1.0
+            grip_left -= 1
         executed = np.clip(executed, -1.0, 1.0)
         nonlocal obs
         obs, reward, _, truncated, info = env.step(executed)
@@ -233,6 +245,8 @@ def run_episode(
             break
         episode.subtask_index[-1] = index  # the observation the expert first acts on
         plan: Plan = EXPERTS[name].plan(scene, Style.sample(rng))
+        if config.perturb_grip and index > 0 and rng.random() < 0.5:
+            grip_left = config.perturb_grip
         last = index == len(subtasks) - 1
         for target in plan:
             if last and target.withdraw and completed(unwrapped.data.qpos, name):
