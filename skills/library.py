@@ -24,7 +24,7 @@ import os
 import shutil
 import tempfile
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -232,13 +232,15 @@ class SkillLibrary:
         if WEIGHTS["policy"] not in files or WEIGHTS["termination"] not in files:
             raise LibraryError(f"{manifest_path}: lists no {WEIGHTS['policy']} or {WEIGHTS['termination']}")
         term_hp = {k: v for k, v in hp["termination"].items() if k != "random_state"}
-        termination = TerminationFunction(TerminationConfig(**term_hp))
+        termination = TerminationFunction(_config(TerminationConfig, term_hp, manifest_path, "termination"))
         termination.n_skills_ = n_skills
         n_in = n_state + (n_skills if termination.config.conditioned else 0)
         termination.net_ = weights(
             WEIGHTS["termination"], mlp(n_in, 1, termination.config.hidden, termination.config.layers)
         )
-        bc = BCConfig(**{k: v for k, v in hp["policy"].items() if k != "random_state"})
+        bc = _config(
+            BCConfig, {k: v for k, v in hp["policy"].items() if k != "random_state"}, manifest_path, "policy"
+        )
 
         def policy(filename: str, n_condition: int) -> ConditionedPolicy | None:
             if filename not in files:
@@ -277,3 +279,16 @@ def _replace(staging: Path, out: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
     else:
         staging.rename(out)
+
+
+def _config(kind: type, values: dict, manifest_path: Path, section: str):
+    """A config dataclass from the manifest's hyper-parameters; unknown keys name the file."""
+    known = {f.name for f in fields(kind)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise LibraryError(
+            f"{manifest_path}: hyper_parameters.{section} has {unknown}, which this version of "
+            f"{kind.__name__} does not know (it knows {sorted(known)}); was the library written by "
+            "a newer loki-gym?"
+        )
+    return kind(**values)

@@ -116,6 +116,13 @@ def test_library_errors_name_the_file(tmp_path):
         SkillLibrary.load(lib)
     (lib / "manifest.json").write_text(json.dumps(manifest))
 
+    unknown = json.loads(json.dumps(manifest))
+    unknown["hyper_parameters"]["termination"]["from_the_future"] = 1
+    (lib / "manifest.json").write_text(json.dumps(unknown))
+    with pytest.raises(ValueError, match=r"hyper_parameters.termination has \['from_the_future'\]"):
+        SkillLibrary.load(lib)
+    (lib / "manifest.json").write_text(json.dumps(manifest))
+
     weights = (lib / "policy.pt").read_bytes()
     (lib / "policy.pt").write_bytes(weights[:-10] + b"0123456789")
     with pytest.raises(ValueError, match=r"policy.pt: corrupted"):
