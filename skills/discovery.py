@@ -5,8 +5,9 @@
     result = discovery.segment(obs, act, task)      # any trajectory, given its weak label
 
 `fit` runs macro-segmentation, trains the sequential VAE inside the macro segments, refines
-the candidate splits by K-means merging, assigns skill ids by task-skill alignment, picks a
-canonical skill sequence per task and force-aligns every trajectory to it.
+the candidate splits (by what each stretch of behaviour moves, `refinement="effect"`, or by
+the paper's K-means merging, `refinement="kmeans"`), assigns skill ids by task-skill
+alignment, picks a canonical skill sequence per task and force-aligns every trajectory to it.
 """
 
 from __future__ import annotations
