@@ -214,12 +214,11 @@ class SkillDiscovery:
             self.effect_threshold_ = noise_threshold([w.sum(axis=1) for w in world], self.random_state)
             if self.split_features is not None:
                 self.split_idx_ = self.macro_.scaler_.kept_index(self.split_features)
-            groups = [self._groups(w) for w in world]
-            refined = [_split_gaps(g, e) for g, e in zip(groups, err, strict=True)]
             effects = [
-                self._effect_track(g, o, a, e)
-                for g, o, a, e in zip(groups, observations, actions, emb, strict=True)
+                self._effect_track(self._groups(w), o, a, e)
+                for w, o, a, e in zip(world, observations, actions, emb, strict=True)
             ]
+            refined = [_split_gaps(x.groups, e) for x, e in zip(effects, err, strict=True)]
         else:
             refined = refine(
                 emb,
@@ -230,7 +229,7 @@ class SkillDiscovery:
                 self.random_state,
                 self.min_skill_length,
             )
-            effects = groups = [None] * len(emb)
+            effects = [None] * len(emb)
         intrinsic = [self._intrinsic_flags(m.entropy, b) for m, b in zip(macro, refined, strict=True)]
         seg_emb = [segment_embeddings(e, b) for e, b in zip(emb, refined, strict=True)]
         ids, centroids = assign_skills(seg_emb, intrinsic, tasks, self.n_intrinsic, self.random_state)
@@ -253,13 +252,13 @@ class SkillDiscovery:
             # as its trajectories most often have groups; naming the positions settles the
             # ids before the alignment places the splits.
             for t in self.tasks_:
-                n = Counter(len(g) for g, ti in zip(groups, tasks, strict=True) if ti == t).most_common(1)
-                self.canonical_sequences_[t] = tuple(range(n[0][0]))
-            self._name_slots(emb, refined, tasks, groups)
+                counts = Counter(len(x.groups) for x, ti in zip(effects, tasks, strict=True) if ti == t)
+                self.canonical_sequences_[t] = tuple(range(counts.most_common(1)[0][0]))
+            self._name_slots(emb, refined, tasks, effects)
         self._estimate_gap_centroids(refined, tasks, effects)
         aligned = self._align_rounds(emb, tasks, bonuses, effects)
         if self.refinement == "kmeans" and self.n_skills is not None:
-            self._name_slots(emb, aligned, tasks, groups)
+            self._name_slots(emb, aligned, tasks, effects)
             aligned = self._align_rounds(emb, tasks, bonuses, effects)
         self.boundaries_ = [self._snap(b, x) for b, x in zip(aligned, effects, strict=True)]
         self.skills_ = [list(self.canonical_sequences_[t]) for t in tasks]
@@ -358,7 +357,7 @@ class SkillDiscovery:
         out[used] = sums[used] / counts[used][:, None]
         self.gap_centroids_ = out
 
-    def _name_slots(self, emb, aligned, tasks, groups) -> None:
+    def _name_slots(self, emb, aligned, tasks, effects) -> None:
         """Name skills by clustering the segments of all tasks together.
 
         Each position of each task's canonical sequence becomes one point, the mean of its
@@ -375,8 +374,8 @@ class SkillDiscovery:
         ]
         if self.refinement == "effect":
             seg = [
-                np.hstack([s, self.effect_name_weight * _unit_profiles(g, len(s))])
-                for s, g in zip(seg, groups, strict=True)
+                np.hstack([s, self.effect_name_weight * _unit_profiles(x.groups, len(s))])
+                for s, x in zip(seg, effects, strict=True)
             ]
         # One point per (task, position): the mean over that task's trajectories.
         slots = [(task, j) for task in self.tasks_ for j in range(len(self.canonical_sequences_[task]))]

@@ -27,6 +27,16 @@ def synthetic(n: int = 4, length: int = 60, seed: int = 0):
     return obs, act, tasks
 
 
+def tiny_discovery(**kwargs) -> SkillDiscovery:
+    """SkillDiscovery with stages 1 and 2 small enough to fit in a second."""
+    return SkillDiscovery(
+        macro=EVQVAESegmenter(epochs=2, hidden=16, min_size=5),
+        micro=SequenceVAESegmenter(epochs=2, hidden=16, window=8),
+        n_intrinsic=1,
+        **kwargs,
+    )
+
+
 @pytest.mark.parametrize(
     "mutate, message",
     [
@@ -95,13 +105,7 @@ def test_discovery_end_to_end_on_synthetic_data_is_repeatable():
     obs, act, tasks = synthetic(n=6)
 
     def fit():
-        return SkillDiscovery(
-            macro=EVQVAESegmenter(epochs=2, hidden=16, min_size=5),
-            micro=SequenceVAESegmenter(epochs=2, hidden=16, window=8),
-            n_intrinsic=1,
-            refine_clusters=3,
-            random_state=3,
-        ).fit(obs, act, tasks)
+        return tiny_discovery(refine_clusters=3, random_state=3).fit(obs, act, tasks)
 
     a, b = fit(), fit()
     assert a.canonical_sequences_ == b.canonical_sequences_
@@ -174,14 +178,7 @@ def test_effect_refinement_splits_between_what_moves():
     obs, act, tasks = world_trajectories(n=8)
 
     def model(**kw):
-        return SkillDiscovery(
-            macro=EVQVAESegmenter(epochs=2, hidden=16, min_size=5),
-            micro=SequenceVAESegmenter(epochs=2, hidden=16, window=8),
-            n_intrinsic=1,
-            n_skills=3,
-            random_state=0,
-            **kw,
-        )
+        return tiny_discovery(n_skills=3, random_state=0, **kw)
 
     with pytest.raises(ValueError, match="needs effect_features"):
         model(refinement="effect").fit(obs, act, tasks)
