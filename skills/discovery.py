@@ -262,25 +262,33 @@ class SkillDiscovery:
             aligned = self._align_rounds(emb, tasks, bonuses, effects)
         self.boundaries_ = [self._snap(b, x) for b, x in zip(aligned, effects, strict=True)]
         self.skills_ = [list(self.canonical_sequences_[t]) for t in tasks]
-        self.segment_embeddings_ = [segment_embeddings(e, b) for e, b in zip(emb, aligned, strict=True)]
+        self.segment_embeddings_ = [
+            segment_embeddings(e, b) for e, b in zip(emb, self.boundaries_, strict=True)
+        ]
         self.n_skills_ = len(self.centroids_)
-        self._typical_cost = self._median_cost(emb)
         return self
 
     def _align_rounds(self, emb, tasks, bonuses, effects) -> list[list[int]]:
-        """Force-align every trajectory to its task's sequence, re-estimating the centroids."""
+        """Force-align every trajectory to its task's sequence, re-estimating the centroids.
+
+        The last alignment uses the final centroids, so the training boundaries are the ones
+        `segment` gives on the same trajectory (beta and pi learn from these).
+        """
         for _ in range(self.align_rounds):
-            self._typical_cost = self._median_cost(emb)
-            scale = self.split_bonus * self._typical_cost
-            aligned = [
-                self._align_one(e, self.canonical_sequences_[t], scale * b, x)
-                for e, t, b, x in zip(emb, tasks, bonuses, effects, strict=True)
-            ]
+            aligned = self._align_all(emb, tasks, bonuses, effects)
             self.centroids_ = self._reestimate(emb, aligned, tasks)
             if self.phases_per_skill > 1:
                 self.phase_centroids_ = self._reestimate(emb, aligned, tasks, self.phases_per_skill)
             self._estimate_gap_centroids(aligned, tasks, effects)
-        return aligned
+        return self._align_all(emb, tasks, bonuses, effects)
+
+    def _align_all(self, emb, tasks, bonuses, effects) -> list[list[int]]:
+        self._typical_cost = self._median_cost(emb)
+        scale = self.split_bonus * self._typical_cost
+        return [
+            self._align_one(e, self.canonical_sequences_[t], scale * b, x)
+            for e, t, b, x in zip(emb, tasks, bonuses, effects, strict=True)
+        ]
 
     def _align_one(
         self,

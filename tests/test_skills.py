@@ -192,3 +192,9 @@ def test_effect_refinement_splits_between_what_moves():
     for o, x, t in zip(obs[6:], act[6:], tasks[6:], strict=True):
         (split,) = fitted.segment(o, x, t).boundaries
         assert 40 <= split <= 66  # after object 1 stops, before the next object moves
+    # The training segments are what `segment` gives on the same trajectories (beta and pi
+    # learn from them), and their embeddings are the means over those very segments.
+    for i, (o, x, t) in enumerate(zip(obs[:6], act[:6], tasks[:6], strict=True)):
+        seg = fitted.segment(o, x, t)
+        assert seg.boundaries == fitted.boundaries_[i]
+        np.testing.assert_allclose(seg.embeddings, fitted.segment_embeddings_[i], rtol=1e-5, atol=1e-6)
