@@ -24,6 +24,7 @@ def _generate(args: argparse.Namespace) -> int:
             perturb_start=args.perturb_start,
             perturb_actions=args.perturb_actions,
             perturb_grip=args.perturb_grip,
+            detour=args.detour,
             action_noise=args.action_noise,
         ),
     )
@@ -170,6 +171,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         metavar="N",
         help="at half the subtask switches, N steps in which the executed gripper command closes",
+    )
+    gen.add_argument(
+        "--detour",
+        type=int,
+        default=0,
+        metavar="N",
+        help="at half the subtask starts, N steps in which the executed arm command heads for a random point",
     )
     gen.add_argument("--action-noise", type=float, default=DemoConfig.action_noise, metavar="SIGMA")
     gen.add_argument("--keep-failures", action="store_true", help="keep failed episodes, marked failed")

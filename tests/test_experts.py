@@ -108,3 +108,21 @@ def test_gripper_perturbation_closes_the_executed_fingers_and_records_the_expert
             assert closing.tolist() == list(range(switch, switch + 5))
         assert episode.success
     assert drawn >= 1
+
+
+def test_detour_heads_the_executed_arm_away_and_records_the_expert(env):
+    drawn = 0
+    for seed in (6, 7, 8):
+        episode = run_episode(env, ["light switch", "slide cabinet"], seed, DemoConfig(detour=8))
+        executed, recorded = np.array(episode.executed), np.array(episode.actions)
+        differs = np.flatnonzero(np.abs(executed[:, :7] - recorded[:, :7]).max(axis=1) > 1e-9)
+        starts = [episode.subtask_index.index(k) for k in (0, 1)]
+        for start in starts:
+            run = [t for t in differs if start <= t < start + 8]
+            if run:  # drawn at this subtask's start, with probability 1/2: eight steps from it
+                drawn += 1
+                assert run == list(range(start, start + 8))
+        assert set(differs) <= {t for s in starts for t in range(s, s + 8)}
+        np.testing.assert_array_equal(executed[:, 7:], recorded[:, 7:])  # the fingers are the expert's
+        assert episode.success
+    assert drawn >= 1

@@ -23,7 +23,8 @@ from loki_gym.experts import (
     slide_cabinet,
     top_burner,
 )
-from loki_gym.experts.base import Plan, Scene, Style
+from loki_gym.experts.base import SIDE_GRASP, Plan, Scene, Style
+from loki_gym.experts.controller import Target
 
 EXPERTS: dict[str, ModuleType] = {
     m.NAME: m
@@ -54,6 +55,9 @@ from gymnasium_robotics.envs.franka_kitchen.kitchen_env import (  # noqa: E402
 )
 
 ENV_ID = "FrankaKitchen-v1"
+#: Where a detour may head the hand (world x, y, z lows and highs, m): the free space in front
+#: of the cabinets and above the kettle, from the microwave's side to the slide cabinet's.
+DETOUR_BOX = (np.array([-0.7, 0.1, 2.0]), np.array([-0.05, 0.3, 2.45]))
 #: Orders the experts cannot do, and why: (earlier subtask, later subtask) -> reason.
 BLOCKED_ORDERS: dict[tuple[str, str], str] = {
     (
@@ -132,6 +136,11 @@ class DemoConfig:
     which the *executed* finger command closes the gripper while the recorded action stays
     the expert's: the demonstrations then show how the expert recovers a gripper it did not
     close (a learned skill may end with it closed). 0: off."""
+    detour: int = 0
+    """At the start of every subtask, with probability 1/2, this many steps in which the
+    *executed* arm command heads the hand for a random point of `DETOUR_BOX` while the recorded
+    action stays the expert's (DART-style): each subtask is then demonstrated from approach
+    origins its task orders never give, as composing skills in a new order needs. 0: off."""
     max_steps: int = 800
     """Hard cap on an episode's length."""
 
@@ -207,19 +216,23 @@ def run_episode(
     noise = config.action_noise * rng.uniform(0.5, 1.5)
 
     grip_left = 0  # steps of gripper perturbation still to come
+    detour_left, detour_to = 0, None  # steps of detour still to come, and where it heads
 
     def step(recorded: np.ndarray, index: int) -> bool:
-        nonlocal grip_left
+        nonlocal grip_left, detour_left, obs
         executed = recorded
         if config.perturb_actions:
             executed = recorded.copy()
             executed[:7] += rng.normal(0.0, config.perturb_actions, size=7)
+        if detour_left > 0:
+            executed = executed.copy()
+            executed[:7] = scene.ctrl.action(Target(pos=detour_to, rot=SIDE_GRASP), obs["observation"])[:7]
+            detour_left -= 1
         if grip_left > 0:
             executed = executed.copy()
             executed[7:] = -1.0
             grip_left -= 1
         executed = np.clip(executed, -1.0, 1.0)
-        nonlocal obs
         obs, reward, _, truncated, info = env.step(executed)
         obs = _copy_observation(obs)
         episode.actions.append(np.asarray(recorded, dtype=np.float64))
@@ -247,6 +260,8 @@ def run_episode(
         plan: Plan = EXPERTS[name].plan(scene, Style.sample(rng))
         if config.perturb_grip and index > 0 and rng.random() < 0.5:
             grip_left = config.perturb_grip
+        if config.detour and rng.random() < 0.5:
+            detour_left, detour_to = config.detour, rng.uniform(*DETOUR_BOX)
         last = index == len(subtasks) - 1
         for target in plan:
             if last and target.withdraw and completed(unwrapped.data.qpos, name):
