@@ -34,12 +34,17 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--perturb-start", type=int, default=8)
     parser.add_argument("--no-flat-bc", action="store_true", help="skip the flat BC reference")
+    parser.add_argument(
+        "--orders", nargs="*", default=list(evaluate.UNSEEN_ORDERS), help="unseen orders to compose"
+    )
     args = parser.parse_args()
     print(f"machine: {machine()}")
     library = SkillLibrary.load(args.library)
     print(f"library {library.path}: skills {library.skill_names}")
     start = time.perf_counter()
-    result = evaluate.closed_loop(library, args.episodes, args.perturb_start, flat_bc=not args.no_flat_bc)
+    result = evaluate.closed_loop(
+        library, args.episodes, args.perturb_start, flat_bc=not args.no_flat_bc, unseen=args.orders
+    )
     print(f"{args.episodes} episodes per row, perturbed starts ({args.perturb_start} random actions)\n")
     for name, row in result["rows"].items():
         if "error" in row:

@@ -31,8 +31,12 @@ from skills.policy import BCConfig
 from skills.primitives import FixedHorizonPrimitives, SkillDynamicsPrimitives
 
 TOLERANCE = 4
-#: Orders absent from the paper's three tasks (one does not start with the microwave).
+#: Orders absent from the paper's three tasks. The first chains only hand-overs the tasks
+#: have (microwave to kettle, kettle to light switch, light switch to slide cabinet); the
+#: others start skills where no demonstration started them (one does not start with the
+#: microwave).
 UNSEEN_ORDERS = (
+    "microwave,kettle,light switch,slide cabinet",
     "kettle,microwave,light switch,hinge cabinet",
     "microwave,light switch,kettle,hinge cabinet",
     "microwave,bottom burner,light switch,hinge cabinet",

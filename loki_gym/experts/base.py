@@ -101,6 +101,8 @@ class Scene:
 
 
 #: The arm posture `FrankaKitchen-v1` resets to.
+#: Finger opening (0 closed .. 1 open) from which a grasp may start.
+OPEN_ENOUGH = 0.8
 KITCHEN_START_POSTURE = np.array([0.148388, -1.768486, 1.843903, -2.476858, 0.260252, 0.712533, 1.595154])
 
 
@@ -178,6 +180,16 @@ def hold(
     here = scene.hand if pos is None else pos
     for _ in range(steps):
         yield Target(pos=here, rot=rot, grip=grip)
+
+
+def open_fingers(scene: Scene, pos: np.ndarray, style: Style, max_steps: int = 20) -> Plan:
+    """Wait at `pos`, fingers opening, until they are open: a hand that arrives with them
+    closed (a perturbed demonstration, or a learned skill before it) would push what it
+    should grasp. Open fingers pass at once."""
+    for _ in range(max_steps):
+        if scene.gripper > OPEN_ENOUGH:
+            return
+        yield Target(pos=pos, rot=SIDE_GRASP, grip=1.0, speed=style.speed)
 
 
 def arc_point(center: np.ndarray, point: np.ndarray, angle: float) -> np.ndarray:

@@ -9,7 +9,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from loki_gym.experts.base import SIDE_GRASP, Plan, Scene, Style, hold, reach, transit, withdrawing
+from loki_gym.experts.base import (
+    SIDE_GRASP,
+    Plan,
+    Scene,
+    Style,
+    hold,
+    open_fingers,
+    reach,
+    transit,
+    withdrawing,
+)
 from loki_gym.experts.controller import Target
 
 NAME = "kettle"
@@ -26,6 +36,7 @@ def plan(scene: Scene, style: Style) -> Plan:
     above_behind = post + np.array([0.0, -0.16, 0.07])
     yield from transit(scene, above_behind, SIDE_GRASP, 1.0, style, tol=0.015)
     yield from reach(scene, post + np.array([0.0, -0.14, 0.0]), SIDE_GRASP, 1.0, style, tol=0.012)
+    yield from open_fingers(scene, post + np.array([0.0, -0.14, 0.0]), style)
     yield from reach(scene, post, SIDE_GRASP, 1.0, style, tol=0.007, max_steps=30)
     yield from hold(scene, 6 + style.pause, 0.0, SIDE_GRASP, post)
     grasp = scene.hand

@@ -16,6 +16,7 @@ from loki_gym.experts.base import (
     Style,
     back_off,
     hold,
+    open_fingers,
     reach,
     transit,
     withdrawing,
@@ -32,6 +33,7 @@ def turn_knob(scene: Scene, style: Style, site: str, joint: str) -> Plan:
     knob = scene.site(site) + np.array([0.0, -0.006, 0.0])
     front = knob + np.array([off[0] * 0.5, -0.11, off[2] * 0.5])
     yield from transit(scene, front, SIDE_GRASP, 1.0, style, tol=0.012)
+    yield from open_fingers(scene, front, style)
     yield from reach(scene, knob, SIDE_GRASP, 1.0, style, tol=0.008, max_steps=25)
     yield from hold(scene, 5 + style.pause, 0.0, SIDE_GRASP, knob)
     final = GOAL + 0.12 - 0.15 * style.overshoot

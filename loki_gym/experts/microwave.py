@@ -13,6 +13,7 @@ from loki_gym.experts.base import (
     arc_point,
     back_off,
     hold,
+    open_fingers,
     reach,
     transit,
     withdrawing,
@@ -31,6 +32,7 @@ def plan(scene: Scene, style: Style) -> Plan:
     handle = scene.site("microhandle_site")
     front = handle + np.array([0.0, -0.12, 0.0]) + off
     yield from transit(scene, front, SIDE_GRASP, 1.0, style, tol=0.015)
+    yield from open_fingers(scene, front, style)
     yield from reach(scene, handle + np.array([0.0, 0.005, off[2]]), SIDE_GRASP, 1.0, style, tol=0.008)
     yield from hold(scene, 6 + style.pause, 0.0, SIDE_GRASP)
     grasp = scene.hand
