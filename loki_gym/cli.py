@@ -177,7 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=0,
         metavar="N",
-        help="at half the subtask starts, N steps in which the executed arm command heads for a random point",
+        help="in half the subtasks, N steps (from the 10th) in which the executed arm heads elsewhere",
     )
     gen.add_argument("--action-noise", type=float, default=DemoConfig.action_noise, metavar="SIGMA")
     gen.add_argument("--keep-failures", action="store_true", help="keep failed episodes, marked failed")

@@ -283,6 +283,8 @@ class SkillDiscovery:
         return self._align_all(emb, tasks, bonuses, effects)
 
     def _align_all(self, emb, tasks, bonuses, effects) -> list[list[int]]:
+        """One alignment of every trajectory with the current centroids; sets `_typical_cost`
+        from them, the split bonus's scale that `segment` uses too."""
         self._typical_cost = self._median_cost(emb)
         scale = self.split_bonus * self._typical_cost
         return [

@@ -100,9 +100,9 @@ class Scene:
         return d.qpos[:N_ARM].copy()
 
 
-#: The arm posture `FrankaKitchen-v1` resets to.
 #: Finger opening (0 closed .. 1 open) from which a grasp may start.
 OPEN_ENOUGH = 0.8
+#: The arm posture `FrankaKitchen-v1` resets to.
 KITCHEN_START_POSTURE = np.array([0.148388, -1.768486, 1.843903, -2.476858, 0.260252, 0.712533, 1.595154])
 
 

@@ -35,8 +35,9 @@ def plan(scene: Scene, style: Style) -> Plan:
     post = base + rot @ (POST + np.array([0.0, 0.0, 0.18 + 0.02 * off[2] / 0.012]))
     above_behind = post + np.array([0.0, -0.16, 0.07])
     yield from transit(scene, above_behind, SIDE_GRASP, 1.0, style, tol=0.015)
-    yield from reach(scene, post + np.array([0.0, -0.14, 0.0]), SIDE_GRASP, 1.0, style, tol=0.012)
-    yield from open_fingers(scene, post + np.array([0.0, -0.14, 0.0]), style)
+    front = post + np.array([0.0, -0.14, 0.0])
+    yield from reach(scene, front, SIDE_GRASP, 1.0, style, tol=0.012)
+    yield from open_fingers(scene, front, style)
     yield from reach(scene, post, SIDE_GRASP, 1.0, style, tol=0.007, max_steps=30)
     yield from hold(scene, 6 + style.pause, 0.0, SIDE_GRASP, post)
     grasp = scene.hand
