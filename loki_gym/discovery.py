@@ -22,6 +22,7 @@ from loki_gym.data.load import Trajectory, load_trajectories
 from loki_gym.experts.task import ENV_ID
 from loki_gym.naming import kitchen_segment_name
 from skills.discovery import SkillDiscovery
+from skills.features import ActionPositions
 from skills.hierarchy import HierarchyConfig, fit_hierarchy, skill_embeddings
 from skills.library import SkillLibrary
 from skills.macro import EVQVAESegmenter
@@ -34,6 +35,9 @@ ROBOT_FEATURES = tuple(range(18))
 ROBOT_POSITIONS = tuple(range(9))
 #: Object joint positions (observation dims 18-38): the world a skill acts on.
 OBJECT_POSITIONS = tuple(range(18, 39))
+#: FrankaKitchen-v1 sets each joint's position target to its observed position plus
+#: 2 * dt * action (dt = 0.08 s): the actions increment the 9 joint positions.
+KITCHEN_ACTIONS = ActionPositions(dims=ROBOT_POSITIONS, scale=0.16)
 
 
 @dataclass(frozen=True)
@@ -156,6 +160,8 @@ def make_library(
         hierarchy,
         random_state=config.seed,
         progress=progress,
+        action_positions=KITCHEN_ACTIONS,
+        world_features=OBJECT_POSITIONS,
     )
     names = name_skills(observations, model.boundaries_, model.skills_, model.n_skills_, kitchen_segment_name)
     return SkillLibrary(
@@ -169,6 +175,8 @@ def make_library(
         policy=parts.policy,
         embedding_policy=parts.embedding_policy,
         flat_bc=parts.flat_bc,
+        action_positions=KITCHEN_ACTIONS,
+        input_masks=parts.input_masks,
         metadata={
             "dataset_id": config.dataset_id,
             "seed": config.seed,

@@ -231,10 +231,10 @@ def flat_bc_episode(library, env: gym.Env, task: str, seed: int, perturb: int) -
     rng = np.random.Generator(np.random.PCG64(seed))  # what SkillEnv's np_random draws for this seed
     for _ in range(perturb):
         obs, *_ = env.step(random_start_action(rng))
-    condition = np.eye(len(library.tasks), dtype=np.float32)[[library.tasks.index(task)]]
+    control = library.flat_bc_actor(task)  # chunked and ensembled, as the skills run
     done: set[str] = set()
     for _ in range(env.spec.max_episode_steps - perturb):
-        action = library.env_action(library.flat_bc.act(library.state(obs["observation"]), condition)[0])
+        action = control(obs["observation"])
         obs, _, terminated, truncated, _ = env.step(action)
         done |= {n for n in subtasks if completed(env.unwrapped.data.qpos, n)}
         if terminated or truncated:

@@ -109,3 +109,41 @@ class TransitionScaler:
             setattr(scaler, k, np.asarray(d[k], dtype=np.float64))
         scaler.keep_ = np.asarray(d["keep_"], dtype=int)
         return scaler
+
+
+@dataclass(frozen=True)
+class ActionPositions:
+    """Actions that move position targets: the env sets target = obs[dims] + scale * action.
+
+    Position-controlled robots commanded by increments (the kitchen's joint-velocity actions)
+    have this form. Knowing it lets an action-chunking policy predict each chunk as targets
+    relative to the chunk's first state, which can be ensembled over time as absolute targets
+    (`skills.policy.ChunkedActor`) instead of as increments that assume the arm went where an
+    older prediction meant it to.
+    """
+
+    dims: tuple[int, ...]
+    """Observation dimensions the actions increment, one per action dimension, in order."""
+    scale: float
+    """Change of the target per unit of action."""
+
+    def __post_init__(self) -> None:
+        if not self.dims or self.scale <= 0:
+            raise ValueError(
+                f"ActionPositions needs dims and a positive scale, got {self.dims}, {self.scale}"
+            )
+
+    def normalised(self, observations: np.ndarray, scaler: TransitionScaler) -> np.ndarray:
+        """(n, A) positions in the scaler's normalised action units: normalised action + this
+        is the normalised target, up to a constant."""
+        obs = np.atleast_2d(np.asarray(observations, dtype=np.float64))
+        if len(self.dims) != len(scaler.act_std_):
+            raise ValueError(f"ActionPositions has {len(self.dims)} dims for {len(scaler.act_std_)} actions")
+        return obs[:, list(self.dims)] / self.scale / scaler.act_std_
+
+    def to_dict(self) -> dict:
+        return {"dims": [int(d) for d in self.dims], "scale": float(self.scale)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ActionPositions:
+        return cls(dims=tuple(int(x) for x in d["dims"]), scale=float(d["scale"]))

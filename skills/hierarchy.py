@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from skills.align import edges
-from skills.features import TransitionScaler
+from skills.features import ActionPositions, TransitionScaler
 from skills.policy import BCConfig, ConditionedPolicy
 from skills.termination import TerminationConfig, TerminationFunction
 
@@ -29,6 +29,15 @@ class HierarchyConfig:
     """Also train LOKI-E."""
     flat_bc: bool = True
     """Also train the flat BC reference."""
+    focus: bool = True
+    """Each skill's policy and beta see the robot's dimensions and only the world dimensions
+    that skill moves (`skill_inputs`), not the state of objects other skills left behind, so
+    that a skill runs the same whatever was done before it: what lets skills compose in orders
+    the demonstrations never had. Applies when `fit_hierarchy` is given `world_features`;
+    without them every skill sees every dimension (the paper's form)."""
+    focus_share: float = 0.25
+    """A world dimension belongs to a skill when the skill moves it by at least this share of
+    the most it moves any world dimension."""
 
 
 def step_skills(boundaries: Sequence[int], skills: Sequence[int], n_steps: int) -> np.ndarray:
@@ -37,6 +46,32 @@ def step_skills(boundaries: Sequence[int], skills: Sequence[int], n_steps: int) 
     for (a, b), k in zip(edges(boundaries, n_steps), skills, strict=True):
         out[a:b] = k
     return out
+
+
+def skill_inputs(
+    states: Sequence[np.ndarray],
+    boundaries: Sequence[Sequence[int]],
+    skills: Sequence[Sequence[int]],
+    n_skills: int,
+    world: Sequence[int],
+    share: float = 0.25,
+) -> np.ndarray:
+    """(K, d) 0/1 mask of the state dimensions each skill depends on: every dimension outside
+    `world` (indices into the states' columns), and the world dimensions the skill's segments
+    move by at least `share` of the most they move any (mean |end - start| over segments).
+    A skill without segments sees everything."""
+    d = states[0].shape[1]
+    world = np.asarray(world, dtype=int)
+    moved, counts = np.zeros((n_skills, len(world))), np.zeros(n_skills)
+    for s, bounds, ids in zip(states, boundaries, skills, strict=True):
+        for (a, b), k in zip(edges(bounds, len(s) - 1), ids, strict=True):
+            moved[k] += np.abs(s[b, world] - s[a, world])
+            counts[k] += 1
+    masks = np.ones((n_skills, d), dtype=np.float32)
+    for k in np.flatnonzero(counts):
+        change = moved[k] / counts[k]
+        masks[k, world] = change >= share * change.max()
+    return masks
 
 
 def skill_embeddings(
@@ -59,6 +94,8 @@ class Hierarchy:
     embedding_policy: ConditionedPolicy | None
     flat_bc: ConditionedPolicy | None
     tasks: list
+    input_masks: np.ndarray | None = None
+    """(K, d) the state dimensions each skill's policy and beta see (None: all)."""
 
 
 def fit_hierarchy(
@@ -73,22 +110,38 @@ def fit_hierarchy(
     config: HierarchyConfig | None = None,
     random_state: int = 0,
     progress: bool = False,
+    action_positions: ActionPositions | None = None,
+    world_features: Sequence[int] | None = None,
 ) -> Hierarchy:
-    """Train beta and the policies on discovered segments (normalisation from `scaler`)."""
+    """Train beta and the policies on discovered segments (normalisation from `scaler`).
+
+    With `action_positions` every policy learns its chunks as relative position targets;
+    with `world_features` (raw observation dimensions of the objects) and `config.focus`,
+    each skill sees only the objects it moves."""
     config = config or HierarchyConfig()
     states = [scaler.states(o) for o in observations]
     acts = [scaler.actions(a) for a in actions]
     inputs = [s[:-1] for s in states]
+    positions = None
+    if action_positions is not None:
+        positions = [action_positions.normalised(o[:-1], scaler) for o in observations]
     ids = [step_skills(b, k, len(a)) for b, k, a in zip(boundaries, skills, actions, strict=True)]
     onehot = np.eye(n_skills, dtype=np.float32)
+    masks = None
+    if config.focus and world_features is not None:
+        world = scaler.kept_index(world_features)
+        masks = skill_inputs(states, boundaries, skills, n_skills, world, config.focus_share)
     termination = TerminationFunction(config.termination, random_state=random_state, progress=progress)
-    termination.fit(states, boundaries, skills, n_skills)
+    termination.fit(states, boundaries, skills, n_skills, masks)
+    flat_inputs = inputs
+    if masks is not None:
+        inputs = [x * masks[i] for x, i in zip(inputs, ids, strict=True)]
     policy = ConditionedPolicy(config.policy, random_state=random_state, progress=progress)
-    policy.fit(inputs, acts, [onehot[i] for i in ids], desc="LOKI-O policy")
+    policy.fit(inputs, acts, [onehot[i] for i in ids], positions, desc="LOKI-O policy")
     embedding_policy = None
     if config.embedding_policy:
         embedding_policy = ConditionedPolicy(config.policy, random_state=random_state, progress=progress)
-        embedding_policy.fit(inputs, acts, [embeddings[i] for i in ids], desc="LOKI-E policy")
+        embedding_policy.fit(inputs, acts, [embeddings[i] for i in ids], positions, desc="LOKI-E policy")
     task_list = sorted(set(tasks), key=str)
     flat = None
     if config.flat_bc:
@@ -98,5 +151,5 @@ def fit_hierarchy(
             for t, a in zip(tasks, acts, strict=True)
         ]
         flat = ConditionedPolicy(config.policy, random_state=random_state, progress=progress)
-        flat.fit(inputs, acts, conds, desc="flat BC")
-    return Hierarchy(termination, policy, embedding_policy, flat, task_list)
+        flat.fit(flat_inputs, acts, conds, positions, desc="flat BC")
+    return Hierarchy(termination, policy, embedding_policy, flat, task_list, masks)

@@ -5,11 +5,13 @@
     a = library.act(observation, skill)     # raw observation in, raw action out
     done = library.should_stop(observation, skill, steps_run)
 
-Layout (format version 1):
+Layout (format version 2; version 1 folders, which have no `action_positions`, still load):
 
 - `manifest.json`: format version, env id, tasks the library was made from, skill ids and
   names, canonical sequence per task, normalisation statistics, hyper-parameters and the
-  network shapes, skill embeddings, and the SHA-256 of every weight file;
+  network shapes, skill embeddings, what the actions increment (`action_positions`, or
+  null), which state dimensions each skill sees (`skill_inputs`, or null: all), and the
+  SHA-256 of every weight file;
 - `termination.pt`, `policy.pt` (LOKI-O), `policy_embedding.pt` (LOKI-E), `flat_bc.pt`:
   plain tensor state dicts, read with `torch.load(..., weights_only=True)`, so loading never
   unpickles arbitrary objects;
@@ -30,12 +32,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from skills.features import TransitionScaler
+from skills.features import ActionPositions, TransitionScaler
 from skills.nets import mlp
 from skills.policy import BCConfig, ChunkedActor, ConditionedPolicy, GaussianPolicyNet
 from skills.termination import TerminationConfig, TerminationFunction
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 MANIFEST = "manifest.json"
 WEIGHTS = {
     "termination": "termination.pt",
@@ -70,6 +72,10 @@ class SkillLibrary:
     metadata: dict = field(default_factory=dict)
     """Free-form provenance (dataset id, seed, episodes used, discovery settings, ...)."""
     path: Path | None = None
+    action_positions: ActionPositions | None = None
+    """What the actions increment, when the policies learnt relative position-target chunks."""
+    input_masks: np.ndarray | None = None
+    """(K, d) the normalised state dimensions skill k's policy and beta see (None: all)."""
 
     @property
     def n_skills(self) -> int:
@@ -102,7 +108,8 @@ class SkillLibrary:
         policy = self.embedding_policy if embedding else self.policy
         if policy is None:
             raise LibraryError("this library has no embedding-conditioned policy (LOKI-E)")
-        return self.env_action(policy.act(self.state(observation), self.skill_condition(skill, embedding))[0])
+        state = self._skill_state(observation, skill)
+        return self.env_action(policy.act(state, self.skill_condition(skill, embedding))[0])
 
     def actor(self, skill: int, embedding: bool = False) -> Callable[[np.ndarray], np.ndarray]:
         """A stateful controller running `skill` from now on: raw observation -> raw action.
@@ -113,11 +120,33 @@ class SkillLibrary:
         policy = self.embedding_policy if embedding else self.policy
         if policy is None:
             raise LibraryError("this library has no embedding-conditioned policy (LOKI-E)")
-        condition = self.skill_condition(skill, embedding)
+        return self._controller(policy, self.skill_condition(skill, embedding), skill)
+
+    def flat_bc_actor(self, task: str) -> Callable[[np.ndarray], np.ndarray]:
+        """The flat BC reference for `task`, run exactly as `actor` runs a skill."""
+        if self.flat_bc is None:
+            raise LibraryError("this library has no flat BC policy")
+        if task not in self.tasks:
+            raise ValueError(f"flat BC knows the tasks {self.tasks}, not {task!r}")
+        onehot = np.eye(len(self.tasks), dtype=np.float32)[self.tasks.index(task)]
+        return self._controller(self.flat_bc, onehot)
+
+    def _skill_state(self, observation: np.ndarray, skill: int | None) -> np.ndarray:
+        """The policy input for `skill` (None: the flat reference, which sees everything)."""
+        state = self.state(observation)
+        if skill is None or self.input_masks is None:
+            return state
+        return state * self.input_masks[skill]
+
+    def _controller(
+        self, policy: ConditionedPolicy, condition: np.ndarray, skill: int | None = None
+    ) -> Callable:
         ensemble = ChunkedActor(policy)
+        positions = self.action_positions
 
         def control(observation: np.ndarray) -> np.ndarray:
-            return self.env_action(ensemble(self.state(observation), condition))
+            position = None if positions is None else positions.normalised(observation, self.scaler)[0]
+            return self.env_action(ensemble(self._skill_state(observation, skill), condition, position))
 
         return control
 
@@ -178,6 +207,10 @@ class SkillLibrary:
             "normalisation": self.scaler.to_dict(),
             "skill_embeddings": np.asarray(self.skill_embeddings).tolist(),
             "shapes": {"state": state_dim, "action": len(self.scaler.act_mean_)},
+            "action_positions": None if self.action_positions is None else self.action_positions.to_dict(),
+            "skill_inputs": None
+            if self.input_masks is None
+            else np.asarray(self.input_masks).astype(int).tolist(),
             "hyper_parameters": {
                 "termination": self.termination.hyper_parameters(),
                 "policy": self.policy.hyper_parameters(),
@@ -212,9 +245,18 @@ class SkillLibrary:
             n_state, n_action = int(m["shapes"]["state"]), int(m["shapes"]["action"])
             embeddings = np.asarray(m["skill_embeddings"], dtype=np.float64)
             files = dict(m["files"])
+            positions = m.get("action_positions")
+            action_positions = None if positions is None else ActionPositions.from_dict(positions)
+            masks = m.get("skill_inputs")
+            input_masks = None if masks is None else np.asarray(masks, dtype=np.float32)
         except (KeyError, TypeError, ValueError) as error:
             raise LibraryError(f"{manifest_path}: malformed ({type(error).__name__}: {error})") from None
         n_skills, n_tasks = len(names), len(m["tasks"])
+        if input_masks is not None and input_masks.shape != (n_skills, n_state):
+            raise LibraryError(
+                f"{manifest_path}: skill_inputs is {input_masks.shape}, not (skills, state dims) "
+                f"{(n_skills, n_state)}"
+            )
 
         def weights(filename: str, net: torch.nn.Module) -> torch.nn.Module:
             file = root / filename
@@ -234,6 +276,7 @@ class SkillLibrary:
         term_hp = {k: v for k, v in hp["termination"].items() if k != "random_state"}
         termination = TerminationFunction(_config(TerminationConfig, term_hp, manifest_path, "termination"))
         termination.n_skills_ = n_skills
+        termination.input_masks_ = input_masks
         n_in = n_state + (n_skills if termination.config.conditioned else 0)
         termination.net_ = weights(
             WEIGHTS["termination"], mlp(n_in, 1, termination.config.hidden, termination.config.layers)
@@ -247,6 +290,7 @@ class SkillLibrary:
                 return None
             p = ConditionedPolicy(bc)
             p.net_ = weights(filename, GaussianPolicyNet(n_state, n_condition, n_action, bc))
+            p.relative_ = action_positions is not None and bc.chunk > 1
             return p
 
         return cls(
@@ -262,6 +306,8 @@ class SkillLibrary:
             flat_bc=policy(WEIGHTS["flat_bc"], n_tasks),
             metadata=dict(m.get("metadata", {})),
             path=root.resolve(),
+            action_positions=action_positions,
+            input_masks=input_masks,
         )
 
 

@@ -6,6 +6,10 @@ an array with one row per step, so the estimator does not care what it means.
 
     policy = ConditionedPolicy().fit(states, actions, conditions)   # lists of (T_i, .) arrays
     action = policy.act(state, condition)                            # the Gaussian's mean
+
+With action chunking and `positions` (what each action increments, `ActionPositions`), a
+chunk is learnt as position targets relative to the chunk's first state, and executed as
+absolute targets (`ChunkedActor`).
 """
 
 from __future__ import annotations
@@ -72,13 +76,16 @@ def gaussian_nll(
     return nll.mean()
 
 
-def _future(actions: np.ndarray, chunk: int) -> np.ndarray:
+def _future(actions: np.ndarray, chunk: int, positions: np.ndarray | None = None) -> np.ndarray:
     """(T, A) -> (T, chunk, A) with row t holding actions t..t+chunk-1 (the last repeated past
-    the end); chunk 1 keeps (T, A)."""
+    the end); chunk 1 keeps (T, A). With `positions` (T, A), entry i of row t is step t+i's
+    target relative to step t's position: actions[t+i] + positions[t+i] - positions[t]."""
     if chunk == 1:
         return actions
     idx = np.minimum(np.arange(len(actions))[:, None] + np.arange(chunk)[None, :], len(actions) - 1)
-    return actions[idx]
+    if positions is None:
+        return actions[idx]
+    return actions[idx] + positions[idx] - positions[:, None, :]
 
 
 def _future_mask(n: int, chunk: int) -> np.ndarray:
@@ -89,7 +96,12 @@ def _future_mask(n: int, chunk: int) -> np.ndarray:
 
 class ChunkedActor:
     """Runs a chunking policy step by step with temporal ensembling (as ACT does): the action
-    for now is the weighted mean of every stored prediction for now, newest weighted most."""
+    for now is the weighted mean of every stored prediction for now, newest weighted most.
+
+    A policy fitted with positions predicts targets relative to the state it saw; the actor
+    stores them as absolute targets (plus that state's position) and returns the ensembled
+    target minus the current position, so an older prediction still points where it meant
+    even when the arm lags behind it."""
 
     def __init__(self, policy: ConditionedPolicy):
         self.policy = policy
@@ -101,8 +113,16 @@ class ChunkedActor:
         self._sums: np.ndarray | None = None
         self._weights: np.ndarray | None = None
 
-    def __call__(self, state: np.ndarray, condition: np.ndarray) -> np.ndarray:
+    def __call__(
+        self, state: np.ndarray, condition: np.ndarray, position: np.ndarray | None = None
+    ) -> np.ndarray:
+        """The action for now; `position` (A,) is required when the policy learnt relative chunks."""
+        relative = getattr(self.policy, "relative_", False)
+        if relative and position is None:
+            raise ValueError("this policy predicts position targets: pass the current `position`")
         chunk = self.policy.act_chunk(state, condition)[0]
+        if relative:
+            chunk = chunk + np.asarray(position, dtype=chunk.dtype)
         if self._sums is None:
             self._sums, self._weights = np.zeros_like(chunk), np.zeros(len(chunk))
         else:
@@ -111,7 +131,8 @@ class ChunkedActor:
             self._weights = np.r_[self._weights[1:], 0.0] * fade
         self._sums += chunk
         self._weights += 1.0
-        return self._sums[0] / self._weights[0]
+        now = self._sums[0] / self._weights[0]
+        return now - position if relative else now
 
 
 class ConditionedPolicy:
@@ -131,13 +152,28 @@ class ConditionedPolicy:
         states: Sequence[np.ndarray],
         actions: Sequence[np.ndarray],
         conditions: Sequence[np.ndarray],
+        positions: Sequence[np.ndarray] | None = None,
         desc: str = "behaviour cloning",
     ) -> ConditionedPolicy:
+        """Lists of (T_i, .) arrays; `positions` (T_i, A) are what each action increments, in
+        the actions' units (`ActionPositions.normalised`), for relative chunks."""
         chunk = self.config.chunk
         s, c = (np.concatenate(x).astype(np.float32) for x in (states, conditions))
+        self.relative_ = positions is not None and chunk > 1
+        if positions is None:
+            positions = [None] * len(actions)
+        elif len(positions) != len(actions) or any(
+            np.shape(p) != np.shape(x) for p, x in zip(positions, actions, strict=True)
+        ):
+            raise ValueError("positions must have one (T_i, A) array per trajectory, shaped like its actions")
         # With chunking the target of step t is actions t .. t+chunk-1 of its own trajectory;
         # past the end, the mask drops the missing ones from the likelihood.
-        a = np.concatenate([_future(np.asarray(x, dtype=np.float32), chunk) for x in actions])
+        a = np.concatenate(
+            [
+                _future(np.asarray(x, np.float32), chunk, None if p is None else np.asarray(p, np.float32))
+                for x, p in zip(actions, positions, strict=True)
+            ]
+        )
         m = np.concatenate([_future_mask(len(x), chunk) for x in actions])
         if not (len(s) == len(a) == len(c)):
             raise ValueError(f"states, actions and conditions differ in length: {len(s)}, {len(a)}, {len(c)}")

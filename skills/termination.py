@@ -64,6 +64,9 @@ class TerminationFunction:
 
     def _features(self, states: np.ndarray, skills: np.ndarray) -> np.ndarray:
         states = np.asarray(states, dtype=np.float32)
+        masks = getattr(self, "input_masks_", None)
+        if masks is not None:  # each skill sees only its own inputs (`skills.hierarchy.skill_inputs`)
+            states = states * masks[np.asarray(skills, dtype=int)]
         if not self.config.conditioned:
             return states
         onehot = np.eye(self.n_skills_, dtype=np.float32)[np.asarray(skills, dtype=int)]
@@ -78,11 +81,14 @@ class TerminationFunction:
         boundaries: Sequence[Sequence[int]],
         skills: Sequence[Sequence[int]],
         n_skills: int,
+        input_masks: np.ndarray | None = None,
     ) -> TerminationFunction:
-        """states: (T_i+1, d) per trajectory; boundaries/skills: its discovered segments."""
+        """states: (T_i+1, d) per trajectory; boundaries/skills: its discovered segments;
+        `input_masks` (n_skills, d): which state dimensions beta sees for each skill."""
         if self.config.positives not in ("end", "after"):
             raise ValueError(f"positives must be 'end' or 'after', got {self.config.positives!r}")
         self.n_skills_ = int(n_skills)
+        self.input_masks_ = None if input_masks is None else np.asarray(input_masks, dtype=np.float32)
         x, k, y = [], [], []
         for s, bounds, ids in zip(states, boundaries, skills, strict=True):
             n = len(s) - 1

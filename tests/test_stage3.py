@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from skills.features import TransitionScaler
-from skills.hierarchy import HierarchyConfig, fit_hierarchy, skill_embeddings, step_skills
+from skills.features import ActionPositions, TransitionScaler
+from skills.hierarchy import HierarchyConfig, fit_hierarchy, skill_embeddings, skill_inputs, step_skills
 from skills.library import SkillLibrary
 from skills.naming import name_skills
-from skills.policy import BCConfig, ChunkedActor, ConditionedPolicy
+from skills.policy import BCConfig, ChunkedActor, ConditionedPolicy, _future
 from skills.primitives import FixedHorizonPrimitives, SkillDynamicsPrimitives
 from skills.termination import TerminationConfig, TerminationFunction
 from tests.test_skills import synthetic
@@ -201,3 +201,91 @@ def test_chunked_actor_is_the_exponentially_weighted_mean_of_overlapping_chunks(
     for t in (2, 3):
         expected.append((10 * (t + 1) * w[0] + (10 * t + 1) * w[1] + (10 * (t - 1) + 2) * w[2]) / w.sum())
     np.testing.assert_allclose(out, expected)
+
+
+def test_relative_chunks_are_targets_from_the_chunk_start():
+    """Entry i of step t's chunk is where step t+i's action sends the target, seen from step t."""
+    actions = np.array([[1.0], [2.0], [3.0]])
+    positions = np.array([[0.0], [10.0], [30.0]])
+    chunks = _future(actions, 2, positions)
+    # t=0: a0 + p0 - p0, a1 + p1 - p0;  t=2: past the end the last step repeats
+    np.testing.assert_array_equal(chunks[:, :, 0], [[1, 12], [2, 23], [3, 3]])
+    np.testing.assert_array_equal(_future(actions, 2)[:, :, 0], [[1, 2], [2, 3], [3, 3]])
+
+
+def test_chunked_actor_with_positions_ensembles_absolute_targets():
+    """A policy that always aims at the target 5 gives 5 - position, however the arm lags;
+    ensembled as increments, the older predictions would pull it elsewhere."""
+
+    class Aims:
+        config = BCConfig(chunk=3, ensemble_decay=0.1)
+        relative_ = True
+
+        def act_chunk(self, state, condition):
+            return np.full((1, 3, 1), 5.0 - state[0])  # the target relative to the position seen
+
+    actor = ChunkedActor(Aims())
+    for position in (0.0, 1.0, 1.5, 4.0):
+        p = np.array([position])
+        np.testing.assert_allclose(actor(p, None, p), 5.0 - p)
+    with pytest.raises(ValueError, match="pass the current `position`"):
+        ChunkedActor(Aims())(np.zeros(1), None)
+
+
+def test_library_with_action_positions_round_trips(tmp_path):
+    obs, act, tasks = synthetic(n=6)
+    scaler = TransitionScaler().fit(obs, act)
+    moves = ActionPositions(dims=tuple(range(act[0].shape[1])), scale=0.5)
+    bounds, skills = [[30]] * 6, [[0, 1]] * 6
+    emb = skill_embeddings([np.eye(2)] * 6, skills, 2)
+    focus = HierarchyConfig(termination=FAST.termination, policy=FAST.policy, focus=True)
+    parts = fit_hierarchy(
+        obs, act, tasks, bounds, skills, 2, emb, scaler, focus, action_positions=moves, world_features=[1]
+    )
+    assert parts.policy.relative_ and parts.flat_bc.relative_
+    assert parts.input_masks.shape == (2, len(scaler.keep_))
+    library = SkillLibrary(
+        env_id="Test-v0",
+        tasks=parts.tasks,
+        skill_names=["first", "second"],
+        canonical_sequences={"A": [0, 1]},
+        scaler=scaler,
+        skill_embeddings=emb,
+        termination=parts.termination,
+        policy=parts.policy,
+        flat_bc=parts.flat_bc,
+        action_positions=moves,
+        input_masks=parts.input_masks,
+    )
+    library.save(tmp_path / "lib")
+    loaded = SkillLibrary.load(tmp_path / "lib")
+    assert loaded.action_positions == moves and loaded.policy.relative_
+    np.testing.assert_array_equal(loaded.input_masks, parts.input_masks)
+    np.testing.assert_array_equal(loaded.termination.input_masks_, parts.input_masks)
+    run, run_loaded = library.actor(1), loaded.actor(1)
+    flat, flat_loaded = library.flat_bc_actor("A"), loaded.flat_bc_actor("A")
+    for o in obs[0][:6]:
+        np.testing.assert_allclose(run(o), run_loaded(o), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(flat(o), flat_loaded(o), rtol=1e-5, atol=1e-6)
+        assert library.beta(o, 1) == pytest.approx(loaded.beta(o, 1), abs=1e-6)
+    with pytest.raises(ValueError, match="flat BC knows the tasks"):
+        loaded.flat_bc_actor("Z")
+    with pytest.raises(ValueError, match="ActionPositions has 1 dims for 2 actions"):
+        ActionPositions(dims=(0,), scale=1.0).normalised(obs[0], scaler)
+    with pytest.raises(ValueError, match="positive scale"):
+        ActionPositions(dims=(0, 1), scale=0.0)
+
+
+def test_skill_inputs_keep_the_robot_and_what_each_skill_moves():
+    """Dim 0 is the robot; skill 0 moves object dim 1, skill 1 moves object dim 2."""
+    t = np.arange(41, dtype=float)
+    robot = np.sin(t / 5)
+    first = np.clip(t / 20, 0, 1)  # moves during steps 0-20
+    second = np.clip((t - 20) / 20, 0, 1)
+    states = [np.stack([robot, first, second + 0.001 * np.cos(t)], axis=1)] * 3
+    masks = skill_inputs(states, [[20]] * 3, [[0, 1]] * 3, 3, world=[1, 2])
+    np.testing.assert_array_equal(masks, [[1, 1, 0], [1, 0, 1], [1, 1, 1]])  # skill 2 has no segment
+    obs, act, tasks = synthetic(n=2)
+    scaler = TransitionScaler().fit(obs, act)
+    parts = fit_hierarchy(obs, act, tasks, [[30]] * 2, [[0, 1]] * 2, 2, np.zeros((2, 2)), scaler, FAST)
+    assert parts.input_masks is None  # no world named: every skill sees everything
