@@ -29,12 +29,15 @@ class HierarchyConfig:
     """Also train LOKI-E."""
     flat_bc: bool = True
     """Also train the flat BC reference."""
-    focus: bool = True
+    focus: bool = False
     """Each skill's policy and beta see the robot's dimensions and only the world dimensions
     that skill moves (`skill_inputs`), not the state of objects other skills left behind, so
-    that a skill runs the same whatever was done before it: what lets skills compose in orders
-    the demonstrations never had. Applies when `fit_hierarchy` is given `world_features`;
-    without them every skill sees every dimension (the paper's form)."""
+    that a skill runs the same whatever was done before it, as composing skills in orders the
+    demonstrations never had needs. Applies when `fit_hierarchy` is given `world_features`.
+    Off by default: in the kitchen it completed one more unseen order but made the canonical
+    tasks depend on the training seed (docs/skill-env-status.md)."""
+    focus_termination: bool = True
+    """With `focus`, beta too sees only the skill's inputs (False: beta reads the whole state)."""
     focus_share: float = 0.25
     """A world dimension belongs to a skill when the skill moves it by at least this share of
     the most it moves any world dimension."""
@@ -132,7 +135,7 @@ def fit_hierarchy(
         world = scaler.kept_index(world_features)
         masks = skill_inputs(states, boundaries, skills, n_skills, world, config.focus_share)
     termination = TerminationFunction(config.termination, random_state=random_state, progress=progress)
-    termination.fit(states, boundaries, skills, n_skills, masks)
+    termination.fit(states, boundaries, skills, n_skills, masks if config.focus_termination else None)
     flat_inputs = inputs
     if masks is not None:
         inputs = [x * masks[i] for x, i in zip(inputs, ids, strict=True)]

@@ -10,8 +10,8 @@ Layout (format version 2; version 1 folders, which have no `action_positions`, s
 - `manifest.json`: format version, env id, tasks the library was made from, skill ids and
   names, canonical sequence per task, normalisation statistics, hyper-parameters and the
   network shapes, skill embeddings, what the actions increment (`action_positions`, or
-  null), which state dimensions each skill sees (`skill_inputs`, or null: all), and the
-  SHA-256 of every weight file;
+  null), which state dimensions each skill's policy and beta see (`skill_inputs`,
+  `termination_inputs`, or null: all), and the SHA-256 of every weight file;
 - `termination.pt`, `policy.pt` (LOKI-O), `policy_embedding.pt` (LOKI-E), `flat_bc.pt`:
   plain tensor state dicts, read with `torch.load(..., weights_only=True)`, so loading never
   unpickles arbitrary objects;
@@ -208,9 +208,8 @@ class SkillLibrary:
             "skill_embeddings": np.asarray(self.skill_embeddings).tolist(),
             "shapes": {"state": state_dim, "action": len(self.scaler.act_mean_)},
             "action_positions": None if self.action_positions is None else self.action_positions.to_dict(),
-            "skill_inputs": None
-            if self.input_masks is None
-            else np.asarray(self.input_masks).astype(int).tolist(),
+            "skill_inputs": _rows(self.input_masks),
+            "termination_inputs": _rows(getattr(self.termination, "input_masks_", None)),
             "hyper_parameters": {
                 "termination": self.termination.hyper_parameters(),
                 "policy": self.policy.hyper_parameters(),
@@ -247,16 +246,18 @@ class SkillLibrary:
             files = dict(m["files"])
             positions = m.get("action_positions")
             action_positions = None if positions is None else ActionPositions.from_dict(positions)
-            masks = m.get("skill_inputs")
-            input_masks = None if masks is None else np.asarray(masks, dtype=np.float32)
+            input_masks, termination_masks = (
+                None if m.get(key) is None else np.asarray(m[key], dtype=np.float32)
+                for key in ("skill_inputs", "termination_inputs")
+            )
         except (KeyError, TypeError, ValueError) as error:
             raise LibraryError(f"{manifest_path}: malformed ({type(error).__name__}: {error})") from None
         n_skills, n_tasks = len(names), len(m["tasks"])
-        if input_masks is not None and input_masks.shape != (n_skills, n_state):
-            raise LibraryError(
-                f"{manifest_path}: skill_inputs is {input_masks.shape}, not (skills, state dims) "
-                f"{(n_skills, n_state)}"
-            )
+        for key, masks in (("skill_inputs", input_masks), ("termination_inputs", termination_masks)):
+            if masks is not None and masks.shape != (n_skills, n_state):
+                raise LibraryError(
+                    f"{manifest_path}: {key} is {masks.shape}, not (skills, state dims) {(n_skills, n_state)}"
+                )
 
         def weights(filename: str, net: torch.nn.Module) -> torch.nn.Module:
             file = root / filename
@@ -276,7 +277,7 @@ class SkillLibrary:
         term_hp = {k: v for k, v in hp["termination"].items() if k != "random_state"}
         termination = TerminationFunction(_config(TerminationConfig, term_hp, manifest_path, "termination"))
         termination.n_skills_ = n_skills
-        termination.input_masks_ = input_masks
+        termination.input_masks_ = termination_masks
         n_in = n_state + (n_skills if termination.config.conditioned else 0)
         termination.net_ = weights(
             WEIGHTS["termination"], mlp(n_in, 1, termination.config.hidden, termination.config.layers)
@@ -309,6 +310,11 @@ class SkillLibrary:
             action_positions=action_positions,
             input_masks=input_masks,
         )
+
+
+def _rows(masks: np.ndarray | None) -> list | None:
+    """A 0/1 mask per skill as JSON rows (None stays null)."""
+    return None if masks is None else np.asarray(masks, dtype=int).tolist()
 
 
 def _sha256(path: Path) -> str:

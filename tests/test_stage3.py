@@ -287,5 +287,22 @@ def test_skill_inputs_keep_the_robot_and_what_each_skill_moves():
     np.testing.assert_array_equal(masks, [[1, 1, 0], [1, 0, 1], [1, 1, 1]])  # skill 2 has no segment
     obs, act, tasks = synthetic(n=2)
     scaler = TransitionScaler().fit(obs, act)
-    parts = fit_hierarchy(obs, act, tasks, [[30]] * 2, [[0, 1]] * 2, 2, np.zeros((2, 2)), scaler, FAST)
+    focus = HierarchyConfig(termination=FAST.termination, policy=FAST.policy, focus=True)
+    parts = fit_hierarchy(obs, act, tasks, [[30]] * 2, [[0, 1]] * 2, 2, np.zeros((2, 2)), scaler, focus)
     assert parts.input_masks is None  # no world named: every skill sees everything
+    policy_only = HierarchyConfig(
+        termination=FAST.termination, policy=FAST.policy, focus=True, focus_termination=False
+    )
+    parts = fit_hierarchy(
+        obs,
+        act,
+        tasks,
+        [[30]] * 2,
+        [[0, 1]] * 2,
+        2,
+        np.zeros((2, 2)),
+        scaler,
+        policy_only,
+        world_features=[1],
+    )
+    assert parts.input_masks is not None and parts.termination.input_masks_ is None
