@@ -98,7 +98,8 @@ class Hierarchy:
     flat_bc: ConditionedPolicy | None
     tasks: list
     input_masks: np.ndarray | None = None
-    """(K, d) the state dimensions each skill's policy and beta see (None: all)."""
+    """(K, d) the state dimensions each skill's policy sees (None: all); beta's are its
+    `input_masks_`."""
 
 
 def fit_hierarchy(

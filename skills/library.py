@@ -75,7 +75,8 @@ class SkillLibrary:
     action_positions: ActionPositions | None = None
     """What the actions increment, when the policies learnt relative position-target chunks."""
     input_masks: np.ndarray | None = None
-    """(K, d) the normalised state dimensions skill k's policy and beta see (None: all)."""
+    """(K, d) the normalised state dimensions skill k's policy sees (None: all); beta keeps
+    its own (`termination.input_masks_`)."""
 
     @property
     def n_skills(self) -> int:
