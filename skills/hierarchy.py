@@ -29,15 +29,17 @@ class HierarchyConfig:
     """Also train LOKI-E."""
     flat_bc: bool = True
     """Also train the flat BC reference."""
-    focus: bool = False
-    """Each skill's policy and beta see the robot's dimensions and only the world dimensions
-    that skill moves (`skill_inputs`), not the state of objects other skills left behind, so
-    that a skill runs the same whatever was done before it, as composing skills in orders the
-    demonstrations never had needs. Applies when `fit_hierarchy` is given `world_features`.
-    Off by default: in the kitchen it completed one more unseen order but made the canonical
-    tasks depend on the training seed (docs/skill-env-status.md)."""
     focus_termination: bool = True
-    """With `focus`, beta too sees only the skill's inputs (False: beta reads the whole state)."""
+    """Beta for skill k sees the robot's dimensions and only the world dimensions k moves
+    (`skill_inputs`), not the state of objects other skills left behind. With "after"
+    positives every state from k's end on is "done", so a beta that reads everything also
+    learns what happens to follow k in the demonstrations (in MKSH the light switch is on
+    only after the kettle, and the kettle's beta fired 11 steps into a kettle that came after
+    the light switch). Applies when `fit_hierarchy` is given `world_features`."""
+    focus_policy: bool = False
+    """The same for the policies pi(a | s, k) (flat BC, which has no skill, always reads
+    everything). Off by default: in the kitchen it made the canonical tasks depend on the
+    training run (docs/skill-env-status.md)."""
     focus_share: float = 0.25
     """A world dimension belongs to a skill when the skill moves it by at least this share of
     the most it moves any world dimension."""
@@ -120,8 +122,8 @@ def fit_hierarchy(
     """Train beta and the policies on discovered segments (normalisation from `scaler`).
 
     With `action_positions` every policy learns its chunks as relative position targets;
-    with `world_features` (raw observation dimensions of the objects) and `config.focus`,
-    each skill sees only the objects it moves."""
+    with `world_features` (raw observation dimensions of the objects), beta (and with
+    `config.focus_policy` the policies) of each skill see only the objects it moves."""
     config = config or HierarchyConfig()
     states = [scaler.states(o) for o in observations]
     acts = [scaler.actions(a) for a in actions]
@@ -132,13 +134,14 @@ def fit_hierarchy(
     ids = [step_skills(b, k, len(a)) for b, k, a in zip(boundaries, skills, actions, strict=True)]
     onehot = np.eye(n_skills, dtype=np.float32)
     masks = None
-    if config.focus and world_features is not None:
+    if (config.focus_termination or config.focus_policy) and world_features is not None:
         world = scaler.kept_index(world_features)
         masks = skill_inputs(states, boundaries, skills, n_skills, world, config.focus_share)
     termination = TerminationFunction(config.termination, random_state=random_state, progress=progress)
     termination.fit(states, boundaries, skills, n_skills, masks if config.focus_termination else None)
     flat_inputs = inputs
-    if masks is not None:
+    policy_masks = masks if config.focus_policy else None
+    if policy_masks is not None:
         inputs = [x * masks[i] for x, i in zip(inputs, ids, strict=True)]
     policy = ConditionedPolicy(config.policy, random_state=random_state, progress=progress)
     policy.fit(inputs, acts, [onehot[i] for i in ids], positions, desc="LOKI-O policy")
@@ -156,4 +159,4 @@ def fit_hierarchy(
         ]
         flat = ConditionedPolicy(config.policy, random_state=random_state, progress=progress)
         flat.fit(flat_inputs, acts, conds, positions, desc="flat BC")
-    return Hierarchy(termination, policy, embedding_policy, flat, task_list, masks)
+    return Hierarchy(termination, policy, embedding_policy, flat, task_list, policy_masks)

@@ -238,7 +238,7 @@ def test_library_with_action_positions_round_trips(tmp_path):
     moves = ActionPositions(dims=tuple(range(act[0].shape[1])), scale=0.5)
     bounds, skills = [[30]] * 6, [[0, 1]] * 6
     emb = skill_embeddings([np.eye(2)] * 6, skills, 2)
-    focus = HierarchyConfig(termination=FAST.termination, policy=FAST.policy, focus=True)
+    focus = HierarchyConfig(termination=FAST.termination, policy=FAST.policy, focus_policy=True)
     parts = fit_hierarchy(
         obs, act, tasks, bounds, skills, 2, emb, scaler, focus, action_positions=moves, world_features=[1]
     )
@@ -287,11 +287,15 @@ def test_skill_inputs_keep_the_robot_and_what_each_skill_moves():
     np.testing.assert_array_equal(masks, [[1, 1, 0], [1, 0, 1], [1, 1, 1]])  # skill 2 has no segment
     obs, act, tasks = synthetic(n=2)
     scaler = TransitionScaler().fit(obs, act)
-    focus = HierarchyConfig(termination=FAST.termination, policy=FAST.policy, focus=True)
+    focus = HierarchyConfig(termination=FAST.termination, policy=FAST.policy, focus_policy=True)
     parts = fit_hierarchy(obs, act, tasks, [[30]] * 2, [[0, 1]] * 2, 2, np.zeros((2, 2)), scaler, focus)
-    assert parts.input_masks is None  # no world named: every skill sees everything
+    assert parts.input_masks is None and parts.termination.input_masks_ is None  # no world named
+    parts = fit_hierarchy(  # the default: beta focused, the policies read everything
+        obs, act, tasks, [[30]] * 2, [[0, 1]] * 2, 2, np.zeros((2, 2)), scaler, FAST, world_features=[1]
+    )
+    assert parts.input_masks is None and parts.termination.input_masks_ is not None
     policy_only = HierarchyConfig(
-        termination=FAST.termination, policy=FAST.policy, focus=True, focus_termination=False
+        termination=FAST.termination, policy=FAST.policy, focus_policy=True, focus_termination=False
     )
     parts = fit_hierarchy(
         obs,
