@@ -127,8 +127,10 @@ class ChunkedActor:
             self._sums, self._weights = np.zeros_like(chunk), np.zeros(len(chunk))
         else:
             fade = np.exp(-self.policy.config.ensemble_decay)
-            self._sums = np.vstack([self._sums[1:], np.zeros_like(chunk[:1])]) * fade
-            self._weights = np.r_[self._weights[1:], 0.0] * fade
+            for running in (self._sums, self._weights):  # one step on: shift, fade, in place
+                running[:-1] = running[1:]
+                running[-1] = 0.0
+                running *= fade
         self._sums += chunk
         self._weights += 1.0
         now = self._sums[0] / self._weights[0]

@@ -64,13 +64,13 @@ class TerminationFunction:
 
     def _features(self, states: np.ndarray, skills: np.ndarray) -> np.ndarray:
         states = np.asarray(states, dtype=np.float32)
+        skills = np.asarray(skills, dtype=int)
         masks = getattr(self, "input_masks_", None)
         if masks is not None:  # each skill sees only its own inputs (`skills.hierarchy.skill_inputs`)
-            states = states * masks[np.asarray(skills, dtype=int)]
+            states = states * masks[skills]
         if not self.config.conditioned:
             return states
-        onehot = np.eye(self.n_skills_, dtype=np.float32)[np.asarray(skills, dtype=int)]
-        return np.hstack([states, onehot])
+        return np.hstack([states, np.eye(self.n_skills_, dtype=np.float32)[skills]])
 
     def _inputs(self, states: np.ndarray, skills: np.ndarray) -> torch.Tensor:
         return torch.from_numpy(self._features(states, skills))
