@@ -292,7 +292,7 @@ class SkillLibrary:
                 return None
             p = ConditionedPolicy(bc)
             p.net_ = weights(filename, GaussianPolicyNet(n_state, n_condition, n_action, bc))
-            p.relative_ = action_positions is not None and bc.chunk > 1
+            p.relative_ = action_positions is not None  # fit_hierarchy gives every policy the positions
             return p
 
         return cls(

@@ -80,11 +80,13 @@ def _future(actions: np.ndarray, chunk: int, positions: np.ndarray | None = None
     """(T, A) -> (T, chunk, A) with row t holding actions t..t+chunk-1 (the last repeated past
     the end); chunk 1 keeps (T, A). With `positions` (T, A), entry i of row t is step t+i's
     target relative to step t's position: actions[t+i] + positions[t+i] - positions[t]."""
+    actions = np.asarray(actions, dtype=np.float32)
     if chunk == 1:
         return actions
     idx = np.minimum(np.arange(len(actions))[:, None] + np.arange(chunk)[None, :], len(actions) - 1)
     if positions is None:
         return actions[idx]
+    positions = np.asarray(positions, dtype=np.float32)
     return actions[idx] + positions[idx] - positions[:, None, :]
 
 
@@ -161,7 +163,7 @@ class ConditionedPolicy:
         the actions' units (`ActionPositions.normalised`), for relative chunks."""
         chunk = self.config.chunk
         s, c = (np.concatenate(x).astype(np.float32) for x in (states, conditions))
-        self.relative_ = positions is not None and chunk > 1
+        self.relative_ = positions is not None
         if positions is None:
             positions = [None] * len(actions)
         elif len(positions) != len(actions) or any(
@@ -170,12 +172,7 @@ class ConditionedPolicy:
             raise ValueError("positions must have one (T_i, A) array per trajectory, shaped like its actions")
         # With chunking the target of step t is actions t .. t+chunk-1 of its own trajectory;
         # past the end, the mask drops the missing ones from the likelihood.
-        a = np.concatenate(
-            [
-                _future(np.asarray(x, np.float32), chunk, None if p is None else np.asarray(p, np.float32))
-                for x, p in zip(actions, positions, strict=True)
-            ]
-        )
+        a = np.concatenate([_future(x, chunk, p) for x, p in zip(actions, positions, strict=True)])
         m = np.concatenate([_future_mask(len(x), chunk) for x in actions])
         if not (len(s) == len(a) == len(c)):
             raise ValueError(f"states, actions and conditions differ in length: {len(s)}, {len(a)}, {len(c)}")
