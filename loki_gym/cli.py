@@ -62,6 +62,8 @@ def _play_or_compose(args: argparse.Namespace) -> int:
     from loki_gym.envs.programs import canonical_program, compose_program, play
 
     kwargs = {"perturb_start": args.perturb_start}
+    if args.no_approach:
+        kwargs["approach"] = None
     if args.library:
         kwargs["library"] = args.library
     if args.rerun:
@@ -81,7 +83,11 @@ def _play_or_compose(args: argparse.Namespace) -> int:
         wins += result.success
         for s in result.skills:
             done = ", ".join(s["completed"]) or "nothing"
-            print(f"  {s['name']:18s} {s['steps']:4d} steps, ended by {s['ended_by']:11s} completed {done}")
+            approach = f" ({s['approach_steps']} approaching)" if s.get("approach_steps") else ""
+            print(
+                f"  {s['name']:18s} {s['steps']:4d} steps{approach}, ended by {s['ended_by']:11s} "
+                f"completed {done}"
+            )
         print(
             f"episode seed {args.seed + episode}: completed {len(result.completed)} of "
             f"{len(env.unwrapped.tasks_to_complete)} ({', '.join(result.completed) or 'none'}) "
@@ -214,6 +220,11 @@ def build_parser() -> argparse.ArgumentParser:
         cmd.add_argument("--episodes", type=int, default=1)
         cmd.add_argument("--seed", type=int, default=0, help="reset seed of the first episode")
         cmd.add_argument("--perturb-start", type=int, default=8, metavar="N", help="random actions first")
+        cmd.add_argument(
+            "--no-approach",
+            action="store_true",
+            help="run each skill from wherever the arm is (no approach to its demonstrated starts)",
+        )
         cmd.add_argument(
             "--rerun", metavar="FILE.rrd", help="record to a rerun file (or 'viewer' for a live one)"
         )

@@ -177,6 +177,8 @@ def make_library(
         flat_bc=parts.flat_bc,
         action_positions=KITCHEN_ACTIONS,
         input_masks=parts.input_masks,
+        initiation=parts.initiation,
+        effects=parts.effects,
         metadata={
             "dataset_id": config.dataset_id,
             "seed": config.seed,

@@ -15,6 +15,7 @@ import numpy as np
 
 from skills.align import edges
 from skills.features import ActionPositions, TransitionScaler
+from skills.initiation import InitiationSets
 from skills.policy import BCConfig, ConditionedPolicy
 from skills.termination import TerminationConfig, TerminationFunction
 
@@ -53,6 +54,28 @@ def step_skills(boundaries: Sequence[int], skills: Sequence[int], n_steps: int) 
     return out
 
 
+def skill_effects(
+    states: Sequence[np.ndarray],
+    boundaries: Sequence[Sequence[int]],
+    skills: Sequence[Sequence[int]],
+    n_skills: int,
+    world: Sequence[int],
+) -> np.ndarray:
+    """(K, d) how far each skill moves each world dimension: mean |end - start| over its
+    segments (indices `world` into the states' columns; 0 elsewhere and for a skill
+    without segments)."""
+    d = states[0].shape[1]
+    world = np.asarray(world, dtype=int)
+    moved, counts = np.zeros((n_skills, len(world))), np.zeros(n_skills)
+    for s, bounds, ids in zip(states, boundaries, skills, strict=True):
+        for (a, b), k in zip(edges(bounds, len(s) - 1), ids, strict=True):
+            moved[k] += np.abs(s[b, world] - s[a, world])
+            counts[k] += 1
+    effects = np.zeros((n_skills, d))
+    effects[:, world] = moved / np.maximum(counts, 1)[:, None]
+    return effects
+
+
 def skill_inputs(
     states: Sequence[np.ndarray],
     boundaries: Sequence[Sequence[int]],
@@ -63,19 +86,15 @@ def skill_inputs(
 ) -> np.ndarray:
     """(K, d) 0/1 mask of the state dimensions each skill depends on: every dimension outside
     `world` (indices into the states' columns), and the world dimensions the skill's segments
-    move by at least `share` of the most they move any (mean |end - start| over segments).
-    A skill without segments sees everything."""
-    d = states[0].shape[1]
+    move by at least `share` of the most they move any (`skill_effects`). A skill without
+    segments sees everything."""
     world = np.asarray(world, dtype=int)
-    moved, counts = np.zeros((n_skills, len(world))), np.zeros(n_skills)
-    for s, bounds, ids in zip(states, boundaries, skills, strict=True):
-        for (a, b), k in zip(edges(bounds, len(s) - 1), ids, strict=True):
-            moved[k] += np.abs(s[b, world] - s[a, world])
-            counts[k] += 1
-    masks = np.ones((n_skills, d), dtype=np.float32)
-    for k in np.flatnonzero(counts):
-        change = moved[k] / counts[k]
-        masks[k, world] = change >= share * change.max()
+    effects = skill_effects(states, boundaries, skills, n_skills, world)
+    masks = np.ones(effects.shape, dtype=np.float32)
+    for k in range(n_skills):
+        change = effects[k, world]
+        if change.max() > 0:
+            masks[k, world] = change >= share * change.max()
     return masks
 
 
@@ -102,6 +121,11 @@ class Hierarchy:
     input_masks: np.ndarray | None = None
     """(K, d) the state dimensions each skill's policy sees (None: all); beta's are its
     `input_masks_`."""
+    initiation: InitiationSets | None = None
+    """Where each skill was started in the training segments (with `action_positions`)."""
+    effects: np.ndarray | None = None
+    """(K, d) each skill's own moves: `skill_effects` on the dimensions it moves (with
+    `world_features`), for the run-time rule's `min_effect`."""
 
 
 def fit_hierarchy(
@@ -121,7 +145,8 @@ def fit_hierarchy(
 ) -> Hierarchy:
     """Train beta and the policies on discovered segments (normalisation from `scaler`).
 
-    With `action_positions` every policy learns its chunks as relative position targets;
+    With `action_positions` every policy learns its chunks as relative position targets
+    and each skill's demonstrated start positions are kept (`Hierarchy.initiation`);
     with `world_features` (raw observation dimensions of the objects), beta (and with
     `config.focus_policy` the policies) of each skill see only the objects it moves."""
     config = config or HierarchyConfig()
@@ -133,10 +158,13 @@ def fit_hierarchy(
         positions = [action_positions.normalised(o[:-1], scaler) for o in observations]
     ids = [step_skills(b, k, len(a)) for b, k, a in zip(boundaries, skills, actions, strict=True)]
     onehot = np.eye(n_skills, dtype=np.float32)
-    masks = None
-    if (config.focus_termination or config.focus_policy) and world_features is not None:
+    masks = effects = None
+    if world_features is not None:
         world = scaler.kept_index(world_features)
         masks = skill_inputs(states, boundaries, skills, n_skills, world, config.focus_share)
+        effects = np.where(masks > 0, skill_effects(states, boundaries, skills, n_skills, world), 0.0)
+        if not (config.focus_termination or config.focus_policy):
+            masks = None
     termination = TerminationFunction(config.termination, random_state=random_state, progress=progress)
     termination.fit(states, boundaries, skills, n_skills, masks if config.focus_termination else None)
     flat_inputs = inputs
@@ -159,4 +187,11 @@ def fit_hierarchy(
         ]
         flat = ConditionedPolicy(config.policy, random_state=random_state, progress=progress)
         flat.fit(flat_inputs, acts, conds, positions, desc="flat BC")
-    return Hierarchy(termination, policy, embedding_policy, flat, task_list, policy_masks)
+    initiation = None
+    if action_positions is not None:
+        initiation = InitiationSets.from_segments(
+            observations, boundaries, skills, n_skills, action_positions.dims
+        )
+    return Hierarchy(
+        termination, policy, embedding_policy, flat, task_list, policy_masks, initiation, effects
+    )

@@ -5,16 +5,20 @@
     a = library.act(observation, skill)     # raw observation in, raw action out
     done = library.should_stop(observation, skill, steps_run)
 
-Layout (format version 2; version 1 folders, which have no `action_positions`, still load):
+Layout (format version 3; folders of versions 1 and 2, which lack `action_positions` or
+`initiation.npz`, still load):
 
 - `manifest.json`: format version, env id, tasks the library was made from, skill ids and
   names, canonical sequence per task, normalisation statistics, hyper-parameters and the
   network shapes, skill embeddings, what the actions increment (`action_positions`, or
   null), which state dimensions each skill's policy and beta see (`skill_inputs`,
-  `termination_inputs`, or null: all), and the SHA-256 of every weight file;
+  `termination_inputs`, or null: all), how far each skill moves what it moves
+  (`skill_effects`, or null), and the SHA-256 of every weight file;
 - `termination.pt`, `policy.pt` (LOKI-O), `policy_embedding.pt` (LOKI-E), `flat_bc.pt`:
   plain tensor state dicts, read with `torch.load(..., weights_only=True)`, so loading never
   unpickles arbitrary objects;
+- `initiation.npz` (optional): each skill's demonstrated start positions (`InitiationSets`),
+  plain arrays read with `allow_pickle=False`;
 - anything else the maker adds (`segments.json` and `signals.npz` from discovery).
 """
 
@@ -33,11 +37,13 @@ import numpy as np
 import torch
 
 from skills.features import ActionPositions, TransitionScaler
+from skills.initiation import InitiationSets
 from skills.nets import mlp
 from skills.policy import BCConfig, ChunkedActor, ConditionedPolicy, GaussianPolicyNet
 from skills.termination import TerminationConfig, TerminationFunction
 
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
+INITIATION = "initiation.npz"
 MANIFEST = "manifest.json"
 WEIGHTS = {
     "termination": "termination.pt",
@@ -77,6 +83,12 @@ class SkillLibrary:
     input_masks: np.ndarray | None = None
     """(K, d) the normalised state dimensions skill k's policy sees (None: all); beta keeps
     its own (`termination.input_masks_`)."""
+    initiation: InitiationSets | None = None
+    """Where each skill was started in the demonstrations (raw positions of
+    `action_positions.dims`); SkillEnv approaches them before a skill starts elsewhere."""
+    effects: np.ndarray | None = None
+    """(K, d) how far skill k moves each normalised state dimension it moves, on average over
+    its training segments (0 for the rest); None: unknown, beta alone ends skills."""
 
     @property
     def n_skills(self) -> int:
@@ -151,13 +163,44 @@ class SkillLibrary:
 
         return control
 
+    def approach_goal(self, observation: np.ndarray, skill: int, radius: float) -> np.ndarray | None:
+        """The demonstrated start of `skill` nearest to the robot, when every one is farther than
+        `radius` (joint-space distance of the raw positions); None when the robot is already
+        near one, or the library keeps no starts."""
+        self._check_skill(skill)
+        if self.initiation is None or self.action_positions is None:
+            return None
+        position = np.asarray(observation, dtype=np.float64)[list(self.action_positions.dims)]
+        if self.initiation.distance(position, skill) <= radius:
+            return None
+        return self.initiation.nearest(position, skill)
+
     def beta(self, observation: np.ndarray, skill: int) -> float:
         self._check_skill(skill)
         return float(self.termination.probability(self.state(observation), skill)[0])
 
-    def should_stop(self, observation: np.ndarray, skill: int, steps_run: int) -> bool:
+    def effect_share(self, start: np.ndarray, observation: np.ndarray, skill: int) -> float:
+        """How much of its usual effect `skill` has made since the raw observation `start`:
+        the summed |change| of the dimensions it moves over their summed mean move in its
+        training segments (inf when the library has no effects or the skill moves nothing)."""
         self._check_skill(skill)
-        return self.termination.should_stop(self.state(observation), skill, steps_run)
+        if self.effects is None or not self.effects[skill].any():
+            return float("inf")
+        change = np.abs(self.state(observation)[0] - self.state(start)[0])
+        own = self.effects[skill] > 0
+        return float(change[own].sum() / self.effects[skill][own].sum())
+
+    def should_stop(
+        self, observation: np.ndarray, skill: int, steps_run: int, start: np.ndarray | None = None
+    ) -> bool:
+        """The run-time rule; with the skill's first raw observation `start`, also its
+        `min_effect` (the skill's own objects moved enough)."""
+        self._check_skill(skill)
+        if not self.termination.should_stop(self.state(observation), skill, steps_run):
+            return False
+        if start is None:
+            return True
+        return self.effect_share(start, observation, skill) >= self.termination.config.min_effect
 
     def skill_id(self, name: str) -> int:
         """The id of the skill called `name`; the error lists the names the library has."""
@@ -186,6 +229,9 @@ class SkillLibrary:
                     continue
                 torch.save(est.net_.state_dict(), staging / filename)
                 hashes[filename] = _sha256(staging / filename)
+            if self.initiation is not None:
+                np.savez_compressed(staging / INITIATION, **self.initiation.to_arrays())
+                hashes[INITIATION] = _sha256(staging / INITIATION)
             for filename, text in (extra_files or {}).items():
                 (staging / filename).write_text(text)
             for filename, arrays in (extra_arrays or {}).items():
@@ -211,6 +257,7 @@ class SkillLibrary:
             "action_positions": None if self.action_positions is None else self.action_positions.to_dict(),
             "skill_inputs": _rows(self.input_masks),
             "termination_inputs": _rows(getattr(self.termination, "input_masks_", None)),
+            "skill_effects": None if self.effects is None else np.asarray(self.effects).tolist(),
             "hyper_parameters": {
                 "termination": self.termination.hyper_parameters(),
                 "policy": self.policy.hyper_parameters(),
@@ -247,14 +294,18 @@ class SkillLibrary:
             files = dict(m["files"])
             positions = m.get("action_positions")
             action_positions = None if positions is None else ActionPositions.from_dict(positions)
-            input_masks, termination_masks = (
+            input_masks, termination_masks, effects = (
                 None if m.get(key) is None else np.asarray(m[key], dtype=np.float32)
-                for key in ("skill_inputs", "termination_inputs")
+                for key in ("skill_inputs", "termination_inputs", "skill_effects")
             )
         except (KeyError, TypeError, ValueError) as error:
             raise LibraryError(f"{manifest_path}: malformed ({type(error).__name__}: {error})") from None
         n_skills, n_tasks = len(names), len(m["tasks"])
-        for key, masks in (("skill_inputs", input_masks), ("termination_inputs", termination_masks)):
+        for key, masks in (
+            ("skill_inputs", input_masks),
+            ("termination_inputs", termination_masks),
+            ("skill_effects", effects),
+        ):
             if masks is not None and masks.shape != (n_skills, n_state):
                 raise LibraryError(
                     f"{manifest_path}: {key} is {masks.shape}, not (skills, state dims) {(n_skills, n_state)}"
@@ -295,6 +346,18 @@ class SkillLibrary:
             p.relative_ = action_positions is not None  # fit_hierarchy gives every policy the positions
             return p
 
+        initiation = None
+        if INITIATION in files:
+            file = root / INITIATION
+            if not file.is_file() or _sha256(file) != files[INITIATION]:
+                raise LibraryError(f"{file}: missing or corrupted (its SHA-256 differs from {MANIFEST})")
+            try:
+                with np.load(file, allow_pickle=False) as arrays:
+                    initiation = InitiationSets.from_arrays(arrays, n_skills)
+            except (OSError, KeyError, ValueError) as error:
+                raise LibraryError(f"{file}: not valid initiation sets ({error})") from None
+            if action_positions is None or initiation.positions.shape[1] != len(action_positions.dims):
+                raise LibraryError(f"{file}: needs action_positions with one dim per position column")
         return cls(
             env_id=m["env_id"],
             tasks=list(m["tasks"]),
@@ -310,6 +373,8 @@ class SkillLibrary:
             path=root.resolve(),
             action_positions=action_positions,
             input_masks=input_masks,
+            initiation=initiation,
+            effects=effects,
         )
 
 

@@ -43,6 +43,10 @@ class BCConfig:
     demonstrations' pauses. 1: the paper's one-step policy."""
     ensemble_decay: float = 0.1
     """Temporal ensembling weight exp(-decay * age) of older predictions of the same step."""
+    cosine: bool = True
+    """Decay the learning rate to 0 along a cosine over the epochs. With a constant rate the
+    last minibatches' noise decided which kitchen subtask a training run got wrong
+    (docs/skill-env-status.md)."""
 
 
 class GaussianPolicyNet(nn.Module):
@@ -184,8 +188,13 @@ class ConditionedPolicy:
         )
         st, at, ct, mt = (torch.from_numpy(x) for x in (s, a, c, m))
         batch = self.config.batch_size
+        schedule = None
+        if self.config.cosine:
+            schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=self.config.epochs)
         self.losses_ = []
         for _ in trange(self.config.epochs, desc=desc, disable=not self.progress, leave=False):
+            if schedule is not None and self.losses_:
+                schedule.step()
             total = 0.0
             for idx in minibatches(len(s), batch, rng):
                 loss = gaussian_nll(*self.net_(st[idx], ct[idx]), at[idx], mt[idx] if chunk > 1 else None)

@@ -50,6 +50,12 @@ class TerminationConfig:
     threshold: float = 0.5
     min_steps: int = 10
     conditioned: bool = True
+    min_effect: float = 0.5
+    """At run time beta may end skill k only once the world dimensions k moves have moved,
+    since the skill started, by at least this share of their mean move over k's training
+    segments (when the library knows them: `SkillLibrary.effects`). A skill is done when its
+    work is done; beta alone, reading the robot too, fired 10 steps into a light switch that
+    followed a skill it never followed in the demonstrations."""
 
 
 class TerminationFunction:

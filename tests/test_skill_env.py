@@ -12,7 +12,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import loki_gym  # noqa: F401
-from loki_gym.envs import SkillEnv
+from loki_gym.envs import Approach, SkillEnv
 from loki_gym.envs.programs import canonical_program, compose_program, play, play_many
 
 TASK = ["light switch", "slide cabinet"]
@@ -42,7 +42,7 @@ def test_step_reports_the_skill_and_caps_it(env):
     env.reset(seed=1)
     obs, reward, terminated, truncated, info = env.step(0)
     assert info["skill"] == 0 and info["skill_name"] == env.unwrapped.skill_names[0]
-    assert 1 <= info["low_level_steps"] <= 15
+    assert 1 <= info["low_level_steps"] - info["approach_steps"] <= 15
     assert info["ended_by"] in {"beta", "cap", "episode end"}
     assert isinstance(reward, float) and isinstance(info["completed"], list)
 
@@ -53,8 +53,24 @@ def test_beta_never_firing_ends_at_the_cap(tiny_library):
     env = SkillEnv(library, tasks_to_complete=TASK, max_skill_steps=7)
     env.reset(seed=0)
     _, _, _, _, info = env.step(1)
-    assert info["ended_by"] == "cap" and info["low_level_steps"] == 7
+    assert info["ended_by"] == "cap" and info["low_level_steps"] - info["approach_steps"] == 7
     env.close()
+
+
+def test_beta_ends_a_skill_only_after_its_objects_moved(tiny_library):
+    library = copy.deepcopy(tiny_library)
+    assert library.effects is not None and library.effects.shape == (
+        library.n_skills,
+        len(library.scaler.keep_),
+    )
+    always = dataclasses.replace(library.termination.config, threshold=-1.0, min_steps=1)
+    for min_effect, ended_by, steps in ((1e9, "cap", 7), (0.0, "beta", 1)):
+        library.termination.config = dataclasses.replace(always, min_effect=min_effect)
+        env = SkillEnv(library, tasks_to_complete=TASK, max_skill_steps=7, approach=None)
+        env.reset(seed=0)
+        info = env.step(1)[4]
+        assert (info["ended_by"], info["low_level_steps"]) == (ended_by, steps)
+        env.close()
 
 
 def test_perturbed_starts_differ_by_seed_and_repeat(tiny_library):
@@ -98,7 +114,37 @@ def test_programs_map_names_and_play(env, tiny_library):
     assert len(result.skills) >= 1 and result.low_level_steps > 0
 
 
+def test_a_skill_started_far_from_its_starts_approaches_them_first(tiny_library):
+    env = SkillEnv(tiny_library, tasks_to_complete=TASK, perturb_start=20, approach=Approach(radius=0.0))
+    obs, _ = env.reset(seed=2)
+    dims = list(tiny_library.action_positions.dims)
+    before = tiny_library.initiation.distance(obs[dims], 1)
+    steps = []
+
+    def spy(action):
+        steps.append(np.array(env._kitchen_obs[dims]))
+        return real(action)
+
+    real = env.kitchen.step
+    env.kitchen.step = spy
+    _, _, _, _, info = env.step(1)
+    approached = info["approach_steps"]
+    assert approached >= 1 and info["low_level_steps"] > approached
+    after = tiny_library.initiation.distance(steps[approached], 1)  # where the policy took over
+    assert after < 0.5 * before
+    env.kitchen.step = real
+    plain = SkillEnv(tiny_library, tasks_to_complete=TASK, perturb_start=20, approach=None)
+    plain.reset(seed=2)
+    assert plain.step(1)[4]["approach_steps"] == 0
+    env.close()
+    plain.close()
+
+
 def test_bad_settings_are_named(tiny_library):
+    with pytest.raises(ValueError, match="approach must be an Approach or None"):
+        SkillEnv(tiny_library, tasks_to_complete=TASK, approach={"radius": 1})
+    with pytest.raises(ValueError, match="0 < speed <= 1"):
+        Approach(speed=2.0)
     with pytest.raises(ValueError, match="max_skill_steps"):
         SkillEnv(tiny_library, tasks_to_complete=TASK, max_skill_steps=0)
     with pytest.raises(ValueError, match="unknown subtask|valid"):

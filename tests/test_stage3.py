@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 
 from skills.features import ActionPositions, TransitionScaler
-from skills.hierarchy import HierarchyConfig, fit_hierarchy, skill_embeddings, skill_inputs, step_skills
+from skills.hierarchy import (
+    HierarchyConfig,
+    fit_hierarchy,
+    skill_effects,
+    skill_embeddings,
+    skill_inputs,
+    step_skills,
+)
 from skills.library import SkillLibrary
 from skills.naming import name_skills
 from skills.policy import BCConfig, ChunkedActor, ConditionedPolicy, _future
@@ -256,10 +263,13 @@ def test_library_with_action_positions_round_trips(tmp_path):
         flat_bc=parts.flat_bc,
         action_positions=moves,
         input_masks=parts.input_masks,
+        initiation=parts.initiation,
     )
     library.save(tmp_path / "lib")
     loaded = SkillLibrary.load(tmp_path / "lib")
     assert loaded.action_positions == moves and loaded.policy.relative_
+    np.testing.assert_array_equal(loaded.initiation.positions, parts.initiation.positions)
+    np.testing.assert_array_equal(loaded.initiation.skills, parts.initiation.skills)
     np.testing.assert_array_equal(loaded.input_masks, parts.input_masks)
     np.testing.assert_array_equal(loaded.termination.input_masks_, parts.input_masks)
     run, run_loaded = library.actor(1), loaded.actor(1)
@@ -285,6 +295,9 @@ def test_skill_inputs_keep_the_robot_and_what_each_skill_moves():
     states = [np.stack([robot, first, second + 0.001 * np.cos(t)], axis=1)] * 3
     masks = skill_inputs(states, [[20]] * 3, [[0, 1]] * 3, 3, world=[1, 2])
     np.testing.assert_array_equal(masks, [[1, 1, 0], [1, 0, 1], [1, 1, 1]])  # skill 2 has no segment
+    effects = skill_effects(states, [[20]] * 3, [[0, 1]] * 3, 3, world=[1, 2])
+    np.testing.assert_allclose(effects[:, :2], [[0, 1], [0, 0], [0, 0]])  # the robot is not an effect
+    assert effects[1, 2] == pytest.approx(1.0, abs=0.01) and effects[0, 2] < 0.01
     obs, act, tasks = synthetic(n=2)
     scaler = TransitionScaler().fit(obs, act)
     focus = HierarchyConfig(termination=FAST.termination, policy=FAST.policy, focus_policy=True)

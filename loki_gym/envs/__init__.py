@@ -1,5 +1,5 @@
 """Gymnasium envs of loki-gym; `import loki_gym` registers them."""
 
-from loki_gym.envs.skill_env import SkillEnv
+from loki_gym.envs.skill_env import Approach, SkillEnv
 
-__all__ = ["SkillEnv"]
+__all__ = ["Approach", "SkillEnv"]

@@ -49,7 +49,8 @@ class Playback:
     completed: list[str]
     success: bool
     skills: list[dict] = field(default_factory=list)
-    """Per executed skill: id, name, low-level steps, why it ended, subtasks it completed."""
+    """Per executed skill: id, name, low-level steps (approach included), approach steps, why
+    it ended, subtasks it completed."""
     low_level_steps: int = 0
     reward: float = 0.0
 
@@ -66,6 +67,7 @@ def play(env: gym.Env, program: Sequence[int], seed: int | None = None) -> Playb
                 "skill": info["skill"],
                 "name": info["skill_name"],
                 "steps": info["low_level_steps"],
+                "approach_steps": info["approach_steps"],
                 "ended_by": info["ended_by"],
                 "completed": info["completed_during_skill"],
             }
@@ -129,6 +131,7 @@ def play_many(
                         "skill": int(info["skill"][i]),
                         "name": str(info["skill_name"][i]),
                         "steps": int(info["low_level_steps"][i]),
+                        "approach_steps": int(info["approach_steps"][i]),
                         "ended_by": str(info["ended_by"][i]),
                         "completed": list(info["completed_during_skill"][i]),
                     }

@@ -5,7 +5,11 @@
     obs, reward, terminated, truncated, info = env.step(env.unwrapped.skill_id("microwave"))
 
 One `step(k)` runs the library's low-level policy pi(a | s, k) in FrankaKitchen-v1 until
-beta(s, k) fires, the kitchen episode ends, or `max_skill_steps` low-level steps pass. The
+beta(s, k) fires (once the objects k moves have moved: `TerminationConfig.min_effect`),
+the kitchen episode ends, or `max_skill_steps` low-level steps pass. When
+the arm is far from every position the demonstrations started skill k from (a composition
+whose hand-over no demonstration showed), the step first moves it to the nearest of them
+(`Approach`: the option's initiation set, skills/initiation.py). The
 observation is the kitchen's 59-D `observation` followed by a 7-D mask of the subtasks still
 to do (in `SUBTASKS` order), so a high-level policy knows its goal.
 """
@@ -14,6 +18,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import gymnasium as gym
@@ -22,6 +27,7 @@ import torch
 from gymnasium import spaces
 
 from loki_gym.experts.task import ENV_ID, SUBTASKS, completed, parse_task
+from skills.initiation import approach_action
 from skills.library import SkillLibrary
 
 #: The library made by `loki discover` from the project's own MKSH/MBTH/MSSH demonstrations.
@@ -29,6 +35,33 @@ DEFAULT_LIBRARY = Path(__file__).resolve().parent.parent / "library" / "default"
 KITCHEN_OBS = 59
 #: Scale of the random joint velocities of a perturbed start (the experts' demonstrations use the same).
 PERTURB_SCALE = 0.4
+
+
+@dataclass(frozen=True)
+class Approach:
+    """How a skill started outside its initiation set first reaches it.
+
+    Behaviour cloning knows only the states it was shown: the kitchen demonstrations start
+    every skill but the microwave right after one particular other skill, so a skill composed
+    in a new order starts where no demonstration started it. Before such a skill, the arm
+    moves in joint space straight to the nearest position the skill was demonstrated from."""
+
+    radius: float = 0.15
+    """Joint-space distance (radians, fingers included) to the nearest demonstrated start
+    beyond which the arm approaches first."""
+    speed: float = 0.5
+    """Largest action (of the env's [-1, 1]) per joint and step while approaching."""
+    tolerance: float = 0.03
+    """The approach ends when every joint is this near the goal ..."""
+    max_steps: int = 100
+    """... or after this many low-level steps."""
+
+    def __post_init__(self) -> None:
+        if not (self.radius >= 0 and 0 < self.speed <= 1 and self.tolerance > 0 and self.max_steps >= 1):
+            raise ValueError(
+                "Approach needs radius >= 0, 0 < speed <= 1, tolerance > 0 and max_steps >= 1, got "
+                f"{self.radius}, {self.speed}, {self.tolerance}, {self.max_steps}"
+            )
 
 
 def random_start_action(rng: np.random.Generator) -> np.ndarray:
@@ -46,6 +79,8 @@ class SkillEnv(gym.Env):
     max_episode_steps : low-level kitchen step limit of an episode.
     max_skill_steps : low-level steps after which a skill ends even if beta never fired.
     perturb_start : random low-level actions, drawn from the reset seed, before the first skill.
+    approach : how a skill started far from where it was demonstrated first gets there
+        (`Approach`), or None to run every skill from wherever the arm is.
     render_mode : None or "rgb_array" (passed to the kitchen).
     rerun : None, a path ending in `.rrd` (the recording is written there) or "viewer" (a
         live rerun viewer): the 3D kitchen every low-level step, skill spans, beta, events.
@@ -62,6 +97,7 @@ class SkillEnv(gym.Env):
         max_episode_steps: int = 600,
         max_skill_steps: int = 200,
         perturb_start: int = 0,
+        approach: Approach | None = Approach(),
         render_mode: str | None = None,
         rerun: str | os.PathLike | None = None,
         torch_threads: int | None = 1,
@@ -80,6 +116,9 @@ class SkillEnv(gym.Env):
             raise ValueError(f"perturb_start must be >= 0, got {perturb_start}")
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}")
+        if approach is not None and not isinstance(approach, Approach):
+            raise ValueError(f"approach must be an Approach or None, got {approach!r}")
+        self.approach = approach
         self.max_skill_steps = int(max_skill_steps)
         self.perturb_start = int(perturb_start)
         self.render_mode = render_mode
@@ -158,54 +197,90 @@ class SkillEnv(gym.Env):
         skill = self._check_action(action)
         if self._episode_over:
             raise RuntimeError("the episode is over (terminated or truncated); call reset() first")
-        total, ran, ended_by = 0.0, 0, "cap"
-        during: list[str] = []
-        terminated = truncated = False
-        beta = float("nan")
-        control = self.library.actor(skill)
-        min_steps = self.library.termination.config.min_steps
+        self._reward, self._during = 0.0, []
         recorder = self._recorder
         if recorder is not None:
             recorder.skill_started(self._clock, skill, self.library.skill_names[skill])
-        while ran < self.max_skill_steps:
-            a = control(self._kitchen_obs)
-            obs, reward, terminated, truncated, _ = self.kitchen.step(a)
-            self._kitchen_obs = np.array(obs["observation"], dtype=np.float64)
-            total += float(reward)
-            ran += 1
-            new = self._completed_now()
-            during += new
-            self._done += new
-            if terminated or truncated:
-                ended_by = "episode end"
-            elif ran >= min_steps or recorder is not None:  # earlier it cannot end the skill
-                beta = self.library.beta(self._kitchen_obs, skill)
-            if recorder is not None:
-                self._clock += 1
-                recorder.step(self._clock, self.kitchen.unwrapped.data, skill, beta)
-                if new:
-                    recorder.completed(self._clock, new)
-            if terminated or truncated:
-                break
-            if self.library.termination.stops(beta, ran):
-                ended_by = "beta"
-                break
-        self._steps += ran
+        start = self._kitchen_obs.copy()
+        approached, terminated, truncated = self._approach(skill)
+        ran, ended_by, beta = 0, "cap", float("nan")
+        if terminated or truncated:
+            ended_by = "episode end"
+        else:
+            control = self.library.actor(skill)
+            min_steps = self.library.termination.config.min_steps
+            while ran < self.max_skill_steps:
+                terminated, truncated, new = self._advance(control(self._kitchen_obs))
+                ran += 1
+                if terminated or truncated:
+                    ended_by = "episode end"
+                elif ran >= min_steps or recorder is not None:  # earlier it cannot end the skill
+                    beta = self.library.beta(self._kitchen_obs, skill)
+                self._record(skill, beta, new)
+                if terminated or truncated:
+                    break
+                if self.library.termination.stops(beta, ran) and self._effect_made(start, skill):
+                    ended_by = "beta"
+                    break
         if recorder is not None:
             recorder.flush()
-        terminated = bool(terminated) or all(n in self._done for n in self.tasks_to_complete)
-        self._episode_over = terminated or bool(truncated)
+        terminated = terminated or all(n in self._done for n in self.tasks_to_complete)
+        self._episode_over = terminated or truncated
         info = {
             "skill": skill,
             "skill_name": self.library.skill_names[skill],
-            "low_level_steps": ran,
+            "low_level_steps": approached + ran,
+            "approach_steps": approached,
             "ended_by": ended_by,
             "beta": beta,
-            "completed_during_skill": during,
+            "completed_during_skill": list(self._during),
             "completed": list(self._done),
             "episode_low_level_steps": self._steps,
         }
-        return self._observation(), total, terminated, bool(truncated), info
+        return self._observation(), self._reward, terminated, truncated, info
+
+    def _advance(self, action: np.ndarray) -> tuple[bool, bool, list[str]]:
+        """One low-level kitchen step; (terminated, truncated, subtasks it completed)."""
+        obs, reward, terminated, truncated, _ = self.kitchen.step(action)
+        self._kitchen_obs = np.array(obs["observation"], dtype=np.float64)
+        self._reward += float(reward)
+        self._steps += 1
+        new = self._completed_now()
+        self._during += new
+        self._done += new
+        return bool(terminated), bool(truncated), new
+
+    def _record(self, skill: int, beta: float, new: list[str]) -> None:
+        if self._recorder is not None:
+            self._clock += 1
+            self._recorder.step(self._clock, self.kitchen.unwrapped.data, skill, beta)
+            if new:
+                self._recorder.completed(self._clock, new)
+
+    def _effect_made(self, start: np.ndarray, skill: int) -> bool:
+        """Whether the skill's own objects moved enough since `start` for beta to end it."""
+        share = self.library.effect_share(start, self._kitchen_obs, skill)
+        return share >= self.library.termination.config.min_effect
+
+    def _approach(self, skill: int) -> tuple[int, bool, bool]:
+        """Bring the arm to `skill`'s nearest demonstrated start when it is far from all of
+        them; (low-level steps, terminated, truncated)."""
+        goal = None
+        if self.approach is not None:
+            goal = self.library.approach_goal(self._kitchen_obs, skill, self.approach.radius)
+        if goal is None:
+            return 0, False, False
+        positions = self.library.action_positions
+        dims = list(positions.dims)
+        for n in range(1, self.approach.max_steps + 1):
+            action = approach_action(self._kitchen_obs, goal, positions, self.approach.speed)
+            terminated, truncated, new = self._advance(action)
+            self._record(skill, float("nan"), new)
+            if terminated or truncated:
+                return n, terminated, truncated
+            if np.abs(goal - self._kitchen_obs[dims]).max() < self.approach.tolerance:
+                return n, False, False
+        return self.approach.max_steps, False, False
 
     def _check_action(self, action) -> int:
         value = np.asarray(action)

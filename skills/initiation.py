@@ -1,0 +1,102 @@
+"""Initiation sets: where each skill was started in the demonstrations.
+
+An option is (I, pi, beta) (Sutton, Precup & Singh, 1999). Discovery and stage 3 give pi
+and beta; the initiation set I of skill k is kept here as the robot's positions at the
+starts of k's training segments. Behaviour cloning only knows the states it was shown, so a
+skill composed after a skill it never followed starts from a position no demonstration
+started it from; `approach_action` first brings the robot to the nearest demonstrated start.
+
+    starts = InitiationSets.from_segments(observations, boundaries, skills, n_skills, dims)
+    if starts.distance(obs[dims], k) > radius:
+        goal = starts.nearest(obs[dims], k)
+        action = approach_action(obs, goal, action_positions, speed=0.5)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from skills.features import ActionPositions
+
+
+@dataclass
+class InitiationSets:
+    """Demonstrated start positions of every skill."""
+
+    positions: np.ndarray
+    """(n, P) the robot's positions at the first step of each training segment."""
+    skills: np.ndarray
+    """(n,) the skill of each row."""
+    n_skills: int
+
+    def __post_init__(self) -> None:
+        self.positions = np.asarray(self.positions, dtype=np.float64)
+        self.skills = np.asarray(self.skills, dtype=np.int64)
+        if self.positions.ndim != 2 or self.skills.shape != (len(self.positions),):
+            raise ValueError(
+                f"initiation positions must be (n, P) with one skill id per row, got "
+                f"{self.positions.shape} positions and {self.skills.shape} skills"
+            )
+        missing = sorted(set(range(self.n_skills)) - set(self.skills.tolist()))
+        if missing or (len(self.skills) and not 0 <= self.skills.min() <= self.skills.max() < self.n_skills):
+            raise ValueError(
+                f"every skill 0..{self.n_skills - 1} needs at least one start and no other id may "
+                f"appear; skills without a start: {missing}"
+            )
+        self._rows = [self.positions[self.skills == k] for k in range(self.n_skills)]
+
+    @classmethod
+    def from_segments(
+        cls,
+        observations: Sequence[np.ndarray],
+        boundaries: Sequence[Sequence[int]],
+        skills: Sequence[Sequence[int]],
+        n_skills: int,
+        dims: Sequence[int],
+    ) -> InitiationSets:
+        """The `dims` of each raw observation sequence at the first step of each segment."""
+        rows, ids = [], []
+        for obs, bounds, ks in zip(observations, boundaries, skills, strict=True):
+            starts = [0, *[int(b) for b in bounds]]
+            if len(starts) != len(ks):
+                raise ValueError(f"{len(bounds)} boundaries need {len(bounds) + 1} skills, got {len(ks)}")
+            for t, k in zip(starts, ks, strict=True):
+                rows.append(np.asarray(obs[t])[list(dims)])
+                ids.append(int(k))
+        return cls(np.array(rows), np.array(ids), n_skills)
+
+    def _check(self, skill: int) -> np.ndarray:
+        if not 0 <= int(skill) < self.n_skills:
+            raise ValueError(
+                f"skill {skill} is not in these initiation sets; valid ids are 0..{self.n_skills - 1}"
+            )
+        return self._rows[int(skill)]
+
+    def distance(self, position: np.ndarray, skill: int) -> float:
+        """Euclidean distance from `position` (P,) to the nearest demonstrated start of `skill`."""
+        rows = self._check(skill)
+        return float(np.sqrt(((rows - np.asarray(position)) ** 2).sum(axis=1).min()))
+
+    def nearest(self, position: np.ndarray, skill: int) -> np.ndarray:
+        """The demonstrated start of `skill` nearest to `position` (P,)."""
+        rows = self._check(skill)
+        return rows[int(((rows - np.asarray(position)) ** 2).sum(axis=1).argmin())].copy()
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        return {"positions": self.positions, "skills": self.skills}
+
+    @classmethod
+    def from_arrays(cls, arrays, n_skills: int) -> InitiationSets:
+        return cls(np.asarray(arrays["positions"]), np.asarray(arrays["skills"]), n_skills)
+
+
+def approach_action(
+    observation: np.ndarray, goal: np.ndarray, positions: ActionPositions, speed: float = 0.5
+) -> np.ndarray:
+    """The action moving every position target straight towards `goal` (P,), each by at most
+    `speed` action units a step (the env's actions are clipped to [-1, 1])."""
+    current = np.asarray(observation, dtype=np.float64)[list(positions.dims)]
+    return np.clip((np.asarray(goal) - current) / positions.scale, -speed, speed)
