@@ -1,6 +1,7 @@
 """Closed-loop success of SkillEnv: canonical playback, unseen compositions, flat BC reference.
 
     python benchmarks/skill_env_success.py [--library PATH] [--episodes 50] [--perturb-start 8]
+        [--no-flat-bc] [--no-approach] [--orders "a,b,c,d" ...]
 
 Every episode starts from a perturbed start (random actions drawn from the reset seed) on
 seeds from 1,000,000 up, disjoint from the demonstration seeds. For each of the library's
@@ -22,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine  # noqa: E402
 
 from loki_gym import evaluate
-from loki_gym.envs.skill_env import DEFAULT_LIBRARY
+from loki_gym.envs.skill_env import DEFAULT_LIBRARY, Approach
 from skills.library import SkillLibrary
 
 
@@ -35,6 +36,11 @@ def main() -> None:
     parser.add_argument("--perturb-start", type=int, default=8)
     parser.add_argument("--no-flat-bc", action="store_true", help="skip the flat BC reference")
     parser.add_argument(
+        "--no-approach",
+        action="store_true",
+        help="run every skill from wherever the arm is (SkillEnv(approach=None)), for the ablation",
+    )
+    parser.add_argument(
         "--orders", nargs="*", default=list(evaluate.UNSEEN_ORDERS), help="unseen orders to compose"
     )
     args = parser.parse_args()
@@ -42,10 +48,19 @@ def main() -> None:
     library = SkillLibrary.load(args.library)
     print(f"library {library.path}: skills {library.skill_names}")
     start = time.perf_counter()
+    approach = None if args.no_approach else Approach()
     result = evaluate.closed_loop(
-        library, args.episodes, args.perturb_start, flat_bc=not args.no_flat_bc, unseen=args.orders
+        library,
+        args.episodes,
+        args.perturb_start,
+        flat_bc=not args.no_flat_bc,
+        unseen=args.orders,
+        approach=approach,
     )
-    print(f"{args.episodes} episodes per row, perturbed starts ({args.perturb_start} random actions)\n")
+    print(
+        f"{args.episodes} episodes per row, perturbed starts ({args.perturb_start} random actions), "
+        f"approach {approach}\n"
+    )
     for name, row in result["rows"].items():
         if "error" in row:
             print(f"{name}: cannot compose ({row['error']})")

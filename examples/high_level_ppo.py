@@ -44,7 +44,7 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=20)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    kwargs = dict(tasks_to_complete=args.task, perturb_start=8, max_episode_steps=400, max_skill_steps=120)
+    kwargs = dict(tasks_to_complete=args.task, perturb_start=8, max_kitchen_steps=600, max_skill_steps=120)
     max_skills = 6
     env = gym.wrappers.TimeLimit(gym.make("LokiKitchenSkills-v0", **kwargs), max_episode_steps=max_skills)
     start = time.perf_counter()

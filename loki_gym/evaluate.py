@@ -20,7 +20,7 @@ from loki_gym.data.generate import EVAL_SEED_BASE
 from loki_gym.data.load import Trajectory
 from loki_gym.discovery import ROBOT_FEATURES
 from loki_gym.envs.programs import canonical_program, compose_program, play_many
-from loki_gym.envs.skill_env import random_start_action
+from loki_gym.envs.skill_env import DEFAULT_APPROACH, Approach, random_start_action
 from loki_gym.experts.task import ENV_ID, completed, parse_task
 from skills.align import edges
 from skills.baselines import FixedChunkBaseline, PeltBaseline
@@ -246,11 +246,12 @@ def closed_loop(
     library,
     episodes: int,
     perturb_start: int = 8,
-    max_episode_steps: int = 600,
+    max_kitchen_steps: int = 800,
     flat_bc: bool = True,
     unseen: Sequence[str] = UNSEEN_ORDERS,
     on_episode: Callable[[], None] | None = None,
     n_envs: int | None = None,
+    approach: Approach | None = DEFAULT_APPROACH,
 ) -> dict:
     """Canonical playback per task (with the flat BC reference on the same starts) and unseen
     compositions, on seeds from EVAL_SEED_BASE; p1..p4 and each skill's own success.
@@ -258,7 +259,9 @@ def closed_loop(
     SkillEnv episodes run in `n_envs` worker processes (default one per core) through
     `gymnasium.vector.AsyncVectorEnv` (`play_many`); the flat-BC reference runs in this one."""
     seeds = [EVAL_SEED_BASE + i for i in range(episodes)]
-    kwargs = dict(library=library, perturb_start=perturb_start, max_episode_steps=max_episode_steps)
+    kwargs = dict(
+        library=library, perturb_start=perturb_start, max_kitchen_steps=max_kitchen_steps, approach=approach
+    )
     # Worker processes load the library from its folder (a path pickles; torch modules need not).
     worker_kwargs = kwargs | {"library": str(library.path)}
     skill_hits: dict[str, list[bool]] = defaultdict(list)
@@ -282,7 +285,7 @@ def closed_loop(
         rows[f"{task} canonical"] = _p_levels(counts, len(parse_task(task)))
         if flat_bc and library.flat_bc is not None:
             kitchen = gym.make(
-                ENV_ID, tasks_to_complete=list(parse_task(task)), max_episode_steps=max_episode_steps
+                ENV_ID, tasks_to_complete=list(parse_task(task)), max_episode_steps=max_kitchen_steps
             )
             flat = []
             for seed in seeds:

@@ -36,13 +36,15 @@ def test_skill_env_recording(tiny_library, tmp_path):
     rrd = tmp_path / "episode.rrd"
     env = SkillEnv(tiny_library, tasks_to_complete=TASK, max_skill_steps=6, rerun=str(rrd))
     env.reset(seed=0)
-    steps = sum(env.step(k)[4]["low_level_steps"] for k in (0, 1))
+    infos = [env.step(k)[4] for k in (0, 1)]
     env.close()
+    steps = sum(i["low_level_steps"] for i in infos)
+    policy_steps = steps - sum(i["approach_steps"] for i in infos)  # beta is not asked while approaching
     rows = rows_by_entity(rrd)
     link7 = [e for e, a in rows if "panda0_link7" in e and "geom" not in e and a == "Transform3D"]
     assert len(link7) == 1 and rows[(link7[0], "Transform3D")] == steps + 1  # the start, then every step
-    assert rows[("/signals/beta", "Scalars")] == steps
-    assert rows[("/signals/threshold", "Scalars")] == steps
+    assert rows[("/signals/beta", "Scalars")] == policy_steps
+    assert rows[("/signals/threshold", "Scalars")] == policy_steps
     assert sum(n for (e, a), n in rows.items() if e.startswith("/timeline/") and a == "Scalars") == steps
     assert rows[("/log", "TextLog")] >= 3  # episode start and two skills
     assert sum(1 for e, a in rows if a == "Mesh3D") > 20  # the kitchen's meshes

@@ -54,14 +54,21 @@ class Approach:
     tolerance: float = 0.03
     """The approach ends when every joint is this near the goal ..."""
     max_steps: int = 100
-    """... or after this many low-level steps."""
+    """... or after this many low-level steps. (The position servo's steady-state error under
+    gravity can exceed `tolerance`, so some approaches hold the arm still at the goal until
+    this; ending them sooner, once the arm stopped getting nearer, took MKSH from 9 of 10
+    episodes to 0, the light switch failing after the kettle; why the wait matters is not
+    known.)"""
 
     def __post_init__(self) -> None:
         if not (self.radius >= 0 and 0 < self.speed <= 1 and self.tolerance > 0 and self.max_steps >= 1):
             raise ValueError(
-                "Approach needs radius >= 0, 0 < speed <= 1, tolerance > 0 and max_steps >= 1, got "
-                f"{self.radius}, {self.speed}, {self.tolerance}, {self.max_steps}"
+                f"Approach needs radius >= 0, 0 < speed <= 1, tolerance > 0 and max_steps >= 1, got {self}"
             )
+
+
+#: SkillEnv's default approach.
+DEFAULT_APPROACH = Approach()
 
 
 def random_start_action(rng: np.random.Generator) -> np.ndarray:
@@ -76,7 +83,9 @@ class SkillEnv(gym.Env):
     ----------
     library : a skill-library folder or a loaded `SkillLibrary` (default: the shipped one).
     tasks_to_complete : subtask names, in order, or one of the task codes (MKSH, MBTH, MSSH).
-    max_episode_steps : low-level kitchen step limit of an episode.
+    max_kitchen_steps : low-level kitchen step limit of an episode (approaches included).
+        Not `max_episode_steps`: `gym.make` takes that name for itself and wraps the env in a
+        `TimeLimit` counting skills.
     max_skill_steps : low-level steps after which a skill ends even if beta never fired.
     perturb_start : random low-level actions, drawn from the reset seed, before the first skill.
     approach : how a skill started far from where it was demonstrated first gets there
@@ -94,10 +103,10 @@ class SkillEnv(gym.Env):
         self,
         library: str | os.PathLike | SkillLibrary | None = None,
         tasks_to_complete: Sequence[str] | str = "MKSH",
-        max_episode_steps: int = 600,
+        max_kitchen_steps: int = 800,
         max_skill_steps: int = 200,
         perturb_start: int = 0,
-        approach: Approach | None = Approach(),
+        approach: Approach | None = DEFAULT_APPROACH,
         render_mode: str | None = None,
         rerun: str | os.PathLike | None = None,
         torch_threads: int | None = 1,
@@ -109,7 +118,7 @@ class SkillEnv(gym.Env):
         else:
             self.library = SkillLibrary.load(library if library is not None else DEFAULT_LIBRARY)
         self.tasks_to_complete = parse_task(tasks_to_complete)
-        for name, value in (("max_episode_steps", max_episode_steps), ("max_skill_steps", max_skill_steps)):
+        for name, value in (("max_kitchen_steps", max_kitchen_steps), ("max_skill_steps", max_skill_steps)):
             if int(value) < 1:
                 raise ValueError(f"{name} must be a positive number of low-level steps, got {value}")
         if perturb_start < 0:
@@ -126,7 +135,7 @@ class SkillEnv(gym.Env):
             ENV_ID,
             tasks_to_complete=list(self.tasks_to_complete),
             terminate_on_tasks_completed=True,
-            max_episode_steps=int(max_episode_steps),
+            max_episode_steps=int(max_kitchen_steps),
             render_mode=render_mode,
         )
         self.action_space = spaces.Discrete(self.library.n_skills)
@@ -270,17 +279,17 @@ class SkillEnv(gym.Env):
             goal = self.library.approach_goal(self._kitchen_obs, skill, self.approach.radius)
         if goal is None:
             return 0, False, False
-        positions = self.library.action_positions
+        positions, settings = self.library.action_positions, self.approach
         dims = list(positions.dims)
-        for n in range(1, self.approach.max_steps + 1):
-            action = approach_action(self._kitchen_obs, goal, positions, self.approach.speed)
+        for n in range(1, settings.max_steps + 1):
+            action = approach_action(self._kitchen_obs, goal, positions, settings.speed)
             terminated, truncated, new = self._advance(action)
             self._record(skill, float("nan"), new)
             if terminated or truncated:
                 return n, terminated, truncated
-            if np.abs(goal - self._kitchen_obs[dims]).max() < self.approach.tolerance:
+            if np.abs(goal - self._kitchen_obs[dims]).max() < settings.tolerance:
                 return n, False, False
-        return self.approach.max_steps, False, False
+        return settings.max_steps, False, False
 
     def _check_action(self, action) -> int:
         value = np.asarray(action)
