@@ -40,6 +40,10 @@ UNSEEN_ORDERS = (
     "kettle,microwave,light switch,hinge cabinet",
     "microwave,light switch,kettle,hinge cabinet",
     "microwave,bottom burner,light switch,hinge cabinet",
+    # Each task rotated by one (its first subtask moved to the end): none starts with the microwave.
+    "kettle,light switch,hinge cabinet,microwave",
+    "bottom burner,top burner,hinge cabinet,microwave",
+    "light switch,slide cabinet,hinge cabinet,microwave",
 )
 
 

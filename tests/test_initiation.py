@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 
 import numpy as np
@@ -51,7 +52,7 @@ def test_approach_moves_every_target_towards_the_goal_at_most_speed():
 def test_library_rejects_a_tampered_initiation_file(tiny_library, tmp_path):
     assert tiny_library.initiation is not None  # the pipeline keeps every skill's starts
     assert set(tiny_library.initiation.skills.tolist()) == set(range(tiny_library.n_skills))
-    path = tiny_library.save(tmp_path / "lib")
+    path = copy.deepcopy(tiny_library).save(tmp_path / "lib")  # save() repoints the library it saves
     loaded = SkillLibrary.load(path)
     np.testing.assert_array_equal(loaded.initiation.positions, tiny_library.initiation.positions)
     np.savez_compressed(path / "initiation.npz", positions=np.zeros((1, 9)), skills=np.zeros(1, dtype=int))

@@ -147,6 +147,11 @@ def test_bad_settings_are_named(tiny_library):
         Approach(speed=2.0)
     with pytest.raises(ValueError, match="max_skill_steps"):
         SkillEnv(tiny_library, tasks_to_complete=TASK, max_skill_steps=0)
+    with pytest.raises(ValueError, match="max_kitchen_steps"):
+        SkillEnv(tiny_library, tasks_to_complete=TASK, max_kitchen_steps=0)
+    env = gym.make("LokiKitchenSkills-v0", library=tiny_library.path, max_kitchen_steps=37)
+    assert env.unwrapped.kitchen.spec.max_episode_steps == 37  # reaches the kitchen, not gym.make
+    env.close()
     with pytest.raises(ValueError, match="unknown subtask|valid"):
         SkillEnv(tiny_library, tasks_to_complete=["fridge"])
 
