@@ -88,10 +88,14 @@ def skill_inputs(
     `world` (indices into the states' columns), and the world dimensions the skill's segments
     move by at least `share` of the most they move any (`skill_effects`). A skill without
     segments sees everything."""
+    return effect_masks(skill_effects(states, boundaries, skills, n_skills, world), world, share)
+
+
+def effect_masks(effects: np.ndarray, world: Sequence[int], share: float = 0.25) -> np.ndarray:
+    """`skill_inputs` from already computed `skill_effects`."""
     world = np.asarray(world, dtype=int)
-    effects = skill_effects(states, boundaries, skills, n_skills, world)
     masks = np.ones(effects.shape, dtype=np.float32)
-    for k in range(n_skills):
+    for k in range(len(effects)):
         change = effects[k, world]
         if change.max() > 0:
             masks[k, world] = change >= share * change.max()
@@ -161,8 +165,9 @@ def fit_hierarchy(
     masks = effects = None
     if world_features is not None:
         world = scaler.kept_index(world_features)
-        masks = skill_inputs(states, boundaries, skills, n_skills, world, config.focus_share)
-        effects = np.where(masks > 0, skill_effects(states, boundaries, skills, n_skills, world), 0.0)
+        moves = skill_effects(states, boundaries, skills, n_skills, world)
+        masks = effect_masks(moves, world, config.focus_share)
+        effects = np.where(masks > 0, moves, 0.0)
         if not (config.focus_termination or config.focus_policy):
             masks = None
     termination = TerminationFunction(config.termination, random_state=random_state, progress=progress)

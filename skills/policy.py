@@ -193,14 +193,14 @@ class ConditionedPolicy:
             schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=self.config.epochs)
         self.losses_ = []
         for _ in trange(self.config.epochs, desc=desc, disable=not self.progress, leave=False):
-            if schedule is not None and self.losses_:
-                schedule.step()
             total = 0.0
             for idx in minibatches(len(s), batch, rng):
                 loss = gaussian_nll(*self.net_(st[idx], ct[idx]), at[idx], mt[idx] if chunk > 1 else None)
                 descend(opt, loss)
                 total += loss.item() * len(idx)
             self.losses_.append(total / len(s))
+            if schedule is not None:
+                schedule.step()
         self.net_.eval()
         return self
 
