@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from skills.align import edges
 from skills.features import ActionPositions
 
 
@@ -60,10 +61,9 @@ class InitiationSets:
         """The `dims` of each raw observation sequence at the first step of each segment."""
         rows, ids = [], []
         for obs, bounds, ks in zip(observations, boundaries, skills, strict=True):
-            starts = [0, *[int(b) for b in bounds]]
-            if len(starts) != len(ks):
+            if len(bounds) + 1 != len(ks):
                 raise ValueError(f"{len(bounds)} boundaries need {len(bounds) + 1} skills, got {len(ks)}")
-            for t, k in zip(starts, ks, strict=True):
+            for (t, _), k in zip(edges(bounds, len(obs)), ks, strict=True):
                 rows.append(np.asarray(obs[t])[list(dims)])
                 ids.append(int(k))
         return cls(np.array(rows), np.array(ids), n_skills)

@@ -190,6 +190,11 @@ class SkillLibrary:
         own = self.effects[skill] > 0
         return float(change[own].sum() / self.effects[skill][own].sum())
 
+    def effect_made(self, start: np.ndarray, observation: np.ndarray, skill: int) -> bool:
+        """Whether `skill` moved its objects enough since `start` for beta to end it
+        (`TerminationConfig.min_effect`)."""
+        return self.effect_share(start, observation, skill) >= self.termination.config.min_effect
+
     def should_stop(
         self, observation: np.ndarray, skill: int, steps_run: int, start: np.ndarray | None = None
     ) -> bool:
@@ -198,9 +203,7 @@ class SkillLibrary:
         self._check_skill(skill)
         if not self.termination.should_stop(self.state(observation), skill, steps_run):
             return False
-        if start is None:
-            return True
-        return self.effect_share(start, observation, skill) >= self.termination.config.min_effect
+        return start is None or self.effect_made(start, observation, skill)
 
     def skill_id(self, name: str) -> int:
         """The id of the skill called `name`; the error lists the names the library has."""

@@ -228,7 +228,9 @@ class SkillEnv(gym.Env):
                 self._record(skill, beta, new)
                 if terminated or truncated:
                     break
-                if self.library.termination.stops(beta, ran) and self._effect_made(start, skill):
+                if self.library.termination.stops(beta, ran) and self.library.effect_made(
+                    start, self._kitchen_obs, skill
+                ):
                     ended_by = "beta"
                     break
         if recorder is not None:
@@ -265,11 +267,6 @@ class SkillEnv(gym.Env):
             self._recorder.step(self._clock, self.kitchen.unwrapped.data, skill, beta)
             if new:
                 self._recorder.completed(self._clock, new)
-
-    def _effect_made(self, start: np.ndarray, skill: int) -> bool:
-        """Whether the skill's own objects moved enough since `start` for beta to end it."""
-        share = self.library.effect_share(start, self._kitchen_obs, skill)
-        return share >= self.library.termination.config.min_effect
 
     def _approach(self, skill: int) -> tuple[int, bool, bool]:
         """Bring the arm to `skill`'s nearest demonstrated start when it is far from all of
