@@ -102,6 +102,16 @@ def effect_masks(effects: np.ndarray, world: Sequence[int], share: float = 0.25)
     return masks
 
 
+def context_masks(effects: np.ndarray) -> np.ndarray:
+    """(K, d) 0/1: the dimensions other skills move and skill k does not, from each skill's
+    own moves (`Hierarchy.effects`: 0 where a skill is not the mover), the context
+    `BCConfig.context_swap` replaces. A dimension no skill moves much (say an object's
+    small tilt) stays real for every skill."""
+    own = np.asarray(effects) > 0
+    owned_by_others = own.sum(axis=0, keepdims=True) - own > 0
+    return (owned_by_others & ~own).astype(np.float32)
+
+
 def skill_embeddings(
     segment_embeddings: Sequence[np.ndarray], skills: Sequence[Sequence[int]], n_skills: int
 ) -> np.ndarray:
@@ -168,20 +178,24 @@ def fit_hierarchy(
         moves = skill_effects(states, boundaries, skills, n_skills, world)
         masks = effect_masks(moves, world, config.focus_share)
         effects = np.where(masks > 0, moves, 0.0)
-        if not (config.focus_termination or config.focus_policy):
-            masks = None
     termination = TerminationFunction(config.termination, random_state=random_state, progress=progress)
     termination.fit(states, boundaries, skills, n_skills, masks if config.focus_termination else None)
     flat_inputs = inputs
     policy_masks = masks if config.focus_policy else None
     if policy_masks is not None:
         inputs = [x * masks[i] for x, i in zip(inputs, ids, strict=True)]
+    context = None
+    if masks is not None and config.policy.context_swap > 0:
+        others = context_masks(effects)
+        context = [others[i] for i in ids]
     policy = ConditionedPolicy(config.policy, random_state=random_state, progress=progress)
-    policy.fit(inputs, acts, [onehot[i] for i in ids], positions, desc="LOKI-O policy")
+    policy.fit(inputs, acts, [onehot[i] for i in ids], positions, desc="LOKI-O policy", context=context)
     embedding_policy = None
     if config.embedding_policy:
         embedding_policy = ConditionedPolicy(config.policy, random_state=random_state, progress=progress)
-        embedding_policy.fit(inputs, acts, [embeddings[i] for i in ids], positions, desc="LOKI-E policy")
+        embedding_policy.fit(
+            inputs, acts, [embeddings[i] for i in ids], positions, desc="LOKI-E policy", context=context
+        )
     task_list = sorted(set(tasks), key=str)
     flat = None
     if config.flat_bc:

@@ -47,6 +47,11 @@ class BCConfig:
     """Decay the learning rate to 0 along a cosine over the epochs. With a constant rate the
     last minibatches' noise decided which kitchen subtask a training run got wrong
     (docs/skill-env-status.md)."""
+    context_swap: float = 0.0
+    """Share of training steps whose context dimensions (`fit`'s `context`, e.g. the objects
+    other skills move) are replaced by those of a random training step, so the policy meets
+    object states its skill never saw in the demonstrations (a closed microwave during the
+    kettle) without losing the context it can use. 0: off."""
 
 
 class GaussianPolicyNet(nn.Module):
@@ -162,9 +167,11 @@ class ConditionedPolicy:
         conditions: Sequence[np.ndarray],
         positions: Sequence[np.ndarray] | None = None,
         desc: str = "behaviour cloning",
+        context: Sequence[np.ndarray] | None = None,
     ) -> ConditionedPolicy:
         """Lists of (T_i, .) arrays; `positions` (T_i, A) are what each action increments, in
-        the actions' units (`ActionPositions.normalised`), for relative chunks."""
+        the actions' units (`ActionPositions.normalised`), for relative chunks; `context`
+        (T_i, d) 0/1 marks the state dimensions `config.context_swap` may replace."""
         chunk = self.config.chunk
         s, c = (np.concatenate(x).astype(np.float32) for x in (states, conditions))
         self.relative_ = positions is not None
@@ -180,6 +187,11 @@ class ConditionedPolicy:
         m = np.concatenate([_future_mask(len(x), chunk) for x in actions])
         if not (len(s) == len(a) == len(c)):
             raise ValueError(f"states, actions and conditions differ in length: {len(s)}, {len(a)}, {len(c)}")
+        swap = None
+        if context is not None and self.config.context_swap > 0:
+            swap = torch.from_numpy(np.concatenate(context).astype(np.float32))
+            if swap.shape != s.shape:
+                raise ValueError(f"context must be shaped like the states {s.shape}, got {tuple(swap.shape)}")
         torch.manual_seed(self.random_state)
         rng = np.random.default_rng(self.random_state)
         self.net_ = GaussianPolicyNet(s.shape[1], c.shape[1], a.shape[-1], self.config)
@@ -195,7 +207,8 @@ class ConditionedPolicy:
         for _ in trange(self.config.epochs, desc=desc, disable=not self.progress, leave=False):
             total = 0.0
             for idx in minibatches(len(s), batch, rng):
-                loss = gaussian_nll(*self.net_(st[idx], ct[idx]), at[idx], mt[idx] if chunk > 1 else None)
+                x = st[idx] if swap is None else self._swapped(st, swap, idx, rng)
+                loss = gaussian_nll(*self.net_(x, ct[idx]), at[idx], mt[idx] if chunk > 1 else None)
                 descend(opt, loss)
                 total += loss.item() * len(idx)
             self.losses_.append(total / len(s))
@@ -203,6 +216,13 @@ class ConditionedPolicy:
                 schedule.step()
         self.net_.eval()
         return self
+
+    def _swapped(self, states: torch.Tensor, context: torch.Tensor, idx: np.ndarray, rng) -> torch.Tensor:
+        """States `idx` with the context of a `context_swap` share taken from random steps."""
+        chosen = torch.from_numpy(rng.random(len(idx)) < self.config.context_swap)
+        donors = torch.from_numpy(rng.integers(0, len(states), len(idx)))
+        m = context[idx] * chosen[:, None]
+        return states[idx] * (1 - m) + states[donors] * m
 
     def act_chunk(self, state: np.ndarray, condition: np.ndarray) -> np.ndarray:
         """Mean actions (n, chunk, A) for states (n, d) with matching condition rows."""

@@ -10,6 +10,7 @@ import pytest
 from skills.features import ActionPositions, TransitionScaler
 from skills.hierarchy import (
     HierarchyConfig,
+    context_masks,
     fit_hierarchy,
     skill_effects,
     skill_embeddings,
@@ -323,3 +324,31 @@ def test_skill_inputs_keep_the_robot_and_what_each_skill_moves():
         world_features=[1],
     )
     assert parts.input_masks is not None and parts.termination.input_masks_ is None
+
+
+def test_context_masks_are_what_other_skills_move():
+    """Dim 0 the robot; skill 0 moves 1, skill 1 moves 2 and 3, skill 2 has no segment."""
+    effects = np.array([[0, 0.5, 0, 0], [0, 0, 0.2, 0.3], [0, 0, 0, 0]])
+    np.testing.assert_array_equal(context_masks(effects), [[0, 0, 1, 1], [0, 1, 0, 0], [0, 1, 1, 1]])
+
+
+def test_context_swap_teaches_the_policy_to_ignore_the_context():
+    """The action equals a context dimension in the data: with every step's context swapped
+    for a random step's, the policy can no longer follow it; unswapped, it does."""
+    rng = np.random.default_rng(0)
+    states = rng.normal(size=(600, 2)).astype(np.float32)
+    actions = states[:, 1:].copy()  # dim 1 is the context
+    context = np.tile(np.array([[0, 1]], dtype=np.float32), (600, 1))
+    cond = np.ones((600, 1), dtype=np.float32)
+    probe = np.array([[0.0, -1.0], [0.0, 1.0]], dtype=np.float32)
+
+    def slope(swap: float) -> float:
+        config = BCConfig(epochs=40, hidden=32, chunk=1, context_swap=swap, cosine=False)
+        policy = ConditionedPolicy(config).fit([states], [actions], [cond], context=[context])
+        out = policy.act(probe, np.ones((2, 1)))[:, 0]
+        return float(out[1] - out[0]) / 2
+
+    assert slope(0.0) > 0.8 and abs(slope(1.0)) < 0.2
+    with pytest.raises(ValueError, match="context must be shaped like the states"):
+        bad = BCConfig(epochs=1, hidden=8, chunk=1, context_swap=0.5)
+        ConditionedPolicy(bad).fit([states], [actions], [cond], context=[context[:, :1]])
