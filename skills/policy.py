@@ -47,11 +47,16 @@ class BCConfig:
     """Decay the learning rate to 0 along a cosine over the epochs. With a constant rate the
     last minibatches' noise decided which kitchen subtask a training run got wrong
     (docs/skill-env-status.md)."""
-    context_swap: float = 0.0
-    """Share of training steps whose context dimensions (`fit`'s `context`, e.g. the objects
-    other skills move) are replaced by those of a random training step, so the policy meets
-    object states its skill never saw in the demonstrations (a closed microwave during the
-    kettle) without losing the context it can use. 0: off."""
+    context_swap: float = 0.7
+    """Share of training steps whose context dimensions (`fit`'s `context`: in `fit_hierarchy`
+    the world dimensions other skills move, `context_masks`) are replaced by those of a random
+    training step, so a skill's policy meets object states its demonstrations never showed
+    it (the kettle with the microwave closed) and learns to rely on its own objects without
+    losing the context entirely. Acts only where a context is given; 0: off."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.context_swap <= 1.0:
+            raise ValueError(f"context_swap is a share of training steps, in [0, 1]; got {self.context_swap}")
 
 
 class GaussianPolicyNet(nn.Module):

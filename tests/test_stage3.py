@@ -352,3 +352,5 @@ def test_context_swap_teaches_the_policy_to_ignore_the_context():
     with pytest.raises(ValueError, match="context must be shaped like the states"):
         bad = BCConfig(epochs=1, hidden=8, chunk=1, context_swap=0.5)
         ConditionedPolicy(bad).fit([states], [actions], [cond], context=[context[:, :1]])
+    with pytest.raises(ValueError, match=r"context_swap is a share .* in \[0, 1\]"):
+        BCConfig(context_swap=1.5)
