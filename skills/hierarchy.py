@@ -39,8 +39,9 @@ class HierarchyConfig:
     the light switch). Applies when `fit_hierarchy` is given `world_features`."""
     focus_policy: bool = False
     """The same for the policies pi(a | s, k) (flat BC, which has no skill, always reads
-    everything). Off by default: in the kitchen it made the canonical tasks depend on the
-    training run (docs/skill-env-status.md)."""
+    everything; the policies' `context_swap` then has nothing to swap). Off by default: in
+    the kitchen it made the canonical tasks depend on the training run
+    (docs/skill-env-status.md)."""
     focus_share: float = 0.25
     """A world dimension belongs to a skill when the skill moves it by at least this share of
     the most it moves any world dimension."""
@@ -185,7 +186,7 @@ def fit_hierarchy(
     if policy_masks is not None:
         inputs = [x * masks[i] for x, i in zip(inputs, ids, strict=True)]
     context = None
-    if masks is not None and config.policy.context_swap > 0:
+    if masks is not None and config.policy.context_swap > 0 and not config.focus_policy:
         others = context_masks(effects)
         context = [others[i] for i in ids]
     policy = ConditionedPolicy(config.policy, random_state=random_state, progress=progress)

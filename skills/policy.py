@@ -222,7 +222,9 @@ class ConditionedPolicy:
         self.net_.eval()
         return self
 
-    def _swapped(self, states: torch.Tensor, context: torch.Tensor, idx: np.ndarray, rng) -> torch.Tensor:
+    def _swapped(
+        self, states: torch.Tensor, context: torch.Tensor, idx: torch.Tensor, rng: np.random.Generator
+    ) -> torch.Tensor:
         """States `idx` with the context of a `context_swap` share taken from random steps."""
         chosen = torch.from_numpy(rng.random(len(idx)) < self.config.context_swap)
         donors = torch.from_numpy(rng.integers(0, len(states), len(idx)))

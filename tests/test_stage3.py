@@ -354,3 +354,30 @@ def test_context_swap_teaches_the_policy_to_ignore_the_context():
         ConditionedPolicy(bad).fit([states], [actions], [cond], context=[context[:, :1]])
     with pytest.raises(ValueError, match=r"context_swap is a share .* in \[0, 1\]"):
         BCConfig(context_swap=1.5)
+
+
+def test_fit_hierarchy_swaps_context_for_the_skill_policies_only():
+    """Skill 0 moves dim 0 and skill 1 dim 1, so each is the other's context: the swap
+    changes LOKI-O and LOKI-E, not flat BC (no skill), and not at all without a world."""
+    obs, act, tasks = synthetic(n=2)
+    scaler = TransitionScaler().fit(obs, act)
+    args = (obs, act, tasks, [[30]] * 2, [[0, 1]] * 2, 2, np.eye(2), scaler)
+    probe, cond = scaler.states(obs[0][:-1]), np.eye(2)[np.repeat([0, 1], 30)]
+
+    def fitted(swap: float, world=(0, 1)):
+        policy = BCConfig(epochs=3, hidden=32, context_swap=swap)
+        config = HierarchyConfig(termination=FAST.termination, policy=policy)
+        parts = fit_hierarchy(*args, config, world_features=world)
+        return [
+            p.act(probe, c)
+            for p, c in (
+                (parts.policy, cond),
+                (parts.embedding_policy, cond),
+                (parts.flat_bc, np.eye(2)[[0] * 60]),
+            )
+        ]
+
+    real, swapped, unworldly = fitted(0.0), fitted(0.7), fitted(0.7, world=None)
+    assert not np.allclose(real[0], swapped[0]) and not np.allclose(real[1], swapped[1])
+    np.testing.assert_array_equal(real[2], swapped[2])
+    np.testing.assert_array_equal(unworldly[0], fitted(0.0, world=None)[0])
