@@ -186,9 +186,10 @@ class SkillLibrary:
         self._check_skill(skill)
         if self.effects is None or not self.effects[skill].any():
             return float("inf")
-        change = np.abs(self.state(observation)[0] - self.state(start)[0])
-        own = self.effects[skill] > 0
-        return float(change[own].sum() / self.effects[skill][own].sum())
+        own = np.flatnonzero(self.effects[skill])  # among the kept dims; normalising is affine
+        raw = self.scaler.keep_[own]
+        moved = np.abs(np.asarray(observation)[raw] - np.asarray(start)[raw]) / self.scaler.obs_std_[own]
+        return float(moved.sum() / self.effects[skill][own].sum())
 
     def effect_made(self, start: np.ndarray, observation: np.ndarray, skill: int) -> bool:
         """Whether `skill` moved its objects enough since `start` for beta to end it

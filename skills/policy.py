@@ -14,7 +14,7 @@ absolute targets (`ChunkedActor`).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -128,6 +128,7 @@ class ChunkedActor:
         # and their weights: one step older means exp(-ensemble_decay) times the weight.
         self._sums: np.ndarray | None = None
         self._weights: np.ndarray | None = None
+        self._condition: bytes | None = None
 
     def __call__(
         self, state: np.ndarray, condition: np.ndarray, position: np.ndarray | None = None
@@ -136,7 +137,10 @@ class ChunkedActor:
         relative = getattr(self.policy, "relative_", False)
         if relative and position is None:
             raise ValueError("this policy predicts position targets: pass the current `position`")
-        chunk = self.policy.act_chunk(state, condition)[0]
+        key = np.asarray(condition, dtype=np.float32).tobytes()
+        if key != self._condition:  # a skill's condition is fixed while it runs
+            self._forward, self._condition = self.policy.chunk_for(condition), key
+        chunk = self._forward(state)
         if relative:
             chunk = chunk + np.asarray(position, dtype=chunk.dtype)
         if self._sums is None:
@@ -242,6 +246,29 @@ class ConditionedPolicy:
         with torch.no_grad():
             mean, _ = self.net_(torch.as_tensor(s), torch.as_tensor(c))
         return mean.numpy().reshape(len(s), chunk, n_action)
+
+    def chunk_for(self, condition: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+        """One state -> its mean chunk (chunk, A) under a fixed `condition`, in numpy, with the
+        condition folded into the first layer's bias and only the mean outputs computed: what
+        an env step needs, at about half the cost of `act_chunk`."""
+        full = numpy_copy(self, self.net_.body)
+        c = np.asarray(condition, dtype=np.float32).reshape(-1)
+        n_state = full.weights[0].shape[0] - len(c)
+        weights, biases = [w.copy() for w in full.weights], [b.copy() for b in full.biases]
+        biases[0] = biases[0] + c @ weights[0][n_state:]
+        weights[0] = weights[0][:n_state].copy()
+        chunk, n_action = self.net_.chunk, self.net_.n_action
+        means = (np.arange(chunk)[:, None] * 2 * n_action + np.arange(n_action)).reshape(-1)
+        weights[-1], biases[-1] = weights[-1][:, means].copy(), biases[-1][means].copy()
+        hidden = list(zip(weights[:-1], biases[:-1], strict=True))
+
+        def forward(state: np.ndarray) -> np.ndarray:
+            x = np.asarray(state, dtype=np.float32).reshape(-1)
+            for w, b in hidden:
+                x = np.maximum(x @ w + b, 0.0)
+            return (x @ weights[-1] + biases[-1]).reshape(chunk, n_action)
+
+        return forward
 
     def act(self, state: np.ndarray, condition: np.ndarray) -> np.ndarray:
         """The mean action (n, A) for states (n, d): with chunking, the chunk's first action."""

@@ -57,6 +57,18 @@ def test_beta_never_firing_ends_at_the_cap(tiny_library):
     env.close()
 
 
+def test_effect_share_is_the_normalised_move_over_the_skills_mean_move(tiny_library):
+    rng = np.random.default_rng(0)
+    start, now = rng.normal(size=(2, 59))
+    for k in range(tiny_library.n_skills):
+        own = tiny_library.effects[k] > 0
+        if not own.any():
+            continue
+        moved = np.abs(tiny_library.state(now)[0] - tiny_library.state(start)[0])[own].sum()
+        expected = moved / tiny_library.effects[k][own].sum()
+        assert tiny_library.effect_share(start, now, k) == pytest.approx(expected, rel=1e-5)
+
+
 def test_beta_ends_a_skill_only_after_its_objects_moved(tiny_library):
     library = copy.deepcopy(tiny_library)
     assert library.effects is not None and library.effects.shape == (

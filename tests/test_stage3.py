@@ -190,6 +190,21 @@ def test_numpy_forward_matches_torch_for_single_steps():
     np.testing.assert_allclose(single, beta.probability(batch, 1), rtol=1e-4, atol=1e-6)
 
 
+def test_chunk_for_a_fixed_condition_matches_act_chunk():
+    obs, act, tasks = synthetic(n=2)
+    states = [np.asarray(o[:-1], dtype=np.float32) for o in obs]
+    conds = [np.tile(np.eye(3, dtype=np.float32)[[i]], (len(a), 1)) for i, a in enumerate(act)]
+    for chunk in (1, 4):
+        config = BCConfig(epochs=2, hidden=16, chunk=chunk)
+        policy = ConditionedPolicy(config).fit(states, act, conds)
+        probe = np.random.default_rng(1).normal(size=(5, 2)).astype(np.float32)
+        for k in range(3):
+            forward = policy.chunk_for(np.eye(3)[k])
+            expected = policy.act_chunk(probe, np.tile(np.eye(3)[[k]], (5, 1)))
+            got = np.stack([forward(p) for p in probe])
+            np.testing.assert_allclose(got, expected.reshape(5, chunk, -1), rtol=1e-5, atol=1e-6)
+
+
 def test_chunked_actor_is_the_exponentially_weighted_mean_of_overlapping_chunks():
     class Stub:
         config = BCConfig(chunk=3, ensemble_decay=0.5)
@@ -197,9 +212,12 @@ def test_chunked_actor_is_the_exponentially_weighted_mean_of_overlapping_chunks(
         def __init__(self):
             self.calls = 0
 
-        def act_chunk(self, state, condition):
-            self.calls += 1
-            return np.arange(3, dtype=float)[None, :, None] + 10.0 * self.calls  # (1, chunk, 1)
+        def chunk_for(self, condition):
+            def forward(state):
+                self.calls += 1
+                return np.arange(3, dtype=float)[:, None] + 10.0 * self.calls  # (chunk, 1)
+
+            return forward
 
     actor = ChunkedActor(Stub())
     out = [float(actor(None, None)[0]) for _ in range(4)]
@@ -229,8 +247,8 @@ def test_chunked_actor_with_positions_ensembles_absolute_targets():
         config = BCConfig(chunk=3, ensemble_decay=0.1)
         relative_ = True
 
-        def act_chunk(self, state, condition):
-            return np.full((1, 3, 1), 5.0 - state[0])  # the target relative to the position seen
+        def chunk_for(self, condition):
+            return lambda state: np.full((3, 1), 5.0 - state[0])  # the target relative to the position seen
 
     actor = ChunkedActor(Aims())
     for position in (0.0, 1.0, 1.5, 4.0):

@@ -223,16 +223,19 @@ class SkillEnv(gym.Env):
                 ran += 1
                 if terminated or truncated:
                     ended_by = "episode end"
-                elif ran >= min_steps or recorder is not None:  # earlier it cannot end the skill
+                    self._record(skill, beta, new)
+                    break
+                # Beta can end the skill only after min_steps and once its objects moved
+                # (the effect check, far cheaper than beta's net): ask it only then.
+                may_end = ran >= min_steps and self.library.effect_made(start, self._kitchen_obs, skill)
+                if may_end or recorder is not None:
                     beta = self.library.beta(self._kitchen_obs, skill)
                 self._record(skill, beta, new)
-                if terminated or truncated:
-                    break
-                if self.library.termination.stops(beta, ran) and self.library.effect_made(
-                    start, self._kitchen_obs, skill
-                ):
+                if may_end and self.library.termination.stops(beta, ran):
                     ended_by = "beta"
                     break
+            if ended_by == "cap":  # report beta's last word even where it was not needed
+                beta = self.library.beta(self._kitchen_obs, skill)
         if recorder is not None:
             recorder.flush()
         terminated = terminated or all(n in self._done for n in self.tasks_to_complete)
