@@ -34,6 +34,13 @@ class NumpyMLP:
         self.weights = [m.weight.detach().numpy().T.copy() for m in linears]
         self.biases = [m.bias.detach().numpy().copy() for m in linears]
 
+    @classmethod
+    def from_arrays(cls, weights: list[np.ndarray], biases: list[np.ndarray]) -> NumpyMLP:
+        """The same forward pass over given (in, out) weights and biases."""
+        made = cls.__new__(cls)
+        made.weights, made.biases = weights, biases
+        return made
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=np.float32)
         last = len(self.weights) - 1

@@ -22,7 +22,7 @@ import torch
 from torch import nn
 from tqdm.auto import trange
 
-from skills.nets import SMALL_BATCH, descend, minibatches, mlp, numpy_copy
+from skills.nets import SMALL_BATCH, NumpyMLP, descend, minibatches, mlp, numpy_copy
 
 
 @dataclass(frozen=True)
@@ -254,21 +254,15 @@ class ConditionedPolicy:
         full = numpy_copy(self, self.net_.body)
         c = np.asarray(condition, dtype=np.float32).reshape(-1)
         n_state = full.weights[0].shape[0] - len(c)
-        weights, biases = [w.copy() for w in full.weights], [b.copy() for b in full.biases]
+        weights, biases = list(full.weights), list(full.biases)  # only the ends change
         biases[0] = biases[0] + c @ weights[0][n_state:]
-        weights[0] = weights[0][:n_state].copy()
+        weights[0] = weights[0][:n_state]
         chunk, n_action = self.net_.chunk, self.net_.n_action
         means = (np.arange(chunk)[:, None] * 2 * n_action + np.arange(n_action)).reshape(-1)
-        weights[-1], biases[-1] = weights[-1][:, means].copy(), biases[-1][means].copy()
-        hidden = list(zip(weights[:-1], biases[:-1], strict=True))
-
-        def forward(state: np.ndarray) -> np.ndarray:
-            x = np.asarray(state, dtype=np.float32).reshape(-1)
-            for w, b in hidden:
-                x = np.maximum(x @ w + b, 0.0)
-            return (x @ weights[-1] + biases[-1]).reshape(chunk, n_action)
-
-        return forward
+        # C order, as the full net's (a column pick is not, and BLAS would round differently)
+        weights[-1], biases[-1] = np.ascontiguousarray(weights[-1][:, means]), biases[-1][means]
+        folded = NumpyMLP.from_arrays(weights, biases)
+        return lambda state: folded(np.reshape(state, -1)).reshape(chunk, n_action)
 
     def act(self, state: np.ndarray, condition: np.ndarray) -> np.ndarray:
         """The mean action (n, A) for states (n, d): with chunking, the chunk's first action."""
