@@ -3,14 +3,21 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import sys
 import time
+
+# gymnasium-robotics prints a notice about its Adroit envs to stderr when first imported; it
+# has nothing to do with the kitchen, so the `loki` command keeps it out of its output.
+with contextlib.redirect_stderr(io.StringIO()):
+    import gymnasium_robotics  # noqa: F401
 
 from loki_gym.data.generate import DEFAULT_DATASET_ID, DEFAULT_TASKS, GenerateConfig, generate
 from loki_gym.data.load import DatasetError
 from loki_gym.discovery import DiscoverConfig
 from loki_gym.experts.task import TASK_CODES, DemoConfig
-from skills.library import LibraryError
+from skills.library import LibraryError, SkillLibrary
 
 
 def _generate(args: argparse.Namespace) -> int:
@@ -108,7 +115,9 @@ def _view(args: argparse.Namespace) -> int:
     from loki_gym.envs.skill_env import DEFAULT_LIBRARY
     from loki_gym.viz.dataset_view import record_episode
 
-    library = args.library or (DEFAULT_LIBRARY if args.dataset_id == DEFAULT_DATASET_ID else None)
+    library = args.library
+    if library is None and SkillLibrary.made_from(DEFAULT_LIBRARY) == args.dataset_id:
+        library = DEFAULT_LIBRARY  # the shipped library's own dataset: its signals belong to it
     counts = record_episode(args.dataset_id, args.episode, args.out, library)
     print(f"episode {args.episode} of {args.dataset_id}: {counts.get('poses', 0)} steps in 3D", end="")
     print(f", discovery signals from {library}" if library else "")
@@ -238,7 +247,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     view.add_argument("--dataset-id", default=DEFAULT_DATASET_ID)
     view.add_argument("--episode", type=int, default=0)
-    view.add_argument("--library", help="skill library (default: the shipped one, for the default dataset)")
+    view.add_argument(
+        "--library",
+        help="skill library made from this dataset (default: the shipped one, for its own dataset)",
+    )
     view.add_argument("--out", default="out/view.rrd", help="recording to write (default out/view.rrd)")
     view.set_defaults(func=_view)
     return parser

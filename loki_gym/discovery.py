@@ -15,6 +15,7 @@ import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -24,7 +25,7 @@ from loki_gym.naming import kitchen_segment_name
 from skills.discovery import SkillDiscovery
 from skills.features import ActionPositions
 from skills.hierarchy import HierarchyConfig, fit_hierarchy, skill_embeddings
-from skills.library import SkillLibrary
+from skills.library import SkillLibrary, check_writable
 from skills.macro import EVQVAESegmenter
 from skills.micro import SequenceVAESegmenter
 from skills.naming import name_skills
@@ -91,8 +92,10 @@ def discover(
 ) -> tuple[SkillDiscovery, dict, SkillLibrary]:
     """Stages 1-3 on the training split; writes the skill library (with `segments.json`) to `out`.
 
-    The folder is written whole or not at all (built beside it, then renamed).
+    The folder is written whole or not at all (built beside it, then swapped in); `out` must
+    be new, empty or a skill library already, which is checked before any training.
     """
+    check_writable(Path(out).resolve())
     trajectories = load_trajectories(config.dataset_id)
     train, test = split_episodes(trajectories, config.test_fraction, config.seed)
     model = discovery or make_discovery(config.seed, progress)

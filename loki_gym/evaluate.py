@@ -24,6 +24,7 @@ from loki_gym.envs.skill_env import DEFAULT_APPROACH, Approach, random_start_act
 from loki_gym.experts.task import ENV_ID, completed, parse_task
 from skills.align import edges
 from skills.baselines import FixedChunkBaseline, PeltBaseline
+from skills.execution import first_stop
 from skills.hierarchy import step_skills
 from skills.macro import EVQVAESegmenter
 from skills.metrics import boundary_scores, canonical_correct, hungarian_accuracy, step_labels
@@ -121,9 +122,10 @@ def segmentation_scores(
         [step_labels(b, s, len(t)) for (b, s), t in zip(chunk_out, test, strict=True)], true_l
     )
     rows["fixed chunks H=10 + K-means"] = _boundary_row([b for b, _ in chunk_out], true_b, chunk_acc)
-    vq = EVQVAESegmenter(enforce=False, encoder_features=ROBOT_FEATURES, random_state=seed).fit(
-        obs, act, tasks
-    )
+    vq_settings = {} if vq_epochs is None else {"epochs": vq_epochs}
+    vq = EVQVAESegmenter(
+        enforce=False, encoder_features=ROBOT_FEATURES, random_state=seed, **vq_settings
+    ).fit(obs, act, tasks)
     rows["plain VQ-VAE (stage 1)"] = _boundary_row(
         [vq.segment(t.observations, t.actions).boundaries for t in test], true_b
     )
@@ -135,23 +137,23 @@ def segmentation_scores(
 
 
 def termination_scores(library, test: Sequence[Trajectory], segs, truth) -> dict:
-    """beta started at each segment's start fires within +-4 steps of its end: against the
-    discovered held-out segments and against the true subtask switches."""
+    """Each skill, started at a segment's start, ends by SkillEnv's run-time rule
+    (`skills.execution`) within +-4 steps of the segment's end: against the discovered
+    held-out segments and against the true subtask switches."""
 
-    def hits(states, bounds, skills) -> list[bool]:
+    def hits(observations, bounds, skills) -> list[bool]:
         out = []
-        for (a, b), k in zip(edges(bounds, len(states) - 1), skills, strict=True):
-            stop = library.termination.first_stop(states, k, a)
+        for (a, b), k in zip(edges(bounds, len(observations) - 1), skills, strict=True):
+            stop = first_stop(library, observations, k, a)
             out.append(stop is not None and abs(stop - b) <= TOLERANCE)
         return out
 
     found, true_hits = [], []
     for t, seg in zip(test, segs, strict=True):
-        states = library.scaler.states(t.observations)
-        found += hits(states, seg.boundaries, seg.skills)
+        found += hits(t.observations, seg.boundaries, seg.skills)
         true_bounds = truth[t.episode_id].boundaries()
         if len(true_bounds) + 1 == len(seg.skills):
-            true_hits += hits(states, true_bounds, seg.skills)
+            true_hits += hits(t.observations, true_bounds, seg.skills)
     return {
         "discovered_ends": float(np.mean(found)),
         "discovered_n": len(found),
@@ -289,7 +291,10 @@ def closed_loop(
         rows[f"{task} canonical"] = _p_levels(counts, len(parse_task(task)))
         if flat_bc and library.flat_bc is not None:
             kitchen = gym.make(
-                ENV_ID, tasks_to_complete=list(parse_task(task)), max_episode_steps=max_kitchen_steps
+                ENV_ID,
+                tasks_to_complete=list(parse_task(task)),
+                max_episode_steps=max_kitchen_steps,
+                disable_env_checker=True,  # it would only warn that the kitchen reuses its arrays
             )
             flat = []
             for seed in seeds:

@@ -3,7 +3,7 @@
     library.save("out/library")            # written beside, then renamed: whole or not at all
     library = SkillLibrary.load("out/library")
     a = library.act(observation, skill)     # raw observation in, raw action out
-    done = library.should_stop(observation, skill, steps_run)
+    run = SkillRun(library, skill, observation)  # skills.execution: when the skill ends
 
 Layout (format version 3; folders of versions 1 and 2, which lack `action_positions` or
 `initiation.npz`, still load):
@@ -24,6 +24,7 @@ Layout (format version 3; folders of versions 1 and 2, which lack `action_positi
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import json
 import os
@@ -191,21 +192,6 @@ class SkillLibrary:
         moved = np.abs(np.asarray(observation)[raw] - np.asarray(start)[raw]) / self.scaler.obs_std_[own]
         return float(moved.sum() / self.effects[skill][own].sum())
 
-    def effect_made(self, start: np.ndarray, observation: np.ndarray, skill: int) -> bool:
-        """Whether `skill` moved its objects enough since `start` for beta to end it
-        (`TerminationConfig.min_effect`)."""
-        return self.effect_share(start, observation, skill) >= self.termination.config.min_effect
-
-    def should_stop(
-        self, observation: np.ndarray, skill: int, steps_run: int, start: np.ndarray | None = None
-    ) -> bool:
-        """The run-time rule; with the skill's first raw observation `start`, also its
-        `min_effect` (the skill's own objects moved enough)."""
-        self._check_skill(skill)
-        if not self.termination.should_stop(self.state(observation), skill, steps_run):
-            return False
-        return start is None or self.effect_made(start, observation, skill)
-
     def skill_id(self, name: str) -> int:
         """The id of the skill called `name`; the error lists the names the library has."""
         if name not in self.skill_names:
@@ -220,8 +206,12 @@ class SkillLibrary:
         extra_files: dict[str, str] | None = None,
         extra_arrays: dict[str, dict[str, np.ndarray]] | None = None,
     ) -> Path:
-        """Write the library folder atomically (built beside `path`, then renamed into place)."""
+        """Write the library folder atomically (built beside `path`, then swapped into place).
+
+        `path` must be new or hold a skill library already (a folder with `manifest.json`):
+        anything else there is the user's, and is never replaced."""
         out = Path(path).resolve()
+        check_writable(out)
         out.parent.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
         staging.chmod(0o755)
@@ -269,6 +259,14 @@ class SkillLibrary:
             "metadata": self.metadata,
             "files": hashes,
         }
+
+    @staticmethod
+    def made_from(path: str | os.PathLike) -> str | None:
+        """The dataset id in a library folder's manifest (None if it has none or is unreadable)."""
+        try:
+            return json.loads((Path(path) / MANIFEST).read_text()).get("metadata", {}).get("dataset_id")
+        except (OSError, ValueError, AttributeError):
+            return None
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> SkillLibrary:
@@ -391,16 +389,45 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def check_writable(out: Path) -> None:
+    """Raise `LibraryError` unless `out` is free or a skill-library folder that may be replaced."""
+    if not out.exists() and not out.is_symlink():
+        return
+    if not out.is_dir() or out.is_symlink():
+        raise LibraryError(f"{out}: exists and is not a folder; give a new path or a skill-library folder")
+    if not (out / MANIFEST).is_file() and any(out.iterdir()):
+        raise LibraryError(
+            f"{out}: holds files but no {MANIFEST}, so it is not a skill library and will not be "
+            "replaced; give a new path, an empty folder or an existing skill-library folder"
+        )
+
+
 def _replace(staging: Path, out: Path) -> None:
-    """Move `staging` to `out`, replacing an existing folder without a moment with neither."""
-    if out.exists():
-        old = out.with_name(f".{out.name}-old")
-        shutil.rmtree(old, ignore_errors=True)
-        out.rename(old)
+    """Move `staging` to `out`; an existing folder is swapped out in one step, so that there
+    is never a moment without a library at `out`, and then removed."""
+    if not out.exists():
         staging.rename(out)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        staging.rename(out)
+        return
+    _exchange(staging, out)  # now `staging` holds the old library
+    shutil.rmtree(staging, ignore_errors=True)
+
+
+def _exchange(a: Path, b: Path) -> None:
+    """Swap two paths atomically (Linux `renameat2(RENAME_EXCHANGE)`); where the system has no
+    such call, fall back to two renames, which leave a moment with neither."""
+    libc = ctypes.CDLL(None, use_errno=True)
+    renameat2 = getattr(libc, "renameat2", None)
+    if renameat2 is not None:
+        at_fdcwd, rename_exchange = -100, 2
+        if renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0:
+            return
+        errno = ctypes.get_errno()
+        if errno not in (38, 22, 95):  # ENOSYS, EINVAL, EOPNOTSUPP: the file system cannot swap
+            raise OSError(errno, os.strerror(errno), str(b))
+    old = a.with_name(f"{a.name}-old")
+    b.rename(old)
+    a.rename(b)
+    old.rename(a)
 
 
 def _config(kind: type, values: dict, manifest_path: Path, section: str):

@@ -7,8 +7,8 @@ that ends the microwave skill looks much like any other state with the microwave
 `conditioned=False` is the paper's skill-free form. The positives are a few hundred against
 tens of thousands of negatives, so the loss weighs positives by the class ratio.
 
-At run time a skill ends at the first step, after at least `min_steps`, where beta exceeds
-`threshold`.
+At run time a skill ends by the rule in `skills.execution` (at least `min_steps`, its objects
+moved by `min_effect`, then beta above `threshold`); this config holds its numbers.
 """
 
 from __future__ import annotations
@@ -136,25 +136,6 @@ class TerminationFunction:
             return expit(numpy_copy(self, self.net_)(features)[:, 0])
         with torch.no_grad():
             return torch.sigmoid(self.net_(torch.from_numpy(features)).squeeze(-1)).numpy()
-
-    def stops(self, beta: float, steps_run: int) -> bool:
-        """The run-time rule: at least `min_steps` steps, then beta above `threshold`."""
-        return steps_run >= self.config.min_steps and beta > self.config.threshold
-
-    def should_stop(self, state: np.ndarray, skill: int, steps_run: int) -> bool:
-        """The run-time rule applied to one state."""
-        if steps_run < self.config.min_steps:
-            return False
-        return self.stops(float(self.probability(state, skill)[0]), steps_run)
-
-    def first_stop(self, states: np.ndarray, skill: int, start: int) -> int | None:
-        """The step t > start at which the skill started at `start` ends along a recorded
-        trajectory of states (T+1, d), or None if beta never fires."""
-        first = start + self.config.min_steps
-        if first >= len(states):
-            return None
-        fired = np.flatnonzero(self.probability(states[first:], skill) > self.config.threshold)
-        return int(first + fired[0]) if len(fired) else None
 
     def hyper_parameters(self) -> dict:
         return asdict(self.config) | {"random_state": self.random_state}

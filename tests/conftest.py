@@ -6,6 +6,8 @@ import os
 
 import pytest
 
+from tests.helpers import TINY
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
@@ -75,38 +77,3 @@ def tiny_library(discovery_dataset, tmp_path_factory):
         DiscoverConfig(dataset_id=discovery_dataset, seed=0), out, False, make_discovery(0, **TINY), fast
     )
     return library
-
-
-def strip_annotations(source_id: str, target_id: str) -> None:
-    """Copy a dataset as D4RL would have it: no options, no infos, none of our metadata."""
-    import minari
-    from minari.data_collector.episode_buffer import EpisodeBuffer
-
-    from loki_gym.experts.task import make_kitchen
-
-    source = minari.load_dataset(source_id)
-    buffers = [
-        EpisodeBuffer(
-            id=i,
-            observations=ep.observations,
-            actions=ep.actions,
-            rewards=list(ep.rewards),
-            terminations=list(ep.terminations),
-            truncations=list(ep.truncations),
-            infos={},
-        )
-        for i, ep in enumerate(source)
-    ]
-    env = make_kitchen()
-    minari.create_dataset_from_buffers(
-        target_id,
-        buffers,
-        env=env,
-        algorithm_name="stripped copy",
-        description="annotations removed",
-        eval_env=env.spec,
-    )
-    env.close()
-
-
-TINY = {"macro": {"epochs": 2, "hidden": 32}, "micro": {"epochs": 1, "hidden": 16, "window": 10}}

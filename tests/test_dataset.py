@@ -14,7 +14,7 @@ from minari.data_collector.episode_buffer import EpisodeBuffer
 from loki_gym.data import generate as gen
 from loki_gym.data.load import DatasetError, load_trajectories, load_truth, open_dataset
 from loki_gym.experts.task import SUBTASKS, make_kitchen
-from tests.conftest import strip_annotations
+from tests.helpers import strip_annotations
 
 
 def test_minari_round_trip(small_dataset):
@@ -150,3 +150,16 @@ def test_keep_failures_marks_them_and_the_loader_skips_them(minari_root):
     with pytest.raises(DatasetError, match="no episodes"):
         load_trajectories("loki/test-failures-v0")
     assert len(load_trajectories("loki/test-failures-v0", successful_only=False)) == 1
+
+
+def test_importing_loki_gym_changes_nothing_process_wide():
+    """No silenced stderr, no warnings filter: the process is the user's."""
+    import subprocess
+    import sys
+
+    code = (  # torch, scipy and numpy add filters of their own on import; none may be loki-gym's
+        "import sys, warnings; err = sys.stderr; import loki_gym, loki_gym.envs; "
+        "assert sys.stderr is err; "
+        "assert not [f for f in warnings.filters if f[1] and 'share an object' in f[1].pattern]"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)

@@ -9,8 +9,7 @@ import numpy as np
 from loki_gym.data.load import load_trajectories
 from loki_gym.discovery import DiscoverConfig, discover, make_discovery
 from skills.library import SkillLibrary
-from tests.conftest import TINY, strip_annotations
-from tests.test_stage3 import FAST
+from tests.helpers import FAST, TINY, strip_annotations
 
 
 def test_segments_json_format(discovery_dataset, tmp_path):
@@ -57,3 +56,55 @@ def test_discovery_gives_the_same_result_without_annotations(discovery_dataset, 
         FAST,
     )
     assert with_truth == without
+
+
+def test_discover_refuses_a_folder_that_is_not_a_library_before_training(discovery_dataset, tmp_path):
+    import pytest
+
+    from skills.library import LibraryError
+
+    notes = tmp_path / "notes"
+    notes.mkdir()
+    (notes / "todo.txt").write_text("mine")
+    with pytest.raises(LibraryError, match="not a skill library"):
+        discover(
+            DiscoverConfig(dataset_id=discovery_dataset, seed=0), notes, False, make_discovery(0, **TINY)
+        )
+    assert [p.name for p in notes.iterdir()] == ["todo.txt"]
+
+
+def test_segmentation_scores_train_the_vq_baseline_for_the_epochs_asked(monkeypatch):
+    from loki_gym import evaluate
+
+    made = []
+
+    class Stop(Exception):
+        pass
+
+    class Spy:
+        def __init__(self, **kwargs):
+            made.append(kwargs)
+            raise Stop
+
+    for name in ("PeltBaseline", "FixedChunkBaseline"):
+        monkeypatch.setattr(evaluate, name, lambda **_: _Fits())
+    monkeypatch.setattr(evaluate, "EVQVAESegmenter", Spy)
+    monkeypatch.setattr(evaluate, "hungarian_accuracy", lambda *_: (1.0, None))
+    monkeypatch.setattr(evaluate, "canonical_correct", lambda *_: {})
+    try:
+        evaluate.segmentation_scores(_Library(), {}, [], [], {}, seed=0, vq_epochs=3)
+    except Stop:
+        pass
+    assert made and made[0]["epochs"] == 3
+
+
+class _Fits:
+    def fit(self, *_):
+        return self
+
+    def segment(self, *_):
+        return [], []
+
+
+class _Library:
+    canonical_sequences: dict = {}

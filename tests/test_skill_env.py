@@ -201,3 +201,50 @@ def test_play_many_matches_play_seed_for_seed(env, tiny_library):
     assert len(many) == len(seen) == 3
     for a, b in zip(many, one_by_one, strict=True):
         assert (a.completed, a.low_level_steps, a.skills) == (b.completed, b.low_level_steps, b.skills)
+
+
+def test_offline_rule_ends_a_skill_where_the_env_ends_it(tiny_library):
+    """`skills.execution.first_stop` replayed on the observations SkillEnv saw gives the step
+    at which the env ended the skill: the offline termination score runs the env's rule."""
+    from skills.execution import first_stop
+
+    library = copy.deepcopy(tiny_library)
+    config = dataclasses.replace(library.termination.config, min_steps=2, min_effect=0.0, threshold=2.0)
+    seen = []
+
+    def run(skill: int) -> tuple[dict, np.ndarray]:
+        env = SkillEnv(library, tasks_to_complete=TASK, max_skill_steps=30, approach=None)
+        step = env.kitchen.step
+
+        def recording_step(action):
+            out = step(action)
+            seen.append(np.array(out[0]["observation"]))
+            return out
+
+        env.kitchen.step = recording_step
+        env.reset(seed=skill)
+        seen.clear()
+        start = env._kitchen_obs.copy()
+        info = env.step(skill)[4]
+        env.close()
+        return info, np.vstack([start, *seen])
+
+    for skill in range(library.n_skills):
+        library.termination.config = config  # beta never fires: the skill runs to its cap
+        info, observations = run(skill)
+        assert info["ended_by"] == "cap" and first_stop(library, observations, skill, 0) is None
+        # A threshold that beta crosses part-way through: the env and the replay end together.
+        betas = [library.beta(o, skill) for o in observations[config.min_steps :]]
+        library.termination.config = dataclasses.replace(config, threshold=float(np.median(betas)))
+        info, observations = run(skill)
+        assert info["ended_by"] == "beta"
+        assert first_stop(library, observations, skill, 0) == info["low_level_steps"]
+
+
+def test_constructing_the_env_leaves_torch_threads_alone(tiny_library):
+    import torch
+
+    before = torch.get_num_threads()
+    env = SkillEnv(tiny_library, tasks_to_complete=TASK)
+    env.close()
+    assert torch.get_num_threads() == before

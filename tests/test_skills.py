@@ -11,20 +11,7 @@ from skills.effects import allowed_splits, displacement, effect_groups, noise_th
 from skills.macro import EVQVAESegmenter
 from skills.metrics import boundary_scores, canonical_correct, hungarian_accuracy, step_labels
 from skills.micro import SequenceVAESegmenter
-
-
-def synthetic(n: int = 4, length: int = 60, seed: int = 0):
-    """Trajectories that switch between two motions halfway, for two tasks."""
-    rng = np.random.default_rng(seed)
-    obs, act, tasks = [], [], []
-    for i in range(n):
-        a = np.vstack([np.tile([1.0, 0.0], (length // 2, 1)), np.tile([0.0, 1.0 + i % 2], (length // 2, 1))])
-        a += rng.normal(0, 0.05, a.shape)
-        o = np.vstack([np.zeros((1, 2)), np.cumsum(a, axis=0)]) + rng.normal(0, 0.01, (length + 1, 2))
-        obs.append(o)
-        act.append(a)
-        tasks.append("AB"[i % 2])
-    return obs, act, tasks
+from tests.helpers import synthetic
 
 
 def tiny_discovery(**kwargs) -> SkillDiscovery:

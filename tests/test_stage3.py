@@ -22,11 +22,14 @@ from skills.naming import name_skills
 from skills.policy import BCConfig, ChunkedActor, ConditionedPolicy, _future
 from skills.primitives import FixedHorizonPrimitives, SkillDynamicsPrimitives
 from skills.termination import TerminationConfig, TerminationFunction
-from tests.test_skills import synthetic
+from tests.helpers import FAST, synthetic
 
-FAST = HierarchyConfig(
-    termination=TerminationConfig(epochs=5, min_steps=3), policy=BCConfig(epochs=3, hidden=32)
-)
+
+def first_fire(beta: TerminationFunction, states: np.ndarray, skill: int, start: int) -> int | None:
+    """The first step after `start` + min_steps at which beta exceeds its threshold."""
+    first = start + beta.config.min_steps
+    fired = np.flatnonzero(beta.probability(states[first:], skill) > beta.config.threshold)
+    return int(first + fired[0]) if len(fired) else None
 
 
 def test_beta_fires_at_the_end_of_a_hand_made_skill():
@@ -44,12 +47,10 @@ def test_beta_fires_at_the_end_of_a_hand_made_skill():
     config = TerminationConfig(epochs=150, hidden=32, min_steps=5, positives="end")
     beta = TerminationFunction(config).fit(states, bounds, skills, 2)
     test = np.concatenate([up, up[::-1][1:]])[:, None]
-    assert beta.first_stop(test, 0, 0) in range(16, 25)  # within the +-4 of the metric
-    assert beta.first_stop(test, 1, 20) in range(36, 41)
+    assert first_fire(beta, test, 0, 0) in range(16, 25)  # within the +-4 of the metric
+    assert first_fire(beta, test, 1, 20) in range(36, 41)
     # the skill-conditioned beta does not end "going up" when the state is at the bottom
     assert beta.probability(test[:1], 0)[0] < 0.5
-    assert beta.should_stop(test[20], 0, steps_run=20)
-    assert not beta.should_stop(test[20], 0, steps_run=2)  # min_steps holds it back
 
 
 def test_beta_after_form_says_done_from_the_end_on():
@@ -66,7 +67,7 @@ def test_beta_after_form_says_done_from_the_end_on():
     states = [walk + rng.normal(0, 0.005, walk.shape) for _ in range(8)]
     config = TerminationConfig(epochs=150, hidden=32, min_steps=5, positives="after")
     beta = TerminationFunction(config).fit(states, [[20]] * 8, [[0, 1]] * 8, 2)
-    assert beta.first_stop(walk, 0, 0) in range(16, 25)
+    assert first_fire(beta, walk, 0, 0) in range(16, 25)
     assert (beta.probability(walk[24:], 0) > 0.5).all()  # on the way back, skill 0 is done
     assert (beta.probability(walk[:15], 0) < 0.5).all()
     with pytest.raises(ValueError, match="positives must be"):
@@ -399,3 +400,48 @@ def test_fit_hierarchy_swaps_context_for_the_skill_policies_only():
     assert not np.allclose(real[0], swapped[0]) and not np.allclose(real[1], swapped[1])
     np.testing.assert_array_equal(real[2], swapped[2])
     np.testing.assert_array_equal(unworldly[0], fitted(0.0, world=None)[0])
+
+
+def test_saving_never_replaces_what_is_not_a_library(tmp_path):
+    library, _ = _library(tmp_path)
+    notes = tmp_path / "notes"
+    notes.mkdir()
+    (notes / "todo.txt").write_text("mine")
+    with pytest.raises(ValueError, match="not a skill library and will not be replaced"):
+        library.save(notes)
+    assert (notes / "todo.txt").read_text() == "mine"
+    a_file = tmp_path / "a_file"
+    a_file.write_text("mine")
+    with pytest.raises(ValueError, match="is not a folder"):
+        library.save(a_file)
+    assert a_file.read_text() == "mine"
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    library.save(empty)  # an empty folder, or a library, may be written
+    library.save(empty)
+    assert SkillLibrary.load(empty).skill_names == library.skill_names
+
+
+def test_replacing_a_library_never_leaves_the_path_without_one(tmp_path, monkeypatch):
+    """A failure right after the swap still leaves a whole library at the path."""
+    from pathlib import Path
+
+    import skills.library as library_module
+
+    library, _ = _library(tmp_path)
+    renames = []
+    real_rename = Path.rename
+
+    def rename(self, target):
+        renames.append((self, target))
+        if len(renames) == 2:
+            raise OSError("disk gone")
+        return real_rename(self, target)
+
+    monkeypatch.setattr(Path, "rename", rename)
+    monkeypatch.setattr(library_module.shutil, "rmtree", lambda *a, **k: None)
+    try:
+        library.save(tmp_path / "lib")
+    except OSError:
+        pass
+    assert SkillLibrary.load(tmp_path / "lib").skill_names == library.skill_names

@@ -9,6 +9,9 @@ import sys
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
+import pytest
+
 from loki_gym.envs import SkillEnv
 from loki_gym.viz.dataset_view import record_episode
 
@@ -60,5 +63,13 @@ def test_dataset_episode_view(discovery_dataset, tiny_library, tmp_path):
     assert rows[("/macro/entropy", "Scalars")] == n and rows[("/micro/error", "Scalars")] == n
     assert sum(v for (e, a), v in rows.items() if e.startswith("/spans/true/") and a == "Scalars") == n
     assert sum(v for (e, a), v in rows.items() if e.startswith("/spans/discovered/") and a == "Scalars") == n
-    assert rows[("/macro/change_points", "Scalars")] >= 0
+    with np.load(tiny_library.path / "signals.npz", allow_pickle=False) as signals:
+        change_points = len(signals["0/macro_boundaries"])
+    assert rows.get(("/macro/change_points", "Scalars"), 0) == change_points
     assert any(e.startswith("/pca/segments/") for e, _ in rows) and ("/pca/centres", "Points2D") in rows
+
+
+def test_dataset_view_refuses_a_library_of_another_dataset(small_dataset, tiny_library, tmp_path):
+    with pytest.raises(ValueError, match="was made from 'loki/test-discovery-v0', not 'loki/test-small-v0'"):
+        record_episode(small_dataset, 0, tmp_path / "view.rrd", tiny_library.path)
+    assert not (tmp_path / "view.rrd").exists()

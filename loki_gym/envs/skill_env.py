@@ -5,8 +5,8 @@
     obs, reward, terminated, truncated, info = env.step(env.unwrapped.skill_id("microwave"))
 
 One `step(k)` runs the library's low-level policy pi(a | s, k) in FrankaKitchen-v1 until
-beta(s, k) fires (once the objects k moves have moved: `TerminationConfig.min_effect`),
-the kitchen episode ends, or `max_skill_steps` low-level steps pass. When
+the skill ends by the run-time rule (`skills.execution`: beta fires once the objects k
+moves have moved), the kitchen episode ends, or `max_skill_steps` low-level steps pass. When
 the arm is far from every position the demonstrations started skill k from (a composition
 whose hand-over no demonstration showed), the step first moves it to the nearest of them
 (`Approach`: the option's initiation set, skills/initiation.py). The
@@ -23,10 +23,10 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-import torch
 from gymnasium import spaces
 
 from loki_gym.experts.task import ENV_ID, SUBTASKS, completed, parse_task
+from skills.execution import SkillRun
 from skills.initiation import approach_action
 from skills.library import SkillLibrary
 
@@ -93,8 +93,6 @@ class SkillEnv(gym.Env):
     render_mode : None or "rgb_array" (passed to the kitchen).
     rerun : None, a path ending in `.rrd` (the recording is written there) or "viewer" (a
         live rerun viewer): the 3D kitchen every low-level step, skill spans, beta, events.
-    torch_threads : threads torch may use (process-wide); the networks see one state at a time,
-        which one thread does 5-8 times faster than two on a 2-core machine. None: leave as is.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 12}
@@ -109,10 +107,7 @@ class SkillEnv(gym.Env):
         approach: Approach | None = DEFAULT_APPROACH,
         render_mode: str | None = None,
         rerun: str | os.PathLike | None = None,
-        torch_threads: int | None = 1,
     ):
-        if torch_threads is not None:
-            torch.set_num_threads(int(torch_threads))
         if isinstance(library, SkillLibrary):
             self.library = library
         else:
@@ -137,6 +132,9 @@ class SkillEnv(gym.Env):
             terminate_on_tasks_completed=True,
             max_episode_steps=int(max_kitchen_steps),
             render_mode=render_mode,
+            # The inner kitchen is checked by its own tests; the checker would only warn that
+            # FrankaKitchen-v1 reuses its observation arrays, which SkillEnv copies.
+            disable_env_checker=True,
         )
         self.action_space = spaces.Discrete(self.library.n_skills)
         inner = self.kitchen.observation_space["observation"]
@@ -210,32 +208,28 @@ class SkillEnv(gym.Env):
         recorder = self._recorder
         if recorder is not None:
             recorder.skill_started(self._clock, skill, self.library.skill_names[skill])
-        start = self._kitchen_obs.copy()
+        run = SkillRun(self.library, skill, self._kitchen_obs)  # the effect counts from here
         approached, terminated, truncated = self._approach(skill)
-        ran, ended_by, beta = 0, "cap", float("nan")
+        ended_by = "cap"
         if terminated or truncated:
             ended_by = "episode end"
         else:
             control = self.library.actor(skill)
-            min_steps = self.library.termination.config.min_steps
-            while ran < self.max_skill_steps:
+            while run.steps < self.max_skill_steps:
                 terminated, truncated, new = self._advance(control(self._kitchen_obs))
-                ran += 1
                 if terminated or truncated:
+                    run.steps += 1
                     ended_by = "episode end"
-                    self._record(skill, beta, new)
+                    self._record(skill, run.beta, new)
                     break
-                # Beta can end the skill only after min_steps and once its objects moved
-                # (the effect check, far cheaper than beta's net): ask it only then.
-                may_end = ran >= min_steps and self.library.effect_made(start, self._kitchen_obs, skill)
-                if may_end or recorder is not None:
-                    beta = self.library.beta(self._kitchen_obs, skill)
-                self._record(skill, beta, new)
-                if may_end and self.library.termination.stops(beta, ran):
+                ends = run.advance(self._kitchen_obs, compute_beta=recorder is not None)
+                self._record(skill, run.beta, new)
+                if ends:
                     ended_by = "beta"
                     break
             if ended_by == "cap":  # report beta's last word even where it was not needed
-                beta = self.library.beta(self._kitchen_obs, skill)
+                run.beta = self.library.beta(self._kitchen_obs, skill)
+        ran, beta = run.steps, run.beta
         if recorder is not None:
             recorder.flush()
         terminated = terminated or all(n in self._done for n in self.tasks_to_complete)

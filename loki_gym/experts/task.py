@@ -189,6 +189,7 @@ def make_kitchen(max_steps: int = 800, **kwargs) -> gym.Env:
         tasks_to_complete=list(SUBTASKS),
         terminate_on_tasks_completed=False,
         max_episode_steps=max_steps,
+        disable_env_checker=True,  # it would only warn that the kitchen reuses its arrays
         **kwargs,
     )
 

@@ -73,7 +73,19 @@ def _spans(rec, root: str, bounds, ids, names, n_steps: int, n_colours: int) -> 
 def record_episode(
     dataset_id: str, episode_id: int, out: str | Path, library: str | Path | None = None
 ) -> dict[str, int]:
-    """Write the recording of one episode to `out` (.rrd); returns entity -> rows logged."""
+    """Write the recording of one episode to `out` (.rrd); returns entity -> rows logged.
+
+    A `library` must have been made from `dataset_id`: its segments and signals are keyed by
+    episode id, and another dataset's episode ids name other episodes."""
+    if library is not None:
+        from skills.library import SkillLibrary
+
+        made_from = SkillLibrary.made_from(library)
+        if made_from != dataset_id:
+            raise ValueError(
+                f"{library} was made from {made_from!r}, not {dataset_id!r}: its segments and "
+                "signals belong to other episodes; give the library made from this dataset, or none"
+            )
     trajectories = {t.episode_id: t for t in load_trajectories(dataset_id)}
     if episode_id not in trajectories:
         raise ValueError(f"episode {episode_id} is not in {dataset_id}; it has 0..{max(trajectories)}")

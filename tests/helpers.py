@@ -1,0 +1,63 @@
+"""Helpers shared by the tests: small data and fast settings."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from skills.hierarchy import HierarchyConfig
+from skills.policy import BCConfig
+from skills.termination import TerminationConfig
+
+#: Stage-1 and stage-2 settings small enough for a kitchen discovery in seconds.
+TINY = {"macro": {"epochs": 2, "hidden": 32}, "micro": {"epochs": 1, "hidden": 16, "window": 10}}
+
+#: Stage-3 settings small enough to train in a second.
+FAST = HierarchyConfig(
+    termination=TerminationConfig(epochs=5, min_steps=3), policy=BCConfig(epochs=3, hidden=32)
+)
+
+
+def synthetic(n: int = 4, length: int = 60, seed: int = 0):
+    """Trajectories that switch between two motions halfway, for two tasks."""
+    rng = np.random.default_rng(seed)
+    obs, act, tasks = [], [], []
+    for i in range(n):
+        a = np.vstack([np.tile([1.0, 0.0], (length // 2, 1)), np.tile([0.0, 1.0 + i % 2], (length // 2, 1))])
+        a += rng.normal(0, 0.05, a.shape)
+        o = np.vstack([np.zeros((1, 2)), np.cumsum(a, axis=0)]) + rng.normal(0, 0.01, (length + 1, 2))
+        obs.append(o)
+        act.append(a)
+        tasks.append("AB"[i % 2])
+    return obs, act, tasks
+
+
+def strip_annotations(source_id: str, target_id: str) -> None:
+    """Copy a dataset as D4RL would have it: no options, no infos, none of our metadata."""
+    import minari
+    from minari.data_collector.episode_buffer import EpisodeBuffer
+
+    from loki_gym.experts.task import make_kitchen
+
+    source = minari.load_dataset(source_id)
+    buffers = [
+        EpisodeBuffer(
+            id=i,
+            observations=ep.observations,
+            actions=ep.actions,
+            rewards=list(ep.rewards),
+            terminations=list(ep.terminations),
+            truncations=list(ep.truncations),
+            infos={},
+        )
+        for i, ep in enumerate(source)
+    ]
+    env = make_kitchen()
+    minari.create_dataset_from_buffers(
+        target_id,
+        buffers,
+        env=env,
+        algorithm_name="stripped copy",
+        description="annotations removed",
+        eval_env=env.spec,
+    )
+    env.close()
