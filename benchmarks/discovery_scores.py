@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine  # noqa: E402
 
 from loki_gym.data.load import load_trajectories, load_truth
-from loki_gym.discovery import ROBOT_FEATURES, make_discovery, split_episodes
+from loki_gym.discovery import ROBOT_FEATURES, make_discovery, paper_refiner, split_episodes
 from skills.baselines import FixedChunkBaseline, PeltBaseline
 from skills.macro import EVQVAESegmenter
 from skills.metrics import boundary_scores, canonical_correct, hungarian_accuracy, step_labels
@@ -86,7 +86,7 @@ def evaluate(dataset_id: str, seed: int) -> tuple[float, float, int]:
     )
     row("  stage 1 only (EVQ-VAE)", [s.macro.boundaries for s in segs], true_b)
     row("  stage 2 candidates", [s.candidates for s in segs], true_b)
-    paper = make_discovery(seed, refinement="kmeans").fit(obs, act, tasks)
+    paper = make_discovery(seed, refiner=paper_refiner(seed)).fit(obs, act, tasks)
     paper_segs = [paper.segment(t.observations, t.actions, t.task) for t in test]
     paper_acc, _ = hungarian_accuracy(
         [step_labels(s.boundaries, s.skills, len(t)) for s, t in zip(paper_segs, test, strict=True)], true_l

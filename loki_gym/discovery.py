@@ -29,6 +29,7 @@ from skills.library import SkillLibrary, check_writable
 from skills.macro import EVQVAESegmenter
 from skills.micro import SequenceVAESegmenter
 from skills.naming import name_skills
+from skills.refiners import EffectRefiner, KMeansRefiner
 
 #: Robot joint positions and velocities: the first 18 of the kitchen's 59 observation dims.
 ROBOT_FEATURES = tuple(range(18))
@@ -68,19 +69,38 @@ def split_episodes(trajectories: Sequence[Trajectory], test_fraction: float, see
 
 
 def make_discovery(seed: int = 0, progress: bool = False, **overrides) -> SkillDiscovery:
-    """The default LOKI discovery for kitchen data."""
+    """The default LOKI discovery for kitchen data; `overrides` may hold "macro" and "micro"
+    (their constructor settings) and "refiner" (a refiner in place of the kitchen's)."""
     macro = EVQVAESegmenter(encoder_features=ROBOT_FEATURES, random_state=seed, **overrides.pop("macro", {}))
     micro = SequenceVAESegmenter(random_state=seed, **overrides.pop("micro", {}))
-    overrides.setdefault("context_features", ROBOT_POSITIONS)
-    overrides.setdefault("n_skills", 7)  # the paper's set-up: 3 shared + 4 task-specific
-    overrides.setdefault("phases_per_skill", 2)  # approach, then work on the object
     # A skill is what it moves: split between the stretches in which one object moves,
     # where the hand's position says the withdrawal gives way to the next approach.
-    overrides.setdefault("refinement", "effect")
-    overrides.setdefault("effect_features", OBJECT_POSITIONS)
-    overrides.setdefault("split_features", ROBOT_POSITIONS)
-    overrides.setdefault("action_snap", 10)
-    return SkillDiscovery(macro=macro, micro=micro, random_state=seed, progress=progress, **overrides)
+    refiner = overrides.pop("refiner", None) or EffectRefiner(
+        effect_features=OBJECT_POSITIONS,
+        split_features=ROBOT_POSITIONS,
+        action_snap=10,
+        n_skills=7,  # the paper's set-up: 3 shared + 4 task-specific
+        phases_per_skill=2,  # approach, then work on the object
+        random_state=seed,
+    )
+    if overrides:
+        raise TypeError(
+            f"make_discovery got unknown settings {sorted(overrides)}; it takes macro, micro, refiner"
+        )
+    return SkillDiscovery(
+        macro=macro,
+        micro=micro,
+        refiner=refiner,
+        context_features=ROBOT_POSITIONS,
+        random_state=seed,
+        progress=progress,
+    )
+
+
+def paper_refiner(seed: int = 0) -> KMeansRefiner:
+    """The paper's K-means merging in place of the effect refinement (for comparison), with
+    the kitchen's naming of 7 skills and two phases per skill."""
+    return KMeansRefiner(n_skills=7, phases_per_skill=2, random_state=seed)
 
 
 def discover(
@@ -104,19 +124,17 @@ def discover(
     model.fit(obs, act, tasks)
     fit_seconds = time.perf_counter() - start
     segments, signals = {}, {}
-    train_signals = model.train_signals_
-    for i, (t, bounds, skills, emb) in enumerate(
-        zip(train, model.boundaries_, model.skills_, model.segment_embeddings_, strict=True)
+    for t, bounds, skills, emb, sig, refined in zip(
+        train,
+        model.boundaries_,
+        model.skills_,
+        model.segment_embeddings_,
+        model.train_signals_,
+        model.refined_boundaries_,
+        strict=True,
     ):
         segments[str(t.episode_id)] = _entry(t.task, "train", bounds, skills, emb)
-        macro = train_signals["macro"][i]
-        signals |= _signals(
-            t.episode_id,
-            macro,
-            train_signals["error"][i],
-            train_signals["candidates"][i],
-            model.refined_boundaries_[i],
-        )
+        signals |= _signals(t.episode_id, sig.macro, sig.error, sig.candidates, refined)
     for t in test:
         seg = model.segment(t.observations, t.actions, t.task)
         segments[str(t.episode_id)] = _entry(t.task, "test", seg.boundaries, seg.skills, seg.embeddings)
@@ -159,7 +177,7 @@ def make_library(
         model.skills_,
         model.n_skills_,
         embeddings,
-        model.macro_.scaler_,
+        model.scaler_,
         hierarchy,
         random_state=config.seed,
         progress=progress,
@@ -172,7 +190,7 @@ def make_library(
         tasks=list(parts.tasks),
         skill_names=names,
         canonical_sequences={t: [int(s) for s in seq] for t, seq in model.canonical_sequences_.items()},
-        scaler=model.macro_.scaler_,
+        scaler=model.scaler_,
         skill_embeddings=embeddings,
         termination=parts.termination,
         policy=parts.policy,

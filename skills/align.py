@@ -123,7 +123,6 @@ def force_align(
     embeddings: np.ndarray,
     sequence: Sequence[int],
     centroids: np.ndarray,
-    bonus: np.ndarray | None = None,
     min_length: int = 5,
     allowed: np.ndarray | None = None,
     constrained: Sequence[bool] | None = None,
@@ -131,8 +130,7 @@ def force_align(
     """Boundaries that cut `embeddings` (T, d) into len(sequence) segments, in that order.
 
     Left-to-right dynamic programming: the cost of a step in segment j is its squared distance
-    to the centroid of skill sequence[j]; starting a new segment at step t costs -bonus[t]
-    (candidate splits are cheaper). Every segment is at least `min_length` steps long. With
+    to the centroid of skill sequence[j]. Every segment is at least `min_length` steps long. With
     `allowed` (T,) a segment j with `constrained[j]` (default: every one) may start only where
     `allowed` is True; if no such cut exists the constraint is dropped.
     """
@@ -142,21 +140,18 @@ def force_align(
     if n < k * min_length:
         min_length = max(1, n // k)
     cost = ((embeddings[:, None, :] - centroids[list(sequence)][None, :, :]) ** 2).sum(axis=2)  # (T, k)
-    bonus = np.zeros(n) if bonus is None else np.asarray(bonus, dtype=float)
     penalties: list[np.ndarray | None] = [None] * k
     if allowed is not None:
         forbidden = np.r_[np.where(np.asarray(allowed, dtype=bool), 0.0, np.inf), np.inf]
         rules = [True] * k if constrained is None else list(constrained)
         penalties = [forbidden if rule else None for rule in rules]
-    bounds = _dp(cost, bonus, min_length, penalties)
+    bounds = _dp(cost, min_length, penalties)
     if bounds is None:  # every cut is forbidden somewhere: drop the constraint
-        bounds = _dp(cost, bonus, min_length, [None] * k)
+        bounds = _dp(cost, min_length, [None] * k)
     return bounds or []
 
 
-def _dp(
-    cost: np.ndarray, bonus: np.ndarray, min_length: int, penalties: Sequence[np.ndarray | None]
-) -> list[int] | None:
+def _dp(cost: np.ndarray, min_length: int, penalties: Sequence[np.ndarray | None]) -> list[int] | None:
     """The dynamic programme of `force_align`; None if every cut is forbidden by `penalties`."""
     n, k = cost.shape
     cum = np.vstack([np.zeros(k), np.cumsum(cost, axis=0)])  # prefix sums per skill
@@ -169,7 +164,7 @@ def _dp(
     for j in range(1, k):
         for t in range((j + 1) * min_length, n + 1):
             starts = np.arange(j * min_length, t - min_length + 1)
-            total = best[j - 1, starts] + (cum[t, j] - cum[starts, j]) - bonus[starts]
+            total = best[j - 1, starts] + (cum[t, j] - cum[starts, j])
             if penalties[j] is not None:
                 total = total + penalties[j][starts]
             i = int(np.argmin(total))

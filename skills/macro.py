@@ -117,12 +117,17 @@ class EVQVAESegmenter:
 
     # -- fitting ----------------------------------------------------------------------------
     def fit(
-        self, observations: Sequence[np.ndarray], actions: Sequence[np.ndarray], tasks: Sequence[Hashable]
+        self,
+        observations: Sequence[np.ndarray],
+        actions: Sequence[np.ndarray],
+        tasks: Sequence[Hashable],
+        scaler: TransitionScaler | None = None,
     ) -> EVQVAESegmenter:
         """Learn the codebook and the intrinsic/extrinsic entropy threshold.
 
         observations : list of arrays of shape (T_i + 1, D); actions : list of (T_i, A);
-        tasks : one weak label per trajectory.
+        tasks : one weak label per trajectory; scaler : a fitted normalisation to share with
+        the other stages (default: one fitted here).
         """
         if self.divergence_form not in ("hinge", "paper"):
             raise ValueError(f"divergence_form must be 'hinge' or 'paper', got {self.divergence_form!r}")
@@ -130,7 +135,7 @@ class EVQVAESegmenter:
         self.tasks_ = sorted(set(tasks), key=str)
         if len(self.tasks_) < 2:
             raise ValueError(f"the EVQ-VAE needs at least two tasks to contrast, got {self.tasks_}")
-        self.scaler_ = TransitionScaler().fit(observations, actions)
+        self.scaler_ = scaler or TransitionScaler().fit(observations, actions)
         self.enc_idx_ = self.scaler_.kept_index(self.encoder_features)
         if len(self.enc_idx_) == 0:
             raise ValueError(f"encoder_features {self.encoder_features} keeps no usable dimension")

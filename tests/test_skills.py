@@ -11,15 +11,16 @@ from skills.effects import allowed_splits, displacement, effect_groups, noise_th
 from skills.macro import EVQVAESegmenter
 from skills.metrics import boundary_scores, canonical_correct, hungarian_accuracy, step_labels
 from skills.micro import SequenceVAESegmenter
+from skills.refiners import EffectRefiner, KMeansRefiner
 from tests.helpers import synthetic
 
 
-def tiny_discovery(**kwargs) -> SkillDiscovery:
+def tiny_discovery(refiner=None, **kwargs) -> SkillDiscovery:
     """SkillDiscovery with stages 1 and 2 small enough to fit in a second."""
     return SkillDiscovery(
         macro=EVQVAESegmenter(epochs=2, hidden=16, min_size=5),
         micro=SequenceVAESegmenter(epochs=2, hidden=16, window=8),
-        n_intrinsic=1,
+        refiner=refiner or KMeansRefiner(n_intrinsic=1, refine_clusters=3, random_state=3),
         **kwargs,
     )
 
@@ -92,7 +93,7 @@ def test_discovery_end_to_end_on_synthetic_data_is_repeatable():
     obs, act, tasks = synthetic(n=6)
 
     def fit():
-        return tiny_discovery(refine_clusters=3, random_state=3).fit(obs, act, tasks)
+        return tiny_discovery(random_state=3).fit(obs, act, tasks)
 
     a, b = fit(), fit()
     assert a.canonical_sequences_ == b.canonical_sequences_
@@ -164,16 +165,8 @@ def test_force_align_respects_allowed_cuts_and_drops_an_impossible_rule():
 def test_effect_refinement_splits_between_what_moves():
     obs, act, tasks = world_trajectories(n=8)
 
-    def model(**kw):
-        return tiny_discovery(n_skills=3, random_state=0, **kw)
-
-    with pytest.raises(ValueError, match="needs effect_features"):
-        model(refinement="effect").fit(obs, act, tasks)
-    with pytest.raises(ValueError, match="refinement must be"):
-        model(refinement="merge").fit(obs, act, tasks)
-    fitted = model(refinement="effect", effect_features=[2, 3], split_features=[0, 1]).fit(
-        obs[:6], act[:6], tasks[:6]
-    )
+    refiner = EffectRefiner(effect_features=[2, 3], split_features=[0, 1], n_skills=3)
+    fitted = tiny_discovery(refiner).fit(obs[:6], act[:6], tasks[:6])
     a, b = fitted.canonical_sequences_["A"], fitted.canonical_sequences_["B"]
     assert len(a) == len(b) == 2 and a[0] == b[0] and a[1] != b[1]  # object 1 is shared
     for o, x, t in zip(obs[6:], act[6:], tasks[6:], strict=True):

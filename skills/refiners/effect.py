@@ -1,0 +1,208 @@
+"""Refinement by effect: a skill is what it moves (a deviation from the paper, docs/method.md).
+
+1. Effect groups (`skills.effects`): stretches in which the same world dimensions move.
+2. Refined splits: one in each gap between two groups, at the highest reconstruction error.
+3. Naming: each task gets as many positions as its trajectories most often have groups;
+   each (task, position) is one point, its segments' mean second-half description plus
+   what its group moved; K-means with K = `n_skills` names the skills (`Refiner`).
+4. Alignment: a trajectory with one group per skill of its sequence is split once in each
+   gap, where the withdrawal of one skill best gives way to the approach of the next (in the
+   `split_features` description); any other falls back to the dynamic-programming
+   alignment, never cutting inside a group.
+5. Snap: each split moves to the largest change of action within `action_snap` steps before
+   it (the command changes before the hand's position shows it).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from skills.align import edges
+from skills.effects import EffectGroup, allowed_splits, displacement, effect_groups, gaps, noise_threshold
+from skills.features import TransitionScaler
+from skills.refiners.base import Refiner, TrajectorySignals
+
+#: Steps over which the world's displacement is measured (averages observation noise away).
+EFFECT_LAG = 5
+#: Weight, in naming, of what a segment moved (its unit effect profile) against its description.
+EFFECT_NAME_WEIGHT = 10.0
+#: Steps at either end of a gap that the refined split keeps clear of (the error rises as a
+#: window reaches into a group).
+GAP_MARGIN = 5
+
+
+@dataclass(frozen=True)
+class EffectTrack:
+    """A trajectory's effect groups and what its splits are decided on."""
+
+    groups: list[EffectGroup]
+    where: np.ndarray
+    """(T, s) the per-step description the split between two groups is placed by."""
+    action_change: np.ndarray
+    """(T,) norm of the change of the (normalised) action into each step."""
+
+
+class EffectRefiner(Refiner):
+    """Splits between effect groups, named jointly across tasks.
+
+    Parameters
+    ----------
+    effect_features : raw observation dimensions of the world (not the robot): what moves.
+    n_skills : how many skills to name (required: every group is a position to name).
+    split_features : raw observation dimensions whose normalised values decide where, between
+        two groups, one skill ends and the next begins (for a robot: its joint positions).
+        None: the per-step description.
+    action_snap : steps before a split searched for the largest change of action (0: off).
+    phases_per_skill, random_state : see `Refiner` (phases serve the fallback alignment).
+    """
+
+    def __init__(
+        self,
+        *,
+        effect_features: Sequence[int],
+        n_skills: int,
+        split_features: Sequence[int] | None = None,
+        action_snap: int = 0,
+        phases_per_skill: int = 1,
+        random_state: int = 0,
+    ):
+        super().__init__(n_skills=n_skills, phases_per_skill=phases_per_skill, random_state=random_state)
+        self.effect_features = effect_features
+        self.split_features = split_features
+        self.action_snap = action_snap
+
+    def fit(
+        self,
+        signals: Sequence[TrajectorySignals],
+        tasks: Sequence[Hashable],
+        *,
+        intrinsic_threshold: float,
+        scaler: TransitionScaler,
+    ) -> EffectRefiner:
+        self._start(tasks)
+        self.effect_idx_ = scaler.kept_index(self.effect_features)
+        self.split_idx_ = None if self.split_features is None else scaler.kept_index(self.split_features)
+        world = [displacement(s.states[:, self.effect_idx_], EFFECT_LAG) for s in signals]
+        self.threshold_ = noise_threshold([w.sum(axis=1) for w in world], self.random_state)
+        self._tracks = [self._track(s, w) for s, w in zip(signals, world, strict=True)]
+        refined = [_split_gaps(x.groups, s.error) for x, s in zip(self._tracks, signals, strict=True)]
+        self.refined_boundaries_ = refined
+        # Every effect group is one skill: a task has as many positions as its trajectories
+        # most often have groups; naming the positions settles the ids before the alignment.
+        self.canonical_sequences_ = {}
+        for t in self.tasks_:
+            counts = Counter(len(x.groups) for x, ti in zip(self._tracks, tasks, strict=True) if ti == t)
+            self.canonical_sequences_[t] = tuple(range(counts.most_common(1)[0][0]))
+        descriptions = [s.description for s in signals]
+        profiles = [
+            EFFECT_NAME_WEIGHT * _unit_profiles(x.groups, len(edges(r, len(s.description))))
+            for x, r, s in zip(self._tracks, refined, signals, strict=True)
+        ]
+        self._name_positions(descriptions, refined, tasks, profiles)
+        self._gap_centroids(refined, tasks)
+        aligned = self._align_rounds(signals, tasks)
+        self.boundaries_ = [self._snap(b, x) for b, x in zip(aligned, self._tracks, strict=True)]
+        del self._tracks
+        return self
+
+    def align(self, signals: TrajectorySignals, task: Hashable) -> list[int]:
+        world = displacement(signals.states[:, self.effect_idx_], EFFECT_LAG)
+        track = self._track(signals, world)
+        return self._snap(self._align_track(signals, task, track), track)
+
+    def _align_fitted(self, signals: TrajectorySignals, task: Hashable, index: int) -> list[int]:
+        return self._align_track(signals, task, self._tracks[index])  # snapped once, at the end
+
+    def _align_track(self, signals: TrajectorySignals, task: Hashable, track: EffectTrack) -> list[int]:
+        sequence = self.canonical_sequences_[task]
+        if len(track.groups) == len(sequence):
+            return self._split_between(track, sequence)
+        return self._phase_align(
+            signals.description, sequence, allowed_splits(track.groups, len(track.where))
+        )
+
+    def _reestimate(self, signals, aligned, tasks) -> None:
+        super()._reestimate(signals, aligned, tasks)
+        self._gap_centroids(aligned, tasks)
+
+    def _track(self, signals: TrajectorySignals, world: np.ndarray) -> EffectTrack:
+        change = np.linalg.norm(np.diff(signals.actions, axis=0), axis=1)
+        where = signals.description if self.split_idx_ is None else signals.states[:-1][:, self.split_idx_]
+        return EffectTrack(effect_groups(world, self.threshold_), where, np.r_[0.0, change])
+
+    def _split_between(self, track: EffectTrack, sequence: Sequence[int]) -> list[int]:
+        """One split per gap between groups, at the least two-centroid cost: steps before the
+        split are scored against skill j's withdrawal centroid, steps after it against skill
+        j+1's approach centroid."""
+        bounds = []
+        for j, (lo, hi) in enumerate(gaps(track.groups)):
+            x = track.where[lo:hi]
+            if len(x) < 2:
+                bounds.append(hi)
+                continue
+            before = ((x - self.gap_centroids_[sequence[j], 1]) ** 2).sum(axis=1)
+            after = ((x - self.gap_centroids_[sequence[j + 1], 0]) ** 2).sum(axis=1)
+            cost = np.r_[0.0, np.cumsum(before)] + np.r_[np.cumsum(after[::-1])[::-1], 0.0]
+            bounds.append(lo + 1 + int(np.argmin(cost[1:-1])))
+        return bounds
+
+    def _gap_centroids(self, aligned, tasks) -> None:
+        """Centroids of every skill's approach (before its group) and withdrawal (after it)."""
+        tracks = self._tracks
+        d = tracks[0].where.shape[1]
+        sums = np.zeros((len(self.centroids_), 2, d))
+        counts = np.zeros((len(self.centroids_), 2))
+        for b, t, x in zip(aligned, tasks, tracks, strict=True):
+            spans = edges(b, len(x.where))
+            sequence = self.canonical_sequences_[t]
+            if not (len(x.groups) == len(spans) == len(sequence)):
+                continue
+            for (start, end), group, skill in zip(spans, x.groups, sequence, strict=True):
+                for phase, (a, z) in enumerate(((start, group.start), (group.end, end))):
+                    if z > a:
+                        sums[skill, phase] += x.where[a:z].sum(axis=0)
+                        counts[skill, phase] += z - a
+        # A phase never seen (a skill whose group starts at step 0) keeps the overall mean.
+        out = np.broadcast_to(np.concatenate([x.where for x in tracks]).mean(axis=0), sums.shape).copy()
+        used = counts > 0
+        out[used] = sums[used] / counts[used][:, None]
+        self.gap_centroids_ = out
+
+    def _snap(self, bounds: list[int], track: EffectTrack) -> list[int]:
+        """Move each split to the largest change of action in the `action_snap` steps before
+        it, staying in its gap: the demonstrator changes its command first, and the hand, by
+        whose position the split was placed, follows."""
+        if not self.action_snap:
+            return bounds
+        out = []
+        for b in bounds:
+            lo = max([g.end for g in track.groups if g.end <= b], default=0)
+            start = max(lo + 1, b - self.action_snap)
+            out.append(start + int(np.argmax(track.action_change[start : b + 1])) if b >= start else b)
+        return out
+
+
+def _split_gaps(groups: Sequence[EffectGroup], error: np.ndarray) -> list[int]:
+    """One split in each gap between effect groups: where the error is highest, `GAP_MARGIN`
+    steps clear of either group; a gap too short for that is split at its middle."""
+    splits = []
+    for lo, hi in gaps(groups):
+        if hi - lo > 2 * GAP_MARGIN + 1:
+            splits.append(lo + GAP_MARGIN + int(np.argmax(error[lo + GAP_MARGIN : hi - GAP_MARGIN])))
+        else:
+            splits.append((lo + hi) // 2)
+    return splits
+
+
+def _unit_profiles(groups: Sequence[EffectGroup], n_segments: int) -> np.ndarray:
+    """(n_segments, e) unit-norm effect profile of each segment's group (zeros if the counts differ)."""
+    d = len(groups[0].profile) if groups else 0
+    out = np.zeros((n_segments, d))
+    if len(groups) == n_segments:
+        for j, g in enumerate(groups):
+            out[j] = g.profile / (np.linalg.norm(g.profile) or 1.0)
+    return out
