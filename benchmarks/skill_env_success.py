@@ -1,11 +1,11 @@
 """Closed-loop success of SkillEnv: canonical playback, unseen compositions, flat BC reference.
 
     python benchmarks/skill_env_success.py [--library PATH] [--episodes 50] [--perturb-start 8]
-        [--no-flat-bc] [--no-approach] [--orders "a,b,c,d" ...]
+        [--references DIR] [--no-approach] [--orders "a,b,c,d" ...]
 
 Every episode starts from a perturbed start (random actions drawn from the reset seed) on
 seeds from 1,000,000 up, disjoint from the demonstration seeds. For each of the library's
-tasks, canonical playback in SkillEnv and, on the same starts, the library's flat BC
+tasks, canonical playback in SkillEnv and, with `--references`, flat BC on the same starts
 (pi(a | s, task) for the same number of low-level steps); for each unseen order, the
 composition of named skills (`loki_gym.evaluate.closed_loop`). Prints all-four success,
 p1..p4 (share of episodes completing at least 1..4 subtasks) and each skill's own success
@@ -25,6 +25,7 @@ from _machine import machine  # noqa: E402
 from loki_gym import evaluate
 from loki_gym.envs.skill_env import DEFAULT_LIBRARY, Approach
 from skills.library import SkillLibrary
+from skills.references import PolicyReferences
 
 
 def main() -> None:
@@ -34,7 +35,12 @@ def main() -> None:
     parser.add_argument("--library", default=str(DEFAULT_LIBRARY), help="skill-library folder")
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--perturb-start", type=int, default=8)
-    parser.add_argument("--no-flat-bc", action="store_true", help="skip the flat BC reference")
+    parser.add_argument(
+        "--references",
+        metavar="DIR",
+        help="a references folder (a `loki discover` output's references/) whose flat BC runs beside "
+        "canonical playback on the same starts (default: none)",
+    )
     parser.add_argument(
         "--no-approach",
         action="store_true",
@@ -53,7 +59,7 @@ def main() -> None:
         library,
         args.episodes,
         args.perturb_start,
-        flat_bc=not args.no_flat_bc,
+        references=None if args.references is None else PolicyReferences.load(args.references),
         unseen=args.orders,
         approach=approach,
     )
@@ -70,7 +76,7 @@ def main() -> None:
     print("\neach skill's own success (its named subtask completed while it ran):")
     for name, s in result["skills"].items():
         print(f"  {name:18s} {s['success']:5.1%} of {s['executions']} executions")
-    print(f"\ntotal {time.perf_counter() - start:.0f} s (targets: >= 90% per task, >= 70% per unseen order)")
+    print(f"\ntotal {time.perf_counter() - start:.0f} s")
 
 
 if __name__ == "__main__":

@@ -25,8 +25,7 @@ from _machine import machine  # noqa: E402
 
 from loki_gym import evaluate
 from loki_gym.data.load import load_trajectories, load_truth
-from loki_gym.discovery import DiscoverConfig, discover, split_episodes
-from skills.library import SkillLibrary
+from loki_gym.discovery import DiscoverConfig, DiscoveryOutput, discover, split_episodes
 from skills.termination import TerminationFunction
 
 
@@ -43,10 +42,11 @@ def main() -> None:
     truth = load_truth(args.dataset_id)
     train, test = split_episodes(trajectories, config.test_fraction, config.seed)
     with tempfile.TemporaryDirectory() as tmp:
-        _, _, library = discover(config, Path(tmp) / "library", progress=False)
-        library = SkillLibrary.load(Path(tmp) / "library")  # what a user gets back from disk
-        stored = evaluate.load_segmentations(Path(tmp) / "library")
-    seconds = library.metadata["seconds"]
+        discover(config, Path(tmp) / "discovery", progress=False)
+        output = DiscoveryOutput.open(Path(tmp) / "discovery", args.dataset_id)  # what a user gets back
+        library, references = output.library(), output.references()
+        stored = evaluate.load_segmentations(output)
+        seconds = output.manifest["seconds"]
     print(f"{args.dataset_id}: {len(train)} training, {len(test)} held-out, seed {args.seed}")
     print(
         f"stages 1-2 {seconds['stages_1_2']:.0f} s; stage 3 (beta, LOKI-O, LOKI-E, flat BC) "
@@ -77,7 +77,7 @@ def main() -> None:
         f"{alt['discovered_ends']:.1%} of the discovered ends, {true_alt} of the true ends"
     )
 
-    table = evaluate.policy_table(library, train, test, segs, args.seed)
+    table = evaluate.policy_table(library, references, train, test, segs, args.seed)
     print(
         f"\nTable I: one-step action MSE on held-out trajectories, {table['unit']} (mean +- std over steps)"
     )

@@ -17,7 +17,7 @@ from loki_gym.data.generate import DEFAULT_DATASET_ID, DEFAULT_TASKS, GenerateCo
 from loki_gym.data.load import DatasetError
 from loki_gym.discovery import DiscoverConfig
 from loki_gym.experts.task import TASK_CODES, DemoConfig
-from skills.library import LibraryError, SkillLibrary
+from skills.library import LibraryError
 
 
 def _generate(args: argparse.Namespace) -> int:
@@ -30,8 +30,6 @@ def _generate(args: argparse.Namespace) -> int:
         demo=DemoConfig(
             perturb_start=args.perturb_start,
             perturb_actions=args.perturb_actions,
-            perturb_grip=args.perturb_grip,
-            detour=args.detour,
             action_noise=args.action_noise,
         ),
     )
@@ -59,7 +57,7 @@ def _discover(args: argparse.Namespace) -> int:
         print(f"  skill {k}: {name}")
     for task, seq in library.canonical_sequences.items():
         print(f"  {task}: {' -> '.join(library.skill_names[k] for k in seq)}")
-    print(f"wrote the skill library to {library.path} in {time.perf_counter() - start:.0f} s")
+    print(f"wrote {args.out} in {time.perf_counter() - start:.0f} s: the skill library is {library.path}")
     return 0
 
 
@@ -112,15 +110,11 @@ def _play_or_compose(args: argparse.Namespace) -> int:
 
 
 def _view(args: argparse.Namespace) -> int:
-    from loki_gym.envs.skill_env import DEFAULT_LIBRARY
     from loki_gym.viz.dataset_view import record_episode
 
-    library = args.library
-    if library is None and SkillLibrary.made_from(DEFAULT_LIBRARY) == args.dataset_id:
-        library = DEFAULT_LIBRARY  # the shipped library's own dataset: its signals belong to it
-    counts = record_episode(args.dataset_id, args.episode, args.out, library)
+    counts = record_episode(args.dataset_id, args.episode, args.out, args.discovery)
     print(f"episode {args.episode} of {args.dataset_id}: {counts.get('poses', 0)} steps in 3D", end="")
-    print(f", discovery signals from {library}" if library else "")
+    print(f", discovery signals from {args.discovery}" if args.discovery else "")
     print(f"wrote {args.out}; open it with: rerun {args.out}")
     return 0
 
@@ -180,20 +174,6 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="SIGMA",
         help="noise on the executed action only; the recorded action stays the expert's",
     )
-    gen.add_argument(
-        "--perturb-grip",
-        type=int,
-        default=0,
-        metavar="N",
-        help="at half the subtask switches, N steps in which the executed gripper command closes",
-    )
-    gen.add_argument(
-        "--detour",
-        type=int,
-        default=0,
-        metavar="N",
-        help="in half the subtasks, N steps (from the 10th) in which the executed arm heads elsewhere",
-    )
     gen.add_argument("--action-noise", type=float, default=DemoConfig.action_noise, metavar="SIGMA")
     gen.add_argument("--keep-failures", action="store_true", help="keep failed episodes, marked failed")
     gen.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -202,11 +182,16 @@ def build_parser() -> argparse.ArgumentParser:
         "discover",
         help="stages 1-3: demonstrations -> a skill library",
         description="Fit LOKI's skill discovery and stage 3 (termination, policies) on a kitchen "
-        "dataset (a held-out third of each task is only segmented, not fitted) and write the skill "
-        "library folder (manifest.json, weights, segments.json).",
+        "dataset (a held-out third of each task is only segmented, not fitted) and write an output "
+        "folder: library/ (the skill library SkillEnv runs), references/ (LOKI-E and flat BC), "
+        "segments.json and signals.npz (every episode's segments and discovery signals).",
     )
     dis.add_argument("--dataset-id", default=DEFAULT_DATASET_ID)
-    dis.add_argument("--out", default="out/library", help="library folder (default out/library)")
+    dis.add_argument(
+        "--out",
+        default="out/discovery",
+        help="output folder: new, empty or an earlier output, which it replaces (default out/discovery)",
+    )
     dis.add_argument("--seed", type=int, default=0)
     dis.add_argument(
         "--test-fraction",
@@ -248,8 +233,9 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--dataset-id", default=DEFAULT_DATASET_ID)
     view.add_argument("--episode", type=int, default=0)
     view.add_argument(
-        "--library",
-        help="skill library made from this dataset (default: the shipped one, for its own dataset)",
+        "--discovery",
+        metavar="DIR",
+        help="a `loki discover` output folder made from this dataset: adds its signals and segments",
     )
     view.add_argument("--out", default="out/view.rrd", help="recording to write (default out/view.rrd)")
     view.set_defaults(func=_view)

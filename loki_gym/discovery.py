@@ -25,11 +25,21 @@ from loki_gym.naming import kitchen_segment_name
 from skills.discovery import SkillDiscovery
 from skills.features import ActionPositions
 from skills.hierarchy import HierarchyConfig, fit_hierarchy, skill_embeddings
-from skills.library import SkillLibrary, check_writable
+from skills.library import SkillLibrary, package_version
 from skills.macro import EVQVAESegmenter
 from skills.micro import SequenceVAESegmenter
 from skills.naming import name_skills
+from skills.references import PolicyReferences
 from skills.refiners import EffectRefiner, KMeansRefiner
+from skills.saving import (
+    SavedFileError,
+    check_file,
+    check_writable,
+    read_arrays,
+    read_json,
+    sha256,
+    write_folder,
+)
 
 #: Robot joint positions and velocities: the first 18 of the kitchen's 59 observation dims.
 ROBOT_FEATURES = tuple(range(18))
@@ -40,6 +50,9 @@ OBJECT_POSITIONS = tuple(range(18, 39))
 #: FrankaKitchen-v1 sets each joint's position target to its observed position plus
 #: 2 * dt * action (dt = 0.08 s): the actions increment the 9 joint positions.
 KITCHEN_ACTIONS = ActionPositions(dims=ROBOT_POSITIONS, scale=0.16)
+#: The files of a discovery output folder.
+OUTPUT_MANIFEST, LIBRARY, REFERENCES = "discovery.json", "library", "references"
+SEGMENTS, SIGNALS = "segments.json", "signals.npz"
 
 
 @dataclass(frozen=True)
@@ -110,12 +123,17 @@ def discover(
     discovery: SkillDiscovery | None = None,
     hierarchy: HierarchyConfig | None = None,
 ) -> tuple[SkillDiscovery, dict, SkillLibrary]:
-    """Stages 1-3 on the training split; writes the skill library (with `segments.json`) to `out`.
+    """Stages 1-3 on the training split; writes a discovery output folder to `out`:
 
-    The folder is written whole or not at all (built beside it, then swapped in); `out` must
-    be new, empty or a skill library already, which is checked before any training.
-    """
-    check_writable(Path(out).resolve())
+    - `library/`: the skill library (what `SkillEnv` runs);
+    - `references/`: LOKI-E and flat BC, the policies the library is compared with;
+    - `segments.json`, `signals.npz`: every episode's segments and discovery signals;
+    - `discovery.json`: the dataset id, the split, timings and the files' SHA-256.
+
+    The folder is written whole or not at all; `out` must be new, empty or an earlier
+    discovery output, which is checked before any training."""
+    out = Path(out).resolve()
+    check_writable(out, OUTPUT_MANIFEST, "discovery output", DiscoveryError)
     trajectories = load_trajectories(config.dataset_id)
     train, test = split_episodes(trajectories, config.test_fraction, config.seed)
     model = discovery or make_discovery(config.seed, progress)
@@ -141,17 +159,28 @@ def discover(
         signals |= _signals(t.episode_id, seg.macro, seg.error, seg.candidates, None)
     segments = dict(sorted(segments.items(), key=lambda kv: int(kv[0])))
     start = time.perf_counter()
-    library = make_library(model, obs, act, tasks, config, hierarchy, progress)
-    library.metadata |= {
-        "seconds": {"stages_1_2": round(fit_seconds, 1), "stage_3": round(time.perf_counter() - start, 1)},
-        "train_episodes": [t.episode_id for t in train],
-        "test_episodes": [t.episode_id for t in test],
-    }
-    library.save(
-        out,
-        extra_files={"segments.json": json.dumps(segments, indent=1)},
-        extra_arrays={"signals.npz": signals},
-    )
+    library, references = make_library(model, obs, act, tasks, config, hierarchy, progress)
+    seconds = {"stages_1_2": round(fit_seconds, 1), "stage_3": round(time.perf_counter() - start, 1)}
+
+    def build(folder: Path) -> None:
+        library.save(folder / LIBRARY)
+        references.save(folder / REFERENCES)
+        (folder / SEGMENTS).write_text(json.dumps(segments))
+        np.savez_compressed(folder / SIGNALS, **signals)
+        manifest = {
+            "dataset_id": config.dataset_id,
+            "seed": config.seed,
+            "test_fraction": config.test_fraction,
+            "train_episodes": [t.episode_id for t in train],
+            "test_episodes": [t.episode_id for t in test],
+            "seconds": seconds,
+            "written_by": package_version(),
+            "files": {name: sha256(folder / name) for name in (SEGMENTS, SIGNALS)},
+        }
+        (folder / OUTPUT_MANIFEST).write_text(json.dumps(manifest, indent=1))
+
+    write_folder(out, build, OUTPUT_MANIFEST, "discovery output")
+    library.path = out / LIBRARY
     return model, segments, library
 
 
@@ -163,8 +192,9 @@ def make_library(
     config: DiscoverConfig,
     hierarchy: HierarchyConfig | None = None,
     progress: bool = False,
-) -> SkillLibrary:
-    """Stage 3 on a fitted discovery: beta, LOKI-O, LOKI-E and flat BC, skill names."""
+) -> tuple[SkillLibrary, PolicyReferences]:
+    """Stage 3 on a fitted discovery: beta, LOKI-O and skill names (the library), LOKI-E and
+    flat BC (its references)."""
     latent = model.micro_.latent_dim
     embeddings = skill_embeddings(
         [e[:, :latent] for e in model.segment_embeddings_], model.skills_, model.n_skills_
@@ -185,28 +215,84 @@ def make_library(
         world_features=OBJECT_POSITIONS,
     )
     names = name_skills(observations, model.boundaries_, model.skills_, model.n_skills_, kitchen_segment_name)
-    return SkillLibrary(
+    library = SkillLibrary(
         env_id=ENV_ID,
         tasks=list(parts.tasks),
         skill_names=names,
         canonical_sequences={t: [int(s) for s in seq] for t, seq in model.canonical_sequences_.items()},
         scaler=model.scaler_,
-        skill_embeddings=embeddings,
         termination=parts.termination,
         policy=parts.policy,
-        embedding_policy=parts.embedding_policy,
-        flat_bc=parts.flat_bc,
         action_positions=KITCHEN_ACTIONS,
-        input_masks=parts.input_masks,
         initiation=parts.initiation,
         effects=parts.effects,
         metadata={
             "dataset_id": config.dataset_id,
             "seed": config.seed,
             "intrinsic_skills": [int(s) for s in model.intrinsic_skills_],
-            "discovery_centroids": np.round(model.centroids_, 6).tolist(),
         },
     )
+    references = PolicyReferences(
+        tasks=list(parts.tasks),
+        skill_embeddings=embeddings,
+        embedding_policy=parts.embedding_policy,
+        flat_bc=parts.flat_bc,
+        metadata={"dataset_id": config.dataset_id, "seed": config.seed},
+    )
+    return library, references
+
+
+class DiscoveryError(SavedFileError):
+    """A discovery output folder that cannot be used, or does not belong to the data."""
+
+
+@dataclass(frozen=True)
+class DiscoveryOutput:
+    """A folder `discover` wrote; every reader names the dataset it expects, and is refused
+    another's output (episode ids of two datasets name different episodes)."""
+
+    root: Path
+
+    @classmethod
+    def open(cls, path: str | os.PathLike, dataset_id: str | None = None) -> DiscoveryOutput:
+        output = cls(Path(path).resolve())
+        manifest = output.manifest
+        if dataset_id is not None and manifest.get("dataset_id") != dataset_id:
+            raise DiscoveryError(
+                f"{output.root} was made from {manifest.get('dataset_id')!r}, not {dataset_id!r}: its "
+                "segments and signals belong to other episodes; give the output made from this dataset"
+            )
+        return output
+
+    @property
+    def manifest(self) -> dict:
+        if not self.root.is_dir():
+            raise DiscoveryError(f"{self.root}: no such discovery output folder")
+        return read_json(self.root / OUTPUT_MANIFEST, DiscoveryError)
+
+    @property
+    def dataset_id(self) -> str:
+        return self.manifest["dataset_id"]
+
+    @property
+    def library_path(self) -> Path:
+        return self.root / LIBRARY
+
+    def library(self) -> SkillLibrary:
+        return SkillLibrary.load(self.library_path)
+
+    def references(self) -> PolicyReferences:
+        return PolicyReferences.load(self.root / REFERENCES)
+
+    def segments(self) -> dict:
+        """Episode id (a string) -> task, split, boundaries, skills, segment embeddings."""
+        path = self.root / SEGMENTS
+        check_file(path, self.manifest["files"][SEGMENTS], DiscoveryError)
+        return read_json(path, DiscoveryError)
+
+    def signals(self) -> dict[str, np.ndarray]:
+        """ "<episode id>/<signal>" -> per-step array (entropy, code_log_probs, error, ...)."""
+        return read_arrays(self.root / SIGNALS, self.manifest["files"][SIGNALS], DiscoveryError)
 
 
 def _signals(episode_id: int, macro, error, candidates, refined) -> dict[str, np.ndarray]:

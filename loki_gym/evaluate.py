@@ -6,19 +6,17 @@ only, never by discovery), or in closed loop on seeds disjoint from the demonstr
 
 from __future__ import annotations
 
-import json
 from collections import Counter, defaultdict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import partial
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
 from loki_gym.data.generate import EVAL_SEED_BASE
 from loki_gym.data.load import Trajectory
-from loki_gym.discovery import ROBOT_FEATURES
+from loki_gym.discovery import ROBOT_FEATURES, DiscoveryOutput
 from loki_gym.envs.programs import canonical_program, compose_program, play_many
 from loki_gym.envs.skill_env import DEFAULT_APPROACH, Approach, random_start_action
 from loki_gym.experts.task import ENV_ID, completed, parse_task
@@ -62,7 +60,7 @@ def _boundary_row(pred, true, accuracy=None) -> dict:
 
 @dataclass(frozen=True)
 class StoredSegmentation:
-    """What discovery wrote for one episode (its library's segments.json and signals.npz)."""
+    """What discovery wrote for one episode (its output's segments.json and signals.npz)."""
 
     split: str
     boundaries: list[int]
@@ -71,21 +69,19 @@ class StoredSegmentation:
     candidates: list[int]
 
 
-def load_segmentations(library_path: str | Path) -> dict[int, StoredSegmentation]:
-    """Episode id -> its stored segmentation; evaluation needs nothing but the library folder."""
-    root = Path(library_path)
-    segments = json.loads((root / "segments.json").read_text())
-    out = {}
-    with np.load(root / "signals.npz", allow_pickle=False) as sig:
-        for key, e in segments.items():
-            out[int(key)] = StoredSegmentation(
-                e["split"],
-                list(e["boundaries"]),
-                list(e["skills"]),
-                sig[f"{key}/macro_boundaries"].tolist(),
-                sig[f"{key}/candidates"].tolist(),
-            )
-    return out
+def load_segmentations(output: DiscoveryOutput) -> dict[int, StoredSegmentation]:
+    """Episode id -> its stored segmentation; evaluation needs nothing but the output folder."""
+    signals = output.signals()
+    return {
+        int(key): StoredSegmentation(
+            e["split"],
+            list(e["boundaries"]),
+            list(e["skills"]),
+            signals[f"{key}/macro_boundaries"].tolist(),
+            signals[f"{key}/candidates"].tolist(),
+        )
+        for key, e in output.segments().items()
+    }
 
 
 def segmentation_scores(
@@ -164,6 +160,7 @@ def termination_scores(library, test: Sequence[Trajectory], segs, truth) -> dict
 
 def policy_table(
     library,
+    references,
     train: Sequence[Trajectory],
     test: Sequence[Trajectory],
     segs,
@@ -184,11 +181,10 @@ def policy_table(
         full = scaler.states(t.observations)
         s, a_n = full[:-1], scaler.actions(t.actions)
         ids = step_skills(seg.boundaries, seg.skills, len(t.actions))
-        task_rows = np.eye(len(library.tasks), dtype=np.float32)[[library.tasks.index(t.task)] * len(ids)]
         predictions = {
             "LOKI-O": library.policy.act(s, library.skill_condition(ids)),
-            "LOKI-E": library.embedding_policy.act(s, library.skill_condition(ids, embedding=True)),
-            "flat BC": library.flat_bc.act(s, task_rows),
+            "LOKI-E": references.embedding_actions(library, s, ids),
+            "flat BC": references.flat_bc.act(s, references.flat_bc_condition(t.task, len(ids))),
             "OPAL-style": opal.act(s, opal.conditions(full, a_n)),
             "DADS-style": dads.act(s, dads.conditions(full, a_n)),
         }
@@ -229,15 +225,15 @@ def _p_levels(counts: Sequence[int], n: int) -> dict:
     }
 
 
-def flat_bc_episode(library, env: gym.Env, task: str, seed: int, perturb: int) -> int:
-    """Subtasks the library's flat BC completes in `env` (a kitchen for `task`) from
+def flat_bc_episode(library, references, env: gym.Env, task: str, seed: int, perturb: int) -> int:
+    """Subtasks flat BC (from `references`) completes in `env` (a kitchen for `task`) from
     SkillEnv's perturbed start for `seed`."""
     subtasks = parse_task(task)
     obs, _ = env.reset(seed=seed)
     rng = np.random.Generator(np.random.PCG64(seed))  # what SkillEnv's np_random draws for this seed
     for _ in range(perturb):
         obs, *_ = env.step(random_start_action(rng))
-    control = library.flat_bc_actor(task)  # chunked and ensembled, as the skills run
+    control = references.flat_bc_actor(library, task)  # chunked and ensembled, as the skills run
     done: set[str] = set()
     for _ in range(env.spec.max_episode_steps - perturb):
         action = control(obs["observation"])
@@ -253,14 +249,15 @@ def closed_loop(
     episodes: int,
     perturb_start: int = 8,
     max_kitchen_steps: int = 800,
-    flat_bc: bool = True,
+    references=None,
     unseen: Sequence[str] = UNSEEN_ORDERS,
     on_episode: Callable[[], None] | None = None,
     n_envs: int | None = None,
     approach: Approach | None = DEFAULT_APPROACH,
 ) -> dict:
-    """Canonical playback per task (with the flat BC reference on the same starts) and unseen
-    compositions, on seeds from EVAL_SEED_BASE; p1..p4 and each skill's own success.
+    """Canonical playback per task (with flat BC from `references`, if given, on the same
+    starts) and unseen compositions, on seeds from EVAL_SEED_BASE; p1..p4 and each skill's
+    own success.
 
     SkillEnv episodes run in `n_envs` worker processes (default one per core) through
     `gymnasium.vector.AsyncVectorEnv` (`play_many`); the flat-BC reference runs in this one."""
@@ -289,7 +286,7 @@ def closed_loop(
     for task in library.tasks:
         counts = run(task, lambda u, task=task: canonical_program(u, task))
         rows[f"{task} canonical"] = _p_levels(counts, len(parse_task(task)))
-        if flat_bc and library.flat_bc is not None:
+        if references is not None and references.flat_bc is not None:
             kitchen = gym.make(
                 ENV_ID,
                 tasks_to_complete=list(parse_task(task)),
@@ -298,7 +295,7 @@ def closed_loop(
             )
             flat = []
             for seed in seeds:
-                flat.append(flat_bc_episode(library, kitchen, task, seed, perturb_start))
+                flat.append(flat_bc_episode(library, references, kitchen, task, seed, perturb_start))
                 if on_episode:
                     on_episode()
             kitchen.close()

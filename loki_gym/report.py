@@ -16,20 +16,21 @@ def _pct(x) -> str:
     return "-" if x is None else f"{100 * x:.1f}%"
 
 
-def write_report(results: dict, out: Path, library_dir: Path, dataset_id: str, trajectories) -> None:
+def write_report(results: dict, out: Path, discovery_dir: Path, dataset_id: str, trajectories) -> None:
+    from loki_gym.discovery import DiscoveryOutput
     from loki_gym.viz.dataset_view import record_episode
     from loki_gym.viz.figures import paper_figures, success_bars
 
     figures = out / "figures"
     figures.mkdir(parents=True, exist_ok=True)
-    segments = json.loads((library_dir / "segments.json").read_text())
+    segments = DiscoveryOutput.open(discovery_dir, dataset_id).segments()
     held_out = [int(k) for k, v in segments.items() if v["split"] == "test"] or [int(next(iter(segments)))]
     episode = held_out[0]
-    paper_figures(library_dir, dataset_id, episode, figures)
+    paper_figures(discovery_dir, dataset_id, episode, figures)
     rows = {k: v for k, v in results["closed_loop"]["rows"].items() if "p1" in v}
     if rows:
         success_bars(rows, figures / "success.png", "closed-loop success (p_k: at least k subtasks)")
-    record_episode(dataset_id, episode, out / "recording.rrd", library_dir)
+    record_episode(dataset_id, episode, out / "recording.rrd", discovery_dir)
     results["outputs"] = {
         "report": str(out / "report.md"),
         "results": str(out / "results.json"),

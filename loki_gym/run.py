@@ -136,9 +136,9 @@ def run(config: RunConfig, progress: bool = True) -> dict:
     print(f"[demonstrations] {config.dataset_id}: {len(trajectories)} episodes, {data['steps']} steps")
 
     # 2. skill library ----------------------------------------------------------------------
-    from loki_gym.discovery import DiscoverConfig, discover, make_discovery, split_episodes
+    from loki_gym.discovery import DiscoverConfig, DiscoveryOutput, discover, make_discovery, split_episodes
 
-    library_dir = out / "library"
+    discovery_dir = out / "discovery"
     discover_config = DiscoverConfig(dataset_id=config.dataset_id, seed=config.seed)
     quick_overrides = _quick_discovery() if config.quick else {}
 
@@ -146,27 +146,29 @@ def run(config: RunConfig, progress: bool = True) -> dict:
         model = make_discovery(config.seed, progress, **quick_overrides)
         t = time.perf_counter()
         _, _, library = discover(
-            discover_config, library_dir, progress, model, _quick_hierarchy() if config.quick else None
+            discover_config, discovery_dir, progress, model, _quick_hierarchy() if config.quick else None
         )
         return {"seconds": time.perf_counter() - t, "skills": library.skill_names}
 
     lib_info = stage(
         "library", {"data": data, "discover": asdict(discover_config), "quick": config.quick}, build_library
     )
-    from skills.library import SkillLibrary
-
-    library = SkillLibrary.load(library_dir)
+    output = DiscoveryOutput.open(discovery_dir, config.dataset_id)
+    library, references = output.library(), output.references()
+    library_dir = output.library_path
     print(f"[library] {library.n_skills} skills: {', '.join(library.skill_names)}")
 
     # 3. evaluation on held-out trajectories -----------------------------------------------
     from loki_gym import evaluate
 
-    manifest_digest = _digest((library_dir / "manifest.json").read_text())
+    manifest_digest = _digest(
+        [(discovery_dir / name).read_text() for name in ("discovery.json", "library/manifest.json")]
+    )
 
     def evaluation() -> dict:
         truth = load_truth(config.dataset_id)
         train, test = split_episodes(trajectories, discover_config.test_fraction, config.seed)
-        stored = evaluate.load_segmentations(library_dir)
+        stored = evaluate.load_segmentations(output)
         segs = [stored[t.episode_id] for t in test]
         parts = {
             "segmentation": lambda: evaluate.segmentation_scores(
@@ -174,7 +176,7 @@ def run(config: RunConfig, progress: bool = True) -> dict:
             ),
             "termination": lambda: evaluate.termination_scores(library, test, segs, truth),
             "policies": lambda: evaluate.policy_table(
-                library, train, test, segs, config.seed, epochs=5 if config.quick else None
+                library, references, train, test, segs, config.seed, epochs=5 if config.quick else None
             ),
             "names": lambda: evaluate.naming_agreement(library, stored, train, truth),
         }
@@ -199,7 +201,11 @@ def run(config: RunConfig, progress: bool = True) -> dict:
 
     def closed_loop() -> dict:
         return evaluate.closed_loop(
-            library, config.episodes, config.perturb_start, on_episode=lambda: bar.update()
+            library,
+            config.episodes,
+            config.perturb_start,
+            references=references,
+            on_episode=lambda: bar.update(),
         )
 
     loop = stage(
@@ -228,7 +234,7 @@ def run(config: RunConfig, progress: bool = True) -> dict:
         "stage_seconds": timings,
     }
     everything["wall_seconds"] = time.perf_counter() - started
-    write_report(everything, out, library_dir, config.dataset_id, trajectories)
+    write_report(everything, out, discovery_dir, config.dataset_id, trajectories)
     return everything
 
 

@@ -30,21 +30,11 @@ class HierarchyConfig:
     """Also train LOKI-E."""
     flat_bc: bool = True
     """Also train the flat BC reference."""
-    focus_termination: bool = True
-    """Beta for skill k sees the robot's dimensions and only the world dimensions k moves
-    (`skill_inputs`), not the state of objects other skills left behind. With "after"
-    positives every state from k's end on is "done", so a beta that reads everything also
-    learns what happens to follow k in the demonstrations (in MKSH the light switch is on
-    only after the kettle, and the kettle's beta fired 11 steps into a kettle that came after
-    the light switch). Applies when `fit_hierarchy` is given `world_features`."""
-    focus_policy: bool = False
-    """The same for the policies pi(a | s, k) (flat BC, which has no skill, always reads
-    everything; the policies' `context_swap` then has nothing to swap). Off by default: in
-    the kitchen it made the canonical tasks depend on the training run
-    (docs/skill-env-status.md)."""
-    focus_share: float = 0.25
-    """A world dimension belongs to a skill when the skill moves it by at least this share of
-    the most it moves any world dimension."""
+
+
+#: A world dimension belongs to a skill when the skill moves it by at least this share of the
+#: most it moves any world dimension.
+OWN_SHARE = 0.25
 
 
 def step_skills(boundaries: Sequence[int], skills: Sequence[int], n_steps: int) -> np.ndarray:
@@ -83,7 +73,7 @@ def skill_inputs(
     skills: Sequence[Sequence[int]],
     n_skills: int,
     world: Sequence[int],
-    share: float = 0.25,
+    share: float = OWN_SHARE,
 ) -> np.ndarray:
     """(K, d) 0/1 mask of the state dimensions each skill depends on: every dimension outside
     `world` (indices into the states' columns), and the world dimensions the skill's segments
@@ -92,7 +82,7 @@ def skill_inputs(
     return effect_masks(skill_effects(states, boundaries, skills, n_skills, world), world, share)
 
 
-def effect_masks(effects: np.ndarray, world: Sequence[int], share: float = 0.25) -> np.ndarray:
+def effect_masks(effects: np.ndarray, world: Sequence[int], share: float = OWN_SHARE) -> np.ndarray:
     """`skill_inputs` from already computed `skill_effects`."""
     world = np.asarray(world, dtype=int)
     masks = np.ones(effects.shape, dtype=np.float32)
@@ -133,9 +123,6 @@ class Hierarchy:
     embedding_policy: ConditionedPolicy | None
     flat_bc: ConditionedPolicy | None
     tasks: list
-    input_masks: np.ndarray | None = None
-    """(K, d) the state dimensions each skill's policy sees (None: all); beta's are its
-    `input_masks_`."""
     initiation: InitiationSets | None = None
     """Where each skill was started in the training segments (with `action_positions`)."""
     effects: np.ndarray | None = None
@@ -162,8 +149,11 @@ def fit_hierarchy(
 
     With `action_positions` every policy learns its chunks as relative position targets
     and each skill's demonstrated start positions are kept (`Hierarchy.initiation`);
-    with `world_features` (raw observation dimensions of the objects), beta (and with
-    `config.focus_policy` the policies) of each skill see only the objects it moves."""
+    with `world_features` (raw observation dimensions of the objects), beta of each skill
+    sees the robot and only the objects it moves (`skill_inputs`): with "after" positives
+    every state from k's end on is "done", so a beta that reads everything also learns what
+    happens to follow k in the demonstrations. The policies read everything, with the
+    objects other skills move swapped in from random steps (`BCConfig.context_swap`)."""
     config = config or HierarchyConfig()
     states = [scaler.states(o) for o in observations]
     acts = [scaler.actions(a) for a in actions]
@@ -177,16 +167,12 @@ def fit_hierarchy(
     if world_features is not None:
         world = scaler.kept_index(world_features)
         moves = skill_effects(states, boundaries, skills, n_skills, world)
-        masks = effect_masks(moves, world, config.focus_share)
+        masks = effect_masks(moves, world)
         effects = np.where(masks > 0, moves, 0.0)
     termination = TerminationFunction(config.termination, random_state=random_state, progress=progress)
-    termination.fit(states, boundaries, skills, n_skills, masks if config.focus_termination else None)
-    flat_inputs = inputs
-    policy_masks = masks if config.focus_policy else None
-    if policy_masks is not None:
-        inputs = [x * masks[i] for x, i in zip(inputs, ids, strict=True)]
+    termination.fit(states, boundaries, skills, n_skills, masks)
     context = None
-    if masks is not None and config.policy.context_swap > 0 and not config.focus_policy:
+    if masks is not None and config.policy.context_swap > 0:
         others = context_masks(effects)
         context = [others[i] for i in ids]
     policy = ConditionedPolicy(config.policy, random_state=random_state, progress=progress)
@@ -206,12 +192,10 @@ def fit_hierarchy(
             for t, a in zip(tasks, acts, strict=True)
         ]
         flat = ConditionedPolicy(config.policy, random_state=random_state, progress=progress)
-        flat.fit(flat_inputs, acts, conds, positions, desc="flat BC")
+        flat.fit(inputs, acts, conds, positions, desc="flat BC")
     initiation = None
     if action_positions is not None:
         initiation = InitiationSets.from_segments(
             observations, boundaries, skills, n_skills, action_positions.dims
         )
-    return Hierarchy(
-        termination, policy, embedding_policy, flat, task_list, policy_masks, initiation, effects
-    )
+    return Hierarchy(termination, policy, embedding_policy, flat, task_list, initiation, effects)

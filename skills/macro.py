@@ -7,10 +7,10 @@ distribution); motions several tasks share sit between codes (high entropy). Pel
 RBF cost cuts the entropy curve into macro segments, each marked intrinsic (shared, high
 entropy) or extrinsic (task-specific, low entropy).
 
-Deviations from the paper, each a constructor option so both forms can be measured
-(docs/method.md): the divergence term is capped (``divergence="hinge"``), entropy distances are
-scaled by their training median (``temperature="median"``), the encoder may read a subset of
-observation dimensions (``encoder_features``), and the decoder also sees s_t.
+Deviations from the paper (docs/method.md): each pairwise term of the divergence loss is
+capped at `divergence_margin`, entropy distances are scaled by their training median, the
+encoder may read a subset of observation dimensions (``encoder_features``), and the decoder
+also sees s_t.
 """
 
 from __future__ import annotations
@@ -53,13 +53,11 @@ class EVQVAESegmenter:
     epochs, batch_size, lr : training.
     commitment : beta, weight of the commitment loss.
     divergence : gamma, weight of the divergence loss.
-    divergence_form : "hinge" caps each pairwise squared distance at `divergence_margin`
-        (bounded); "paper" is the paper's unbounded negative sum of squared distances.
+    divergence_margin : each pairwise squared code distance counts up to this much (the
+        paper's unbounded negative sum drives the codes apart for ever).
     enforce : quantise to the nearest code of the transition's task (EVQ-VAE); False gives a
         plain VQ-VAE (nearest of all codes), the baseline.
     encoder_features : raw observation dimensions the encoder reads (None: all kept ones).
-    temperature : "median" scales squared distances by their training median to the
-        assigned code before the softmax; a float divides by that number (1.0: the paper).
     penalty, min_size, smooth : Pelt penalty, shortest macro segment, moving-average width
         applied to the entropy before Pelt.
     random_state : seed for torch and K-means.
@@ -76,11 +74,9 @@ class EVQVAESegmenter:
         lr: float = 1e-3,
         commitment: float = 1.0,
         divergence: float = 1.0,
-        divergence_form: str = "hinge",
         divergence_margin: float = 4.0,
         enforce: bool = True,
         encoder_features: Sequence[int] | None = None,
-        temperature: str | float = "median",
         penalty: float = 3.0,
         min_size: int = 10,
         smooth: int = 5,
@@ -95,11 +91,9 @@ class EVQVAESegmenter:
         self.lr = lr
         self.commitment = commitment
         self.divergence = divergence
-        self.divergence_form = divergence_form
         self.divergence_margin = divergence_margin
         self.enforce = enforce
         self.encoder_features = encoder_features
-        self.temperature = temperature
         self.penalty = penalty
         self.min_size = min_size
         self.smooth = smooth
@@ -129,8 +123,6 @@ class EVQVAESegmenter:
         tasks : one weak label per trajectory; scaler : a fitted normalisation to share with
         the other stages (default: one fitted here).
         """
-        if self.divergence_form not in ("hinge", "paper"):
-            raise ValueError(f"divergence_form must be 'hinge' or 'paper', got {self.divergence_form!r}")
         check_trajectories(observations, actions, tasks, min_length=2)
         self.tasks_ = sorted(set(tasks), key=str)
         if len(self.tasks_) < 2:
@@ -194,20 +186,16 @@ class EVQVAESegmenter:
             allowed = allowed_by_task[task_idx] if self.enforce else torch.ones(n, n_codes, dtype=bool)
             _, idx = self.model_.quantise(z_e, allowed)
             d_assigned = self.model_.distances(z_e).gather(1, idx[:, None]).squeeze(1)
-        if self.temperature == "median":
-            self.tau_ = float(max(d_assigned.median().item(), 1e-6))
-        else:
-            self.tau_ = float(self.temperature)
+        # Distances scaled by their median to the assigned code: with the paper's temperature
+        # of 1 the softmax is flat or saturated depending on the latent's scale.
+        self.tau_ = float(max(d_assigned.median().item(), 1e-6))
         entropies = np.concatenate([self.entropy(o, a) for o, a in zip(observations, actions, strict=True)])
         self.threshold_ = _lowest_level_threshold(entropies, n_levels=n_tasks, seed=self.random_state)
         return self
 
     def _divergence_loss(self) -> torch.Tensor:
         codes = self.model_.codebook
-        d = torch.pdist(codes).pow(2)
-        if self.divergence_form == "hinge":
-            d = d.clamp(max=self.divergence_margin)
-        return -d.sum()
+        return -torch.pdist(codes).pow(2).clamp(max=self.divergence_margin).sum()
 
     # -- using it ---------------------------------------------------------------------------
     def code_log_probs(self, obs: np.ndarray, act: np.ndarray) -> np.ndarray:

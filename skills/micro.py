@@ -4,7 +4,8 @@
 segment. Along any trajectory it then gives, per step, the reconstruction error of the
 window centred there (high where a window straddles two skills) and the window's posterior
 mean (a per-step skill embedding). Candidate splits are the significant peaks of the
-smoothed error (or of its second derivative, the paper's form).
+smoothed error (the paper finds them on its second derivative; on these signals the error's
+own peaks are the ones that mark splits, docs/method.md).
 """
 
 from __future__ import annotations
@@ -32,12 +33,8 @@ class SequenceVAESegmenter:
     kl_weight : alpha_KL.
     free_bits : KL below this many nats per window is not penalised (keeps the latent used).
     smooth : std (steps) of the Gaussian smoothing of the error signal.
-    peak_signal : "error" finds peaks of the smoothed error; "curvature" finds peaks of its
-        second derivative (the paper's form).
     prominence : a peak must stand this many robust standard deviations above its surroundings.
     min_distance : closest two candidate splits may be.
-    decoder_sees_state : give the decoder the window's first state as well as z. Off by
-        default: with the state in hand the decoder ignores z (the latent goes unused).
     random_state : seed.
     """
 
@@ -53,10 +50,8 @@ class SequenceVAESegmenter:
         kl_weight: float = 0.1,
         free_bits: float = 1.0,
         smooth: float = 2.0,
-        peak_signal: str = "error",
         prominence: float = 1.0,
         min_distance: int = 10,
-        decoder_sees_state: bool = False,
         random_state: int = 0,
         progress: bool = False,
     ):
@@ -69,10 +64,8 @@ class SequenceVAESegmenter:
         self.kl_weight = kl_weight
         self.free_bits = free_bits
         self.smooth = smooth
-        self.peak_signal = peak_signal
         self.prominence = prominence
         self.min_distance = min_distance
-        self.decoder_sees_state = decoder_sees_state
         self.random_state = random_state
         self.progress = progress
 
@@ -97,8 +90,6 @@ class SequenceVAESegmenter:
         scaler: TransitionScaler | None = None,
     ) -> SequenceVAESegmenter:
         """Train on every window that fits inside one macro segment of a trajectory."""
-        if self.peak_signal not in ("error", "curvature"):
-            raise ValueError(f"peak_signal must be 'error' or 'curvature', got {self.peak_signal!r}")
         check_trajectories(observations, actions, tasks, min_length=self.window)
         self.scaler_ = scaler or TransitionScaler().fit(observations, actions)
         self.tasks_ = sorted(set(tasks), key=str)
@@ -129,7 +120,6 @@ class SequenceVAESegmenter:
             len(self.tasks_),
             self.latent_dim,
             self.hidden,
-            self.decoder_sees_state,
         )
         optimiser = torch.optim.Adam(self.model_.parameters(), lr=self.lr)
         n = len(steps_t)
@@ -141,7 +131,7 @@ class SequenceVAESegmenter:
                 b = order[start : start + self.batch_size]
                 mu, logvar = self.model_.encode(steps_t[b])
                 z = mu + torch.randn_like(mu) * (0.5 * logvar).exp()
-                recon = self.model_.decode(z, firsts_t[b], self.window)
+                recon = self.model_.decode(z, self.window)
                 l_rec = (recon - targets_t[b]).pow(2).sum(dim=(1, 2)).mean()
                 kl = gaussian_kl(mu, logvar, *self.model_.prior_params(firsts_t[b], onehot[b]))
                 l_kl = kl.clamp(min=self.free_bits).mean()
@@ -155,14 +145,14 @@ class SequenceVAESegmenter:
 
     # -- signals along a trajectory -------------------------------------------------------------
     def _centred(self, obs: np.ndarray, act: np.ndarray):
-        st, s, tg = self._steps(np.asarray(obs), np.asarray(act))
+        st, _, tg = self._steps(np.asarray(obs), np.asarray(act))
         n = len(act)
         if n < self.window:
             raise ValueError(f"trajectory of {n} steps is shorter than the window ({self.window})")
         starts = np.arange(n - self.window + 1)
         with torch.no_grad():
             mu, _ = self.model_.encode(torch.tensor(self._windows(st, starts), dtype=torch.float32))
-            recon = self.model_.decode(mu, torch.tensor(s[starts], dtype=torch.float32), self.window).numpy()
+            recon = self.model_.decode(mu, self.window).numpy()
         err = ((recon - self._windows(tg, starts)) ** 2).sum(axis=(1, 2))
         centre = np.clip(np.arange(n) - self.window // 2, 0, n - self.window)
         return err[centre], mu.numpy()[centre]
@@ -181,9 +171,8 @@ class SequenceVAESegmenter:
         return self._centred(obs, act)[1]
 
     def candidates(self, obs: np.ndarray, act: np.ndarray, error: np.ndarray | None = None) -> list[int]:
-        """Candidate split steps: significant peaks of the error signal (or of its curvature)."""
-        e = self.step_error(obs, act) if error is None else error
-        signal = np.gradient(np.gradient(e)) if self.peak_signal == "curvature" else e
+        """Candidate split steps: significant peaks of the error signal."""
+        signal = self.step_error(obs, act) if error is None else error
         scale = 1.4826 * np.median(np.abs(signal - np.median(signal))) or float(signal.std()) or 1.0
         peaks, _ = find_peaks(signal, prominence=self.prominence * scale, distance=self.min_distance)
-        return [int(p) for p in peaks if 0 < p < len(e)]
+        return [int(p) for p in peaks if 0 < p < len(signal)]

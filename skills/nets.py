@@ -105,8 +105,8 @@ class SequenceVAE(nn.Module):
 
     Posterior q(z | window) from a bidirectional GRU over the window's steps; prior
     p(z | s_i, c) from the window's first state and the task; a GRU decoder that unrolls the
-    window from z (and the first state, if `decoder_sees_state`), so that the window's course
-    must live in z.
+    window from z alone, so that the window's course must live in z (given the first state as
+    well, the decoder ignored z and the latent went unused).
     """
 
     def __init__(
@@ -117,14 +117,12 @@ class SequenceVAE(nn.Module):
         n_tasks: int,
         latent: int = 8,
         hidden: int = 128,
-        decoder_sees_state: bool = False,
     ):
         super().__init__()
         self.posterior_rnn = nn.GRU(n_step, hidden, batch_first=True, bidirectional=True)
         self.posterior_head = nn.Linear(2 * hidden, 2 * latent)
         self.prior = mlp(n_state + n_tasks, 2 * latent, hidden)
-        self.decoder_sees_state = decoder_sees_state
-        self.decoder_init = nn.Linear(latent + (n_state if decoder_sees_state else 0), hidden)
+        self.decoder_init = nn.Linear(latent, hidden)
         self.decoder_rnn = nn.GRU(latent, hidden, batch_first=True)
         self.decoder_head = nn.Linear(hidden, n_out)
 
@@ -138,10 +136,9 @@ class SequenceVAE(nn.Module):
         mu, logvar = self.prior(torch.cat([first_state, task_onehot], dim=1)).chunk(2, dim=1)
         return mu, logvar.clamp(-8.0, 6.0)
 
-    def decode(self, z: torch.Tensor, first_state: torch.Tensor, length: int) -> torch.Tensor:
-        """(B, length, n_out) reconstruction of a window from its code and first state."""
-        context = torch.cat([z, first_state], dim=1) if self.decoder_sees_state else z
-        h0 = torch.tanh(self.decoder_init(context)).unsqueeze(0)
+    def decode(self, z: torch.Tensor, length: int) -> torch.Tensor:
+        """(B, length, n_out) reconstruction of a window from its code."""
+        h0 = torch.tanh(self.decoder_init(z)).unsqueeze(0)
         out, _ = self.decoder_rnn(z.unsqueeze(1).expand(-1, length, -1).contiguous(), h0)
         return self.decoder_head(out)
 

@@ -23,6 +23,7 @@ from torch import nn
 from tqdm.auto import trange
 
 from skills.nets import SMALL_BATCH, NumpyMLP, descend, minibatches, mlp, numpy_copy
+from skills.saving import config_from
 
 
 @dataclass(frozen=True)
@@ -203,6 +204,7 @@ class ConditionedPolicy:
                 raise ValueError(f"context must be shaped like the states {s.shape}, got {tuple(swap.shape)}")
         torch.manual_seed(self.random_state)
         rng = np.random.default_rng(self.random_state)
+        self.n_state_ = s.shape[1]
         self.net_ = GaussianPolicyNet(s.shape[1], c.shape[1], a.shape[-1], self.config)
         opt = torch.optim.AdamW(
             self.net_.parameters(), lr=self.config.lr, weight_decay=self.config.weight_decay
@@ -268,5 +270,31 @@ class ConditionedPolicy:
         """The mean action (n, A) for states (n, d): with chunking, the chunk's first action."""
         return self.act_chunk(state, condition)[:, 0]
 
-    def hyper_parameters(self) -> dict:
-        return asdict(self.config) | {"random_state": self.random_state}
+    def to_saved(self) -> tuple[dict, dict[str, torch.Tensor]]:
+        """(JSON entry, tensors): the settings, the network's sizes, the weights."""
+        body = self.net_.body
+        n_in = body[0].in_features
+        n_condition = n_in - self.n_state_
+        entry = {
+            "config": asdict(self.config),
+            "random_state": self.random_state,
+            "n_state": self.n_state_,
+            "n_condition": n_condition,
+            "n_action": self.net_.n_action,
+            "relative": bool(self.relative_),
+        }
+        return entry, self.net_.state_dict()
+
+    @classmethod
+    def from_saved(cls, entry: dict, tensors: dict[str, torch.Tensor]) -> ConditionedPolicy:
+        """The fitted estimator `to_saved` described (the caller checks the files)."""
+        config = config_from(BCConfig, entry["config"], "saved BCConfig")
+        policy = cls(config, random_state=int(entry["random_state"]))
+        policy.n_state_ = int(entry["n_state"])
+        policy.relative_ = bool(entry["relative"])
+        policy.net_ = GaussianPolicyNet(
+            policy.n_state_, int(entry["n_condition"]), int(entry["n_action"]), config
+        )
+        policy.net_.load_state_dict(tensors)
+        policy.net_.eval()
+        return policy

@@ -3,9 +3,9 @@
 The paper trains beta(s) as a binary classifier: the final state of each discovered segment
 is positive, the other states of the segment negative. We condition it on the running skill
 as well (the option framework's beta_o(s) is per option): with one skill-free beta, the state
-that ends the microwave skill looks much like any other state with the microwave open.
-`conditioned=False` is the paper's skill-free form. The positives are a few hundred against
-tens of thousands of negatives, so the loss weighs positives by the class ratio.
+that ends the microwave skill looks much like any other state with the microwave open. The
+positives are a few hundred against tens of thousands of negatives, so the loss weighs
+positives by the class ratio.
 
 At run time a skill ends by the rule in `skills.execution` (at least `min_steps`, its objects
 moved by `min_effect`, then beta above `threshold`); this config holds its numbers.
@@ -24,6 +24,7 @@ from tqdm.auto import trange
 
 from skills.align import edges
 from skills.nets import SMALL_BATCH, descend, minibatches, mlp, numpy_copy
+from skills.saving import config_from
 
 
 @dataclass(frozen=True)
@@ -35,21 +36,14 @@ class TerminationConfig:
     epochs: int = 40
     batch_size: int = 256
     lr: float = 1e-3
-    positive_steps: int = 1
-    """States counted positive at each segment's end (1: the final state only, the paper's form)."""
     positives: str = "after"
-    """"end": a skill's examples are its segment's states, the last `positive_steps` positive
-    (the paper's form). "after": its examples run on to the trajectory's end and every
-    state from the segment's end on is positive: beta answers "is this skill's work done?",
-    which holds on a whole region of states rather than on the few the demonstrations
-    ended in."""
-    after_steps: int | None = None
-    """With "after": how many states past the segment's end count (None: to the trajectory's
-    end). A short horizon keeps the positives to states like the skill's own end, not those
-    of much later skills."""
+    """"after": a skill's examples run on to the trajectory's end and every state from the
+    segment's end on is positive: beta answers "is this skill's work done?", which holds on
+    a whole region of states rather than on the few the demonstrations ended in. "end" (an
+    ablation, the paper's form): the examples are the segment's states, its final state
+    positive."""
     threshold: float = 0.5
     min_steps: int = 10
-    conditioned: bool = True
     min_effect: float = 0.5
     """At run time beta may end skill k only once the world dimensions k moves have moved,
     since the skill started, by at least this share of their mean move over k's training
@@ -74,8 +68,6 @@ class TerminationFunction:
         masks = getattr(self, "input_masks_", None)
         if masks is not None:  # each skill sees only its own inputs (`skills.hierarchy.skill_inputs`)
             states = states * masks[skills]
-        if not self.config.conditioned:
-            return states
         return np.hstack([states, np.eye(self.n_skills_, dtype=np.float32)[skills]])
 
     def _inputs(self, states: np.ndarray, skills: np.ndarray) -> torch.Tensor:
@@ -100,12 +92,9 @@ class TerminationFunction:
             n = len(s) - 1
             for (a, b), skill in zip(edges(bounds, n), ids, strict=True):
                 # States a+1 .. b of the segment; s_b, reached by its last action, is where it ends.
-                last = b
-                if self.config.positives == "after":
-                    horizon = self.config.after_steps
-                    last = n if horizon is None else min(n, b + horizon)
+                last = n if self.config.positives == "after" else b
                 label = np.zeros(last - a, dtype=np.float32)
-                label[b - a - self.config.positive_steps :] = 1.0
+                label[b - a - 1 :] = 1.0
                 x.append(s[a + 1 : last + 1])
                 k.append(np.full(last - a, skill))
                 y.append(label)
@@ -137,5 +126,32 @@ class TerminationFunction:
         with torch.no_grad():
             return torch.sigmoid(self.net_(torch.from_numpy(features)).squeeze(-1)).numpy()
 
-    def hyper_parameters(self) -> dict:
-        return asdict(self.config) | {"random_state": self.random_state}
+    def to_saved(self) -> tuple[dict, dict[str, torch.Tensor]]:
+        """(JSON entry, tensors): the settings, the fitted sizes and masks, the weights."""
+        masks = None if self.input_masks_ is None else np.asarray(self.input_masks_, dtype=int).tolist()
+        entry = {
+            "config": asdict(self.config),
+            "random_state": self.random_state,
+            "n_skills": self.n_skills_,
+            "n_state": self.net_[0].in_features - self.n_skills_,
+            "input_masks": masks,
+        }
+        return entry, self.net_.state_dict()
+
+    @classmethod
+    def from_saved(cls, entry: dict, tensors: dict[str, torch.Tensor]) -> TerminationFunction:
+        """The fitted estimator `to_saved` described (the caller checks the files)."""
+        config = config_from(TerminationConfig, entry["config"], "saved TerminationConfig")
+        beta = cls(config, random_state=int(entry["random_state"]))
+        beta.n_skills_ = int(entry["n_skills"])
+        masks = entry["input_masks"]
+        beta.input_masks_ = None if masks is None else np.asarray(masks, dtype=np.float32)
+        if beta.input_masks_ is not None and beta.input_masks_.shape != (
+            beta.n_skills_,
+            int(entry["n_state"]),
+        ):
+            raise ValueError(f"input_masks are {beta.input_masks_.shape}, not (n_skills, n_state)")
+        beta.net_ = mlp(int(entry["n_state"]) + beta.n_skills_, 1, config.hidden, config.layers)
+        beta.net_.load_state_dict(tensors)
+        beta.net_.eval()
+        return beta

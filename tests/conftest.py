@@ -62,18 +62,26 @@ def discovery_dataset(minari_root) -> str:
 
 
 @pytest.fixture(scope="session")
-def tiny_library(discovery_dataset, tmp_path_factory):
-    """A skill library made by the real pipeline with tiny settings (fast, not good)."""
+def tiny_discovery(discovery_dataset, tmp_path_factory):
+    """A `loki discover` output folder made by the real pipeline with tiny settings (fast, not good)."""
     from loki_gym.discovery import DiscoverConfig, discover, make_discovery
     from skills.hierarchy import HierarchyConfig
     from skills.policy import BCConfig
     from skills.termination import TerminationConfig
 
-    out = tmp_path_factory.mktemp("library") / "tiny"
+    out = tmp_path_factory.mktemp("discovery") / "tiny"
     fast = HierarchyConfig(
         termination=TerminationConfig(epochs=3, min_steps=5), policy=BCConfig(epochs=2, hidden=32, layers=2)
     )
-    _, _, library = discover(
+    discover(
         DiscoverConfig(dataset_id=discovery_dataset, seed=0), out, False, make_discovery(0, **TINY), fast
     )
-    return library
+    return out
+
+
+@pytest.fixture(scope="session")
+def tiny_library(tiny_discovery):
+    """The skill library of `tiny_discovery`."""
+    from skills.library import SkillLibrary
+
+    return SkillLibrary.load(tiny_discovery / "library")

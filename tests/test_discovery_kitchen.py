@@ -22,7 +22,17 @@ def test_segments_json_format(discovery_dataset, tmp_path):
         hierarchy=FAST,
     )
     segments = json.loads((out / "segments.json").read_text())
-    manifest = json.loads((out / "manifest.json").read_text())
+    manifest = json.loads((out / "library" / "manifest.json").read_text())
+    recorded = json.loads((out / "discovery.json").read_text())
+    assert recorded["dataset_id"] == discovery_dataset
+    assert sorted(recorded["train_episodes"] + recorded["test_episodes"]) == list(range(6))
+    assert sorted(p.name for p in out.iterdir()) == [
+        "discovery.json",
+        "library",
+        "references",
+        "segments.json",
+        "signals.npz",
+    ]
     assert sorted(segments, key=int) == [str(i) for i in range(6)]
     assert {v["split"] for v in segments.values()} == {"train", "test"}
     for entry in segments.values():
@@ -34,7 +44,7 @@ def test_segments_json_format(discovery_dataset, tmp_path):
         "light switch,bottom burner",
     }
     assert manifest["env_id"] == "FrankaKitchen-v1" and len(manifest["skills"]) == library.n_skills
-    loaded = SkillLibrary.load(out)
+    loaded = SkillLibrary.load(out / "library")
     first = load_trajectories(discovery_dataset)[0].observations[0]
     np.testing.assert_array_equal(loaded.act(first, 0), library.act(first, 0))
 
@@ -61,12 +71,12 @@ def test_discovery_gives_the_same_result_without_annotations(discovery_dataset, 
 def test_discover_refuses_a_folder_that_is_not_a_library_before_training(discovery_dataset, tmp_path):
     import pytest
 
-    from skills.library import LibraryError
+    from loki_gym.discovery import DiscoveryError
 
     notes = tmp_path / "notes"
     notes.mkdir()
     (notes / "todo.txt").write_text("mine")
-    with pytest.raises(LibraryError, match="not a skill library"):
+    with pytest.raises(DiscoveryError, match="not a discovery output"):
         discover(
             DiscoverConfig(dataset_id=discovery_dataset, seed=0), notes, False, make_discovery(0, **TINY)
         )

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from loki_gym.experts.task import (
-    DETOUR_DELAY,
     SUBTASKS,
     TASK_CODES,
     DemoConfig,
@@ -94,46 +93,3 @@ def test_the_last_subtask_ends_when_the_hand_has_done_its_work(env):
     hand = env.unwrapped.data.site("end_effector").xpos
     handle = env.unwrapped.data.site("slide_site").xpos
     assert np.linalg.norm(hand - handle) < 0.12  # no withdrawal after the final subtask
-
-
-def test_gripper_perturbation_closes_the_executed_fingers_and_records_the_expert(env):
-    drawn = 0
-    for seed in (6, 7, 8, 9):
-        episode = run_episode(env, ["light switch", "slide cabinet"], seed, DemoConfig(perturb_grip=5))
-        executed, recorded = np.array(episode.executed), np.array(episode.actions)
-        forced = (executed[:, 7:] == -1.0).all(axis=1) & (recorded[:, 7:] != -1.0).any(axis=1)
-        closing = np.flatnonzero(forced)
-        switch = episode.subtask_index.index(1)  # the observation the second expert first acts on
-        if len(closing):  # drawn at this switch, with probability 1/2: five steps from it on
-            drawn += 1
-            assert closing.tolist() == list(range(switch, switch + 5))
-        assert episode.success
-    assert drawn >= 1
-
-
-def test_detour_heads_the_executed_arm_away_and_records_the_expert(env):
-    drawn = 0
-    for seed in (6, 7, 8):
-        episode = run_episode(env, ["light switch", "slide cabinet"], seed, DemoConfig(detour=8))
-        executed, recorded = np.array(episode.executed), np.array(episode.actions)
-        differs = np.flatnonzero(np.abs(executed[:, :7] - recorded[:, :7]).max(axis=1) > 1e-9)
-        starts = [episode.subtask_index.index(k) + DETOUR_DELAY for k in (0, 1)]
-        for start in starts:
-            run = [t for t in differs if start <= t < start + 8]
-            if run:  # drawn in this subtask, with probability 1/2: eight steps from its delay on
-                drawn += 1
-                assert run == list(range(start, start + 8))
-        assert set(differs) <= {t for s in starts for t in range(s, s + 8)}
-        np.testing.assert_array_equal(executed[:, 7:], recorded[:, 7:])  # the fingers are the expert's
-        assert episode.success
-    assert drawn >= 1
-
-
-def test_a_grasp_waits_for_fingers_left_closed(env):
-    closed_at_start = 0
-    for seed in (9, 10, 14):  # drawn at the switch for 9 and 10 (without the wait both fail)
-        episode = run_episode(env, ["microwave", "kettle"], seed, DemoConfig(perturb_grip=25))
-        switch = episode.subtask_index.index(1)
-        closed_at_start += bool((np.array(episode.executed)[switch : switch + 25, 7:] == -1.0).all())
-        assert episode.success, seed  # the kettle expert opens them in front of the handle first
-    assert closed_at_start == 2

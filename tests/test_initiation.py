@@ -56,9 +56,9 @@ def test_library_rejects_a_tampered_initiation_file(tiny_library, tmp_path):
     loaded = SkillLibrary.load(path)
     np.testing.assert_array_equal(loaded.initiation.positions, tiny_library.initiation.positions)
     np.savez_compressed(path / "initiation.npz", positions=np.zeros((1, 9)), skills=np.zeros(1, dtype=int))
-    with pytest.raises(LibraryError, match="initiation.npz: missing or corrupted"):
+    with pytest.raises(LibraryError, match="initiation.npz: corrupted"):
         SkillLibrary.load(path)
     manifest = json.loads((path / "manifest.json").read_text())
-    manifest["files"].pop("initiation.npz")
+    manifest["components"].pop("initiation")
     (path / "manifest.json").write_text(json.dumps(manifest))
     assert SkillLibrary.load(path).initiation is None  # a library without starts still loads

@@ -24,7 +24,7 @@ def test_quick_run_report_agrees_and_resumes(discovery_dataset, tmp_path, capsys
         if "all" in row:
             assert f"| {name} | {100 * row['all']:.1f}% |" in report
     assert (out / "recording.rrd").stat().st_size > 0 and (out / "figures" / "fig5_pca.png").is_file()
-    assert (out / "library" / "manifest.json").is_file()
+    assert (out / "discovery" / "library" / "manifest.json").is_file()
     capsys.readouterr()
 
     again = run(config, progress=False)

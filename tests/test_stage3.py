@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from skills.library import SkillLibrary
 from skills.naming import name_skills
 from skills.policy import BCConfig, ChunkedActor, ConditionedPolicy, _future
 from skills.primitives import FixedHorizonPrimitives, SkillDynamicsPrimitives
+from skills.references import PolicyReferences
 from skills.termination import TerminationConfig, TerminationFunction
 from tests.helpers import FAST, synthetic
 
@@ -86,32 +88,42 @@ def _library(tmp_path):
         skill_names=["first", "second"],
         canonical_sequences={"A": [0, 1], "B": [0, 1]},
         scaler=scaler,
-        skill_embeddings=emb,
         termination=parts.termination,
         policy=parts.policy,
-        embedding_policy=parts.embedding_policy,
-        flat_bc=parts.flat_bc,
         metadata={"note": "test"},
     )
-    library.save(tmp_path / "lib", extra_files={"segments.json": "{}"})
+    library.save(tmp_path / "lib")
+    references = PolicyReferences(parts.tasks, emb, parts.embedding_policy, parts.flat_bc)
+    references.save(tmp_path / "refs")
     return library, obs
 
 
 def test_library_round_trip_gives_identical_actions(tmp_path):
     library, obs = _library(tmp_path)
     loaded = SkillLibrary.load(tmp_path / "lib")
+    refs, refs_loaded = (PolicyReferences.load(tmp_path / "refs") for _ in range(2))
     for o in obs[0][:5]:
         for k in (0, 1):
             np.testing.assert_array_equal(library.act(o, k), loaded.act(o, k))
-            np.testing.assert_array_equal(library.act(o, k, embedding=True), loaded.act(o, k, embedding=True))
             assert library.beta(o, k) == loaded.beta(o, k)
+    states = loaded.state(obs[0][:5])
+    np.testing.assert_array_equal(
+        refs.embedding_actions(loaded, states, [0, 1, 1, 0, 1]),
+        refs_loaded.embedding_actions(loaded, states, [0, 1, 1, 0, 1]),
+    )
     assert loaded.skill_names == ["first", "second"] and loaded.skill_id("second") == 1
     assert loaded.metadata == {"note": "test"} and loaded.env_id == "Test-v0"
-    assert (tmp_path / "lib" / "segments.json").read_text() == "{}"
+    assert sorted(p.name for p in (tmp_path / "lib").iterdir()) == [
+        "manifest.json",
+        "policy.pt",
+        "termination.pt",
+    ]
     with pytest.raises(ValueError, match=r"no skill named 'third'; this library has \['first', 'second'\]"):
         loaded.skill_id("third")
     with pytest.raises(ValueError, match="valid ids are 0..1"):
         loaded.act(obs[0][0], 2)
+    with pytest.raises(ValueError, match="flat BC knows the tasks"):
+        refs_loaded.flat_bc_actor(loaded, "Z")
 
 
 def test_library_errors_name_the_file(tmp_path):
@@ -119,16 +131,25 @@ def test_library_errors_name_the_file(tmp_path):
     lib = tmp_path / "lib"
     manifest = json.loads((lib / "manifest.json").read_text())
 
-    newer = dict(manifest, format_version=99)
-    (lib / "manifest.json").write_text(json.dumps(newer))
-    with pytest.raises(ValueError, match=r"manifest.json: format version 99 is newer"):
-        SkillLibrary.load(lib)
-    (lib / "manifest.json").write_text(json.dumps(manifest))
+    def broken(change, pattern):
+        bad = json.loads(json.dumps(manifest))
+        change(bad)
+        (lib / "manifest.json").write_text(json.dumps(bad))
+        with pytest.raises(ValueError, match=pattern):
+            SkillLibrary.load(lib)
+        (lib / "manifest.json").write_text(json.dumps(manifest))
 
-    unknown = json.loads(json.dumps(manifest))
-    unknown["hyper_parameters"]["termination"]["from_the_future"] = 1
-    (lib / "manifest.json").write_text(json.dumps(unknown))
-    with pytest.raises(ValueError, match=r"hyper_parameters.termination has \['from_the_future'\]"):
+    broken(lambda m: m.update(format_version=99), r"manifest.json: format version 99; this loki-gym reads")
+    broken(lambda m: m.update(format_version=0), r"format version 0")
+    broken(lambda m: m["components"]["termination"]["config"].update(later=1), r"has no settings \['later'\]")
+    broken(lambda m: m["normalisation"]["obs_std_"].__setitem__(0, float("nan")), "NaN or inf")
+    broken(lambda m: m["canonical_sequences"].update(A=[0, 5]), r"name skills \[5\]; the library has 0..1")
+    broken(lambda m: m["components"]["policy"].update(n_state=3), "cannot|size|malformed")
+    (lib / "manifest.json").write_text("[1, 2]")
+    with pytest.raises(ValueError, match="holds a JSON list, not an object"):
+        SkillLibrary.load(lib)
+    (lib / "manifest.json").write_text(json.dumps(manifest)[:-20])
+    with pytest.raises(ValueError, match="manifest.json: not valid JSON"):
         SkillLibrary.load(lib)
     (lib / "manifest.json").write_text(json.dumps(manifest))
 
@@ -137,12 +158,6 @@ def test_library_errors_name_the_file(tmp_path):
     with pytest.raises(ValueError, match=r"policy.pt: corrupted"):
         SkillLibrary.load(lib)
     (lib / "policy.pt").write_bytes(weights)
-
-    wrong = dict(manifest, shapes={"state": manifest["shapes"]["state"] + 1, "action": 2})
-    (lib / "manifest.json").write_text(json.dumps(wrong))
-    with pytest.raises(ValueError, match=r"termination.pt: cannot be loaded"):
-        SkillLibrary.load(lib)
-    (lib / "manifest.json").write_text(json.dumps(manifest))
 
     (lib / "termination.pt").unlink()
     with pytest.raises(ValueError, match=r"termination.pt: missing"):
@@ -265,41 +280,36 @@ def test_library_with_action_positions_round_trips(tmp_path):
     moves = ActionPositions(dims=tuple(range(act[0].shape[1])), scale=0.5)
     bounds, skills = [[30]] * 6, [[0, 1]] * 6
     emb = skill_embeddings([np.eye(2)] * 6, skills, 2)
-    focus = HierarchyConfig(termination=FAST.termination, policy=FAST.policy, focus_policy=True)
     parts = fit_hierarchy(
-        obs, act, tasks, bounds, skills, 2, emb, scaler, focus, action_positions=moves, world_features=[1]
+        obs, act, tasks, bounds, skills, 2, emb, scaler, FAST, action_positions=moves, world_features=[1]
     )
     assert parts.policy.relative_ and parts.flat_bc.relative_
-    assert parts.input_masks.shape == (2, len(scaler.keep_))
     library = SkillLibrary(
         env_id="Test-v0",
         tasks=parts.tasks,
         skill_names=["first", "second"],
         canonical_sequences={"A": [0, 1]},
         scaler=scaler,
-        skill_embeddings=emb,
         termination=parts.termination,
         policy=parts.policy,
-        flat_bc=parts.flat_bc,
         action_positions=moves,
-        input_masks=parts.input_masks,
         initiation=parts.initiation,
+        effects=parts.effects,
     )
     library.save(tmp_path / "lib")
     loaded = SkillLibrary.load(tmp_path / "lib")
     assert loaded.action_positions == moves and loaded.policy.relative_
     np.testing.assert_array_equal(loaded.initiation.positions, parts.initiation.positions)
     np.testing.assert_array_equal(loaded.initiation.skills, parts.initiation.skills)
-    np.testing.assert_array_equal(loaded.input_masks, parts.input_masks)
-    np.testing.assert_array_equal(loaded.termination.input_masks_, parts.input_masks)
+    np.testing.assert_array_equal(loaded.termination.input_masks_, parts.termination.input_masks_)
+    np.testing.assert_array_equal(loaded.effects, parts.effects.astype(np.float32))
+    references = PolicyReferences(parts.tasks, emb, parts.embedding_policy, parts.flat_bc)
     run, run_loaded = library.actor(1), loaded.actor(1)
-    flat, flat_loaded = library.flat_bc_actor("A"), loaded.flat_bc_actor("A")
+    flat, flat_loaded = references.flat_bc_actor(library, "A"), references.flat_bc_actor(loaded, "A")
     for o in obs[0][:6]:
         np.testing.assert_allclose(run(o), run_loaded(o), rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(flat(o), flat_loaded(o), rtol=1e-5, atol=1e-6)
         assert library.beta(o, 1) == pytest.approx(loaded.beta(o, 1), abs=1e-6)
-    with pytest.raises(ValueError, match="flat BC knows the tasks"):
-        loaded.flat_bc_actor("Z")
     with pytest.raises(ValueError, match="ActionPositions has 1 dims for 2 actions"):
         ActionPositions(dims=(0,), scale=1.0).normalised(obs[0], scaler)
     with pytest.raises(ValueError, match="positive scale"):
@@ -320,29 +330,12 @@ def test_skill_inputs_keep_the_robot_and_what_each_skill_moves():
     assert effects[1, 2] == pytest.approx(1.0, abs=0.01) and effects[0, 2] < 0.01
     obs, act, tasks = synthetic(n=2)
     scaler = TransitionScaler().fit(obs, act)
-    focus = HierarchyConfig(termination=FAST.termination, policy=FAST.policy, focus_policy=True)
-    parts = fit_hierarchy(obs, act, tasks, [[30]] * 2, [[0, 1]] * 2, 2, np.zeros((2, 2)), scaler, focus)
-    assert parts.input_masks is None and parts.termination.input_masks_ is None  # no world named
-    parts = fit_hierarchy(  # the default: beta focused, the policies read everything
+    parts = fit_hierarchy(obs, act, tasks, [[30]] * 2, [[0, 1]] * 2, 2, np.zeros((2, 2)), scaler, FAST)
+    assert parts.termination.input_masks_ is None  # no world named
+    parts = fit_hierarchy(  # beta sees the robot and its own objects
         obs, act, tasks, [[30]] * 2, [[0, 1]] * 2, 2, np.zeros((2, 2)), scaler, FAST, world_features=[1]
     )
-    assert parts.input_masks is None and parts.termination.input_masks_ is not None
-    policy_only = HierarchyConfig(
-        termination=FAST.termination, policy=FAST.policy, focus_policy=True, focus_termination=False
-    )
-    parts = fit_hierarchy(
-        obs,
-        act,
-        tasks,
-        [[30]] * 2,
-        [[0, 1]] * 2,
-        2,
-        np.zeros((2, 2)),
-        scaler,
-        policy_only,
-        world_features=[1],
-    )
-    assert parts.input_masks is not None and parts.termination.input_masks_ is None
+    assert parts.termination.input_masks_ is not None
 
 
 def test_context_masks_are_what_other_skills_move():
@@ -423,10 +416,8 @@ def test_saving_never_replaces_what_is_not_a_library(tmp_path):
 
 
 def test_replacing_a_library_never_leaves_the_path_without_one(tmp_path, monkeypatch):
-    """A failure right after the swap still leaves a whole library at the path."""
-    from pathlib import Path
-
-    import skills.library as library_module
+    """A failure right after the swap (removing the old folder) still leaves a whole library."""
+    import skills.saving
 
     library, _ = _library(tmp_path)
     renames = []
@@ -434,12 +425,12 @@ def test_replacing_a_library_never_leaves_the_path_without_one(tmp_path, monkeyp
 
     def rename(self, target):
         renames.append((self, target))
-        if len(renames) == 2:
+        if len(renames) == 2:  # the two-rename swap fails between its renames
             raise OSError("disk gone")
         return real_rename(self, target)
 
     monkeypatch.setattr(Path, "rename", rename)
-    monkeypatch.setattr(library_module.shutil, "rmtree", lambda *a, **k: None)
+    monkeypatch.setattr(skills.saving.shutil, "rmtree", lambda *a, **k: None)
     try:
         library.save(tmp_path / "lib")
     except OSError:

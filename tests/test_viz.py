@@ -54,22 +54,22 @@ def test_skill_env_recording(tiny_library, tmp_path):
     assert sum(1 for e, a in rows if e.startswith("/world/ee_path/")) == 2  # one path per skill
 
 
-def test_dataset_episode_view(discovery_dataset, tiny_library, tmp_path):
+def test_dataset_episode_view(discovery_dataset, tiny_discovery, tmp_path):
     rrd = tmp_path / "view.rrd"
-    counts = record_episode(discovery_dataset, 0, rrd, tiny_library.path)
+    counts = record_episode(discovery_dataset, 0, rrd, tiny_discovery)
     rows = rows_by_entity(rrd)
     n = counts["spans/true"]
     assert counts["poses"] == n + 1
     assert rows[("/macro/entropy", "Scalars")] == n and rows[("/micro/error", "Scalars")] == n
     assert sum(v for (e, a), v in rows.items() if e.startswith("/spans/true/") and a == "Scalars") == n
     assert sum(v for (e, a), v in rows.items() if e.startswith("/spans/discovered/") and a == "Scalars") == n
-    with np.load(tiny_library.path / "signals.npz", allow_pickle=False) as signals:
+    with np.load(tiny_discovery / "signals.npz", allow_pickle=False) as signals:
         change_points = len(signals["0/macro_boundaries"])
     assert rows.get(("/macro/change_points", "Scalars"), 0) == change_points
     assert any(e.startswith("/pca/segments/") for e, _ in rows) and ("/pca/centres", "Points2D") in rows
 
 
-def test_dataset_view_refuses_a_library_of_another_dataset(small_dataset, tiny_library, tmp_path):
+def test_dataset_view_refuses_the_output_of_another_dataset(small_dataset, tiny_discovery, tmp_path):
     with pytest.raises(ValueError, match="was made from 'loki/test-discovery-v0', not 'loki/test-small-v0'"):
-        record_episode(small_dataset, 0, tmp_path / "view.rrd", tiny_library.path)
+        record_episode(small_dataset, 0, tmp_path / "view.rrd", tiny_discovery)
     assert not (tmp_path / "view.rrd").exists()

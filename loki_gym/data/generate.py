@@ -258,8 +258,7 @@ def _description(config: GenerateConfig) -> str:
     return (
         f"Scripted FrankaKitchen-v1 demonstrations by loki-gym: {config.episodes} per task of {tasks}; "
         f"seed {config.seed}; perturb_start {demo.perturb_start}; action_noise {demo.action_noise}; "
-        f"perturb_actions {demo.perturb_actions}; perturb_grip {demo.perturb_grip}; "
-        f"detour {demo.detour}. "
+        f"perturb_actions {demo.perturb_actions}. "
         "Weak task label in each episode's options; "
         "ground truth in infos['subtask_index'] and infos['completed']."
     )

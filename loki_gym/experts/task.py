@@ -23,8 +23,7 @@ from loki_gym.experts import (
     slide_cabinet,
     top_burner,
 )
-from loki_gym.experts.base import SIDE_GRASP, Plan, Scene, Style
-from loki_gym.experts.controller import Target
+from loki_gym.experts.base import Plan, Scene, Style
 
 EXPERTS: dict[str, ModuleType] = {
     m.NAME: m
@@ -55,11 +54,6 @@ from gymnasium_robotics.envs.franka_kitchen.kitchen_env import (  # noqa: E402
 )
 
 ENV_ID = "FrankaKitchen-v1"
-#: Where a detour may head the hand (world x, y, z lows and highs, m): the free space in front
-#: of the cabinets and above the kettle, from the microwave's side to the slide cabinet's.
-DETOUR_BOX = (np.array([-0.7, 0.1, 2.0]), np.array([-0.05, 0.3, 2.45]))
-#: Steps of the expert's own approach before a detour starts.
-DETOUR_DELAY = 10
 #: Orders the experts cannot do, and why: (earlier subtask, later subtask) -> reason.
 BLOCKED_ORDERS: dict[tuple[str, str], str] = {
     (
@@ -133,18 +127,6 @@ class DemoConfig:
     """Std of Gaussian noise on the arm part of every recorded and executed action."""
     perturb_actions: float = 0.0
     """Std of extra noise on the *executed* action only; the recorded action stays clean."""
-    perturb_grip: int = 0
-    """At the start of every subtask after the first, with probability 1/2, this many steps in
-    which the *executed* finger command closes the gripper while the recorded action stays
-    the expert's: the demonstrations then show how the expert recovers a gripper it did not
-    close (a learned skill may end with it closed). 0: off."""
-    detour: int = 0
-    """In every subtask, with probability 1/2, this many steps in which the *executed* arm
-    command heads the hand for a random point of `DETOUR_BOX` while the recorded action stays
-    the expert's (DART-style): each subtask is then demonstrated from approach origins its
-    task orders never give, as composing skills in a new order needs. The detour starts
-    `DETOUR_DELAY` steps into the subtask, so that where one subtask gives way to the next
-    still looks as it does without detours. 0: off."""
     max_steps: int = 800
     """Hard cap on an episode's length."""
 
@@ -220,23 +202,12 @@ def run_episode(
     episode.subtask_index.append(-1 if config.perturb_start else 0)
     noise = config.action_noise * rng.uniform(0.5, 1.5)
 
-    grip_left = 0  # steps of gripper perturbation still to come
-    detour_left, detour_to, detour_from = 0, None, 0  # steps of detour to come, where, from which step
-
     def step(recorded: np.ndarray, index: int) -> bool:
-        nonlocal grip_left, detour_left, obs
+        nonlocal obs
         executed = recorded
         if config.perturb_actions:
             executed = recorded.copy()
             executed[:7] += rng.normal(0.0, config.perturb_actions, size=7)
-        if detour_left > 0 and len(episode.actions) >= detour_from:
-            executed = executed.copy()
-            executed[:7] = scene.ctrl.action(Target(pos=detour_to, rot=SIDE_GRASP), obs["observation"])[:7]
-            detour_left -= 1
-        if grip_left > 0:
-            executed = executed.copy()
-            executed[7:] = -1.0
-            grip_left -= 1
         executed = np.clip(executed, -1.0, 1.0)
         obs, reward, _, truncated, info = env.step(executed)
         obs = _copy_observation(obs)
@@ -263,11 +234,6 @@ def run_episode(
             break
         episode.subtask_index[-1] = index  # the observation the expert first acts on
         plan: Plan = EXPERTS[name].plan(scene, Style.sample(rng))
-        if config.perturb_grip and index > 0 and rng.random() < 0.5:
-            grip_left = config.perturb_grip
-        if config.detour and rng.random() < 0.5:
-            detour_left, detour_to = config.detour, rng.uniform(*DETOUR_BOX)
-            detour_from = len(episode.actions) + DETOUR_DELAY
         last = index == len(subtasks) - 1
         for target in plan:
             if last and target.withdraw and completed(unwrapped.data.qpos, name):

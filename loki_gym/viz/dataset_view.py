@@ -1,8 +1,8 @@
 """`loki view`: one dataset episode in rerun, with the paper's figures beside the 3D replay.
 
 The episode is replayed in the simulator from its seed with its executed actions, so the
-kitchen is shown in 3D step by step. With a skill library (which holds discovery's
-`segments.json` and `signals.npz`) it also shows the codebook entropy and per-code log
+kitchen is shown in 3D step by step. With the output folder of `loki discover` on the same
+dataset (its `segments.json` and `signals.npz`) it also shows the codebook entropy and per-code log
 probabilities with the macro change points (the paper's Fig. 3), the reconstruction error
 with the candidate and refined split points (Fig. 4), the discovered skill spans beside the
 true subtask spans, and the 2-D PCA of all segment embeddings coloured by true subtask with
@@ -11,7 +11,6 @@ the skill centres (Fig. 5). Ground truth is read here only to be shown.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +19,7 @@ import rerun.blueprint as rrb
 from sklearn.decomposition import PCA
 
 from loki_gym.data.load import load_trajectories, load_truth, open_dataset
+from loki_gym.discovery import DiscoveryOutput
 from loki_gym.experts.task import SUBTASKS, make_kitchen
 from loki_gym.viz.figures import segment_points
 from loki_gym.viz.recorder import APP_ID, skill_colour
@@ -71,21 +71,14 @@ def _spans(rec, root: str, bounds, ids, names, n_steps: int, n_colours: int) -> 
 
 
 def record_episode(
-    dataset_id: str, episode_id: int, out: str | Path, library: str | Path | None = None
+    dataset_id: str, episode_id: int, out: str | Path, discovery: str | Path | None = None
 ) -> dict[str, int]:
     """Write the recording of one episode to `out` (.rrd); returns entity -> rows logged.
 
-    A `library` must have been made from `dataset_id`: its segments and signals are keyed by
-    episode id, and another dataset's episode ids name other episodes."""
-    if library is not None:
-        from skills.library import SkillLibrary
-
-        made_from = SkillLibrary.made_from(library)
-        if made_from != dataset_id:
-            raise ValueError(
-                f"{library} was made from {made_from!r}, not {dataset_id!r}: its segments and "
-                "signals belong to other episodes; give the library made from this dataset, or none"
-            )
+    `discovery` (a `loki discover` output folder) must have been made from `dataset_id`: its
+    segments and signals are keyed by episode id, and another dataset's ids name other
+    episodes."""
+    output = None if discovery is None else DiscoveryOutput.open(discovery, dataset_id)
     trajectories = {t.episode_id: t for t in load_trajectories(dataset_id)}
     if episode_id not in trajectories:
         raise ValueError(f"episode {episode_id} is not in {dataset_id}; it has 0..{max(trajectories)}")
@@ -121,9 +114,9 @@ def record_episode(
         names = {SUBTASKS.index(s): f"true {s}" for s in SUBTASKS} | {-1: "true start"}
         _spans(rec, "spans/true", bounds, ids, names, n, len(SUBTASKS))
         counts["spans/true"] = n
-    if library is not None:
+    if output is not None:
         lengths = {str(k): len(t) for k, t in trajectories.items()}
-        counts |= _discovery(rec, Path(library), all_truth, episode_id, n, lengths)
+        counts |= _discovery(rec, output, all_truth, episode_id, n, lengths)
     rec.flush()
     rec.disconnect()
     return counts
@@ -139,44 +132,40 @@ def _executed_actions(dataset_id: str, episode_id: int, recorded: np.ndarray) ->
     return np.asarray(executed[1:] if executed is not None else recorded)
 
 
-def _discovery(rec, root: Path, truth: dict, episode_id: int, n: int, lengths: dict) -> dict[str, int]:
-    from skills.library import SkillLibrary
-
-    library = SkillLibrary.load(root)
-    segments = json.loads((root / "segments.json").read_text())
+def _discovery(rec, output, truth: dict, episode_id: int, n: int, lengths: dict) -> dict[str, int]:
+    library = output.library()
+    segments = output.segments()
     key = str(episode_id)
     if key not in segments:
-        raise ValueError(f"{root}/segments.json has no episode {episode_id} (made from another dataset?)")
+        raise ValueError(f"{output.root}/segments.json has no episode {episode_id}")
     entry, counts = segments[key], {}
     names = library.skill_names
     _spans(rec, "spans/discovered", entry["boundaries"], entry["skills"], names, n, len(names))
     counts["spans/discovered"] = n
-    signals_file = root / "signals.npz"
-    if signals_file.is_file():
-        with np.load(signals_file, allow_pickle=False) as sig:
-            steps = np.arange(n)
-            entropy = sig[f"{key}/entropy"]
-            _style(rec, "macro/entropy", "entropy", [30, 30, 30])
-            _series(rec, "macro/entropy", steps, entropy)
-            log_probs = sig[f"{key}/code_log_probs"]
-            for k in range(log_probs.shape[1]):
-                _style(rec, f"macro/log_p/{k}", f"log p(code {k})", skill_colour(k, log_probs.shape[1]))
-                _series(rec, f"macro/log_p/{k}", steps, log_probs[:, k])
-            macro = sig[f"{key}/macro_boundaries"]
-            _style(rec, "macro/change_points", "macro change points", [220, 30, 30], points=True)
-            _series(rec, "macro/change_points", macro, entropy[macro])
-            error = sig[f"{key}/error"]
-            _style(rec, "micro/error", "reconstruction error", [30, 30, 30])
-            _series(rec, "micro/error", steps, error)
-            for name, colour in (("candidates", [240, 160, 0]), ("refined_boundaries", [0, 120, 220])):
-                if f"{key}/{name}" in sig:
-                    at = sig[f"{key}/{name}"]
-                    _style(rec, f"micro/{name}", name.replace("_", " "), colour, points=True)
-                    _series(rec, f"micro/{name}", at, error[at])
-            final = np.asarray(entry["boundaries"], dtype=int)
-            _style(rec, "micro/final", "final boundaries", [0, 170, 60], points=True)
-            _series(rec, "micro/final", final, error[final])
-            counts["macro/entropy"] = n
+    sig = output.signals()
+    steps = np.arange(n)
+    entropy = sig[f"{key}/entropy"]
+    _style(rec, "macro/entropy", "entropy", [30, 30, 30])
+    _series(rec, "macro/entropy", steps, entropy)
+    log_probs = sig[f"{key}/code_log_probs"]
+    for k in range(log_probs.shape[1]):
+        _style(rec, f"macro/log_p/{k}", f"log p(code {k})", skill_colour(k, log_probs.shape[1]))
+        _series(rec, f"macro/log_p/{k}", steps, log_probs[:, k])
+    macro = sig[f"{key}/macro_boundaries"]
+    _style(rec, "macro/change_points", "macro change points", [220, 30, 30], points=True)
+    _series(rec, "macro/change_points", macro, entropy[macro])
+    error = sig[f"{key}/error"]
+    _style(rec, "micro/error", "reconstruction error", [30, 30, 30])
+    _series(rec, "micro/error", steps, error)
+    for name, colour in (("candidates", [240, 160, 0]), ("refined_boundaries", [0, 120, 220])):
+        if f"{key}/{name}" in sig:
+            at = sig[f"{key}/{name}"]
+            _style(rec, f"micro/{name}", name.replace("_", " "), colour, points=True)
+            _series(rec, f"micro/{name}", at, error[at])
+    final = np.asarray(entry["boundaries"], dtype=int)
+    _style(rec, "micro/final", "final boundaries", [0, 170, 60], points=True)
+    _series(rec, "micro/final", final, error[final])
+    counts["macro/entropy"] = n
     counts |= _pca(rec, segments, library, truth, lengths)
     return counts
 

@@ -8,7 +8,6 @@ segment embeddings by true subtask, with skill centres), and success bars.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import matplotlib
@@ -53,22 +52,25 @@ def segment_points(segments: dict, truth: dict, lengths: dict[str, int]):
     return np.asarray(points), np.asarray(skills), labels
 
 
-def paper_figures(library: str | Path, dataset_id: str, episode_id: int, out_dir: str | Path) -> list[Path]:
-    """Write fig3_entropy.png, fig4_error.png and fig5_pca.png for one episode; returns the paths."""
-    library, out_dir = Path(library), Path(out_dir)
+def paper_figures(discovery: str | Path, dataset_id: str, episode_id: int, out_dir: str | Path) -> list[Path]:
+    """Write fig3_entropy.png, fig4_error.png and fig5_pca.png for one episode of the
+    discovery output folder `discovery` (made from `dataset_id`); returns the paths."""
+    from loki_gym.discovery import DiscoveryOutput
+
+    output = DiscoveryOutput.open(discovery, dataset_id)
+    out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    segments = json.loads((library / "segments.json").read_text())
-    manifest = json.loads((library / "manifest.json").read_text())
-    names = [s["name"] for s in manifest["skills"]]
+    segments = output.segments()
+    names = output.library().skill_names
     truth = load_truth(dataset_id)
     lengths = {str(t.episode_id): len(t) for t in load_trajectories(dataset_id)}
     key = str(episode_id)
     written = []
-    with np.load(library / "signals.npz", allow_pickle=False) as sig:
-        entropy, logp = sig[f"{key}/entropy"], sig[f"{key}/code_log_probs"]
-        macro, error = sig[f"{key}/macro_boundaries"], sig[f"{key}/error"]
-        cand = sig[f"{key}/candidates"]
-        refined = sig[f"{key}/refined_boundaries"] if f"{key}/refined_boundaries" in sig else None
+    sig = output.signals()
+    entropy, logp = sig[f"{key}/entropy"], sig[f"{key}/code_log_probs"]
+    macro, error = sig[f"{key}/macro_boundaries"], sig[f"{key}/error"]
+    cand = sig[f"{key}/candidates"]
+    refined = sig.get(f"{key}/refined_boundaries")
     n = len(entropy)
     episode_truth = truth.get(episode_id)
 
