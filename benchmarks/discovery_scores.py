@@ -23,7 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine  # noqa: E402
 
 from loki_gym.data.load import load_trajectories, load_truth
-from loki_gym.discovery import ROBOT_FEATURES, make_discovery, paper_refiner, split_episodes
+from loki_gym.discovery import make_discovery, paper_refiner, split_episodes
+from loki_gym.kitchen import ROBOT_FEATURES
 from skills.baselines import FixedChunkBaseline, PeltBaseline
 from skills.macro import EVQVAESegmenter
 from skills.metrics import boundary_scores, canonical_correct, hungarian_accuracy, step_labels

@@ -20,7 +20,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine  # noqa: E402
 
-from loki_gym.experts.task import TASK_CODES, make_kitchen, run_episode
+from loki_gym.experts.task import run_episode
+from loki_gym.kitchen import TASK_CODES, make_kitchen
 
 
 def one_round(env, episodes: int, offset: int) -> tuple[float, float, int]:

@@ -19,15 +19,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine  # noqa: E402
 
-from loki_gym.experts.task import (
-    SUBTASKS,
-    DemoConfig,
-    check_feasible,
-    make_kitchen,
-    parse_task,
-    run_episode,
-    task_label,
-)
+from loki_gym.experts.task import DemoConfig, check_feasible, run_episode
+from loki_gym.kitchen import SUBTASKS, make_kitchen, parse_task, task_label
 
 TASKS = [
     "MKSH",

@@ -24,7 +24,7 @@ from _machine import machine  # noqa: E402
 
 import loki_gym  # noqa: F401
 from loki_gym.envs.programs import canonical_program, play
-from loki_gym.experts.task import ENV_ID, parse_task
+from loki_gym.kitchen import make_kitchen, parse_task
 
 
 class RecordActions(gym.Wrapper):
@@ -53,7 +53,9 @@ def skill_env_episode(task: str, seed: int) -> tuple[float, list[np.ndarray]]:
 
 
 def bare_episode(task: str, seed: int, actions: list[np.ndarray]) -> float:
-    env = gym.make(ENV_ID, tasks_to_complete=list(parse_task(task)), max_episode_steps=len(actions) + 1)
+    env = make_kitchen(
+        len(actions) + 1, tasks_to_complete=list(parse_task(task)), terminate_on_tasks_completed=True
+    )
     start = time.perf_counter()
     env.reset(seed=seed)
     for a in actions:

@@ -16,7 +16,8 @@ with contextlib.redirect_stderr(io.StringIO()):
 from loki_gym.data.generate import DEFAULT_DATASET_ID, DEFAULT_TASKS, GenerateConfig, generate
 from loki_gym.data.load import DatasetError
 from loki_gym.discovery import DiscoverConfig
-from loki_gym.experts.task import TASK_CODES, DemoConfig
+from loki_gym.experts.task import DemoConfig
+from loki_gym.kitchen import TASK_CODES
 from skills.library import LibraryError
 
 

@@ -20,10 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from loki_gym.data.load import Trajectory, load_trajectories
-from loki_gym.experts.task import ENV_ID
+from loki_gym.kitchen import ENV_ID, KITCHEN_ACTIONS, OBJECT_POSITIONS, ROBOT_FEATURES, ROBOT_POSITIONS
 from loki_gym.naming import kitchen_segment_name
 from skills.discovery import SkillDiscovery
-from skills.features import ActionPositions
 from skills.hierarchy import HierarchyConfig, fit_hierarchy, skill_embeddings
 from skills.library import SkillLibrary, package_version
 from skills.macro import EVQVAESegmenter
@@ -41,15 +40,6 @@ from skills.saving import (
     write_folder,
 )
 
-#: Robot joint positions and velocities: the first 18 of the kitchen's 59 observation dims.
-ROBOT_FEATURES = tuple(range(18))
-#: Robot joint positions alone (arm and fingers): where the robot is.
-ROBOT_POSITIONS = tuple(range(9))
-#: Object joint positions (observation dims 18-38): the world a skill acts on.
-OBJECT_POSITIONS = tuple(range(18, 39))
-#: FrankaKitchen-v1 sets each joint's position target to its observed position plus
-#: 2 * dt * action (dt = 0.08 s): the actions increment the 9 joint positions.
-KITCHEN_ACTIONS = ActionPositions(dims=ROBOT_POSITIONS, scale=0.16)
 #: The files of a discovery output folder.
 OUTPUT_MANIFEST, LIBRARY, REFERENCES = "discovery.json", "library", "references"
 SEGMENTS, SIGNALS = "segments.json", "signals.npz"

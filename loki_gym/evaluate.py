@@ -16,10 +16,10 @@ import numpy as np
 
 from loki_gym.data.generate import EVAL_SEED_BASE
 from loki_gym.data.load import Trajectory
-from loki_gym.discovery import ROBOT_FEATURES, DiscoveryOutput
+from loki_gym.discovery import DiscoveryOutput
 from loki_gym.envs.programs import canonical_program, compose_program, play_many
-from loki_gym.envs.skill_env import DEFAULT_APPROACH, Approach, random_start_action
-from loki_gym.experts.task import ENV_ID, completed, parse_task
+from loki_gym.envs.skill_env import DEFAULT_APPROACH, Approach
+from loki_gym.kitchen import ROBOT_FEATURES, completed, make_kitchen, parse_task, random_start_action
 from skills.align import edges
 from skills.baselines import FixedChunkBaseline, PeltBaseline
 from skills.execution import first_stop
@@ -287,11 +287,8 @@ def closed_loop(
         counts = run(task, lambda u, task=task: canonical_program(u, task))
         rows[f"{task} canonical"] = _p_levels(counts, len(parse_task(task)))
         if references is not None and references.flat_bc is not None:
-            kitchen = gym.make(
-                ENV_ID,
-                tasks_to_complete=list(parse_task(task)),
-                max_episode_steps=max_kitchen_steps,
-                disable_env_checker=True,  # it would only warn that the kitchen reuses its arrays
+            kitchen = make_kitchen(
+                max_kitchen_steps, tasks_to_complete=list(parse_task(task)), terminate_on_tasks_completed=True
             )
             flat = []
             for seed in seeds:

@@ -5,8 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from loki_gym.data.truth import qpos_from_observation
-from loki_gym.experts.task import BONUS_THRESH, OBS_ELEMENT_GOALS, OBS_ELEMENT_INDICES, SUBTASKS
+from loki_gym.kitchen import (
+    BONUS_THRESH,
+    OBS_ELEMENT_GOALS,
+    OBS_ELEMENT_INDICES,
+    SUBTASKS,
+    qpos_from_observation,
+)
 
 #: Least share of its remaining distance to the goal an element must close to count at all.
 MIN_PROGRESS = 0.25

@@ -36,7 +36,7 @@ def strip_annotations(source_id: str, target_id: str) -> None:
     import minari
     from minari.data_collector.episode_buffer import EpisodeBuffer
 
-    from loki_gym.experts.task import make_kitchen
+    from loki_gym.kitchen import make_kitchen
 
     source = minari.load_dataset(source_id)
     buffers = [

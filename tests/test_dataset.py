@@ -13,7 +13,7 @@ from minari.data_collector.episode_buffer import EpisodeBuffer
 
 from loki_gym.data import generate as gen
 from loki_gym.data.load import DatasetError, load_trajectories, load_truth, open_dataset
-from loki_gym.experts.task import SUBTASKS, make_kitchen
+from loki_gym.kitchen import SUBTASKS, make_kitchen
 from tests.helpers import strip_annotations
 
 

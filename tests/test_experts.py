@@ -5,15 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from loki_gym.experts.task import (
-    SUBTASKS,
-    TASK_CODES,
-    DemoConfig,
-    completed,
-    make_kitchen,
-    parse_task,
-    run_episode,
-)
+from loki_gym.experts.task import DemoConfig, run_episode
+from loki_gym.kitchen import SUBTASKS, TASK_CODES, completed, make_kitchen, parse_task
 
 
 @pytest.fixture(scope="module")

@@ -35,18 +35,9 @@ from minari.dataset.minari_dataset import parse_dataset_id
 from minari.namespace import create_namespace, list_local_namespaces
 from tqdm.auto import tqdm
 
-from loki_gym.data.truth import completion_matrix, qpos_from_observation
-from loki_gym.experts.task import (
-    SUBTASKS,
-    DemoConfig,
-    Episode,
-    check_feasible,
-    completed,
-    make_kitchen,
-    parse_task,
-    run_episode,
-    task_label,
-)
+from loki_gym.data.truth import completion_matrix
+from loki_gym.experts.task import DemoConfig, Episode, check_feasible, run_episode
+from loki_gym.kitchen import SUBTASKS, completed, make_kitchen, parse_task, qpos_from_observation, task_label
 
 DEFAULT_DATASET_ID = "loki/kitchen-scripted-v0"
 DEFAULT_TASKS = ("MKSH", "MBTH", "MSSH")

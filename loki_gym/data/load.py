@@ -15,10 +15,9 @@ import minari
 import numpy as np
 
 from loki_gym.data.truth import EpisodeTruth, completion_matrix, order_of_completion, truth_from_arrays
-from loki_gym.experts.task import TASK_CODES, parse_task, task_label
+from loki_gym.kitchen import OBS_DIM, TASK_CODES, parse_task, task_label
 
 KITCHEN_ENV_PREFIX = "FrankaKitchen"
-OBS_DIM = 59
 
 
 class DatasetError(ValueError):

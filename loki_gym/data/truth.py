@@ -12,21 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from loki_gym.experts.task import SUBTASKS, completed
-
-N_ROBOT = 9
-#: The 59-D observation is robot qpos (9), robot qvel (9), object qpos (21), object qvel (20);
-#: object qpos index k of the simulator is observation index k + OBJECT_QPOS_OFFSET.
-OBJECT_QPOS_OFFSET = 9
-
-
-def qpos_from_observation(observation: np.ndarray) -> np.ndarray:
-    """(T, 30) simulator qpos (robot and objects) read back from (T, 59) observations."""
-    observation = np.atleast_2d(observation)
-    qpos = np.empty((len(observation), 30))
-    qpos[:, :N_ROBOT] = observation[:, :N_ROBOT]
-    qpos[:, N_ROBOT:] = observation[:, N_ROBOT + OBJECT_QPOS_OFFSET : N_ROBOT + OBJECT_QPOS_OFFSET + 21]
-    return qpos
+from loki_gym.kitchen import SUBTASKS, completed, qpos_from_observation
 
 
 def completion_matrix(observations: np.ndarray) -> np.ndarray:

@@ -17,7 +17,7 @@ import numpy as np
 from gymnasium.vector import AsyncVectorEnv, AutoresetMode
 
 from loki_gym.envs.skill_env import SkillEnv
-from loki_gym.experts.task import parse_task
+from loki_gym.kitchen import parse_task
 
 
 def canonical_program(env: SkillEnv, task: str) -> list[int]:

@@ -25,16 +25,13 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from loki_gym.experts.task import ENV_ID, SUBTASKS, completed, parse_task
+from loki_gym.kitchen import OBS_DIM, SUBTASKS, completed, make_kitchen, parse_task, random_start_action
 from skills.execution import SkillRun
 from skills.initiation import approach_action
 from skills.library import SkillLibrary
 
 #: The library made by `loki discover` from the project's own MKSH/MBTH/MSSH demonstrations.
 DEFAULT_LIBRARY = Path(__file__).resolve().parent.parent / "library" / "default"
-KITCHEN_OBS = 59
-#: Scale of the random joint velocities of a perturbed start (the experts' demonstrations use the same).
-PERTURB_SCALE = 0.4
 
 
 @dataclass(frozen=True)
@@ -69,11 +66,6 @@ class Approach:
 
 #: SkillEnv's default approach.
 DEFAULT_APPROACH = Approach()
-
-
-def random_start_action(rng: np.random.Generator) -> np.ndarray:
-    """One action of a perturbed start: random joint velocities and finger commands."""
-    return np.concatenate([rng.uniform(-PERTURB_SCALE, PERTURB_SCALE, 7), rng.uniform(-1, 1, 2)])
 
 
 class SkillEnv(gym.Env):
@@ -126,22 +118,18 @@ class SkillEnv(gym.Env):
         self.max_skill_steps = int(max_skill_steps)
         self.perturb_start = int(perturb_start)
         self.render_mode = render_mode
-        self.kitchen = gym.make(
-            ENV_ID,
+        self.kitchen = make_kitchen(
+            int(max_kitchen_steps),
             tasks_to_complete=list(self.tasks_to_complete),
             terminate_on_tasks_completed=True,
-            max_episode_steps=int(max_kitchen_steps),
             render_mode=render_mode,
-            # The inner kitchen is checked by its own tests; the checker would only warn that
-            # FrankaKitchen-v1 reuses its observation arrays, which SkillEnv copies.
-            disable_env_checker=True,
         )
         self.action_space = spaces.Discrete(self.library.n_skills)
         inner = self.kitchen.observation_space["observation"]
         low = np.concatenate([inner.low, np.zeros(len(SUBTASKS))]).astype(np.float64)
         high = np.concatenate([inner.high, np.ones(len(SUBTASKS))]).astype(np.float64)
         self.observation_space = spaces.Box(low, high, dtype=np.float64)
-        self._kitchen_obs = np.zeros(KITCHEN_OBS)
+        self._kitchen_obs = np.zeros(OBS_DIM)
         self._done: list[str] = []
         self._recorder = None
         self._clock = 0  # low-level steps since the recording began (its "step" timeline)

@@ -24,36 +24,12 @@ from loki_gym.experts import (
     top_burner,
 )
 from loki_gym.experts.base import Plan, Scene, Style
+from loki_gym.kitchen import completed, parse_task, random_start_action, task_label
 
 EXPERTS: dict[str, ModuleType] = {
     m.NAME: m
     for m in (microwave, kettle, light_switch, hinge_cabinet, slide_cabinet, bottom_burner, top_burner)
 }
-#: The seven subtasks, in the order FrankaKitchen-v1 lists its goals.
-SUBTASKS: tuple[str, ...] = (
-    "bottom burner",
-    "top burner",
-    "light switch",
-    "slide cabinet",
-    "hinge cabinet",
-    "microwave",
-    "kettle",
-)
-#: The paper's three tasks.
-TASK_CODES: dict[str, tuple[str, ...]] = {
-    "MKSH": ("microwave", "kettle", "light switch", "hinge cabinet"),
-    "MBTH": ("microwave", "bottom burner", "top burner", "hinge cabinet"),
-    "MSSH": ("microwave", "light switch", "slide cabinet", "hinge cabinet"),
-}
-#: Completion rule of FrankaKitchen-v1 (qpos indices, goals, threshold), restated so that
-#: completions can be derived from any state without an env (and checked against the env's).
-from gymnasium_robotics.envs.franka_kitchen.kitchen_env import (  # noqa: E402
-    BONUS_THRESH,
-    OBS_ELEMENT_GOALS,
-    OBS_ELEMENT_INDICES,
-)
-
-ENV_ID = "FrankaKitchen-v1"
 #: Orders the experts cannot do, and why: (earlier subtask, later subtask) -> reason.
 BLOCKED_ORDERS: dict[tuple[str, str], str] = {
     (
@@ -63,36 +39,6 @@ BLOCKED_ORDERS: dict[tuple[str, str], str] = {
 }
 
 
-def parse_task(task: str | Sequence[str]) -> tuple[str, ...]:
-    """A task code (MKSH, MBTH, MSSH), a comma-separated subtask order, or a list of names.
-
-    Raises:
-        ValueError: naming the unknown part and listing what is valid.
-    """
-    if isinstance(task, str):
-        code = task.strip()
-        if code.upper() in TASK_CODES:
-            return TASK_CODES[code.upper()]
-        names = [part.strip() for part in code.split(",") if part.strip()]
-        if len(names) == 1 and names[0] not in EXPERTS:
-            raise ValueError(
-                f"unknown task {task!r}: give a code ({', '.join(TASK_CODES)}) or a comma-separated "
-                f"order of subtasks from: {', '.join(SUBTASKS)}"
-            )
-    else:
-        names = [str(n).strip() for n in task]
-    if not names:
-        raise ValueError("a task needs at least one subtask; valid subtasks: " + ", ".join(SUBTASKS))
-    for name in names:
-        if name not in EXPERTS:
-            raise ValueError(
-                f"unknown subtask {name!r} in task {task!r}; valid subtasks: {', '.join(SUBTASKS)}"
-            )
-    if len(set(names)) != len(names):
-        raise ValueError(f"task {task!r} repeats a subtask; each subtask can be done once per episode")
-    return tuple(names)
-
-
 def check_feasible(subtasks: Sequence[str]) -> None:
     """Raise ValueError if the experts cannot do `subtasks` in this order, saying why."""
     for (first, later), reason in BLOCKED_ORDERS.items():
@@ -100,21 +46,6 @@ def check_feasible(subtasks: Sequence[str]) -> None:
             raise ValueError(
                 f"the scripted experts cannot do {first!r} before {later!r}: {reason}; put {later!r} first"
             )
-
-
-def task_label(subtasks: Sequence[str]) -> str:
-    """The short label of a task: its code if it is one of the paper's, else the comma-joined order."""
-    for code, order in TASK_CODES.items():
-        if tuple(subtasks) == order:
-            return code
-    return ",".join(subtasks)
-
-
-def completed(qpos: np.ndarray, subtask: str) -> bool:
-    """Whether `subtask` counts as done in simulator state `qpos` (the env's own rule)."""
-    return bool(
-        np.linalg.norm(qpos[OBS_ELEMENT_INDICES[subtask]] - OBS_ELEMENT_GOALS[subtask]) < BONUS_THRESH
-    )
 
 
 @dataclass(frozen=True)
@@ -159,21 +90,6 @@ class Episode:
 
     def __len__(self) -> int:
         return len(self.actions)
-
-
-def make_kitchen(max_steps: int = 800, **kwargs) -> gym.Env:
-    """FrankaKitchen-v1 tracking all seven subtasks, not stopping when they are done."""
-    import gymnasium_robotics
-
-    gym.register_envs(gymnasium_robotics)
-    return gym.make(
-        ENV_ID,
-        tasks_to_complete=list(SUBTASKS),
-        terminate_on_tasks_completed=False,
-        max_episode_steps=max_steps,
-        disable_env_checker=True,  # it would only warn that the kitchen reuses its arrays
-        **kwargs,
-    )
 
 
 def run_episode(
@@ -227,7 +143,7 @@ def run_episode(
         return not episode.truncated
 
     for _ in range(config.perturb_start):
-        if not step(np.concatenate([rng.uniform(-0.4, 0.4, size=7), rng.uniform(-1, 1, size=2)]), -1):
+        if not step(random_start_action(rng), -1):
             break
     for index, name in enumerate(subtasks):
         if episode.truncated:

@@ -20,7 +20,7 @@ from sklearn.decomposition import PCA
 
 from loki_gym.data.load import load_trajectories, load_truth, open_dataset
 from loki_gym.discovery import DiscoveryOutput
-from loki_gym.experts.task import SUBTASKS, make_kitchen
+from loki_gym.kitchen import SUBTASKS, make_kitchen
 from loki_gym.viz.figures import segment_points
 from loki_gym.viz.recorder import APP_ID, skill_colour
 from loki_gym.viz.scene import PoseBuffer, log_model
