@@ -23,8 +23,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine  # noqa: E402
 
 from loki_gym.data.load import load_trajectories, load_truth
-from loki_gym.discovery import make_discovery, paper_refiner, split_episodes
+from loki_gym.discovery import split_episodes
 from loki_gym.kitchen import ROBOT_FEATURES
+from loki_gym.recipe import KITCHEN
 from skills.baselines import FixedChunkBaseline, PeltBaseline
 from skills.macro import EVQVAESegmenter
 from skills.metrics import boundary_scores, canonical_correct, hungarian_accuracy, step_labels
@@ -67,7 +68,7 @@ def evaluate(dataset_id: str, seed: int) -> tuple[float, float, int]:
     true_l = [true_labels(truth[t.episode_id], len(t)) for t in test]
 
     start = time.perf_counter()
-    loki = make_discovery(seed).fit(obs, act, tasks)
+    loki = KITCHEN.discovery(seed).fit(obs, act, tasks)
     fit_s = time.perf_counter() - start
     segs = [loki.segment(t.observations, t.actions, t.task) for t in test]
     acc, _ = hungarian_accuracy(
@@ -87,7 +88,7 @@ def evaluate(dataset_id: str, seed: int) -> tuple[float, float, int]:
     )
     row("  stage 1 only (EVQ-VAE)", [s.macro.boundaries for s in segs], true_b)
     row("  stage 2 candidates", [s.candidates for s in segs], true_b)
-    paper = make_discovery(seed, refiner=paper_refiner(seed)).fit(obs, act, tasks)
+    paper = KITCHEN.discovery(seed, refiner=KITCHEN.paper_refiner(seed)).fit(obs, act, tasks)
     paper_segs = [paper.segment(t.observations, t.actions, t.task) for t in test]
     paper_acc, _ = hungarian_accuracy(
         [step_labels(s.boundaries, s.skills, len(t)) for s, t in zip(paper_segs, test, strict=True)], true_l

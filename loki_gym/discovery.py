@@ -1,11 +1,8 @@
-"""Skill discovery on kitchen datasets: the kitchen-specific choices, the split, the output folder.
+"""Skill discovery on kitchen datasets: the split, stages 1-3 with a recipe, the output folder.
 
-The toolkit (`skills`) knows nothing of the kitchen; this module supplies what it needs to
-know: which observation dimensions are the robot's own readings (the EVQ-VAE encoder reads
-only those, so that it cannot read the task off the object states), which are its joint
-positions (appended, with their smoothed changes, to the sequence-VAE code in refinement and
-alignment, and deciding where one skill hands over to the next), which are the objects'
-positions (what the effect refinement segments by), and a held-out split.
+The toolkit (`skills`) knows nothing of the kitchen; `loki_gym.recipe` says which observation
+dimensions play which part and every tuned value, this module runs the stages on a dataset's
+training split and writes (and reads back) the output folder.
 """
 
 from __future__ import annotations
@@ -20,16 +17,14 @@ from pathlib import Path
 import numpy as np
 
 from loki_gym.data.load import Trajectory, load_trajectories
-from loki_gym.kitchen import ENV_ID, KITCHEN_ACTIONS, OBJECT_POSITIONS, ROBOT_FEATURES, ROBOT_POSITIONS
+from loki_gym.kitchen import ENV_ID, KITCHEN_ACTIONS, OBJECT_POSITIONS
 from loki_gym.naming import kitchen_segment_name
+from loki_gym.recipe import KITCHEN, Recipe
 from skills.discovery import SkillDiscovery
-from skills.hierarchy import HierarchyConfig, fit_hierarchy, skill_embeddings
+from skills.hierarchy import fit_hierarchy, skill_embeddings
 from skills.library import SkillLibrary, package_version
-from skills.macro import EVQVAESegmenter
-from skills.micro import SequenceVAESegmenter
 from skills.naming import name_skills
 from skills.references import PolicyReferences
-from skills.refiners import EffectRefiner, KMeansRefiner
 from skills.saving import (
     SavedFileError,
     check_file,
@@ -71,49 +66,15 @@ def split_episodes(trajectories: Sequence[Trajectory], test_fraction: float, see
     return train, test
 
 
-def make_discovery(seed: int = 0, progress: bool = False, **overrides) -> SkillDiscovery:
-    """The default LOKI discovery for kitchen data; `overrides` may hold "macro" and "micro"
-    (their constructor settings) and "refiner" (a refiner in place of the kitchen's)."""
-    macro = EVQVAESegmenter(encoder_features=ROBOT_FEATURES, random_state=seed, **overrides.pop("macro", {}))
-    micro = SequenceVAESegmenter(random_state=seed, **overrides.pop("micro", {}))
-    # A skill is what it moves: split between the stretches in which one object moves,
-    # where the hand's position says the withdrawal gives way to the next approach.
-    refiner = overrides.pop("refiner", None) or EffectRefiner(
-        effect_features=OBJECT_POSITIONS,
-        split_features=ROBOT_POSITIONS,
-        action_snap=10,
-        n_skills=7,  # the paper's set-up: 3 shared + 4 task-specific
-        phases_per_skill=2,  # approach, then work on the object
-        random_state=seed,
-    )
-    if overrides:
-        raise TypeError(
-            f"make_discovery got unknown settings {sorted(overrides)}; it takes macro, micro, refiner"
-        )
-    return SkillDiscovery(
-        macro=macro,
-        micro=micro,
-        refiner=refiner,
-        context_features=ROBOT_POSITIONS,
-        random_state=seed,
-        progress=progress,
-    )
-
-
-def paper_refiner(seed: int = 0) -> KMeansRefiner:
-    """The paper's K-means merging in place of the effect refinement (for comparison), with
-    the kitchen's naming of 7 skills and two phases per skill."""
-    return KMeansRefiner(n_skills=7, phases_per_skill=2, random_state=seed)
-
-
 def discover(
     config: DiscoverConfig,
     out: str | os.PathLike,
     progress: bool = True,
+    recipe: Recipe = KITCHEN,
     discovery: SkillDiscovery | None = None,
-    hierarchy: HierarchyConfig | None = None,
 ) -> tuple[SkillDiscovery, dict, SkillLibrary]:
-    """Stages 1-3 on the training split; writes a discovery output folder to `out`:
+    """Stages 1-3 on the training split with `recipe` (`discovery`, if given, replaces its
+    stages 1 and 2, for ablations); writes a discovery output folder to `out`:
 
     - `library/`: the skill library (what `SkillEnv` runs);
     - `references/`: LOKI-E and flat BC, the policies the library is compared with;
@@ -126,7 +87,7 @@ def discover(
     check_writable(out, OUTPUT_MANIFEST, "discovery output", DiscoveryError)
     trajectories = load_trajectories(config.dataset_id)
     train, test = split_episodes(trajectories, config.test_fraction, config.seed)
-    model = discovery or make_discovery(config.seed, progress)
+    model = discovery or recipe.discovery(config.seed, progress)
     obs, act, tasks = [t.observations for t in train], [t.actions for t in train], [t.task for t in train]
     start = time.perf_counter()
     model.fit(obs, act, tasks)
@@ -149,7 +110,7 @@ def discover(
         signals |= _signals(t.episode_id, seg.macro, seg.error, seg.candidates, None)
     segments = dict(sorted(segments.items(), key=lambda kv: int(kv[0])))
     start = time.perf_counter()
-    library, references = make_library(model, obs, act, tasks, config, hierarchy, progress)
+    library, references = make_library(model, obs, act, tasks, config, recipe, progress)
     seconds = {"stages_1_2": round(fit_seconds, 1), "stage_3": round(time.perf_counter() - start, 1)}
 
     def build(folder: Path) -> None:
@@ -165,6 +126,7 @@ def discover(
             "test_episodes": [t.episode_id for t in test],
             "seconds": seconds,
             "written_by": package_version(),
+            "recipe": recipe.to_dict(),
             "files": {name: sha256(folder / name) for name in (SEGMENTS, SIGNALS)},
         }
         (folder / OUTPUT_MANIFEST).write_text(json.dumps(manifest, indent=1))
@@ -180,7 +142,7 @@ def make_library(
     actions: Sequence[np.ndarray],
     tasks: Sequence[str],
     config: DiscoverConfig,
-    hierarchy: HierarchyConfig | None = None,
+    recipe: Recipe = KITCHEN,
     progress: bool = False,
 ) -> tuple[SkillLibrary, PolicyReferences]:
     """Stage 3 on a fitted discovery: beta, LOKI-O and skill names (the library), LOKI-E and
@@ -198,7 +160,7 @@ def make_library(
         model.n_skills_,
         embeddings,
         model.scaler_,
-        hierarchy,
+        recipe.hierarchy(),
         random_state=config.seed,
         progress=progress,
         action_positions=KITCHEN_ACTIONS,
@@ -220,6 +182,7 @@ def make_library(
             "dataset_id": config.dataset_id,
             "seed": config.seed,
             "intrinsic_skills": [int(s) for s in model.intrinsic_skills_],
+            "recipe": recipe.to_dict(),
         },
     )
     references = PolicyReferences(

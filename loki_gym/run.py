@@ -28,6 +28,7 @@ from tqdm.auto import tqdm
 
 from loki_gym.data.generate import DEFAULT_DATASET_ID, DEFAULT_TASKS, GenerateConfig, generate
 from loki_gym.data.load import DatasetError, load_trajectories, load_truth, open_dataset
+from skills.library import package_version
 
 QUICK_DATASET_ID = "loki/kitchen-quick-v0"
 #: The paper's figures (Table I and section IV) for the report.
@@ -67,7 +68,8 @@ def _digest(obj) -> str:
 
 
 class Stages:
-    """Stamps: a stage is reused when its stamp (a digest of its inputs) is unchanged."""
+    """Stamps: a stage is reused when its stamp (a digest of its inputs, the recipe among
+    them, and of the package version) is unchanged."""
 
     def __init__(self, out: Path):
         self.dir = out / "stages"
@@ -77,10 +79,15 @@ class Stages:
         if not stamp.is_file():
             return None
         content = json.loads(stamp.read_text())
-        return content if content.get("inputs") == _digest(inputs) else None
+        return content if content.get("inputs") == self._digest(inputs) else None
 
     def finish(self, name: str, inputs: dict, result: dict) -> None:
-        _atomic_json(self.dir / f"{name}.json", {"inputs": _digest(inputs), "result": result})
+        _atomic_json(self.dir / f"{name}.json", {"inputs": self._digest(inputs), "result": result})
+
+    @staticmethod
+    def _digest(inputs: dict) -> str:
+        """A stage's inputs and the package that ran it: another version never reuses it."""
+        return _digest(inputs | {"written_by": package_version()})
 
 
 def run(config: RunConfig, progress: bool = True) -> dict:
@@ -136,23 +143,20 @@ def run(config: RunConfig, progress: bool = True) -> dict:
     print(f"[demonstrations] {config.dataset_id}: {len(trajectories)} episodes, {data['steps']} steps")
 
     # 2. skill library ----------------------------------------------------------------------
-    from loki_gym.discovery import DiscoverConfig, DiscoveryOutput, discover, make_discovery, split_episodes
+    from loki_gym.discovery import DiscoverConfig, DiscoveryOutput, discover, split_episodes
+    from loki_gym.recipe import KITCHEN, QUICK
 
     discovery_dir = out / "discovery"
     discover_config = DiscoverConfig(dataset_id=config.dataset_id, seed=config.seed)
-    quick_overrides = _quick_discovery() if config.quick else {}
+    recipe = QUICK if config.quick else KITCHEN
 
     def build_library() -> dict:
-        model = make_discovery(config.seed, progress, **quick_overrides)
         t = time.perf_counter()
-        _, _, library = discover(
-            discover_config, discovery_dir, progress, model, _quick_hierarchy() if config.quick else None
-        )
+        _, _, library = discover(discover_config, discovery_dir, progress, recipe)
         return {"seconds": time.perf_counter() - t, "skills": library.skill_names}
 
-    lib_info = stage(
-        "library", {"data": data, "discover": asdict(discover_config), "quick": config.quick}, build_library
-    )
+    stamp = {"data": data, "discover": asdict(discover_config), "recipe": recipe.to_dict()}
+    lib_info = stage("library", stamp, build_library)
     output = DiscoveryOutput.open(discovery_dir, config.dataset_id)
     library, references = output.library(), output.references()
     library_dir = output.library_path
@@ -246,18 +250,6 @@ def _dataset_matches(dataset_id: str, gen: GenerateConfig) -> bool:
         return False
     tasks = {t.task for t in load_trajectories(dataset_id)}
     return dataset.total_episodes == gen.episodes * len(gen.tasks) and tasks == set(gen.tasks)
-
-
-def _quick_discovery() -> dict:
-    return {"macro": {"epochs": 5}, "micro": {"epochs": 4}}
-
-
-def _quick_hierarchy():
-    from skills.hierarchy import HierarchyConfig
-    from skills.policy import BCConfig
-    from skills.termination import TerminationConfig
-
-    return HierarchyConfig(termination=TerminationConfig(epochs=10), policy=BCConfig(epochs=8))
 
 
 def _command() -> str:

@@ -28,7 +28,9 @@ from skills.saving import config_from
 
 @dataclass(frozen=True)
 class BCConfig:
-    """Hyper-parameters of behaviour cloning (defaults fit the kitchen on a laptop CPU)."""
+    """Hyper-parameters of behaviour cloning. The defaults are the paper's one-step policy
+    (network sizes fit a laptop CPU); chunking, the schedule and the context swap are
+    deviations a recipe turns on."""
 
     hidden: int = 256
     layers: int = 3
@@ -38,17 +40,16 @@ class BCConfig:
     weight_decay: float = 1e-5
     min_log_std: float = -5.0
     max_log_std: float = 1.0
-    chunk: int = 10
+    chunk: int = 1
     """Actions predicted per state (the current and the next chunk-1); >1 is action chunking,
     executed with temporal ensembling (`ChunkedActor`), against compounding errors and the
     demonstrations' pauses. 1: the paper's one-step policy."""
     ensemble_decay: float = 0.1
     """Temporal ensembling weight exp(-decay * age) of older predictions of the same step."""
-    cosine: bool = True
-    """Decay the learning rate to 0 along a cosine over the epochs. With a constant rate the
-    last minibatches' noise decided which kitchen subtask a training run got wrong
-    (docs/skill-env-status.md)."""
-    context_swap: float = 0.7
+    cosine: bool = False
+    """Decay the learning rate to 0 along a cosine over the epochs, so that the last
+    minibatches' noise does not decide what the policy ends up doing."""
+    context_swap: float = 0.0
     """Share of training steps whose context dimensions (`fit`'s `context`: in `fit_hierarchy`
     the world dimensions other skills move, `context_masks`) are replaced by those of a random
     training step, so a skill's policy meets object states its demonstrations never showed

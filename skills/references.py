@@ -86,9 +86,7 @@ class PolicyReferences:
         m = read_json(root / MANIFEST)
         try:
             policies = {
-                name: ConditionedPolicy.from_saved(
-                    entry, read_tensors(root / entry["file"], entry["sha256"])
-                )
+                name: ConditionedPolicy.from_saved(entry, read_tensors(root / entry["file"], entry["sha256"]))
                 for name, entry in m["components"].items()
             }
             return cls(

@@ -36,20 +36,21 @@ class TerminationConfig:
     epochs: int = 40
     batch_size: int = 256
     lr: float = 1e-3
-    positives: str = "after"
-    """"after": a skill's examples run on to the trajectory's end and every state from the
-    segment's end on is positive: beta answers "is this skill's work done?", which holds on
-    a whole region of states rather than on the few the demonstrations ended in. "end" (an
-    ablation, the paper's form): the examples are the segment's states, its final state
-    positive."""
+    positives: str = "end"
+    """"end" (the paper's form): a skill's examples are its segment's states, its final state
+    positive. "after": the examples run on to the trajectory's end and every state from the
+    segment's end on is positive, so beta answers "is this skill's work done?", which holds
+    on a whole region of states rather than on the few the demonstrations ended in."""
     threshold: float = 0.5
-    min_steps: int = 10
-    min_effect: float = 0.5
-    """At run time beta may end skill k only once the world dimensions k moves have moved,
-    since the skill started, by at least this share of their mean move over k's training
-    segments (when the library knows them: `SkillLibrary.effects`). A skill is done when its
-    work is done; beta alone, reading the robot too, fired 10 steps into a light switch that
-    followed a skill it never followed in the demonstrations."""
+    """The run-time rule ends a skill once beta exceeds this ..."""
+    min_steps: int = 1
+    """... after at least this many steps ..."""
+    min_effect: float = 0.0
+    """... and, above 0 (a deviation from the paper), only once the world dimensions the
+    skill moves have moved, since it started, by at least this share of their mean move over
+    its training segments (when the library knows them: `SkillLibrary.effects`). A skill is
+    done when its work is done: beta alone, reading the robot too, can fire early in a
+    context its demonstrations never showed."""
 
 
 class TerminationFunction:

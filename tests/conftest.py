@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from tests.helpers import TINY
+from tests.helpers import tiny_recipe
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -64,18 +64,10 @@ def discovery_dataset(minari_root) -> str:
 @pytest.fixture(scope="session")
 def tiny_discovery(discovery_dataset, tmp_path_factory):
     """A `loki discover` output folder made by the real pipeline with tiny settings (fast, not good)."""
-    from loki_gym.discovery import DiscoverConfig, discover, make_discovery
-    from skills.hierarchy import HierarchyConfig
-    from skills.policy import BCConfig
-    from skills.termination import TerminationConfig
+    from loki_gym.discovery import DiscoverConfig, discover
 
     out = tmp_path_factory.mktemp("discovery") / "tiny"
-    fast = HierarchyConfig(
-        termination=TerminationConfig(epochs=3, min_steps=5), policy=BCConfig(epochs=2, hidden=32, layers=2)
-    )
-    discover(
-        DiscoverConfig(dataset_id=discovery_dataset, seed=0), out, False, make_discovery(0, **TINY), fast
-    )
+    discover(DiscoverConfig(dataset_id=discovery_dataset, seed=0), out, False, tiny_recipe())
     return out
 
 

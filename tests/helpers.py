@@ -8,13 +8,26 @@ from skills.hierarchy import HierarchyConfig
 from skills.policy import BCConfig
 from skills.termination import TerminationConfig
 
-#: Stage-1 and stage-2 settings small enough for a kitchen discovery in seconds.
-TINY = {"macro": {"epochs": 2, "hidden": 32}, "micro": {"epochs": 1, "hidden": 16, "window": 10}}
-
 #: Stage-3 settings small enough to train in a second.
 FAST = HierarchyConfig(
-    termination=TerminationConfig(epochs=5, min_steps=3), policy=BCConfig(epochs=3, hidden=32)
+    termination=TerminationConfig(epochs=5, min_steps=3, positives="after", min_effect=0.5),
+    policy=BCConfig(epochs=3, hidden=32, chunk=10, cosine=True, context_swap=0.7),
 )
+
+
+def tiny_recipe():
+    """The kitchen recipe with every stage small enough for a discovery in seconds."""
+    import dataclasses
+
+    from loki_gym.recipe import KITCHEN, Stage1, Stage2
+
+    return dataclasses.replace(
+        KITCHEN,
+        stage1=Stage1(epochs=2, hidden=32),
+        stage2=Stage2(epochs=1, hidden=16, window=10),
+        termination=dataclasses.replace(KITCHEN.termination, epochs=3, min_steps=5),
+        policy=dataclasses.replace(KITCHEN.policy, epochs=2, hidden=32, layers=2),
+    )
 
 
 def synthetic(n: int = 4, length: int = 60, seed: int = 0):

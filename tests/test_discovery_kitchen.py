@@ -7,9 +7,9 @@ import json
 import numpy as np
 
 from loki_gym.data.load import load_trajectories
-from loki_gym.discovery import DiscoverConfig, discover, make_discovery
+from loki_gym.discovery import DiscoverConfig, discover
 from skills.library import SkillLibrary
-from tests.helpers import FAST, TINY, strip_annotations
+from tests.helpers import strip_annotations, tiny_recipe
 
 
 def test_segments_json_format(discovery_dataset, tmp_path):
@@ -18,8 +18,7 @@ def test_segments_json_format(discovery_dataset, tmp_path):
         DiscoverConfig(dataset_id=discovery_dataset, seed=1),
         out,
         progress=False,
-        discovery=make_discovery(1, **TINY),
-        hierarchy=FAST,
+        recipe=tiny_recipe(),
     )
     segments = json.loads((out / "segments.json").read_text())
     manifest = json.loads((out / "library" / "manifest.json").read_text())
@@ -55,15 +54,13 @@ def test_discovery_gives_the_same_result_without_annotations(discovery_dataset, 
         DiscoverConfig(dataset_id=discovery_dataset, seed=2),
         tmp_path / "a",
         False,
-        make_discovery(2, **TINY),
-        FAST,
+        tiny_recipe(),
     )
     _, without, _ = discover(
         DiscoverConfig(dataset_id="loki/test-discovery-stripped-v0", seed=2),
         tmp_path / "b",
         False,
-        make_discovery(2, **TINY),
-        FAST,
+        tiny_recipe(),
     )
     assert with_truth == without
 
@@ -77,9 +74,7 @@ def test_discover_refuses_a_folder_that_is_not_a_library_before_training(discove
     notes.mkdir()
     (notes / "todo.txt").write_text("mine")
     with pytest.raises(DiscoveryError, match="not a discovery output"):
-        discover(
-            DiscoverConfig(dataset_id=discovery_dataset, seed=0), notes, False, make_discovery(0, **TINY)
-        )
+        discover(DiscoverConfig(dataset_id=discovery_dataset, seed=0), notes, False, tiny_recipe())
     assert [p.name for p in notes.iterdir()] == ["todo.txt"]
 
 

@@ -1,0 +1,186 @@
+"""The kitchen recipe: every value tuned for the shipped library, in one frozen dataclass tree.
+
+The toolkit's defaults (`skills/`) are the method's own form, as the paper describes it;
+everything the kitchen needs beyond that is set here and nowhere else. A recipe is written
+whole into every library's manifest and into `loki run`'s stage stamps, so a changed value
+never silently reuses a stale stage.
+
+    from loki_gym.recipe import KITCHEN
+    model = KITCHEN.discovery(seed=0)        # a SkillDiscovery with the kitchen's settings
+    KITCHEN.hierarchy()                      # stage 3's HierarchyConfig
+    python -m loki_gym.recipe                # the recipe's departures from the toolkit's defaults
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import asdict, dataclass, field
+
+from loki_gym.kitchen import OBJECT_POSITIONS, ROBOT_FEATURES, ROBOT_POSITIONS
+from skills.discovery import SkillDiscovery
+from skills.hierarchy import HierarchyConfig
+from skills.macro import EVQVAESegmenter
+from skills.micro import SequenceVAESegmenter
+from skills.policy import BCConfig
+from skills.refiners import EffectRefiner, KMeansRefiner, Refiner
+from skills.termination import TerminationConfig
+
+
+@dataclass(frozen=True)
+class Stage1:
+    """The EVQ-VAE (`skills.macro.EVQVAESegmenter`)."""
+
+    encoder_features: tuple[int, ...] = ROBOT_FEATURES
+    """The encoder reads the robot's own readings only: fed the object states, it reads the
+    task off them and the entropy is about 0 everywhere."""
+    epochs: int = 20
+    hidden: int = 128
+
+
+@dataclass(frozen=True)
+class Stage2:
+    """The sequential VAE (`skills.micro.SequenceVAESegmenter`)."""
+
+    epochs: int = 20
+    hidden: int = 64
+    window: int = 15
+
+
+@dataclass(frozen=True)
+class Refinement:
+    """The step description and the effect refinement (`skills.refiners.EffectRefiner`)."""
+
+    context_features: tuple[int, ...] = ROBOT_POSITIONS
+    """Each step is described by the code plus where the joints are and which way they go."""
+    effect_features: tuple[int, ...] = OBJECT_POSITIONS
+    """A skill is what it moves: the object joints."""
+    split_features: tuple[int, ...] = ROBOT_POSITIONS
+    """Where the hand is decides where one skill hands over to the next."""
+    action_snap: int = 10
+    """Splits move to the largest change of command in the 10 steps before them."""
+    n_skills: int = 7
+    """The paper's set-up: 3 shared + 4 task-specific."""
+    phases_per_skill: int = 2
+    """An approach, then the work on the object (the fallback alignment)."""
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """Every setting of discovery and stage 3 on kitchen data."""
+
+    stage1: Stage1 = field(default_factory=Stage1)
+    stage2: Stage2 = field(default_factory=Stage2)
+    refinement: Refinement = field(default_factory=Refinement)
+    termination: TerminationConfig = field(
+        default_factory=lambda: TerminationConfig(positives="after", min_steps=10, min_effect=0.5)
+    )
+    """Beta learns "is this skill's work done?" (every state from a segment's end on is
+    positive), may end a skill after 10 steps and once its objects moved half their usual
+    move."""
+    policy: BCConfig = field(default_factory=lambda: BCConfig(chunk=10, cosine=True, context_swap=0.7))
+    """Chunks of 10 actions ensembled over time, a cosine learning-rate decay, and the objects
+    other skills move swapped in from random steps in 70% of training steps."""
+
+    def discovery(
+        self, seed: int = 0, progress: bool = False, refiner: Refiner | None = None
+    ) -> SkillDiscovery:
+        """Stages 1 and 2 with this recipe (`refiner` replaces the effect refinement, for ablations)."""
+        macro = EVQVAESegmenter(random_state=seed, **asdict(self.stage1))
+        micro = SequenceVAESegmenter(random_state=seed, **asdict(self.stage2))
+        r = self.refinement
+        refiner = refiner or EffectRefiner(
+            effect_features=r.effect_features,
+            split_features=r.split_features,
+            action_snap=r.action_snap,
+            n_skills=r.n_skills,
+            phases_per_skill=r.phases_per_skill,
+            random_state=seed,
+        )
+        return SkillDiscovery(
+            macro=macro,
+            micro=micro,
+            refiner=refiner,
+            context_features=r.context_features,
+            random_state=seed,
+            progress=progress,
+        )
+
+    def paper_refiner(self, seed: int = 0) -> KMeansRefiner:
+        """The ablation: the paper's K-means merging in place of the effect refinement, with
+        this recipe's naming and phases."""
+        r = self.refinement
+        return KMeansRefiner(n_skills=r.n_skills, phases_per_skill=r.phases_per_skill, random_state=seed)
+
+    def hierarchy(self) -> HierarchyConfig:
+        return HierarchyConfig(termination=self.termination, policy=self.policy)
+
+    def to_dict(self) -> dict:
+        return json.loads(json.dumps(asdict(self)))
+
+
+#: The recipe of the shipped library.
+KITCHEN = Recipe()
+#: A small run in minutes (`loki run --quick`): the same recipe, fewer epochs.
+QUICK = dataclasses.replace(
+    KITCHEN,
+    stage1=dataclasses.replace(KITCHEN.stage1, epochs=5),
+    stage2=dataclasses.replace(KITCHEN.stage2, epochs=4),
+    termination=dataclasses.replace(KITCHEN.termination, epochs=10),
+    policy=dataclasses.replace(KITCHEN.policy, epochs=8),
+)
+
+
+def deviations(recipe: Recipe = KITCHEN) -> list[tuple[str, str, str]]:
+    """(setting, toolkit default, recipe value) for every value the recipe changes."""
+    toolkit = {
+        "stage1": _defaults(EVQVAESegmenter),
+        "stage2": _defaults(SequenceVAESegmenter),
+        "refinement": {
+            "context_features": None,
+            **_defaults(EffectRefiner),
+        },
+        "termination": asdict(TerminationConfig()),
+        "policy": asdict(BCConfig()),
+    }
+    rows = []
+    for section, values in asdict(recipe).items():
+        for key, value in values.items():
+            default = toolkit[section].get(key, "(required)")
+            if _plain(default) != _plain(value):
+                rows.append((f"{section}.{key}", _show(default), _show(value)))
+    return rows
+
+
+def deviations_table(recipe: Recipe = KITCHEN) -> str:
+    """The markdown table docs/method.md shows."""
+    lines = ["| setting | toolkit default (the method's form) | kitchen recipe |", "| --- | --- | --- |"]
+    lines += [f"| `{a}` | {b} | {c} |" for a, b, c in deviations(recipe)]
+    return "\n".join(lines)
+
+
+def _defaults(cls) -> dict:
+    import inspect
+
+    return {
+        name: p.default
+        for name, p in inspect.signature(cls).parameters.items()
+        if p.default is not inspect.Parameter.empty
+    }
+
+
+def _plain(value):
+    return list(value) if isinstance(value, tuple | range) else value
+
+
+def _show(value) -> str:
+    value = _plain(value)
+    if value == "(required)":
+        return value
+    if isinstance(value, list) and len(value) > 3 and value == list(range(value[0], value[-1] + 1)):
+        return f"dims {value[0]}-{value[-1]}"
+    return f"`{value!r}`"
+
+
+if __name__ == "__main__":
+    print(deviations_table())
