@@ -3,10 +3,11 @@
     python benchmarks/discovery_scores.py [--dataset-id loki/kitchen-scripted-v0] [--seeds 0 1 2]
 
 Fits on the training split of `loki discover` (two thirds of each task), scores on the held
-out third against the ground truth (LOKI with the default effect refinement, and with the
-paper's K-means merging in its place): boundary precision/recall/F1 within +-4 and +-10 steps,
-per-step skill accuracy after Hungarian matching, and whether each task's canonical
-sequence is the true one. Baselines in the same run: Pelt on raw observations, fixed
+out third against the ground truth (LOKI with the kitchen recipe; the same with the paper's
+K-means merging in place of the effect refinement, without stage 1 (the sequence VAE on
+every window) and without stage 2 (no sequence VAE), `skills.ablations`): boundary
+precision/recall/F1 within +-4 and +-10 steps, per-step skill accuracy after Hungarian
+matching, and whether each task's canonical sequence is the true one. Baselines in the same run: Pelt on raw observations, fixed
 H=10 chunks + K-means, and a plain VQ-VAE (no task enforcement) in stage 1.
 """
 
@@ -26,6 +27,7 @@ from loki_gym.data.load import load_trajectories, load_truth
 from loki_gym.discovery import split_episodes
 from loki_gym.kitchen import ROBOT_FEATURES
 from loki_gym.recipe import KITCHEN
+from skills.ablations import WithoutMacro, WithoutMicro
 from skills.baselines import FixedChunkBaseline, PeltBaseline
 from skills.macro import EVQVAESegmenter
 from skills.metrics import boundary_scores, canonical_correct, hungarian_accuracy, step_labels
@@ -101,6 +103,27 @@ def evaluate(dataset_id: str, seed: int) -> tuple[float, float, int]:
         paper_acc,
         f"canonical right: {sum(paper_canon.values())}/{len(paper_canon)}",
     )
+
+    for name, stage in (
+        ("  without stage 1", {"macro": WithoutMacro()}),
+        ("  without stage 2", {"micro": WithoutMicro()}),
+    ):
+        ablation = KITCHEN.discovery(seed)
+        for attr, standin in stage.items():
+            setattr(ablation, attr, standin)
+        ablation.fit(obs, act, tasks)
+        ab_segs = [ablation.segment(t.observations, t.actions, t.task) for t in test]
+        ab_acc, _ = hungarian_accuracy(
+            [step_labels(s.boundaries, s.skills, len(t)) for s, t in zip(ab_segs, test, strict=True)], true_l
+        )
+        ab_canon = canonical_correct(ablation.canonical_sequences_, orders)
+        row(
+            name,
+            [s.boundaries for s in ab_segs],
+            true_b,
+            ab_acc,
+            f"canonical right: {sum(ab_canon.values())}/{len(ab_canon)}",
+        )
 
     pelt = PeltBaseline().fit(obs, act, tasks)
     row("Pelt on raw observations", [pelt.segment(t.observations, t.actions) for t in test], true_b)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from skills.ablations import WithoutMacro, WithoutMicro
 from skills.align import canonical_sequence, collapse, edit_distance, force_align, merge_short
 from skills.discovery import SkillDiscovery
 from skills.effects import allowed_splits, displacement, effect_groups, noise_threshold
@@ -17,11 +18,13 @@ from tests.helpers import synthetic
 
 def tiny_discovery(refiner=None, **kwargs) -> SkillDiscovery:
     """SkillDiscovery with stages 1 and 2 small enough to fit in a second."""
+    stages = {
+        "macro": EVQVAESegmenter(epochs=2, hidden=16, min_size=5),
+        "micro": SequenceVAESegmenter(epochs=2, hidden=16, window=8),
+    }
     return SkillDiscovery(
-        macro=EVQVAESegmenter(epochs=2, hidden=16, min_size=5),
-        micro=SequenceVAESegmenter(epochs=2, hidden=16, window=8),
         refiner=refiner or KMeansRefiner(n_intrinsic=1, refine_clusters=3, random_state=3),
-        **kwargs,
+        **(stages | kwargs),
     )
 
 
@@ -178,3 +181,13 @@ def test_effect_refinement_splits_between_what_moves():
         seg = fitted.segment(o, x, t)
         assert seg.boundaries == fitted.boundaries_[i]
         np.testing.assert_allclose(seg.embeddings, fitted.segment_embeddings_[i], rtol=1e-5, atol=1e-6)
+
+
+def test_each_stage_can_be_switched_off_to_measure_it():
+    """The ablations fit and segment like the stages they replace."""
+    obs, act, tasks = world_trajectories(n=6)
+    refiner = EffectRefiner(effect_features=[2, 3], split_features=[0, 1], n_skills=3)
+    for stage in ({"macro": WithoutMacro()}, {"micro": WithoutMicro(window=8)}):
+        model = tiny_discovery(refiner, context_features=[0, 1], **stage).fit(obs, act, tasks)
+        seg = model.segment(obs[0], act[0], tasks[0])
+        assert len(seg.boundaries) == len(model.canonical_sequences_[tasks[0]]) - 1
