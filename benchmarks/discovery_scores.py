@@ -7,8 +7,9 @@ out third against the ground truth (LOKI with the kitchen recipe; the same with 
 K-means merging in place of the effect refinement, without stage 1 (the sequence VAE on
 every window) and without stage 2 (no sequence VAE), `skills.ablations`): boundary
 precision/recall/F1 within +-4 and +-10 steps, per-step skill accuracy after Hungarian
-matching, and whether each task's canonical sequence is the true one. Baselines in the same run: Pelt on raw observations, fixed
-H=10 chunks + K-means, and a plain VQ-VAE (no task enforcement) in stage 1.
+matching, and whether each task's canonical sequence is the true one. Baselines in the same
+run: Pelt on raw observations, fixed H=10 chunks + K-means, and a plain VQ-VAE (no task
+enforcement) in stage 1.
 """
 
 from __future__ import annotations
