@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections import Counter, defaultdict
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 
 import gymnasium as gym
@@ -26,7 +26,6 @@ from skills.execution import first_stop
 from skills.hierarchy import step_skills
 from skills.macro import EVQVAESegmenter
 from skills.metrics import boundary_scores, canonical_correct, hungarian_accuracy, step_labels
-from skills.policy import BCConfig
 from skills.primitives import FixedHorizonPrimitives, SkillDynamicsPrimitives
 
 TOLERANCE = 4
@@ -171,7 +170,8 @@ def policy_table(
     scaler = library.scaler
     states = [scaler.states(t.observations) for t in train]
     acts = [scaler.actions(t.actions) for t in train]
-    config = BCConfig() if epochs is None else BCConfig(epochs=epochs)
+    # The baselines' behaviour cloning has the settings of the policy they are compared with.
+    config = library.policy.config if epochs is None else replace(library.policy.config, epochs=epochs)
     opal = FixedHorizonPrimitives(config=config, random_state=seed).fit(states, acts)
     dads = SkillDynamicsPrimitives(n_skills=library.n_skills, config=config, random_state=seed).fit(
         states, acts

@@ -1,62 +1,148 @@
-"""How a running skill ends: the run-time rule, written once.
+"""How a skill runs: the option's executor, written once.
 
-A skill k started at observation s_0 ends at the first step t at which
+Skill k of a library is an option: an initiation set (where the demonstrations started
+it), a policy pi(a | s, k), a termination beta(s, k) and an effect check. Started at
+observation s_0, `SkillRun` first brings the arm into the initiation set when it is far
+from it (`Approach`), then acts with pi until the skill ends, at the first step at which
 
-1. at least `min_steps` low-level steps have run,
+1. at least `min_steps` policy steps have run,
 2. the world dimensions k moves have moved, since s_0, by at least `min_effect` of their
    mean move over k's training segments (when the library knows them), and
 3. beta(s_t, k) exceeds `threshold`
 
-(`TerminationConfig` holds the three numbers). Conditions 1 and 2 are cheap and gate
-beta's network. `SkillEnv` runs a skill with `SkillRun` step by step, and the offline
-termination score replays recorded trajectories through the same class (`first_stop`), so
-the score measures the rule the env runs.
+(`TerminationConfig` holds the three numbers; conditions 1 and 2 are cheap and gate beta's
+network), or after `max_steps` policy steps. `SkillEnv` runs every skill this way, and the
+offline termination score replays recorded trajectories through the same class
+(`first_stop`), so the score measures the rule the env runs.
 
-    run = SkillRun(library, skill, observation)
-    while True:
-        observation = env_step(...)
-        if run.advance(observation):
-            break
+    run = SkillRun(library, skill, observation, approach=Approach(), max_steps=200)
+    while not run.ended:
+        observation = env_step(run.action(observation))
+        run.advance(observation)
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from skills.initiation import approach_action
 
 if TYPE_CHECKING:
     from skills.library import SkillLibrary
 
 
-class SkillRun:
-    """One execution of `skill` from the raw observation `start`."""
+@dataclass(frozen=True)
+class Approach:
+    """How a skill started outside its initiation set first reaches it.
 
-    def __init__(self, library: SkillLibrary, skill: int, start: np.ndarray):
+    Behaviour cloning knows only the states it was shown: a skill composed in a new order
+    starts where no demonstration started it. Before such a skill, the arm moves in joint
+    space straight to the nearest position the skill was demonstrated from."""
+
+    radius: float = 0.15
+    """Joint-space distance (fingers included) to the nearest demonstrated start beyond which
+    the arm approaches first."""
+    speed: float = 0.5
+    """Largest action (of the env's [-1, 1]) per joint and step while approaching."""
+    tolerance: float = 0.03
+    """The approach ends when every joint is this near the goal ..."""
+    max_steps: int = 100
+    """... or after this many low-level steps (the position servo's steady-state error under
+    gravity can exceed `tolerance`; the arm then holds still at the goal until this)."""
+
+    def __post_init__(self) -> None:
+        if not (self.radius >= 0 and 0 < self.speed <= 1 and self.tolerance > 0 and self.max_steps >= 1):
+            raise ValueError(
+                f"Approach needs radius >= 0, 0 < speed <= 1, tolerance > 0 and max_steps >= 1, got {self}"
+            )
+
+
+class SkillRun:
+    """One execution of `skill` from the raw observation `start`.
+
+    `approach` (None: none) brings the arm to the skill's nearest demonstrated start first;
+    `max_steps` (None: no cap) ends the skill after that many policy steps."""
+
+    def __init__(
+        self,
+        library: SkillLibrary,
+        skill: int,
+        start: np.ndarray,
+        approach: Approach | None = None,
+        max_steps: int | None = None,
+    ):
         library._check_skill(skill)
         self.library = library
         self.skill = int(skill)
         self.start = np.array(start, dtype=np.float64)
         self.config = library.termination.config
+        self.max_steps = max_steps
+        self.approach = approach
+        self.goal = None if approach is None else library.approach_goal(self.start, skill, approach.radius)
+        self.approach_steps = 0
         self.steps = 0
+        """Policy steps run so far."""
         self.beta = float("nan")
         """beta at the last step it was computed (NaN before the first)."""
+        self.ended_by: str | None = None
+        """None while running, then "beta", "cap" or "episode end" (`interrupt`)."""
+        self._control = None
+
+    @property
+    def approaching(self) -> bool:
+        return self.goal is not None
+
+    @property
+    def ended(self) -> bool:
+        return self.ended_by is not None
+
+    def action(self, observation: np.ndarray) -> np.ndarray:
+        """The next low-level action for the raw `observation`."""
+        if self.approaching:
+            positions = self.library.action_positions
+            return approach_action(observation, self.goal, positions, self.approach.speed)
+        if self._control is None:  # the policy's chunks are ensembled from its first step on
+            self._control = self.library.actor(self.skill)
+        return self._control(observation)
+
+    def advance(self, observation: np.ndarray, compute_beta: bool = False) -> bool:
+        """Count the low-level step that led to the raw `observation`; True when the skill
+        ends there. beta is computed only when the gate allows an end, at the cap, or when
+        `compute_beta` (a recorder plots it at every policy step)."""
+        if self.approaching:
+            self.approach_steps += 1
+            dims = list(self.library.action_positions.dims)
+            reached = np.abs(self.goal - np.asarray(observation)[dims]).max() < self.approach.tolerance
+            if reached or self.approach_steps >= self.approach.max_steps:
+                self.goal = None
+            return False
+        self.steps += 1
+        gate = self.may_end(observation)
+        if gate or compute_beta:
+            self.beta = self.library.beta(observation, self.skill)
+        if gate and self.beta > self.config.threshold:
+            self.ended_by = "beta"
+        elif self.max_steps is not None and self.steps >= self.max_steps:
+            self.ended_by = "cap"
+            self.beta = self.library.beta(observation, self.skill)  # its last word, even if ungated
+        return self.ended
+
+    def interrupt(self) -> None:
+        """The episode ended at the step just taken: count it and end the skill there."""
+        if self.approaching:
+            self.approach_steps += 1
+        else:
+            self.steps += 1
+        self.ended_by = "episode end"
 
     def may_end(self, observation: np.ndarray) -> bool:
         """Conditions 1 and 2 at the current step count: may beta end the skill here?"""
         if self.steps < self.config.min_steps:
             return False
         return self.library.effect_share(self.start, observation, self.skill) >= self.config.min_effect
-
-    def advance(self, observation: np.ndarray, compute_beta: bool = False) -> bool:
-        """Count one low-level step that led to the raw `observation`; True when the skill ends
-        there. beta is computed only when the gate allows an end, or when `compute_beta`
-        (a recorder plots it at every step)."""
-        self.steps += 1
-        gate = self.may_end(observation)
-        if gate or compute_beta:
-            self.beta = self.library.beta(observation, self.skill)
-        return gate and self.beta > self.config.threshold
 
 
 def first_stop(library: SkillLibrary, observations: np.ndarray, skill: int, start: int) -> int | None:

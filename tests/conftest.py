@@ -1,7 +1,14 @@
-"""Shared fixtures: a small generated kitchen dataset in a private Minari folder."""
+"""Shared fixtures (small generated kitchen datasets in a private Minari folder) and markers.
+
+Tests of the kitchen are marked `sim` (they run MuJoCo); `pytest -m "not sim"` runs the
+toolkit's own tests, which need numpy and torch only. Where MuJoCo is not installed the
+kitchen's test modules are not collected at all. `slow` marks tests that run the whole
+pipeline.
+"""
 
 from __future__ import annotations
 
+import importlib.util
 import os
 
 import pytest
@@ -9,6 +16,31 @@ import pytest
 from tests.helpers import tiny_recipe
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+#: Test modules that run the kitchen simulator, and fixtures that do.
+SIM_MODULES = {
+    "test_dataset.py",
+    "test_discovery_kitchen.py",
+    "test_experts.py",
+    "test_run.py",
+    "test_skill_env.py",
+    "test_viz.py",
+}
+SIM_FIXTURES = {"small_dataset", "discovery_dataset", "tiny_discovery", "tiny_library"}
+SLOW_MODULES = {"test_run.py", "test_discovery_kitchen.py"}
+HAVE_MUJOCO = importlib.util.find_spec("mujoco") is not None
+if not HAVE_MUJOCO:
+    collect_ignore = sorted(SIM_MODULES)
+
+
+def pytest_collection_modifyitems(items) -> None:
+    for item in items:
+        if item.path.name in SIM_MODULES or SIM_FIXTURES & set(item.fixturenames):
+            item.add_marker(pytest.mark.sim)
+            if not HAVE_MUJOCO:
+                item.add_marker(pytest.mark.skip(reason="needs MuJoCo (the kitchen simulator)"))
+        if item.path.name in SLOW_MODULES:
+            item.add_marker(pytest.mark.slow)
 
 
 @pytest.fixture(scope="session")

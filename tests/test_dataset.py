@@ -163,3 +163,15 @@ def test_importing_loki_gym_changes_nothing_process_wide():
         "assert not [f for f in warnings.filters if f[1] and 'share an object' in f[1].pattern]"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_the_recipe_table_in_the_docs_is_the_recipe():
+    """docs/method.md shows the recipe's departures from the toolkit's defaults, as generated."""
+    from pathlib import Path
+
+    from loki_gym.recipe import deviations_table
+
+    text = (Path(__file__).resolve().parent.parent / "docs" / "method.md").read_text()
+    start = text.index("<!-- recipe table")
+    table = text[text.index("\n", start) + 1 : text.index("<!-- end of recipe table")].strip()
+    assert table == deviations_table()

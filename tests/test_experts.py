@@ -86,3 +86,19 @@ def test_the_last_subtask_ends_when_the_hand_has_done_its_work(env):
     hand = env.unwrapped.data.site("end_effector").xpos
     handle = env.unwrapped.data.site("slide_site").xpos
     assert np.linalg.norm(hand - handle) < 0.12  # no withdrawal after the final subtask
+
+
+def test_the_kitchen_module_reads_the_env_as_the_env_does(env):
+    """qpos from an observation, completions and the perturbed-start action agree with the env."""
+    from loki_gym.kitchen import OBS_DIM, qpos_from_observation, random_start_action
+
+    obs, _ = env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        action = random_start_action(rng)
+        assert action.shape == (9,) and np.abs(action[:7]).max() <= 0.4 and np.abs(action[7:]).max() <= 1
+        obs, *_ = env.step(action)
+    assert obs["observation"].shape == (OBS_DIM,)
+    qpos = env.unwrapped.data.qpos
+    np.testing.assert_allclose(qpos_from_observation(obs["observation"])[0, 9:], qpos[9:], atol=0.01)
+    assert [completed(qpos, n) for n in SUBTASKS] == [False] * 7

@@ -436,3 +436,36 @@ def test_replacing_a_library_never_leaves_the_path_without_one(tmp_path, monkeyp
     except OSError:
         pass
     assert SkillLibrary.load(tmp_path / "lib").skill_names == library.skill_names
+
+
+def test_each_component_restores_itself_from_its_saved_entry():
+    """to_saved -> JSON -> from_saved gives the same estimator, without the library around it."""
+    obs, act, tasks = synthetic(n=4)
+    scaler = TransitionScaler().fit(obs, act)
+    emb = skill_embeddings([np.eye(2)] * 4, [[0, 1]] * 4, 2)
+    moves = ActionPositions(dims=(0, 1), scale=0.5)
+    parts = fit_hierarchy(
+        obs,
+        act,
+        tasks,
+        [[30]] * 4,
+        [[0, 1]] * 4,
+        2,
+        emb,
+        scaler,
+        FAST,
+        action_positions=moves,
+        world_features=[1],
+    )
+    states = scaler.states(obs[0])
+    for est in (parts.termination, parts.policy):
+        entry, tensors = est.to_saved()
+        back = type(est).from_saved(json.loads(json.dumps(entry)), tensors)
+        if est is parts.termination:
+            np.testing.assert_array_equal(back.probability(states, 1), est.probability(states, 1))
+            np.testing.assert_array_equal(back.input_masks_, est.input_masks_)
+        else:
+            cond = np.eye(2, dtype=np.float32)[[1] * len(states)]
+            np.testing.assert_array_equal(back.act(states, cond), est.act(states, cond))
+            assert back.relative_
+        assert back.config == est.config

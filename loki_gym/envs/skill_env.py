@@ -4,12 +4,12 @@
     obs, info = env.reset(seed=0)
     obs, reward, terminated, truncated, info = env.step(env.unwrapped.skill_id("microwave"))
 
-One `step(k)` runs the library's low-level policy pi(a | s, k) in FrankaKitchen-v1 until
-the skill ends by the run-time rule (`skills.execution`: beta fires once the objects k
-moves have moved), the kitchen episode ends, or `max_skill_steps` low-level steps pass. When
-the arm is far from every position the demonstrations started skill k from (a composition
-whose hand-over no demonstration showed), the step first moves it to the nearest of them
-(`Approach`: the option's initiation set, skills/initiation.py). The
+One `step(k)` runs skill k as an option (`skills.execution.SkillRun`, the executor the
+offline termination score runs too): when the arm is far from every position the
+demonstrations started k from (a composition whose hand-over no demonstration showed), it
+first moves to the nearest of them (`Approach`); then the library's policy pi(a | s, k) acts
+in FrankaKitchen-v1 until beta ends the skill (once the objects k moves have moved), the
+kitchen episode ends, or `max_skill_steps` policy steps pass. The
 observation is the kitchen's 59-D `observation` followed by a 7-D mask of the subtasks still
 to do (in `SUBTASKS` order), so a high-level policy knows its goal.
 """
@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import gymnasium as gym
@@ -26,43 +25,11 @@ import numpy as np
 from gymnasium import spaces
 
 from loki_gym.kitchen import OBS_DIM, SUBTASKS, completed, make_kitchen, parse_task, random_start_action
-from skills.execution import SkillRun
-from skills.initiation import approach_action
+from skills.execution import Approach, SkillRun
 from skills.library import SkillLibrary
 
 #: The library made by `loki discover` from the project's own MKSH/MBTH/MSSH demonstrations.
 DEFAULT_LIBRARY = Path(__file__).resolve().parent.parent / "library" / "default"
-
-
-@dataclass(frozen=True)
-class Approach:
-    """How a skill started outside its initiation set first reaches it.
-
-    Behaviour cloning knows only the states it was shown: the kitchen demonstrations start
-    every skill but the microwave right after one particular other skill, so a skill composed
-    in a new order starts where no demonstration started it. Before such a skill, the arm
-    moves in joint space straight to the nearest position the skill was demonstrated from."""
-
-    radius: float = 0.15
-    """Joint-space distance (radians, fingers included) to the nearest demonstrated start
-    beyond which the arm approaches first."""
-    speed: float = 0.5
-    """Largest action (of the env's [-1, 1]) per joint and step while approaching."""
-    tolerance: float = 0.03
-    """The approach ends when every joint is this near the goal ..."""
-    max_steps: int = 100
-    """... or after this many low-level steps. (The position servo's steady-state error under
-    gravity can exceed `tolerance`, so some approaches hold the arm still at the goal until
-    this; ending them sooner, once the arm stopped getting nearer, took MKSH from 9 of 10
-    episodes to 0, the light switch failing after the kettle; why the wait matters is not
-    known.)"""
-
-    def __post_init__(self) -> None:
-        if not (self.radius >= 0 and 0 < self.speed <= 1 and self.tolerance > 0 and self.max_steps >= 1):
-            raise ValueError(
-                f"Approach needs radius >= 0, 0 < speed <= 1, tolerance > 0 and max_steps >= 1, got {self}"
-            )
-
 
 #: SkillEnv's default approach.
 DEFAULT_APPROACH = Approach()
@@ -196,28 +163,15 @@ class SkillEnv(gym.Env):
         recorder = self._recorder
         if recorder is not None:
             recorder.skill_started(self._clock, skill, self.library.skill_names[skill])
-        run = SkillRun(self.library, skill, self._kitchen_obs)  # the effect counts from here
-        approached, terminated, truncated = self._approach(skill)
-        ended_by = "cap"
-        if terminated or truncated:
-            ended_by = "episode end"
-        else:
-            control = self.library.actor(skill)
-            while run.steps < self.max_skill_steps:
-                terminated, truncated, new = self._advance(control(self._kitchen_obs))
-                if terminated or truncated:
-                    run.steps += 1
-                    ended_by = "episode end"
-                    self._record(skill, run.beta, new)
-                    break
-                ends = run.advance(self._kitchen_obs, compute_beta=recorder is not None)
-                self._record(skill, run.beta, new)
-                if ends:
-                    ended_by = "beta"
-                    break
-            if ended_by == "cap":  # report beta's last word even where it was not needed
-                run.beta = self.library.beta(self._kitchen_obs, skill)
-        ran, beta = run.steps, run.beta
+        run = SkillRun(self.library, skill, self._kitchen_obs, self.approach, self.max_skill_steps)
+        while not run.ended:
+            approaching = run.approaching
+            terminated, truncated, new = self._advance(run.action(self._kitchen_obs))
+            if terminated or truncated:
+                run.interrupt()
+            else:
+                run.advance(self._kitchen_obs, compute_beta=recorder is not None)
+            self._record(skill, float("nan") if approaching else run.beta, new)
         if recorder is not None:
             recorder.flush()
         terminated = terminated or all(n in self._done for n in self.tasks_to_complete)
@@ -225,10 +179,10 @@ class SkillEnv(gym.Env):
         info = {
             "skill": skill,
             "skill_name": self.library.skill_names[skill],
-            "low_level_steps": approached + ran,
-            "approach_steps": approached,
-            "ended_by": ended_by,
-            "beta": beta,
+            "low_level_steps": run.approach_steps + run.steps,
+            "approach_steps": run.approach_steps,
+            "ended_by": run.ended_by,
+            "beta": run.beta,
             "completed_during_skill": list(self._during),
             "completed": list(self._done),
             "episode_low_level_steps": self._steps,
@@ -252,26 +206,6 @@ class SkillEnv(gym.Env):
             self._recorder.step(self._clock, self.kitchen.unwrapped.data, skill, beta)
             if new:
                 self._recorder.completed(self._clock, new)
-
-    def _approach(self, skill: int) -> tuple[int, bool, bool]:
-        """Bring the arm to `skill`'s nearest demonstrated start when it is far from all of
-        them; (low-level steps, terminated, truncated)."""
-        goal = None
-        if self.approach is not None:
-            goal = self.library.approach_goal(self._kitchen_obs, skill, self.approach.radius)
-        if goal is None:
-            return 0, False, False
-        positions, settings = self.library.action_positions, self.approach
-        dims = list(positions.dims)
-        for n in range(1, settings.max_steps + 1):
-            action = approach_action(self._kitchen_obs, goal, positions, settings.speed)
-            terminated, truncated, new = self._advance(action)
-            self._record(skill, float("nan"), new)
-            if terminated or truncated:
-                return n, terminated, truncated
-            if np.abs(goal - self._kitchen_obs[dims]).max() < settings.tolerance:
-                return n, False, False
-        return settings.max_steps, False, False
 
     def _check_action(self, action) -> int:
         value = np.asarray(action)
