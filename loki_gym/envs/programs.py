@@ -18,6 +18,7 @@ from gymnasium.vector import AsyncVectorEnv, AutoresetMode
 
 from loki_gym.envs.skill_env import SkillEnv
 from loki_gym.kitchen import parse_task
+from loki_gym.worker import QuietFactory
 
 
 def canonical_program(env: SkillEnv, task: str) -> list[int]:
@@ -107,7 +108,8 @@ def play_many(
     queue = list(range(len(seeds)))  # episodes still to start, by position in `seeds`
     n = max(1, min(n_envs or os.cpu_count() or 1, len(queue)))
     results: list[Playback | None] = [None] * len(seeds)
-    envs = AsyncVectorEnv([make_env] * n, autoreset_mode=AutoresetMode.DISABLED, context="spawn")
+    factory = QuietFactory(make_env)
+    envs = AsyncVectorEnv([factory] * n, autoreset_mode=AutoresetMode.DISABLED, context="spawn")
     try:
         goal = envs.get_attr("tasks_to_complete")
         current: list[int | None] = [queue.pop(0) for _ in range(n)]
