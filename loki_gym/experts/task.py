@@ -98,12 +98,15 @@ def run_episode(
     seed: int,
     config: DemoConfig | None = None,
     on_step: Callable[[int], None] | None = None,
+    start_actions: Sequence[np.ndarray] = (),
 ) -> Episode:
     """Play the experts for `subtasks` in order in `env` (reset with `seed`), recording it all.
 
     Variation (tempo, offsets, pauses, posture, noise) is drawn from a generator seeded with
-    `seed`, so the same seed gives the same episode. The episode succeeds when every subtask
-    was completed in the given order and is still completed at the end.
+    `seed`, so the same seed gives the same episode. `start_actions` are played first, like
+    a perturbed start (to start the experts exactly where another player of the same seed
+    starts). The episode succeeds when every subtask was completed in the given order and is
+    still completed at the end.
     """
     config = config or DemoConfig()
     subtasks = parse_task(list(subtasks))
@@ -115,7 +118,7 @@ def run_episode(
     scene = Scene(unwrapped.model, unwrapped.data)
     episode = Episode(seed=seed, subtasks=tuple(subtasks))
     episode.observations.append(obs)
-    episode.subtask_index.append(-1 if config.perturb_start else 0)
+    episode.subtask_index.append(-1 if config.perturb_start or len(start_actions) else 0)
     noise = config.action_noise * rng.uniform(0.5, 1.5)
 
     def step(recorded: np.ndarray, index: int) -> bool:
@@ -142,8 +145,11 @@ def run_episode(
         episode.truncated = bool(truncated) or t >= config.max_steps
         return not episode.truncated
 
+    for action in start_actions:
+        if not step(np.asarray(action, dtype=np.float64), -1):
+            break
     for _ in range(config.perturb_start):
-        if not step(random_start_action(rng), -1):
+        if episode.truncated or not step(random_start_action(rng), -1):
             break
     for index, name in enumerate(subtasks):
         if episode.truncated:
