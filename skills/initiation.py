@@ -32,10 +32,18 @@ class InitiationSets:
     skills: np.ndarray
     """(n,) the skill of each row."""
     n_skills: int
+    usable: np.ndarray | None = None
+    """(n,) whether an approach may head for the row (None: every row). Rows a skill was
+    found not to work from when reached by an approach (`loki_gym.verify`) stay in the set:
+    a robot already near one of them arrived as the demonstrations did."""
 
     def __post_init__(self) -> None:
         self.positions = np.asarray(self.positions, dtype=np.float64)
         self.skills = np.asarray(self.skills, dtype=np.int64)
+        usable = np.ones(len(self.skills), dtype=bool) if self.usable is None else self.usable
+        self.usable = np.asarray(usable, dtype=bool)
+        if self.usable.shape != self.skills.shape:
+            raise ValueError(f"usable must hold one flag per start, got {self.usable.shape}")
         if self.positions.ndim != 2 or self.skills.shape != (len(self.positions),):
             raise ValueError(
                 f"initiation positions must be (n, P) with one skill id per row, got "
@@ -48,6 +56,12 @@ class InitiationSets:
                 f"appear; skills without a start: {missing}"
             )
         self._rows = [self.positions[self.skills == k] for k in range(self.n_skills)]
+        self._goals = []
+        for k in range(self.n_skills):
+            mine = self.skills == k
+            self._goals.append(
+                self.positions[mine & self.usable] if (mine & self.usable).any() else self._rows[k]
+            )
 
     @classmethod
     def from_segments(
@@ -81,16 +95,21 @@ class InitiationSets:
         return float(np.sqrt(((rows - np.asarray(position)) ** 2).sum(axis=1).min()))
 
     def nearest(self, position: np.ndarray, skill: int) -> np.ndarray:
-        """The demonstrated start of `skill` nearest to `position` (P,)."""
-        rows = self._check(skill)
+        """The usable demonstrated start of `skill` nearest to `position` (P,)."""
+        self._check(skill)
+        rows = self._goals[int(skill)]
         return rows[int(((rows - np.asarray(position)) ** 2).sum(axis=1).argmin())].copy()
 
     def to_arrays(self) -> dict[str, np.ndarray]:
-        return {"positions": self.positions, "skills": self.skills}
+        arrays = {"positions": self.positions, "skills": self.skills}
+        if not self.usable.all():
+            arrays["usable"] = self.usable
+        return arrays
 
     @classmethod
     def from_arrays(cls, arrays, n_skills: int) -> InitiationSets:
-        return cls(np.asarray(arrays["positions"]), np.asarray(arrays["skills"]), n_skills)
+        usable = np.asarray(arrays["usable"]) if "usable" in arrays else None
+        return cls(np.asarray(arrays["positions"]), np.asarray(arrays["skills"]), n_skills, usable)
 
 
 def approach_action(

@@ -62,3 +62,40 @@ def test_library_rejects_a_tampered_initiation_file(tiny_library, tmp_path):
     manifest["components"].pop("initiation")
     (path / "manifest.json").write_text(json.dumps(manifest))
     assert SkillLibrary.load(path).initiation is None  # a library without starts still loads
+
+
+def test_unusable_starts_are_never_approached_but_still_count_as_near():
+    positions = np.array([[0.0, 0.0], [1.0, 0.0], [5.0, 5.0]])
+    sets = InitiationSets(positions, np.array([0, 0, 1]), 2, usable=np.array([False, True, True]))
+    assert sets.distance(np.array([0.1, 0.0]), 0) == pytest.approx(0.1)  # near a demonstrated start
+    np.testing.assert_array_equal(sets.nearest(np.array([0.1, 0.0]), 0), [1.0, 0.0])  # the usable one
+    back = InitiationSets.from_arrays(sets.to_arrays(), 2)
+    np.testing.assert_array_equal(back.usable, sets.usable)
+    assert "usable" not in InitiationSets(positions, np.array([0, 0, 1]), 2).to_arrays()  # all usable
+    none_usable = InitiationSets(positions, np.array([0, 0, 1]), 2, usable=np.array([False, False, True]))
+    np.testing.assert_array_equal(none_usable.nearest(np.array([0.9, 0.0]), 0), [1.0, 0.0])  # falls back
+    with pytest.raises(ValueError, match="one flag per start"):
+        InitiationSets(positions, np.array([0, 0, 1]), 2, usable=np.array([True]))
+
+
+def test_verification_marks_the_start_groups_a_skill_does_not_work_from(tiny_library, monkeypatch, tmp_path):
+    """Groups come from each skill's predecessors in the canonical sequences; a group that
+    works clearly less often than the skill's best is kept out of the approach goals."""
+    import dataclasses
+
+    import loki_gym.verify as verify
+
+    skill = tiny_library.canonical_sequences[tiny_library.tasks[0]][-1]
+    other = [s for s in range(tiny_library.n_skills) if s != skill][0]
+    # Make `skill` follow two different skills in the canonical sequences.
+    library = dataclasses.replace(tiny_library, canonical_sequences={"A": [other, skill], "B": [skill]})
+    groups = verify.start_groups(library, skill)
+    assert set(groups.tolist()) == {0, 1}
+    rates = iter([0.9, 0.1])
+    monkeypatch.setattr(verify, "works_from", lambda *args: next(rates))
+    checked = verify.verify_initiation(library, episodes=2, log=lambda _: None)
+    mine = checked.initiation.usable[checked.initiation.skills == skill]
+    np.testing.assert_array_equal(mine, groups == 0)
+    assert checked.initiation.usable[checked.initiation.skills != skill].all()
+    path = checked.save(tmp_path / "verified")
+    np.testing.assert_array_equal(SkillLibrary.load(path).initiation.usable, checked.initiation.usable)
