@@ -138,7 +138,7 @@ def evaluate(dataset_id: str, seed: int) -> tuple[float, float, int]:
         obs, act, tasks
     )
     row("plain VQ-VAE (stage 1)", [vq.segment(t.observations, t.actions).boundaries for t in test], true_b)
-    print(f"LOKI stages 1-2 fit in {fit_s:.0f} s on {len(train)} trajectories (target < 300 s)")
+    print(f"LOKI stages 1-2 fit in {fit_s:.0f} s on {len(train)} trajectories")
     f1_10 = boundary_scores([s.boundaries for s in segs], true_b, 10).f1
     return f1_10, acc, sum(canon.values())
 

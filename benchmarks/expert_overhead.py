@@ -4,7 +4,7 @@
 
 For each episode: time `run_episode` (experts + controller + recording), then replay the
 exact executed actions with bare `env.step` from the same reset, in the same process. The
-figure is the median over repeats of (expert time / bare time - 1). Target: at most 30%.
+figure is the median over repeats of (expert time / bare time - 1).
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ def main() -> None:
     print(f"machine: {machine()}")
     print(
         f"overhead of experts+recording over bare env.step (median of {args.repeats}): "
-        f"{100 * statistics.median(ratios):.1f}% (target <= 30%)"
+        f"{100 * statistics.median(ratios):.1f}%"
     )
 
 

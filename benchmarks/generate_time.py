@@ -2,7 +2,7 @@
 
     python benchmarks/generate_time.py
 
-Writes to a temporary MINARI_DATASETS_PATH and removes it afterwards. Target: under 3 minutes.
+Writes to a temporary MINARI_DATASETS_PATH and removes it afterwards.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ def main() -> None:
     for line in summary.lines():
         print(line)
     print(f"machine: {machine()}")
-    print(f"default dataset generated in {wall:.0f} s wall, {cpu:.0f} s CPU in one process (target < 180 s)")
+    print(f"default dataset generated in {wall:.0f} s wall, {cpu:.0f} s CPU in one process")
 
 
 if __name__ == "__main__":

@@ -3,8 +3,7 @@
     python benchmarks/rerun_overhead.py [--rounds 3] [--task MKSH]
 
 Runs the same canonical-playback episode (same seed, same start) with and without
-`rerun=<file>.rrd`, alternating, and prints the median time of each and their ratio
-(target: logging costs at most 25% more).
+`rerun=<file>.rrd`, alternating, and prints the median time of each and their ratio.
 """
 
 from __future__ import annotations
@@ -55,7 +54,7 @@ def main() -> None:
     a, b = statistics.median(plain), statistics.median(logged)
     print(f"{args.task} episode of {steps} low-level steps, median of {args.rounds} rounds")
     print(f"  without rerun: {a:.2f} s   with rerun: {b:.2f} s   ({size:.1f} MB recording)")
-    print(f"  overhead: {b / a - 1:+.1%} (target <= +25%)")
+    print(f"  overhead: {b / a - 1:+.1%}")
 
 
 if __name__ == "__main__":

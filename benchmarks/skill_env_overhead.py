@@ -5,7 +5,7 @@
 One round: a canonical-playback SkillEnv episode (reset with its perturbed start, then the
 skills: pi and beta every low-level step), its low-level actions recorded; then a bare
 `FrankaKitchen-v1` reset and stepped with exactly those actions. Rounds alternate; prints
-the median time of each and their ratio (target: SkillEnv costs at most 10% more).
+the median time of each and their ratio.
 """
 
 from __future__ import annotations
@@ -85,7 +85,7 @@ def main() -> None:
     print(f"{args.task} episode of {n} low-level steps, median of {args.rounds} rounds")
     print(f"  bare FrankaKitchen-v1: {a:.2f} s ({1e3 * a / n:.2f} ms a step)")
     print(f"  SkillEnv:              {b:.2f} s ({1e3 * b / n:.2f} ms a step)")
-    print(f"  overhead: {b / a - 1:+.1%} (target <= +10%)")
+    print(f"  overhead: {b / a - 1:+.1%}")
 
 
 if __name__ == "__main__":

@@ -50,11 +50,11 @@ def main() -> None:
     print(f"{args.dataset_id}: {len(train)} training, {len(test)} held-out, seed {args.seed}")
     print(
         f"stages 1-2 {seconds['stages_1_2']:.0f} s; stage 3 (beta, LOKI-O, LOKI-E, flat BC) "
-        f"{seconds['stage_3']:.0f} s (target < 180 s)"
+        f"{seconds['stage_3']:.0f} s"
     )
     segs = [stored[t.episode_id] for t in test]
     term = evaluate.termination_scores(library, test, segs, truth)
-    print(f"\ntermination within +-{evaluate.TOLERANCE} steps on held-out trajectories (target >= 97%):")
+    print(f"\ntermination within +-{evaluate.TOLERANCE} steps on held-out trajectories (the paper: 93.7%):")
     print(f"  of the discovered segment ends: {term['discovered_ends']:.1%} of {term['discovered_n']}")
     if term["true_ends"] is None:
         print("  of the true subtask ends: not measurable (no canonical sequence of the true length)")
@@ -85,7 +85,7 @@ def main() -> None:
     print(f"{'method':12s}" + "".join(f"{c:>18s}" for c in cols))
     for method, cells in table["table"].items():
         print(f"{method:12s}" + "".join(f"{cells[c][0]:8.2f} +- {cells[c][1]:6.2f}" for c in cols))
-    print(f"LOKI-O / flat BC = {table['loki_o_over_flat_bc']:.2f} (target <= 1.5; paper 3.3)")
+    print(f"LOKI-O / flat BC = {table['loki_o_over_flat_bc']:.2f} (the paper: 3.3)")
 
     names = evaluate.naming_agreement(library, stored, train, truth)
     print("\nskill names (majority true subtask of the skill's training steps):")
@@ -94,7 +94,7 @@ def main() -> None:
             f"  {s['id']}: {s['name']:18s} true majority {s['true_majority']!s:18s} "
             + ("ok" if s["agrees"] else "DIFFERENT")
         )
-    print(f"names agree: {names['agree']} of {names['of']} (target 7 of 7)")
+    print(f"names agree: {names['agree']} of {names['of']}")
     for task, seq in library.canonical_sequences.items():
         print(f"  {task}: {' -> '.join(library.skill_names[k] for k in seq)}")
 

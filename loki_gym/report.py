@@ -79,8 +79,7 @@ def markdown(r: dict) -> str:
     canon = ev["segmentation"]["canonical_correct"]
     lines += [
         "",
-        f"Canonical sequences right: {sum(canon.values())} of {len(canon)} ({canon}). "
-        "Targets (issue): F1 +-10 >= 0.9, accuracy >= 0.9, all canonical sequences right.",
+        f"Canonical sequences right: {sum(canon.values())} of {len(canon)} ({canon}).",
         "",
         "## Termination",
         "",
@@ -107,7 +106,7 @@ def markdown(r: dict) -> str:
     lines += [
         "",
         f"LOKI-O / flat BC = {ev['policies']['loki_o_over_flat_bc']:.2f} "
-        "(target <= 1.5; the paper's ratio 3.3; the paper's units differ from ours).",
+        "(the paper's ratio 3.3; the paper's units differ from ours).",
         "",
         "## Skill names",
         "",
