@@ -59,6 +59,13 @@ def start_actions(seed: int, n: int) -> list[np.ndarray]:
     return [random_start_action(rng) for _ in range(n)]
 
 
+def in_processes(play, cases: list, seeds: list[int], perturb: int) -> list:
+    """`play(case, seeds, perturb)` for every case, in two fresh processes (the experts run
+    in this process's simulator otherwise, one episode at a time)."""
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return list(pool.map(play, cases, [seeds] * len(cases), [perturb] * len(cases)))
+
+
 def expert_cell(cell: tuple[str, str], seeds: list[int], perturb: int) -> list[tuple[bool, bool]]:
     """(A done, B done at the end) of the experts for each seed."""
     from loki_gym.experts.task import DemoConfig, run_episode
@@ -194,14 +201,7 @@ def main() -> None:
         f"seeds {seeds[0]}-{seeds[-1]}"
     )
     start = time.perf_counter()
-    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
-        expert_out = dict(
-            zip(
-                todo,
-                pool.map(expert_cell, todo, [seeds] * len(todo), [args.perturb_start] * len(todo)),
-                strict=True,
-            )
-        )
+    expert_out = dict(zip(todo, in_processes(expert_cell, todo, seeds, args.perturb_start), strict=True))
     expert_seconds = time.perf_counter() - start
     skill_out = {}
     for cell in todo:

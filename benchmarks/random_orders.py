@@ -16,10 +16,8 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import multiprocessing
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from functools import partial
 from pathlib import Path
 
@@ -27,7 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine  # noqa: E402
-from handovers import start_actions  # noqa: E402
+from handovers import in_processes, start_actions  # noqa: E402
 
 
 def unseen_orders(names: list[str], seen: list[tuple[str, ...]]) -> list[tuple[str, ...]]:
@@ -105,10 +103,7 @@ def main() -> None:
         f"{args.draw_seed}), {args.episodes} episodes each, seeds {seeds[0]}-{seeds[-1]}"
     )
     start = time.perf_counter()
-    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
-        experts = list(
-            pool.map(expert_order, picked, [seeds] * len(picked), [args.perturb_start] * len(picked))
-        )
+    experts = in_processes(expert_order, picked, seeds, args.perturb_start)
     expert_seconds = time.perf_counter() - start
     skills = [skill_order(library, order, seeds, args.perturb_start) for order in picked]
     skill_seconds = time.perf_counter() - start - expert_seconds

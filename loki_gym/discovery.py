@@ -12,6 +12,7 @@ import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -131,7 +132,7 @@ def discover(
         }
         (folder / OUTPUT_MANIFEST).write_text(json.dumps(manifest, indent=1))
 
-    write_folder(out, build, OUTPUT_MANIFEST, "discovery output")
+    write_folder(out, build, OUTPUT_MANIFEST, "discovery output", DiscoveryError)
     library.path = out / LIBRARY
     return model, segments, library
 
@@ -217,7 +218,7 @@ class DiscoveryOutput:
             )
         return output
 
-    @property
+    @cached_property
     def manifest(self) -> dict:
         if not self.root.is_dir():
             raise DiscoveryError(f"{self.root}: no such discovery output folder")

@@ -14,6 +14,7 @@ never silently reuses a stale stage.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import json
 from dataclasses import asdict, dataclass, field
 
@@ -160,8 +161,6 @@ def deviations_table(recipe: Recipe = KITCHEN) -> str:
 
 
 def _defaults(cls) -> dict:
-    import inspect
-
     return {
         name: p.default
         for name, p in inspect.signature(cls).parameters.items()

@@ -37,7 +37,6 @@ from skills.initiation import InitiationSets
 from skills.policy import ChunkedActor, ConditionedPolicy
 from skills.saving import (
     SavedFileError,
-    check_writable,
     read_arrays,
     read_json,
     read_tensors,
@@ -54,11 +53,6 @@ TERMINATION, POLICY, INITIATION = "termination.pt", "policy.pt", "initiation.npz
 
 class LibraryError(SavedFileError):
     """A skill-library folder that cannot be used; the message names the file."""
-
-
-def check_library_target(path: str | os.PathLike) -> None:
-    """Raise `LibraryError` unless a library may be written at `path` (new, empty, or a library)."""
-    check_writable(Path(path).resolve(), MANIFEST, "skill library", LibraryError)
 
 
 def package_version() -> str:
@@ -179,7 +173,6 @@ class SkillLibrary:
     def save(self, path: str | os.PathLike) -> Path:
         """Write the library folder atomically. `path` must be new, empty or hold a skill
         library already (a folder with `manifest.json`): anything else is never replaced."""
-        check_library_target(path)
 
         def build(folder: Path) -> None:
             components = {}
@@ -197,7 +190,7 @@ class SkillLibrary:
                 components["initiation"] = {"file": INITIATION, "sha256": digest}
             (folder / MANIFEST).write_text(json.dumps(self._manifest(components), indent=1))
 
-        self.path = write_folder(Path(path), build, MANIFEST, "skill library")
+        self.path = write_folder(Path(path), build, MANIFEST, "skill library", LibraryError)
         return self.path
 
     def _manifest(self, components: dict) -> dict:
@@ -214,14 +207,6 @@ class SkillLibrary:
             "components": components,
             "metadata": self.metadata,
         }
-
-    @staticmethod
-    def made_from(path: str | os.PathLike) -> str | None:
-        """The dataset id in a library folder's manifest (None if it has none or is unreadable)."""
-        try:
-            return json.loads((Path(path) / MANIFEST).read_text()).get("metadata", {}).get("dataset_id")
-        except (OSError, ValueError, AttributeError):
-            return None
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> SkillLibrary:

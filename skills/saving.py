@@ -111,12 +111,14 @@ def check_writable(out: Path, marker: str, kind: str, error: type[ValueError] = 
         )
 
 
-def write_folder(out: Path, build: Callable[[Path], None], marker: str, kind: str) -> Path:
+def write_folder(
+    out: Path, build: Callable[[Path], None], marker: str, kind: str, error: type[ValueError] = SavedFileError
+) -> Path:
     """Build a folder with `build(staging)` beside `out`, then swap it into place whole: a
     failure leaves `out` as it was, and an existing folder is exchanged in one step, so that
-    `out` is never missing. `out` must pass `check_writable`."""
+    `out` is never missing. `out` must pass `check_writable` (else `error`)."""
     out = Path(out).resolve()
-    check_writable(out, marker, kind)
+    check_writable(out, marker, kind, error)
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
     staging.chmod(0o755)
