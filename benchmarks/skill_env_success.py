@@ -1,4 +1,4 @@
-"""Closed-loop success of SkillEnv: canonical playback, unseen compositions, flat BC reference.
+"""Closed-loop success of SkillEnv: canonical playback, the flat BC reference, given orders.
 
     python benchmarks/skill_env_success.py [--library PATH] [--episodes 50] [--perturb-start 8]
         [--references DIR] [--no-approach] [--orders "a,b,c,d" ...]
@@ -6,8 +6,9 @@
 Every episode starts from a perturbed start (random actions drawn from the reset seed) on
 seeds from 1,000,000 up, disjoint from the demonstration seeds. For each of the library's
 tasks, canonical playback in SkillEnv and, with `--references`, flat BC on the same starts
-(pi(a | s, task) for the same number of low-level steps); for each unseen order, the
-composition of named skills (`loki_gym.evaluate.closed_loop`). Prints all-four success,
+(pi(a | s, task) for the same number of low-level steps); for each order given with
+`--orders`, the composition of named skills (`loki_gym.evaluate.closed_loop`; random unseen
+orders are `random_orders.py`'s). Prints all-four success,
 p1..p4 (share of episodes completing at least 1..4 subtasks) and each skill's own success
 (the share of its executions in which the subtask it is named after was completed).
 """
@@ -47,7 +48,7 @@ def main() -> None:
         help="run every skill from wherever the arm is (SkillEnv(approach=None)), for the ablation",
     )
     parser.add_argument(
-        "--orders", nargs="*", default=list(evaluate.UNSEEN_ORDERS), help="unseen orders to compose"
+        "--orders", nargs="*", default=[], help="orders to compose as well (random_orders.py draws them)"
     )
     args = parser.parse_args()
     print(f"machine: {machine()}")

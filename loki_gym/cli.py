@@ -167,11 +167,14 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--episodes", type=int, default=24, help="episodes per task (default 24)")
     gen.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     gen.add_argument("--dataset-id", default=DEFAULT_DATASET_ID, help=f"default {DEFAULT_DATASET_ID}")
-    gen.add_argument("--perturb-start", type=int, default=0, metavar="N", help="N random actions first")
+    demo = GenerateConfig().demo
+    gen.add_argument(
+        "--perturb-start", type=int, default=demo.perturb_start, metavar="N", help="N random actions first"
+    )
     gen.add_argument(
         "--perturb-actions",
         type=float,
-        default=0.0,
+        default=demo.perturb_actions,
         metavar="SIGMA",
         help="noise on the executed action only; the recorded action stays the expert's",
     )

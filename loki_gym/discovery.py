@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from loki_gym.data.generate import DEFAULT_DATASET_ID
 from loki_gym.data.load import Trajectory, load_trajectories
 from loki_gym.kitchen import ENV_ID, KITCHEN_ACTIONS, OBJECT_POSITIONS
 from loki_gym.naming import kitchen_segment_name
@@ -45,7 +46,7 @@ SEGMENTS, SIGNALS = "segments.json", "signals.npz"
 class DiscoverConfig:
     """Settings of `loki discover` (the model's own hyper-parameters live in the estimators)."""
 
-    dataset_id: str = "loki/kitchen-scripted-v0"
+    dataset_id: str = DEFAULT_DATASET_ID
     seed: int = 0
     test_fraction: float = 1 / 3
     """Share of each task's episodes held out from fitting (for evaluation)."""

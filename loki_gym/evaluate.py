@@ -29,20 +29,6 @@ from skills.metrics import boundary_scores, canonical_correct, hungarian_accurac
 from skills.primitives import FixedHorizonPrimitives, SkillDynamicsPrimitives
 
 TOLERANCE = 4
-#: Orders absent from the paper's three tasks. The first chains only hand-overs the tasks
-#: have (microwave to kettle, kettle to light switch, light switch to slide cabinet); the
-#: others start skills where no demonstration started them (one does not start with the
-#: microwave).
-UNSEEN_ORDERS = (
-    "microwave,kettle,light switch,slide cabinet",
-    "kettle,microwave,light switch,hinge cabinet",
-    "microwave,light switch,kettle,hinge cabinet",
-    "microwave,bottom burner,light switch,hinge cabinet",
-    # Each task rotated by one (its first subtask moved to the end): none starts with the microwave.
-    "kettle,light switch,hinge cabinet,microwave",
-    "bottom burner,top burner,hinge cabinet,microwave",
-    "light switch,slide cabinet,hinge cabinet,microwave",
-)
 
 
 def _true_labels(truth, n: int) -> np.ndarray:
@@ -250,7 +236,7 @@ def closed_loop(
     perturb_start: int = 8,
     max_kitchen_steps: int = 800,
     references=None,
-    unseen: Sequence[str] = UNSEEN_ORDERS,
+    unseen: Sequence[str] = (),
     on_episode: Callable[[], None] | None = None,
     n_envs: int | None = None,
     approach: Approach | None = DEFAULT_APPROACH,

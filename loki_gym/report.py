@@ -19,7 +19,7 @@ def _pct(x) -> str:
 def write_report(results: dict, out: Path, discovery_dir: Path, dataset_id: str, trajectories) -> None:
     from loki_gym.discovery import DiscoveryOutput
     from loki_gym.viz.dataset_view import record_episode
-    from loki_gym.viz.figures import paper_figures, success_bars
+    from loki_gym.viz.figures import handover_heat_maps, paper_figures, success_bars
 
     figures = out / "figures"
     figures.mkdir(parents=True, exist_ok=True)
@@ -30,6 +30,7 @@ def write_report(results: dict, out: Path, discovery_dir: Path, dataset_id: str,
     rows = {k: v for k, v in results["closed_loop"]["rows"].items() if "p1" in v}
     if rows:
         success_bars(rows, figures / "success.png", "closed-loop success (p_k: at least k subtasks)")
+    handover_heat_maps(results["closed_loop"]["handovers"], figures / "handovers.png")
     record_episode(dataset_id, episode, out / "recording.rrd", discovery_dir)
     results["outputs"] = {
         "report": str(out / "report.md"),
@@ -137,6 +138,40 @@ def markdown(r: dict) -> str:
     lines += ["", "Each skill's own success (its named subtask completed while it ran):", ""]
     for name, s in loop["skills"].items():
         lines.append(f"- {name}: {_pct(s['success'])} of {s['executions']} executions")
+    hand, orders = loop["handovers"], loop["random_orders"]
+    lines += ["", "## Composition", ""]
+    lines += [
+        f"Hand-overs ({hand['seeds'][1] - hand['seeds'][0] + 1} episodes per cell; success of skill B "
+        "right after skill A, or from the start, where A succeeded), with the scripted experts on "
+        "the same starts:",
+        "",
+        "| | cells at or above 90% | median | lowest |",
+        "| --- | --- | --- | --- |",
+    ]
+    for who in ("skills", "experts"):
+        h = hand["summary"][who]
+        lines.append(
+            f"| {who} | {h['at_least_90']} of {h['measurable']} measurable ({h['cells']}) | "
+            f"{_pct(h['median'])} | {_pct(h['lowest'])} |"
+        )
+    m = orders["summary"]
+    ratio = "-" if m["ratio"] is None else f"{m['ratio']:.2f}"
+    per_order = orders["seeds"][1] - orders["seeds"][0] + 1
+    lines += [
+        "",
+        f"{m['orders']} random orders of four subtasks that no demonstration had (of {orders['pool']}, "
+        f"drawn with seed {orders['draw_seed']}; {per_order} episodes each): all four done in "
+        f"{_pct(m['mean'])} of episodes on average (the experts {_pct(m['experts_mean'])}; ratio "
+        f"{ratio}), {m['at_least_80']} orders at or above 80%.",
+        "",
+        "| order | skills, all four | experts, all four |",
+        "| --- | --- | --- |",
+    ]
+    for row in orders["orders"]:
+        n = len(row["order"])
+        skills = sum(c == n for c in row["skills"]) / len(row["skills"])
+        experts = sum(c == n for c in row["experts"]) / len(row["experts"])
+        lines.append(f"| {', '.join(row['order'])} | {_pct(skills)} | {_pct(experts)} |")
     lines += [
         "",
         "## Figures and recording",
@@ -145,6 +180,7 @@ def markdown(r: dict) -> str:
         "![Fig. 4](figures/fig4_error.png)",
         "![Fig. 5](figures/fig5_pca.png)",
         "![success](figures/success.png)",
+        "![hand-overs](figures/handovers.png)",
         "",
         f"Rerun recording of held-out episode {r['outputs']['recorded_episode']}: `recording.rrd` "
         "(open with `rerun recording.rrd`). Machine-readable results: `results.json`.",

@@ -13,6 +13,7 @@ Stages, each written atomically and reused when its inputs and settings are unch
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -28,9 +29,10 @@ from tqdm.auto import tqdm
 
 from loki_gym.data.generate import DEFAULT_DATASET_ID, DEFAULT_TASKS, GenerateConfig, generate
 from loki_gym.data.load import DatasetError, load_trajectories, load_truth, open_dataset
+from loki_gym.kitchen import SUBTASKS
 from skills.library import package_version
 
-QUICK_DATASET_ID = "loki/kitchen-quick-v0"
+QUICK_DATASET_ID = "loki/kitchen-quick-v1"
 #: The paper's figures (Table I and section IV) for the report.
 PAPER = {
     "termination_accuracy": 0.937,
@@ -45,14 +47,24 @@ class RunConfig:
     seed: int = 0
     quick: bool = False
     episodes: int = 10
-    """Closed-loop episodes per task and per composition."""
+    """Closed-loop episodes per task (canonical playback and flat BC)."""
+    composition_episodes: int = 3
+    """Episodes per hand-over cell and per random unseen order."""
+    orders: int = 20
+    """Random unseen orders drawn (`loki_gym.composition.DRAW_SEED`)."""
     perturb_start: int = 8
 
     def effective(self) -> RunConfig:
         if not self.quick:
             return self
         dataset = QUICK_DATASET_ID if self.dataset_id == DEFAULT_DATASET_ID else self.dataset_id
-        return RunConfig(dataset, self.out, self.seed, True, min(self.episodes, 1), self.perturb_start)
+        return dataclasses.replace(
+            self,
+            dataset_id=dataset,
+            episodes=min(self.episodes, 1),
+            composition_episodes=1,
+            orders=min(self.orders, 5),
+        )
 
 
 def _atomic_json(path: Path, content: dict) -> None:
@@ -199,28 +211,51 @@ def run(config: RunConfig, progress: bool = True) -> dict:
     )
 
     # 4. closed loop ------------------------------------------------------------------------
-    composable = [o for o in evaluate.UNSEEN_ORDERS if all(n in library.skill_names for n in o.split(","))]
-    n_runs = config.episodes * (2 * len(library.tasks) + len(composable))
+    from loki_gym import composition
+
+    n_cells = len(composition.handover_cells([n for n in SUBTASKS if n in library.skill_names]))
+    n_runs = config.episodes * 2 * len(library.tasks) + config.composition_episodes * (
+        n_cells + config.orders
+    )
     bar = tqdm(total=n_runs, desc="closed loop", unit="ep", disable=not progress)
 
     def closed_loop() -> dict:
-        return evaluate.closed_loop(
-            library,
-            config.episodes,
-            config.perturb_start,
-            references=references,
-            on_episode=lambda: bar.update(),
+        result = evaluate.closed_loop(
+            library, config.episodes, config.perturb_start, references=references, on_episode=bar.update
         )
+        return result | {
+            "handovers": composition.handover_matrix(
+                library, config.composition_episodes, config.perturb_start, on_episode=bar.update
+            ),
+            "random_orders": composition.random_orders(
+                library,
+                config.orders,
+                config.composition_episodes,
+                config.perturb_start,
+                on_episode=bar.update,
+            ),
+        }
 
     loop = stage(
         "closed_loop",
-        {"library": manifest_digest, "episodes": config.episodes, "perturb": config.perturb_start},
+        {
+            "library": manifest_digest,
+            "episodes": config.episodes,
+            "composition": [config.composition_episodes, config.orders],
+            "perturb": config.perturb_start,
+        },
         closed_loop,
     )
     bar.close()
     for name, row in loop["rows"].items():
         if "all" in row:
             print(f"[closed loop] {name}: all {row['all']:.0%}, p1 {row['p1']:.0%}")
+    hand, orders = loop["handovers"]["summary"]["skills"], loop["random_orders"]["summary"]
+    print(
+        f"[closed loop] hand-overs: {hand['at_least_90']} of {hand['measurable']} cells at or above 90%; "
+        f"{orders['orders']} random unseen orders: mean all-four {_share(orders['mean'])} "
+        f"(experts {_share(orders['experts_mean'])}), {orders['at_least_80']} at or above 80%"
+    )
 
     # 5. report -----------------------------------------------------------------------------
     from loki_gym.report import write_report
@@ -240,6 +275,10 @@ def run(config: RunConfig, progress: bool = True) -> dict:
     everything["wall_seconds"] = time.perf_counter() - started
     write_report(everything, out, discovery_dir, config.dataset_id, trajectories)
     return everything
+
+
+def _share(x: float | None) -> str:
+    return "-" if x is None else f"{x:.0%}"
 
 
 def _dataset_matches(dataset_id: str, gen: GenerateConfig) -> bool:

@@ -175,3 +175,15 @@ def test_the_recipe_table_in_the_docs_is_the_recipe():
     start = text.index("<!-- recipe table")
     table = text[text.index("\n", start) + 1 : text.index("<!-- end of recipe table")].strip()
     assert table == deviations_table()
+
+
+def test_the_dataset_does_not_depend_on_the_number_of_workers(minari_root):
+    config = gen.GenerateConfig(tasks=("light switch", "microwave"), episodes=2, dataset_id="loki/test-workers-v0")
+    actions = []
+    for workers in (1, 2):
+        gen.generate(config, progress=False, workers=workers)
+        dataset = minari.load_dataset(config.dataset_id)
+        actions.append([ep.actions for ep in dataset.iterate_episodes()])
+    assert len(actions[0]) == len(actions[1]) == 4
+    for one, two in zip(*actions, strict=True):
+        np.testing.assert_array_equal(one, two)

@@ -80,12 +80,16 @@ def test_the_one_blocked_order_is_refused_with_a_reason(env):
         run_episode(env, ["hinge cabinet", "light switch", "slide cabinet"], 0)
 
 
-def test_the_last_subtask_ends_when_the_hand_has_done_its_work(env):
-    episode = run_episode(env, ["microwave", "slide cabinet"], 8)
+def test_every_subtask_hands_over_at_the_start_posture(env):
+    """Each expert brings the arm home, the last one too: every subtask starts from one place."""
+    from loki_gym.experts.base import KITCHEN_START_POSTURE
+
+    episode = run_episode(env, ["microwave", "slide cabinet"], 8, DemoConfig(perturb_start=4))
     assert episode.success
-    hand = env.unwrapped.data.site("end_effector").xpos
-    handle = env.unwrapped.data.site("slide_site").xpos
-    assert np.linalg.norm(hand - handle) < 0.12  # no withdrawal after the final subtask
+    index = np.array(episode.subtask_index)
+    for t in (int(np.flatnonzero(index == 1)[0]), len(index) - 1):  # the hand-over and the end
+        arm = episode.observations[t]["observation"][:7]
+        assert np.abs(arm - KITCHEN_START_POSTURE).max() < 0.2, (t, arm)
 
 
 def test_the_kitchen_module_reads_the_env_as_the_env_does(env):

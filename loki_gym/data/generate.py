@@ -18,14 +18,18 @@ for evaluation, through `loki_gym.data.truth`.
 
 from __future__ import annotations
 
+import itertools
+import multiprocessing
 import os
 import shutil
 import uuid
 import warnings
 from collections import Counter
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import minari
@@ -38,8 +42,9 @@ from tqdm.auto import tqdm
 from loki_gym.data.truth import completion_matrix
 from loki_gym.experts.task import DemoConfig, Episode, check_feasible, run_episode
 from loki_gym.kitchen import SUBTASKS, completed, make_kitchen, parse_task, qpos_from_observation, task_label
+from loki_gym.worker import QuietFactory
 
-DEFAULT_DATASET_ID = "loki/kitchen-scripted-v0"
+DEFAULT_DATASET_ID = "loki/kitchen-scripted-v1"
 DEFAULT_TASKS = ("MKSH", "MBTH", "MSSH")
 #: Seeds of task i, attempt j are `seed + SEED_STRIDE * i + j`; evaluation uses seeds from
 #: `EVAL_SEED_BASE` on, so it never meets a demonstration's start.
@@ -57,7 +62,11 @@ class GenerateConfig:
     """Kept episodes per task (with `keep_failures`: attempts per task)."""
     seed: int = 0
     dataset_id: str = DEFAULT_DATASET_ID
-    demo: DemoConfig = field(default_factory=DemoConfig)
+    demo: DemoConfig = field(default_factory=lambda: DemoConfig(perturb_start=8, perturb_actions=0.1))
+    """DART-style: each episode starts from 8 random actions and the executed arm actions
+    carry noise of std 0.1 while the expert's clean action is recorded, so the policies see
+    how the expert recovers from states off its path (clean demonstrations make skills that
+    complete no task of four in closed loop)."""
     keep_failures: bool = False
     """Keep failed attempts too (marked `success: False`), to measure the experts from the data."""
     max_attempts: int = 4
@@ -126,11 +135,14 @@ def episode_buffer(episode: Episode, episode_id: int) -> EpisodeBuffer:
     )
 
 
-def generate(config: GenerateConfig | None = None, progress: bool = True) -> GenerateSummary:
+def generate(
+    config: GenerateConfig | None = None, progress: bool = True, workers: int | None = None
+) -> GenerateSummary:
     """Run the experts and write the dataset `config.dataset_id` (replacing an older one).
 
-    Nothing is written where Minari looks until the whole dataset is complete: it is built in
-    a hidden folder beside the datasets and moved into place at the end.
+    Episodes are recorded in `workers` processes (default: one per core); the dataset is the
+    same for any number. Nothing is written where Minari looks until the whole dataset is
+    complete: it is built in a hidden folder beside the datasets and moved into place at the end.
     """
     config = config or GenerateConfig()
     tasks = [parse_task(t) for t in config.tasks]
@@ -140,41 +152,76 @@ def generate(config: GenerateConfig | None = None, progress: bool = True) -> Gen
         raise ValueError(f"episodes must be at least 1, got {config.episodes}")
     root = minari.storage.get_dataset_path()
     summary = GenerateSummary(dataset_id=config.dataset_id, path=root / config.dataset_id)
-    env = make_kitchen(max_steps=config.demo.max_steps)
     buffers: list[EpisodeBuffer] = []
     successes: list[bool] = []
-    total = config.episodes * len(tasks)
-    bar = tqdm(total=total, desc="demonstrations", unit="ep", disable=not progress)
+    bar = tqdm(total=config.episodes * len(tasks), desc="demonstrations", unit="ep", disable=not progress)
+    n_workers = max(1, workers or os.cpu_count() or 1)
     try:
-        for i, subtasks in enumerate(tasks):
-            kept = 0
-            for attempt in range(config.episodes * config.max_attempts):
-                if kept == config.episodes:
-                    break
-                seed = config.seed + SEED_STRIDE * i + attempt
-                episode = run_episode(env, subtasks, seed, config.demo)
-                _count(summary, episode)
-                if episode.success or config.keep_failures:
-                    buffers.append(episode_buffer(episode, len(buffers)))
-                    successes.append(episode.success)
-                    kept += 1
-                    summary.kept_by_task[episode.task] += 1
-                    summary.steps += len(episode)
-                    bar.update(1)
-                else:
-                    summary.discarded += 1
-                bar.set_postfix(discarded=summary.discarded)
-            if kept < config.episodes:
-                raise RuntimeError(
-                    f"task {task_label(subtasks)}: only {kept} of {config.episodes} episodes succeeded in "
-                    f"{config.episodes * config.max_attempts} attempts; nothing was written"
-                )
+        with _recorders(n_workers, config.demo) as record:
+            for i, subtasks in enumerate(tasks):
+                first = config.seed + SEED_STRIDE * i
+                seeds = iter(range(first, first + config.episodes * config.max_attempts))
+                kept = 0
+                while kept < config.episodes and (batch := _batch(seeds, config.episodes - kept, n_workers)):
+                    # Attempts run in batches but are judged in seed order: the dataset does
+                    # not depend on the number of workers.
+                    for episode in record(subtasks, batch):
+                        if kept == config.episodes:
+                            break
+                        _count(summary, episode)
+                        if not (episode.success or config.keep_failures):
+                            summary.discarded += 1
+                            continue
+                        buffers.append(episode_buffer(episode, len(buffers)))
+                        successes.append(episode.success)
+                        kept += 1
+                        summary.kept_by_task[episode.task] += 1
+                        summary.steps += len(episode)
+                        bar.update(1)
+                        bar.set_postfix(discarded=summary.discarded)
+                if kept < config.episodes:
+                    raise RuntimeError(
+                        f"task {task_label(subtasks)}: only {kept} of {config.episodes} episodes "
+                        f"succeeded in {config.episodes * config.max_attempts} attempts; nothing was written"
+                    )
     finally:
         bar.close()
-        env.close()
     summary.kept = len(buffers)
     _write_atomically(config.dataset_id, buffers, successes, config)
     return summary
+
+
+def _batch(seeds: Iterator[int], wanted: int, n_workers: int) -> list[int]:
+    """The next attempts' seeds: as many as still wanted, rounded up to fill every worker."""
+    return list(itertools.islice(seeds, n_workers * -(-wanted // n_workers)))
+
+
+_worker_env = None
+
+
+def _record_one(job: tuple[list[str], int, DemoConfig]) -> Episode:
+    """One demonstration in a worker process, in the env that worker keeps."""
+    global _worker_env
+    subtasks, seed, demo = job
+    if _worker_env is None:
+        _worker_env = QuietFactory(partial(make_kitchen, max_steps=demo.max_steps))()
+    return run_episode(_worker_env, subtasks, seed, demo)
+
+
+@contextmanager
+def _recorders(n_workers: int, demo: DemoConfig) -> Iterator[Callable[[list[str], list[int]], list[Episode]]]:
+    """A function recording one episode per seed, in order: in this process for one worker,
+    else in a pool of fresh processes (each with its own kitchen)."""
+    if n_workers == 1:
+        env = make_kitchen(max_steps=demo.max_steps)
+        try:
+            yield lambda subtasks, seeds: [run_episode(env, subtasks, s, demo) for s in seeds]
+        finally:
+            env.close()
+        return
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(n_workers, mp_context=context) as pool:
+        yield lambda subtasks, seeds: list(pool.map(_record_one, [(subtasks, s, demo) for s in seeds]))
 
 
 def _count(summary: GenerateSummary, episode: Episode) -> None:

@@ -34,8 +34,6 @@ class Style:
     """Shift of the approach waypoints, metres."""
     pause: int = 0
     """Steps of stillness inserted after the grasp (a hesitation)."""
-    overshoot: float = 0.0
-    """Extra travel beyond the minimum that completes the subtask, as a fraction."""
     posture_jitter: tuple[float, ...] = (0.0,) * N_ARM
     """Noise added to the joint-space pre-grasp posture, radians."""
 
@@ -45,7 +43,6 @@ class Style:
             speed=float(rng.uniform(0.75, 1.15)),
             offset=tuple(float(x) for x in rng.uniform(-0.012, 0.012, size=3)),
             pause=int(rng.integers(0, 5)) if rng.random() < 0.5 else 0,
-            overshoot=float(rng.uniform(0.0, 1.0)),
             posture_jitter=tuple(float(x) for x in rng.normal(0.0, 0.04, size=N_ARM)),
         )
 
@@ -77,6 +74,15 @@ class Scene:
     def gripper(self) -> float:
         """Finger opening, 0 (closed) .. 1 (open)."""
         return float(self.data.qpos[7:9].sum() / 0.08)
+
+    def hand_pose(self, posture: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Where the arm `posture` (7,) puts the hand: position (3,) and orientation (3, 3)."""
+        m, d = self.model, self._scratch
+        d.qpos[:] = self.data.qpos
+        d.qpos[:N_ARM] = posture
+        mujoco.mj_kinematics(m, d)
+        site = self.ctrl.site
+        return d.site_xpos[site].copy(), d.site_xmat[site].reshape(3, 3).copy()
 
     def posture(self, pos: np.ndarray, rot: np.ndarray, iters: int = 200) -> np.ndarray:
         """An arm posture (7,) that puts the hand at `pos`, `rot`, by IK on a scratch copy.
@@ -155,15 +161,20 @@ def transit(
         yield Target(pos=pos, rot=aim, grip=grip, speed=style.speed, posture=posture)
 
 
-def withdrawing(plan: Plan) -> Plan:
-    """Mark a plan's targets as the withdrawal after the work is done.
+def go_home(scene: Scene, style: Style, tol: float = 0.08, max_steps: int = 60) -> Plan:
+    """Bring the arm back to the kitchen's start posture, fingers open.
 
-    The episode runner stops the last subtask of a task there: with nothing to do next,
-    the demonstration ends once the hand has let go (as the D4RL kitchen episodes do).
-    """
-    for target in plan:
-        target.withdraw = True
-        yield target
+    Every subtask then starts from the same place whatever came before it, which is what
+    lets skills learnt from a few orders be chained in any other: the hand moves in a
+    straight line (clear of open doors) while the joints settle into the start posture."""
+    home = np.clip(KITCHEN_START_POSTURE + np.asarray(style.posture_jitter), scene.ctrl.lo, scene.ctrl.hi)
+    pos, rot = scene.hand_pose(home)
+    for _ in range(max_steps):
+        if np.max(np.abs(scene.ctrl.arm_q - home)) < tol and np.linalg.norm(scene.hand - pos) < 0.03:
+            return
+        turn = float(np.linalg.norm(rotation_error(rot, scene.ctrl.ee_rot)))
+        aim = rot if turn < 1.0 else None
+        yield Target(pos=pos, rot=aim, grip=1.0, speed=1.5 * style.speed, posture=home)
 
 
 def back_off(scene: Scene, distance: float, grip: float, style: Style, lift: float = 0.0) -> Plan:

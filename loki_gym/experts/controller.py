@@ -65,8 +65,6 @@ class Target:
     """With a pose: a 7-D arm posture the redundant joints drift towards on the way."""
     speed: float = 1.0
     """Scales the step caps, so that demonstrations vary in tempo."""
-    withdraw: bool = False
-    """Set on the moves that take the hand away after the subtask is done."""
 
 
 class CartesianController:

@@ -16,7 +16,6 @@ from loki_gym.experts.base import (
     open_fingers,
     reach,
     transit,
-    withdrawing,
 )
 from loki_gym.experts.controller import Target, rot_z
 
@@ -39,7 +38,7 @@ def plan(scene: Scene, style: Style) -> Plan:
     yield from reach(scene, handle + np.array([0.0, 0.005, off[2]]), SIDE_GRASP, 1.0, style, tol=0.008)
     yield from hold(scene, 6 + style.pause, 0.0, SIDE_GRASP)
     grasp = scene.hand
-    final = GOAL - 0.15 + 0.1 * style.overshoot
+    final = GOAL - 0.1
     start = float(scene.joint(JOINT)[0])
     progress = Progress()
     for _ in range(90):
@@ -50,7 +49,7 @@ def plan(scene: Scene, style: Style) -> Plan:
         turn = rot_z(TURN * (aim - start)) @ SIDE_GRASP  # the wrist turns part way with the door
         yield Target(pos=arc_point(HINGE, grasp, aim - start), rot=turn, grip=0.0, speed=style.speed)
     yield from hold(scene, 4, 1.0, None)
-    yield from withdrawing(back_off(scene, 0.12, 1.0, style))
+    yield from back_off(scene, 0.12, 1.0, style)
     # Drop below the open door's lower edge, so the next transit cannot catch it.
     below = scene.hand + np.array([0.0, -0.08, -0.22])
-    yield from withdrawing(reach(scene, below, scene.ctrl.ee_rot, 1.0, style, tol=0.02, max_steps=20))
+    yield from reach(scene, below, scene.ctrl.ee_rot, 1.0, style, tol=0.02, max_steps=20)

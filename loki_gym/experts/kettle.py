@@ -18,7 +18,6 @@ from loki_gym.experts.base import (
     open_fingers,
     reach,
     transit,
-    withdrawing,
 )
 from loki_gym.experts.controller import Target
 
@@ -27,6 +26,7 @@ GOAL = np.array([-0.23, 0.75, 1.62])  # resting position of the kettle body the 
 POST = np.array([-0.092, 0.0, 0.0])  # left handle post, kettle frame (a vertical capsule)
 CARRY_STEP = 0.02  # metres per step; faster makes the kettle swing
 REST_Z = 1.625
+RELEASE_Z = 1.64  # the kettle is let go once this low: a state it always reaches, not a step count
 
 
 def plan(scene: Scene, style: Style) -> Plan:
@@ -54,17 +54,13 @@ def plan(scene: Scene, style: Style) -> Plan:
     yield from hold(scene, 3, 0.0, SIDE_GRASP, carry_to)
     down = carry_to + np.array([0.0, 0.0, REST_Z - scene.body_pose("kettleroot")[0][2]])
     for i in range(1, 13):
-        if scene.body_pose("kettleroot")[0][2] <= REST_Z:
+        if scene.body_pose("kettleroot")[0][2] <= RELEASE_Z:
             break
         yield Target(pos=carry_to + (down - carry_to) * i / 12, rot=SIDE_GRASP, grip=0.0, speed=style.speed)
     yield from hold(scene, 5, 1.0, SIDE_GRASP)
-    yield from withdrawing(
-        reach(
-            scene, scene.hand + np.array([0.0, -0.12, 0.0]), SIDE_GRASP, 1.0, style, tol=0.015, max_steps=20
-        )
+    yield from reach(
+        scene, scene.hand + np.array([0.0, -0.12, 0.0]), SIDE_GRASP, 1.0, style, tol=0.015, max_steps=20
     )
-    yield from withdrawing(
-        reach(
-            scene, scene.hand + np.array([0.0, -0.05, 0.12]), SIDE_GRASP, 1.0, style, tol=0.02, max_steps=20
-        )
+    yield from reach(
+        scene, scene.hand + np.array([0.0, -0.05, 0.12]), SIDE_GRASP, 1.0, style, tol=0.02, max_steps=20
     )

@@ -19,7 +19,6 @@ from loki_gym.experts.base import (
     open_fingers,
     reach,
     transit,
-    withdrawing,
 )
 from loki_gym.experts.controller import Target, rot_y
 
@@ -36,7 +35,7 @@ def turn_knob(scene: Scene, style: Style, site: str, joint: str) -> Plan:
     yield from open_fingers(scene, front, style)
     yield from reach(scene, knob, SIDE_GRASP, 1.0, style, tol=0.008, max_steps=25)
     yield from hold(scene, 5 + style.pause, 0.0, SIDE_GRASP, knob)
-    final = GOAL + 0.12 - 0.15 * style.overshoot
+    final = GOAL + 0.05
     progress = Progress()
     for _ in range(60):
         angle = float(scene.joint(joint)[0])
@@ -45,4 +44,4 @@ def turn_knob(scene: Scene, style: Style, site: str, joint: str) -> Plan:
         roll = min(-angle + LEAD, -final)
         yield Target(pos=knob, rot=rot_y(roll) @ SIDE_GRASP, grip=0.0, speed=style.speed)
     yield from hold(scene, 4, 1.0, None)
-    yield from withdrawing(back_off(scene, 0.1, 1.0, style))
+    yield from back_off(scene, 0.1, 1.0, style)

@@ -16,7 +16,6 @@ from loki_gym.experts.base import (
     open_fingers,
     reach,
     transit,
-    withdrawing,
 )
 from loki_gym.experts.controller import Target
 
@@ -36,7 +35,7 @@ def plan(scene: Scene, style: Style) -> Plan:
     yield from reach(scene, handle + np.array([0.0, 0.005, off[2]]), SIDE_GRASP, 1.0, style, tol=0.008)
     yield from hold(scene, 6 + style.pause, 0.0, SIDE_GRASP)
     grasp = scene.hand
-    final = GOAL + 0.1 - 0.15 * style.overshoot
+    final = GOAL + 0.07
     start = float(scene.joint(JOINT)[0])
     progress = Progress()
     for _ in range(80):  # pull along the arc, the bar turning inside the closed fingers
@@ -46,8 +45,8 @@ def plan(scene: Scene, style: Style) -> Plan:
         aim = max(angle - LEAD, final)
         yield Target(pos=arc_point(HINGE, grasp, aim - start), rot=SIDE_GRASP, grip=0.0, speed=style.speed)
     yield from hold(scene, 4, 1.0, SIDE_GRASP)
-    yield from withdrawing(back_off(scene, 0.1, 1.0, style))
+    yield from back_off(scene, 0.1, 1.0, style)
     # Clear the open door's free edge before whatever comes next swings the arm round.
-    yield from withdrawing(
-        reach(scene, scene.hand + np.array([0.1, -0.1, 0.0]), SIDE_GRASP, 1.0, style, tol=0.02, max_steps=15)
+    yield from reach(
+        scene, scene.hand + np.array([0.1, -0.1, 0.0]), SIDE_GRASP, 1.0, style, tol=0.02, max_steps=15
     )

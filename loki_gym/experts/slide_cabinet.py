@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from loki_gym.experts.base import SIDE_GRASP, Plan, Progress, Scene, Style, hold, reach, transit, withdrawing
+from loki_gym.experts.base import SIDE_GRASP, Plan, Progress, Scene, Style, hold, reach, transit
 from loki_gym.experts.controller import Target
 
 NAME = "slide cabinet"
@@ -20,7 +20,7 @@ def plan(scene: Scene, style: Style) -> Plan:
     yield from transit(scene, front, SIDE_GRASP, 0.0, style, tol=0.015)
     yield from reach(scene, start, SIDE_GRASP, 0.0, style, tol=0.008)
     yield from hold(scene, style.pause, 0.0, SIDE_GRASP)
-    final = GOAL - 0.08 + 0.06 * style.overshoot
+    final = GOAL - 0.05
     progress = Progress()
     for _ in range(60):
         opening = float(scene.joint(JOINT)[0])
@@ -28,8 +28,6 @@ def plan(scene: Scene, style: Style) -> Plan:
             break
         push = np.array([scene.hand[0] + 0.06, start[1], start[2]])
         yield Target(pos=push, rot=SIDE_GRASP, grip=0.0, speed=style.speed)
-    yield from withdrawing(
-        reach(
-            scene, scene.hand + np.array([-0.03, -0.12, 0.0]), SIDE_GRASP, 0.0, style, tol=0.02, max_steps=20
-        )
+    yield from reach(
+        scene, scene.hand + np.array([-0.03, -0.12, 0.0]), SIDE_GRASP, 0.0, style, tol=0.02, max_steps=20
     )

@@ -7,6 +7,7 @@ from the episode's seed, and records everything a Minari episode needs plus the 
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from types import ModuleType
@@ -23,7 +24,7 @@ from loki_gym.experts import (
     slide_cabinet,
     top_burner,
 )
-from loki_gym.experts.base import Plan, Scene, Style
+from loki_gym.experts.base import Plan, Scene, Style, go_home
 from loki_gym.kitchen import completed, parse_task, random_start_action, task_label
 
 EXPERTS: dict[str, ModuleType] = {
@@ -155,11 +156,9 @@ def run_episode(
         if episode.truncated:
             break
         episode.subtask_index[-1] = index  # the observation the expert first acts on
-        plan: Plan = EXPERTS[name].plan(scene, Style.sample(rng))
-        last = index == len(subtasks) - 1
+        style = Style.sample(rng)
+        plan: Plan = itertools.chain(EXPERTS[name].plan(scene, style), go_home(scene, style))
         for target in plan:
-            if last and target.withdraw and completed(unwrapped.data.qpos, name):
-                break  # nothing follows: the demonstration ends once the hand has let go
             action = scene.ctrl.action(target, obs["observation"])
             action[:7] += rng.normal(0.0, noise, size=7)
             if not step(np.clip(action, -1.0, 1.0), index):

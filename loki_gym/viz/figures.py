@@ -152,3 +152,30 @@ def success_bars(
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def handover_heat_maps(matrix: dict, path: str | Path) -> Path:
+    """The hand-over matrix (`loki_gym.composition.handover_matrix`) as two heat maps, the
+    learned skills beside the experts: success of skill B (rows) after skill A (columns)."""
+    cells = [tuple(c) for c in matrix["cells"]]
+    names = list(dict.fromkeys(b for _, b in cells))
+    cols = ["start", *names]
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5.2), constrained_layout=True)
+    for ax, who, title in ((axes[0], "skills", "learned skills"), (axes[1], "experts", "scripted experts")):
+        grid = np.full((len(names), len(cols)), np.nan)
+        for (a, b), (rate, _) in zip(cells, matrix[who], strict=True):
+            if rate is not None:
+                grid[names.index(b), cols.index(a)] = 100 * rate
+        image = ax.imshow(grid, vmin=0, vmax=100, cmap="RdYlGn")
+        for i, j in zip(*np.nonzero(~np.isnan(grid)), strict=True):
+            ax.text(j, i, f"{grid[i, j]:.0f}", ha="center", va="center", fontsize=8)
+        ax.set_xticks(range(len(cols)), cols, rotation=45, ha="right", fontsize=8)
+        ax.set_yticks(range(len(names)), names, fontsize=8)
+        ax.set_xlabel("after skill A")
+        ax.set_ylabel("skill B")
+        ax.set_title(f"{title}: success of B (%)")
+    fig.colorbar(image, ax=axes, shrink=0.8)
+    path = Path(path)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path

@@ -1,0 +1,216 @@
+"""How well a skill library composes: the hand-over matrix and random unseen orders.
+
+Both play the library's named skills in `SkillEnv` from perturbed starts (random actions
+drawn from the reset seed; seeds from `EVAL_SEED_BASE` up, disjoint from every
+demonstration) and the scripted experts from the very same starts, as the ceiling.
+
+- Hand-over matrix: cell (A, B) plays skill A then skill B (row "start": B alone); B's
+  success counts over the episodes in which A completed its subtask. Pairs the experts
+  cannot do in that order are left out.
+- Random unseen orders: every order of four distinct subtasks the experts can do and that
+  is none of the library's tasks is equally likely; `n_orders` are drawn with `draw_seed`,
+  never picked, and scored by all-four success.
+
+    from loki_gym.composition import handover_matrix, random_orders
+    matrix = handover_matrix(library, episodes=20)
+    orders = random_orders(library, n_orders=20, episodes=20)
+"""
+
+from __future__ import annotations
+
+import itertools
+import multiprocessing
+import statistics
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from functools import partial
+
+import gymnasium as gym
+import numpy as np
+
+from loki_gym.data.generate import EVAL_SEED_BASE
+from loki_gym.envs.programs import play_many
+from loki_gym.experts.task import DemoConfig, check_feasible, run_episode
+from loki_gym.kitchen import SUBTASKS, completed, make_kitchen, parse_task, random_start_action
+
+#: The hand-over matrix's column for a skill played first.
+START = "start"
+#: Seed of the draw of random orders.
+DRAW_SEED = 2026
+#: The experts as the ceiling: SkillEnv's perturbed start, then no noise of their own.
+CLEAN = DemoConfig(perturb_start=0, perturb_actions=0.0)
+
+
+def start_actions(seed: int, n: int) -> list[np.ndarray]:
+    """The perturbed start `SkillEnv` plays for reset seed `seed`."""
+    rng = np.random.Generator(np.random.PCG64(seed))
+    return [random_start_action(rng) for _ in range(n)]
+
+
+def handover_cells(names: Sequence[str]) -> list[tuple[str, str]]:
+    """(A, B) for every skill B from the start and after every other skill A the experts can
+    do before it."""
+    out = []
+    for b in names:
+        out.append((START, b))
+        for a in names:
+            if a != b and _feasible([a, b]):
+                out.append((a, b))
+    return out
+
+
+def unseen_orders(
+    names: Sequence[str], seen: Sequence[Sequence[str]], length: int = 4
+) -> list[tuple[str, ...]]:
+    """Every order of `length` of `names` the experts can do, less the `seen` ones."""
+    seen = {tuple(s) for s in seen}
+    return [o for o in itertools.permutations(names, length) if _feasible(o) and o not in seen]
+
+
+def draw_orders(pool: Sequence[tuple[str, ...]], n: int, seed: int = DRAW_SEED) -> list[tuple[str, ...]]:
+    """`n` orders of `pool` drawn uniformly without replacement, in the pool's order."""
+    if not 1 <= n <= len(pool):
+        raise ValueError(f"n_orders must be between 1 and {len(pool)} (the unseen orders), got {n}")
+    rng = np.random.default_rng(seed)
+    return [pool[i] for i in sorted(rng.choice(len(pool), n, replace=False))]
+
+
+def expert_runs(order: Sequence[str], seeds: Sequence[int], perturb: int) -> list[dict]:
+    """The experts on `order` from each seed's start: which subtasks were done at the end
+    and when each was first completed."""
+    env = make_kitchen()
+    out = []
+    for seed in seeds:
+        episode = run_episode(env, order, seed, CLEAN, start_actions=start_actions(seed, perturb))
+        done = [n for n in order if completed(env.unwrapped.data.qpos, n)]
+        out.append({"completed": done, "first": order[0] in episode.completion_steps})
+    env.close()
+    return out
+
+
+def skill_runs(
+    library, order: Sequence[str], seeds: Sequence[int], perturb: int, on_episode: Callable | None = None
+) -> list[dict]:
+    """The library's skills named `order`, one after another, from each seed's start."""
+    make = partial(
+        gym.make,
+        "loki_gym:LokiKitchenSkills-v0",
+        library=str(library.path),
+        tasks_to_complete=list(order),
+        perturb_start=perturb,
+    )
+    program = [library.skill_id(n) for n in order]
+    tick = (lambda _: on_episode()) if on_episode else None
+    return [
+        {"completed": list(r.completed), "first": bool(r.skills) and order[0] in r.skills[0]["completed"]}
+        for r in play_many(make, program, seeds, on_episode=tick)
+    ]
+
+
+def handover_matrix(
+    library, episodes: int, perturb: int = 8, on_episode: Callable[[], None] | None = None
+) -> dict:
+    """Success of every skill B after every skill A (and from the start), skills and experts.
+
+    Returns {"cells": [[A, B], ...], "skills"/"experts": [[rate or None, n], ...] in the
+    cells' order, "seeds": [first, last], "summary": {"skills": ..., "experts": ...}}."""
+    names = [n for n in SUBTASKS if n in library.skill_names]
+    cells = handover_cells(names)
+    seeds = _seeds(episodes)
+    orders = [[b] if a == START else [a, b] for a, b in cells]
+    experts = _in_processes(expert_runs, orders, seeds, perturb)
+    skills = [skill_runs(library, order, seeds, perturb, on_episode) for order in orders]
+    result = {"cells": [list(c) for c in cells], "seeds": [seeds[0], seeds[-1]], "perturb_start": perturb}
+    for who, runs in (("skills", skills), ("experts", experts)):
+        result[who] = [_handover_rate(a, b, r) for (a, b), r in zip(cells, runs, strict=True)]
+    result["summary"] = {who: handover_summary(result[who]) for who in ("skills", "experts")}
+    return result
+
+
+def handover_summary(rates: Sequence[Sequence]) -> dict:
+    """Cells at or above 90% of the measurable ones (A succeeded at least once), median, lowest."""
+    values = [r for r, _ in rates if r is not None]
+    return {
+        "cells": len(rates),
+        "measurable": len(values),
+        "at_least_90": sum(v >= 0.9 for v in values),
+        "median": statistics.median(values) if values else None,
+        "lowest": min(values) if values else None,
+    }
+
+
+def random_orders(
+    library,
+    n_orders: int,
+    episodes: int,
+    perturb: int = 8,
+    draw_seed: int = DRAW_SEED,
+    on_episode: Callable[[], None] | None = None,
+) -> dict:
+    """All-four success of `n_orders` random unseen orders, skills and experts on the same
+    starts (a library of fewer than four skills: orders of all of them, as many as there are).
+    Returns {"orders": [{"order", "skills", "experts"} (subtasks done per episode)], "pool":
+    how many unseen orders there were, "summary": {...}}."""
+    names = [n for n in SUBTASKS if n in library.skill_names]
+    pool = unseen_orders(names, [parse_task(t) for t in library.tasks], min(4, len(names)))
+    picked = draw_orders(pool, min(n_orders, len(pool)), draw_seed) if pool else []
+    seeds = _seeds(episodes)
+    experts = _in_processes(expert_runs, [list(o) for o in picked], seeds, perturb)
+    skills = [skill_runs(library, order, seeds, perturb, on_episode) for order in picked]
+    rows = [
+        {
+            "order": list(order),
+            "skills": [len(r["completed"]) for r in s],
+            "experts": [len(r["completed"]) for r in e],
+        }
+        for order, s, e in zip(picked, skills, experts, strict=True)
+    ]
+    return {
+        "orders": rows,
+        "pool": len(pool),
+        "draw_seed": draw_seed,
+        "seeds": [seeds[0], seeds[-1]],
+        "perturb_start": perturb,
+        "summary": orders_summary(rows),
+    }
+
+
+def orders_summary(rows: Sequence[dict]) -> dict:
+    """Orders at or above 80% all-four, the mean all-four success and its ratio to the experts'."""
+    if not rows:
+        return {"orders": 0, "at_least_80": 0, "mean": None, "experts_mean": None, "ratio": None}
+    skills = np.array([np.mean(np.array(r["skills"]) == len(r["order"])) for r in rows])
+    experts = np.array([np.mean(np.array(r["experts"]) == len(r["order"])) for r in rows])
+    return {
+        "orders": len(rows),
+        "at_least_80": int((skills >= 0.8).sum()),
+        "mean": float(skills.mean()),
+        "experts_mean": float(experts.mean()),
+        "ratio": float(skills.mean() / experts.mean()) if experts.mean() else None,
+    }
+
+
+def _handover_rate(a: str, b: str, runs: Sequence[dict]) -> list:
+    """[B's success over the episodes where A succeeded (None: never), how many those were]."""
+    given = [b in r["completed"] for r in runs if a == START or r["first"]]
+    return [float(np.mean(given)) if given else None, len(given)]
+
+
+def _seeds(episodes: int) -> list[int]:
+    if episodes < 1:
+        raise ValueError(f"episodes must be at least 1, got {episodes}")
+    return [EVAL_SEED_BASE + i for i in range(episodes)]
+
+
+def _feasible(order: Sequence[str]) -> bool:
+    try:
+        check_feasible(order)
+    except ValueError:
+        return False
+    return True
+
+
+def _in_processes(work: Callable, orders: list, seeds: list[int], perturb: int) -> list:
+    """`work(order, seeds, perturb)` for every order, in two fresh processes."""
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return list(pool.map(work, orders, [seeds] * len(orders), [perturb] * len(orders)))

@@ -1,0 +1,70 @@
+"""The composition figures: which cells and orders are measured, how they are drawn and scored."""
+
+from __future__ import annotations
+
+import pytest
+
+from loki_gym import composition
+from loki_gym.kitchen import SUBTASKS, TASK_CODES, parse_task
+
+
+def test_every_pair_the_experts_can_do_is_a_cell():
+    cells = composition.handover_cells(SUBTASKS)
+    # 7 from the start + 7 * 6 ordered pairs, less the one order the experts cannot do.
+    assert len(cells) == 7 + 42 - 1
+    assert ("hinge cabinet", "slide cabinet") not in cells
+    assert ("slide cabinet", "hinge cabinet") in cells and (composition.START, "kettle") in cells
+
+
+def test_unseen_orders_leave_out_the_tasks_and_what_the_experts_cannot_do():
+    seen = [parse_task(TASK_CODES[t]) for t in ("MKSH", "MBTH", "MSSH")]
+    pool = composition.unseen_orders(SUBTASKS, seen)
+    assert len(pool) == 717 and len(set(pool)) == 717
+    assert not {tuple(s) for s in seen} & set(pool)
+    for order in pool:
+        assert not ("hinge cabinet" in order and "slide cabinet" in order) or order.index(
+            "slide cabinet"
+        ) < order.index("hinge cabinet")
+
+
+def test_orders_are_drawn_by_the_seed_not_picked():
+    pool = composition.unseen_orders(SUBTASKS, [])
+    first = composition.draw_orders(pool, 20)
+    assert first == composition.draw_orders(pool, 20) and len(set(first)) == 20
+    assert composition.draw_orders(pool, 20, seed=1) != first
+    with pytest.raises(ValueError, match="n_orders must be between 1 and"):
+        composition.draw_orders(pool, 0)
+
+
+def test_a_handover_counts_only_where_the_first_skill_succeeded():
+    runs = [
+        {"completed": ["kettle", "microwave"], "first": True},
+        {"completed": ["kettle"], "first": True},
+        {"completed": ["microwave"], "first": False},  # kettle failed: not counted
+    ]
+    assert composition._handover_rate("kettle", "microwave", runs) == [0.5, 2]
+    assert composition._handover_rate(composition.START, "microwave", runs) == [pytest.approx(2 / 3), 3]
+    assert composition._handover_rate("kettle", "microwave", runs[2:]) == [None, 0]
+    summary = composition.handover_summary([[1.0, 5], [0.8, 5], [None, 0]])
+    assert summary == {"cells": 3, "measurable": 2, "at_least_90": 1, "median": 0.9, "lowest": 0.8}
+
+
+def test_orders_summary_scores_all_four_against_the_experts():
+    order = ["kettle", "microwave", "light switch", "hinge cabinet"]
+    rows = [
+        {"order": order, "skills": [4, 4, 3, 4], "experts": [4, 4, 4, 4]},
+        {"order": order, "skills": [2, 4, 4, 4], "experts": [4, 4, 4, 2]},
+    ]
+    s = composition.orders_summary(rows)
+    assert s["at_least_80"] == 0 and s["mean"] == pytest.approx(0.75)
+    assert s["experts_mean"] == pytest.approx(0.875) and s["ratio"] == pytest.approx(0.75 / 0.875)
+
+
+def test_skills_and_experts_play_the_same_starts(tiny_library):
+    """One order from two seeds: the experts from SkillEnv's start, the skills in SkillEnv."""
+    order = ["light switch"]
+    experts = composition.expert_runs(order, [1_000_000, 1_000_001], perturb=4)
+    skills = composition.skill_runs(tiny_library, order, [1_000_000, 1_000_001], perturb=4)
+    assert [set(r) for r in experts] == [{"completed", "first"}] * 2
+    assert all(r["completed"] == ["light switch"] for r in experts)  # the expert's ceiling
+    assert len(skills) == 2 and all(set(r["completed"]) <= {"light switch"} for r in skills)
