@@ -124,7 +124,13 @@ def _run(args: argparse.Namespace) -> int:
     from loki_gym.run import RunConfig, run
 
     config = RunConfig(
-        dataset_id=args.dataset_id, out=args.out, seed=args.seed, quick=args.quick, episodes=args.episodes
+        dataset_id=args.dataset_id,
+        out=args.out,
+        seed=args.seed,
+        quick=args.quick,
+        episodes=args.episodes,
+        composition_episodes=args.composition_episodes,
+        orders=args.orders,
     )
     results = run(config, progress=not args.quiet)
     print(
@@ -149,6 +155,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, default=0)
     run.add_argument("--quick", action="store_true", help="a small run in about a minute")
     run.add_argument("--episodes", type=int, default=10, help="closed-loop episodes per task (default 10)")
+    run.add_argument(
+        "--composition-episodes",
+        type=int,
+        default=3,
+        help="episodes per hand-over cell and per random unseen order (default 3)",
+    )
+    run.add_argument("--orders", type=int, default=20, help="random unseen orders drawn (default 20)")
     run.add_argument("--quiet", action="store_true")
     run.set_defaults(func=_run)
     gen = sub.add_parser(

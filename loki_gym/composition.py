@@ -29,7 +29,7 @@ import gymnasium as gym
 import numpy as np
 
 from loki_gym.data.generate import EVAL_SEED_BASE
-from loki_gym.envs.programs import play_many
+from loki_gym.envs.programs import play
 from loki_gym.experts.task import DemoConfig, check_feasible, run_episode
 from loki_gym.kitchen import SUBTASKS, completed, make_kitchen, parse_task, random_start_action
 
@@ -88,23 +88,33 @@ def expert_runs(order: Sequence[str], seeds: Sequence[int], perturb: int) -> lis
     return out
 
 
-def skill_runs(
-    library, order: Sequence[str], seeds: Sequence[int], perturb: int, on_episode: Callable | None = None
-) -> list[dict]:
+def skill_runs(library, order: Sequence[str], seeds: Sequence[int], perturb: int) -> list[dict]:
     """The library's skills named `order`, one after another, from each seed's start."""
-    make = partial(
-        gym.make,
-        "loki_gym:LokiKitchenSkills-v0",
-        library=str(library.path),
-        tasks_to_complete=list(order),
-        perturb_start=perturb,
+    env = gym.make(
+        "loki_gym:LokiKitchenSkills-v0", library=library, tasks_to_complete=list(order), perturb_start=perturb
     )
     program = [library.skill_id(n) for n in order]
-    tick = (lambda _: on_episode()) if on_episode else None
-    return [
-        {"completed": list(r.completed), "first": bool(r.skills) and order[0] in r.skills[0]["completed"]}
-        for r in play_many(make, program, seeds, on_episode=tick)
-    ]
+    out = []
+    for seed in seeds:
+        result = play(env, program, seed=seed)
+        first = bool(result.skills) and order[0] in result.skills[0]["completed"]
+        out.append({"completed": list(result.completed), "first": first})
+    env.close()
+    return out
+
+
+_libraries: dict[str, object] = {}
+
+
+def _skill_runs_in_worker(
+    library_path: str, order: Sequence[str], seeds: Sequence[int], perturb: int
+) -> list[dict]:
+    """`skill_runs` in a worker process, the library loaded once per worker."""
+    from skills.library import SkillLibrary
+
+    if library_path not in _libraries:
+        _libraries[library_path] = SkillLibrary.load(library_path)
+    return skill_runs(_libraries[library_path], order, seeds, perturb)
 
 
 def handover_matrix(
@@ -119,7 +129,9 @@ def handover_matrix(
     seeds = _seeds(episodes)
     orders = [[b] if a == START else [a, b] for a, b in cells]
     experts = _in_processes(expert_runs, orders, seeds, perturb)
-    skills = [skill_runs(library, order, seeds, perturb, on_episode) for order in orders]
+    skills = _in_processes(
+        partial(_skill_runs_in_worker, str(library.path)), orders, seeds, perturb, on_episode
+    )
     result = {"cells": [list(c) for c in cells], "seeds": [seeds[0], seeds[-1]], "perturb_start": perturb}
     for who, runs in (("skills", skills), ("experts", experts)):
         result[who] = [_handover_rate(a, b, r) for (a, b), r in zip(cells, runs, strict=True)]
@@ -156,7 +168,13 @@ def random_orders(
     picked = draw_orders(pool, min(n_orders, len(pool)), draw_seed) if pool else []
     seeds = _seeds(episodes)
     experts = _in_processes(expert_runs, [list(o) for o in picked], seeds, perturb)
-    skills = [skill_runs(library, order, seeds, perturb, on_episode) for order in picked]
+    skills = _in_processes(
+        partial(_skill_runs_in_worker, str(library.path)),
+        [list(o) for o in picked],
+        seeds,
+        perturb,
+        on_episode,
+    )
     rows = [
         {
             "order": list(order),
@@ -210,7 +228,15 @@ def _feasible(order: Sequence[str]) -> bool:
     return True
 
 
-def _in_processes(work: Callable, orders: list, seeds: list[int], perturb: int) -> list:
-    """`work(order, seeds, perturb)` for every order, in two fresh processes."""
+def _in_processes(
+    work: Callable, orders: list, seeds: list[int], perturb: int, on_episode: Callable | None = None
+) -> list:
+    """`work(order, seeds, perturb)` for every order, in two fresh processes (started once);
+    `on_episode` is called once per episode as each order's results come back."""
     with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
-        return list(pool.map(work, orders, [seeds] * len(orders), [perturb] * len(orders)))
+        out = []
+        for result in pool.map(work, orders, [seeds] * len(orders), [perturb] * len(orders)):
+            out.append(result)
+            for _ in range(len(seeds) if on_episode else 0):
+                on_episode()
+        return out

@@ -178,7 +178,9 @@ def test_the_recipe_table_in_the_docs_is_the_recipe():
 
 
 def test_the_dataset_does_not_depend_on_the_number_of_workers(minari_root):
-    config = gen.GenerateConfig(tasks=("light switch", "microwave"), episodes=2, dataset_id="loki/test-workers-v0")
+    config = gen.GenerateConfig(
+        tasks=("light switch", "microwave"), episodes=2, dataset_id="loki/test-workers-v0"
+    )
     actions = []
     for workers in (1, 2):
         gen.generate(config, progress=False, workers=workers)
