@@ -52,10 +52,9 @@ def main() -> None:
     )
     print(f"\n{'order':60s} {'skills':>7s} {'experts':>8s} {'ratio':>6s}  skills p1..p4")
     for row in result["orders"]:
-        s, e = np.array(row["skills"]), np.array(row["experts"])
-        s_all, e_all = float(np.mean(s == 4)), float(np.mean(e == 4))
+        s_all, e_all = row["skills_all"], row["experts_all"]
         ratio = "-" if not e_all else f"{s_all / e_all:.2f}"
-        levels = " ".join(f"{100 * np.mean(s >= k):.0f}" for k in range(1, 5))
+        levels = " ".join(f"{100 * np.mean(np.array(row['skills']) >= k):.0f}" for k in range(1, 5))
         print(f"{', '.join(row['order']):60s} {100 * s_all:6.0f}% {100 * e_all:7.0f}% {ratio:>6s}  {levels}")
     m = result["summary"]
     ratio = "-" if m["ratio"] is None else f"{m['ratio']:.2f}"

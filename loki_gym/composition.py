@@ -19,19 +19,18 @@ demonstration) and the scripted experts from the very same starts, as the ceilin
 from __future__ import annotations
 
 import itertools
-import multiprocessing
 import statistics
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from functools import partial
 
 import gymnasium as gym
 import numpy as np
 
-from loki_gym.data.generate import EVAL_SEED_BASE
+from loki_gym.data.generate import evaluation_seeds
 from loki_gym.envs.programs import play
 from loki_gym.experts.task import DemoConfig, check_feasible, run_episode
-from loki_gym.kitchen import SUBTASKS, completed, make_kitchen, parse_task, random_start_action
+from loki_gym.kitchen import SUBTASKS, completed, make_kitchen, parse_task, perturbed_start
+from loki_gym.worker import spawn_pool
 
 #: The hand-over matrix's column for a skill played first.
 START = "start"
@@ -39,12 +38,6 @@ START = "start"
 DRAW_SEED = 2026
 #: The experts as the ceiling: SkillEnv's perturbed start, then no noise of their own.
 CLEAN = DemoConfig(perturb_start=0, perturb_actions=0.0)
-
-
-def start_actions(seed: int, n: int) -> list[np.ndarray]:
-    """The perturbed start `SkillEnv` plays for reset seed `seed`."""
-    rng = np.random.Generator(np.random.PCG64(seed))
-    return [random_start_action(rng) for _ in range(n)]
 
 
 def handover_cells(names: Sequence[str]) -> list[tuple[str, str]]:
@@ -81,7 +74,7 @@ def expert_runs(order: Sequence[str], seeds: Sequence[int], perturb: int) -> lis
     env = make_kitchen()
     out = []
     for seed in seeds:
-        episode = run_episode(env, order, seed, CLEAN, start_actions=start_actions(seed, perturb))
+        episode = run_episode(env, order, seed, CLEAN, start_actions=perturbed_start(seed, perturb))
         done = [n for n in order if completed(env.unwrapped.data.qpos, n)]
         out.append({"completed": done, "first": order[0] in episode.completion_steps})
     env.close()
@@ -126,7 +119,7 @@ def handover_matrix(
     cells' order, "seeds": [first, last], "summary": {"skills": ..., "experts": ...}}."""
     names = [n for n in SUBTASKS if n in library.skill_names]
     cells = handover_cells(names)
-    seeds = _seeds(episodes)
+    seeds = evaluation_seeds(episodes)
     orders = [[b] if a == START else [a, b] for a, b in cells]
     experts = _in_processes(expert_runs, orders, seeds, perturb)
     skills = _in_processes(
@@ -161,28 +154,24 @@ def random_orders(
 ) -> dict:
     """All-four success of `n_orders` random unseen orders, skills and experts on the same
     starts (a library of fewer than four skills: orders of all of them, as many as there are).
-    Returns {"orders": [{"order", "skills", "experts"} (subtasks done per episode)], "pool":
-    how many unseen orders there were, "summary": {...}}."""
+    Returns {"orders": [{"order", "skills", "experts" (subtasks done per episode),
+    "skills_all", "experts_all" (share of episodes with all done)}], "pool": how many unseen
+    orders there were, "summary": {...}}."""
     names = [n for n in SUBTASKS if n in library.skill_names]
     pool = unseen_orders(names, [parse_task(t) for t in library.tasks], min(4, len(names)))
     picked = draw_orders(pool, min(n_orders, len(pool)), draw_seed) if pool else []
-    seeds = _seeds(episodes)
-    experts = _in_processes(expert_runs, [list(o) for o in picked], seeds, perturb)
+    seeds = evaluation_seeds(episodes)
+    orders = [list(o) for o in picked]
+    experts = _in_processes(expert_runs, orders, seeds, perturb)
     skills = _in_processes(
-        partial(_skill_runs_in_worker, str(library.path)),
-        [list(o) for o in picked],
-        seeds,
-        perturb,
-        on_episode,
+        partial(_skill_runs_in_worker, str(library.path)), orders, seeds, perturb, on_episode
     )
-    rows = [
-        {
-            "order": list(order),
-            "skills": [len(r["completed"]) for r in s],
-            "experts": [len(r["completed"]) for r in e],
-        }
-        for order, s, e in zip(picked, skills, experts, strict=True)
-    ]
+    rows = []
+    for order, s, e in zip(picked, skills, experts, strict=True):
+        counts = {who: [len(r["completed"]) for r in runs] for who, runs in (("skills", s), ("experts", e))}
+        rows.append(
+            {"order": list(order)} | counts | {f"{who}_all": _all_done(order, c) for who, c in counts.items()}
+        )
     return {
         "orders": rows,
         "pool": len(pool),
@@ -197,8 +186,8 @@ def orders_summary(rows: Sequence[dict]) -> dict:
     """Orders at or above 80% all-four, the mean all-four success and its ratio to the experts'."""
     if not rows:
         return {"orders": 0, "at_least_80": 0, "mean": None, "experts_mean": None, "ratio": None}
-    skills = np.array([np.mean(np.array(r["skills"]) == len(r["order"])) for r in rows])
-    experts = np.array([np.mean(np.array(r["experts"]) == len(r["order"])) for r in rows])
+    skills = np.array([_all_done(r["order"], r["skills"]) for r in rows])
+    experts = np.array([_all_done(r["order"], r["experts"]) for r in rows])
     return {
         "orders": len(rows),
         "at_least_80": int((skills >= 0.8).sum()),
@@ -208,16 +197,15 @@ def orders_summary(rows: Sequence[dict]) -> dict:
     }
 
 
+def _all_done(order: Sequence[str], counts: Sequence[int]) -> float:
+    """Share of episodes that completed every subtask of `order` (`counts`: subtasks done)."""
+    return float(np.mean(np.asarray(counts) == len(order)))
+
+
 def _handover_rate(a: str, b: str, runs: Sequence[dict]) -> list:
     """[B's success over the episodes where A succeeded (None: never), how many those were]."""
     given = [b in r["completed"] for r in runs if a == START or r["first"]]
     return [float(np.mean(given)) if given else None, len(given)]
-
-
-def _seeds(episodes: int) -> list[int]:
-    if episodes < 1:
-        raise ValueError(f"episodes must be at least 1, got {episodes}")
-    return [EVAL_SEED_BASE + i for i in range(episodes)]
 
 
 def _feasible(order: Sequence[str]) -> bool:
@@ -233,7 +221,7 @@ def _in_processes(
 ) -> list:
     """`work(order, seeds, perturb)` for every order, in two fresh processes (started once);
     `on_episode` is called once per episode as each order's results come back."""
-    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with spawn_pool(2) as pool:
         out = []
         for result in pool.map(work, orders, [seeds] * len(orders), [perturb] * len(orders)):
             out.append(result)

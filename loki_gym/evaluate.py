@@ -14,12 +14,12 @@ from functools import partial
 import gymnasium as gym
 import numpy as np
 
-from loki_gym.data.generate import EVAL_SEED_BASE
+from loki_gym.data.generate import EVAL_SEED_BASE, evaluation_seeds
 from loki_gym.data.load import Trajectory
 from loki_gym.discovery import DiscoveryOutput
 from loki_gym.envs.programs import canonical_program, compose_program, play_many
 from loki_gym.envs.skill_env import DEFAULT_APPROACH, Approach
-from loki_gym.kitchen import ROBOT_FEATURES, completed, make_kitchen, parse_task, random_start_action
+from loki_gym.kitchen import ROBOT_FEATURES, completed, make_kitchen, parse_task, perturbed_start
 from skills.align import edges
 from skills.baselines import FixedChunkBaseline, PeltBaseline
 from skills.execution import first_stop
@@ -216,9 +216,8 @@ def flat_bc_episode(library, references, env: gym.Env, task: str, seed: int, per
     SkillEnv's perturbed start for `seed`."""
     subtasks = parse_task(task)
     obs, _ = env.reset(seed=seed)
-    rng = np.random.Generator(np.random.PCG64(seed))  # what SkillEnv's np_random draws for this seed
-    for _ in range(perturb):
-        obs, *_ = env.step(random_start_action(rng))
+    for action in perturbed_start(seed, perturb):
+        obs, *_ = env.step(action)
     control = references.flat_bc_actor(library, task)  # chunked and ensembled, as the skills run
     done: set[str] = set()
     for _ in range(env.spec.max_episode_steps - perturb):
@@ -247,7 +246,7 @@ def closed_loop(
 
     SkillEnv episodes run in `n_envs` worker processes (default one per core) through
     `gymnasium.vector.AsyncVectorEnv` (`play_many`); the flat-BC reference runs in this one."""
-    seeds = [EVAL_SEED_BASE + i for i in range(episodes)]
+    seeds = evaluation_seeds(episodes)
     kwargs = dict(
         library=library, perturb_start=perturb_start, max_kitchen_steps=max_kitchen_steps, approach=approach
     )

@@ -76,6 +76,13 @@ def random_start_action(rng: np.random.Generator) -> np.ndarray:
     return np.concatenate([rng.uniform(-PERTURB_SCALE, PERTURB_SCALE, 7), rng.uniform(-1, 1, 2)])
 
 
+def perturbed_start(seed: int, n: int) -> list[np.ndarray]:
+    """The `n` start actions `SkillEnv` plays after `reset(seed=seed)` (its `np_random`
+    is this generator), so other players (experts, flat BC) can start exactly there."""
+    rng = np.random.Generator(np.random.PCG64(seed))
+    return [random_start_action(rng) for _ in range(n)]
+
+
 def completed(qpos: np.ndarray, subtask: str) -> bool:
     """Whether `subtask` counts as done in simulator state `qpos` (the env's own rule)."""
     return bool(

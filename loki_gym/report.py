@@ -168,10 +168,9 @@ def markdown(r: dict) -> str:
         "| --- | --- | --- |",
     ]
     for row in orders["orders"]:
-        n = len(row["order"])
-        skills = sum(c == n for c in row["skills"]) / len(row["skills"])
-        experts = sum(c == n for c in row["experts"]) / len(row["experts"])
-        lines.append(f"| {', '.join(row['order'])} | {_pct(skills)} | {_pct(experts)} |")
+        lines.append(
+            f"| {', '.join(row['order'])} | {_pct(row['skills_all'])} | {_pct(row['experts_all'])} |"
+        )
     lines += [
         "",
         "## Figures and recording",

@@ -19,17 +19,14 @@ for evaluation, through `loki_gym.data.truth`.
 from __future__ import annotations
 
 import itertools
-import multiprocessing
 import os
 import shutil
 import uuid
 import warnings
 from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from functools import partial
 from pathlib import Path
 
 import minari
@@ -42,7 +39,7 @@ from tqdm.auto import tqdm
 from loki_gym.data.truth import completion_matrix
 from loki_gym.experts.task import DemoConfig, Episode, check_feasible, run_episode
 from loki_gym.kitchen import SUBTASKS, completed, make_kitchen, parse_task, qpos_from_observation, task_label
-from loki_gym.worker import QuietFactory
+from loki_gym.worker import spawn_pool
 
 DEFAULT_DATASET_ID = "loki/kitchen-scripted-v1"
 DEFAULT_TASKS = ("MKSH", "MBTH", "MSSH")
@@ -50,6 +47,13 @@ DEFAULT_TASKS = ("MKSH", "MBTH", "MSSH")
 #: `EVAL_SEED_BASE` on, so it never meets a demonstration's start.
 SEED_STRIDE = 1000
 EVAL_SEED_BASE = 1_000_000
+
+
+def evaluation_seeds(episodes: int) -> list[int]:
+    """Reset seeds of `episodes` evaluation episodes, from `EVAL_SEED_BASE` up."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be at least 1, got {episodes}")
+    return [EVAL_SEED_BASE + i for i in range(episodes)]
 
 
 @dataclass(frozen=True)
@@ -204,7 +208,7 @@ def _record_one(job: tuple[list[str], int, DemoConfig]) -> Episode:
     global _worker_env
     subtasks, seed, demo = job
     if _worker_env is None:
-        _worker_env = QuietFactory(partial(make_kitchen, max_steps=demo.max_steps))()
+        _worker_env = make_kitchen(max_steps=demo.max_steps)
     return run_episode(_worker_env, subtasks, seed, demo)
 
 
@@ -219,8 +223,7 @@ def _recorders(n_workers: int, demo: DemoConfig) -> Iterator[Callable[[list[str]
         finally:
             env.close()
         return
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(n_workers, mp_context=context) as pool:
+    with spawn_pool(n_workers) as pool:
         yield lambda subtasks, seeds: list(pool.map(_record_one, [(subtasks, s, demo) for s in seeds]))
 
 
