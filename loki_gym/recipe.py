@@ -58,8 +58,8 @@ class Refinement:
     """A skill is what it moves: the object joints."""
     split_features: tuple[int, ...] = ROBOT_POSITIONS
     """Where the hand is decides where one skill hands over to the next."""
-    action_snap: int = 10
-    """Splits move to the largest change of command in the 10 steps before them."""
+    handover: str = "rest"
+    """The experts go back to the start posture after every subtask: skills hand over there."""
     n_skills: int = 7
     """The paper's set-up: 3 shared + 4 task-specific."""
     phases_per_skill: int = 2
@@ -93,7 +93,7 @@ class Recipe:
         refiner = refiner or EffectRefiner(
             effect_features=r.effect_features,
             split_features=r.split_features,
-            action_snap=r.action_snap,
+            handover=r.handover,
             n_skills=r.n_skills,
             phases_per_skill=r.phases_per_skill,
             random_state=seed,

@@ -183,6 +183,46 @@ def test_effect_refinement_splits_between_what_moves():
         np.testing.assert_allclose(seg.embeddings, fitted.segment_embeddings_[i], rtol=1e-5, atol=1e-6)
 
 
+def returning_trajectories(n: int = 8, seed: int = 0):
+    """A 2-D hand that pushes object 1, goes back to where it started, then pushes object 2
+    (task A) or object 3 (task B); returns (obs, act, tasks, the steps it is back at rest)."""
+    rng = np.random.default_rng(seed)
+    obs, act, tasks, rests = [], [], [], []
+    for i in range(n):
+        task = "AB"[i % 2]
+        s = int(rng.integers(-4, 5))
+        a = np.zeros((120, 2))
+        a[: 20 + s] = [0.05, 0.0]  # reach object 1
+        a[20 + s : 40 + s] = [0.0, 0.05]  # push it
+        a[40 + s : 65 + s] = -np.array([0.05 * (20 + s), 1.0]) / 25  # back to the start
+        a[65 + s : 85 + s] = [-0.05, 0.0]  # reach the next object
+        a[85 + s : 105 + s] = [0.0, -0.05] if task == "A" else [0.0, 0.08]  # push it
+        a += rng.normal(0, 0.002, a.shape)
+        hand = np.vstack([np.zeros((1, 2)), np.cumsum(a, axis=0)])
+        world = np.zeros((121, 3))
+        world[21 + s : 41 + s, 0] = np.linspace(0, 1, 20)
+        world[41 + s :, 0] = 1.0
+        world[86 + s : 106 + s, 1 if task == "A" else 2] = np.linspace(0, 1, 20)
+        world[106 + s :, 1 if task == "A" else 2] = 1.0
+        world += rng.normal(0, 0.002, world.shape)
+        obs.append(np.hstack([hand, world]))
+        act.append(a)
+        tasks.append(task)
+        rests.append(65 + s)
+    return obs, act, tasks, rests
+
+
+def test_effect_refinement_can_hand_over_at_the_rest_posture():
+    obs, act, tasks, rests = returning_trajectories()
+    refiner = EffectRefiner(effect_features=[2, 3, 4], split_features=[0, 1], n_skills=3, handover="rest")
+    fitted = tiny_discovery(refiner).fit(obs[:6], act[:6], tasks[:6])
+    for o, x, t, rest in zip(obs[6:], act[6:], tasks[6:], rests[6:], strict=True):
+        (split,) = fitted.segment(o, x, t).boundaries
+        assert abs(split - rest) <= 2  # where the hand is back at its start
+    with pytest.raises(ValueError, match="handover must be one of"):
+        tiny_discovery(EffectRefiner(effect_features=[2], n_skills=3, handover="middle")).fit(obs, act, tasks)
+
+
 def test_each_stage_can_be_switched_off_to_measure_it():
     """The ablations fit and segment like the stages they replace."""
     obs, act, tasks = world_trajectories(n=6)

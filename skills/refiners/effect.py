@@ -6,11 +6,10 @@
    each (task, position) is one point, its segments' mean second-half description plus
    what its group moved; K-means with K = `n_skills` names the skills (`Refiner`).
 4. Alignment: a trajectory with one group per skill of its sequence is split once in each
-   gap, where the withdrawal of one skill best gives way to the approach of the next (in the
-   `split_features` description); any other falls back to the dynamic-programming
-   alignment, never cutting inside a group.
-5. Snap: each split moves to the largest change of action within `action_snap` steps before
-   it (the command changes before the hand's position shows it).
+   gap (in the `split_features` description), by `handover`: where the withdrawal of one
+   skill best gives way to the approach of the next ("centroids"), or where the robot comes
+   closest to the posture the demonstrations start from ("rest"); any other trajectory falls
+   back to the dynamic-programming alignment, never cutting inside a group.
 """
 
 from __future__ import annotations
@@ -18,6 +17,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -33,6 +33,8 @@ EFFECT_NAME_WEIGHT = 10.0
 #: Steps at either end of a gap that the refined split keeps clear of (the error rises as a
 #: window reaches into a group).
 GAP_MARGIN = 5
+#: Where, between two effect groups, one skill hands over to the next (`EffectRefiner`).
+HANDOVERS = ("centroids", "rest")
 
 
 @dataclass(frozen=True)
@@ -42,8 +44,6 @@ class EffectTrack:
     groups: list[EffectGroup]
     where: np.ndarray
     """(T, s) the per-step description the split between two groups is placed by."""
-    action_change: np.ndarray
-    """(T,) norm of the change of the (normalised) action into each step."""
 
 
 class EffectRefiner(Refiner):
@@ -56,7 +56,11 @@ class EffectRefiner(Refiner):
     split_features : raw observation dimensions whose normalised values decide where, between
         two groups, one skill ends and the next begins (for a robot: its joint positions).
         None: the per-step description.
-    action_snap : steps before a split searched for the largest change of action (0: off).
+    handover : where, in a gap between two groups, one skill hands over to the next:
+        "centroids", where the steps before the split best match the first skill's withdrawal
+        and the steps after it the next one's approach; "rest", where `split_features` come
+        nearest their mean over the trajectories' first states (for demonstrations that go
+        back to a rest posture between subtasks: every skill then starts from it).
     phases_per_skill, random_state : see `Refiner` (phases serve the fallback alignment).
     """
 
@@ -66,14 +70,14 @@ class EffectRefiner(Refiner):
         effect_features: Sequence[int],
         n_skills: int,
         split_features: Sequence[int] | None = None,
-        action_snap: int = 0,
+        handover: Literal["centroids", "rest"] = "centroids",
         phases_per_skill: int = 1,
         random_state: int = 0,
     ):
         super().__init__(n_skills=n_skills, phases_per_skill=phases_per_skill, random_state=random_state)
         self.effect_features = effect_features
         self.split_features = split_features
-        self.action_snap = action_snap
+        self.handover = handover
 
     def fit(
         self,
@@ -83,10 +87,13 @@ class EffectRefiner(Refiner):
         intrinsic_threshold: float,
         scaler: TransitionScaler,
     ) -> EffectRefiner:
+        if self.handover not in HANDOVERS:
+            raise ValueError(f"handover must be one of {HANDOVERS}, got {self.handover!r}")
         self._start(tasks)
         self.effect_idx_ = scaler.kept_index(self.effect_features)
         self.split_idx_ = None if self.split_features is None else scaler.kept_index(self.split_features)
         world = [displacement(s.states[:, self.effect_idx_], EFFECT_LAG) for s in signals]
+        self.rest_ = np.mean([self._where(s)[0] for s in signals], axis=0)
         self.threshold_ = noise_threshold([w.sum(axis=1) for w in world], self.random_state)
         self._tracks = [self._track(s, w) for s, w in zip(signals, world, strict=True)]
         refined = [_split_gaps(x.groups, s.error) for x, s in zip(self._tracks, signals, strict=True)]
@@ -104,18 +111,17 @@ class EffectRefiner(Refiner):
         ]
         self._name_positions(descriptions, refined, tasks, profiles)
         self._gap_centroids(refined, tasks)
-        aligned = self._align_rounds(signals, tasks)
-        self.boundaries_ = [self._snap(b, x) for b, x in zip(aligned, self._tracks, strict=True)]
+        self.boundaries_ = self._align_rounds(signals, tasks)
         del self._tracks
         return self
 
     def align(self, signals: TrajectorySignals, task: Hashable) -> list[int]:
         world = displacement(signals.states[:, self.effect_idx_], EFFECT_LAG)
         track = self._track(signals, world)
-        return self._snap(self._align_track(signals, task, track), track)
+        return self._align_track(signals, task, track)
 
     def _align_fitted(self, signals: TrajectorySignals, task: Hashable, index: int) -> list[int]:
-        return self._align_track(signals, task, self._tracks[index])  # snapped once, at the end
+        return self._align_track(signals, task, self._tracks[index])
 
     def _align_track(self, signals: TrajectorySignals, task: Hashable, track: EffectTrack) -> list[int]:
         sequence = self.canonical_sequences_[task]
@@ -129,20 +135,24 @@ class EffectRefiner(Refiner):
         super()._reestimate(signals, aligned, tasks)
         self._gap_centroids(aligned, tasks)
 
+    def _where(self, signals: TrajectorySignals) -> np.ndarray:
+        return signals.description if self.split_idx_ is None else signals.states[:-1][:, self.split_idx_]
+
     def _track(self, signals: TrajectorySignals, world: np.ndarray) -> EffectTrack:
-        change = np.linalg.norm(np.diff(signals.actions, axis=0), axis=1)
-        where = signals.description if self.split_idx_ is None else signals.states[:-1][:, self.split_idx_]
-        return EffectTrack(effect_groups(world, self.threshold_), where, np.r_[0.0, change])
+        return EffectTrack(effect_groups(world, self.threshold_), self._where(signals))
 
     def _split_between(self, track: EffectTrack, sequence: Sequence[int]) -> list[int]:
-        """One split per gap between groups, at the least two-centroid cost: steps before the
-        split are scored against skill j's withdrawal centroid, steps after it against skill
-        j+1's approach centroid."""
+        """One split per gap between groups: at the step nearest the rest posture ("rest"), or
+        at the least two-centroid cost ("centroids"): steps before the split scored against
+        skill j's withdrawal centroid, steps after it against skill j+1's approach centroid."""
         bounds = []
         for j, (lo, hi) in enumerate(gaps(track.groups)):
             x = track.where[lo:hi]
             if len(x) < 2:
                 bounds.append(hi)
+                continue
+            if self.handover == "rest":
+                bounds.append(lo + int(np.argmin(((x - self.rest_) ** 2).sum(axis=1))))
                 continue
             before = ((x - self.gap_centroids_[sequence[j], 1]) ** 2).sum(axis=1)
             after = ((x - self.gap_centroids_[sequence[j + 1], 0]) ** 2).sum(axis=1)
@@ -171,19 +181,6 @@ class EffectRefiner(Refiner):
         used = counts > 0
         out[used] = sums[used] / counts[used][:, None]
         self.gap_centroids_ = out
-
-    def _snap(self, bounds: list[int], track: EffectTrack) -> list[int]:
-        """Move each split to the largest change of action in the `action_snap` steps before
-        it, staying in its gap: the demonstrator changes its command first, and the hand, by
-        whose position the split was placed, follows."""
-        if not self.action_snap:
-            return bounds
-        out = []
-        for b in bounds:
-            lo = max([g.end for g in track.groups if g.end <= b], default=0)
-            start = max(lo + 1, b - self.action_snap)
-            out.append(start + int(np.argmax(track.action_change[start : b + 1])) if b >= start else b)
-        return out
 
 
 def _split_gaps(groups: Sequence[EffectGroup], error: np.ndarray) -> list[int]:
