@@ -74,11 +74,12 @@ class Recipe:
     stage2: Stage2 = field(default_factory=Stage2)
     refinement: Refinement = field(default_factory=Refinement)
     termination: TerminationConfig = field(
-        default_factory=lambda: TerminationConfig(positives="after", min_steps=10, min_effect=0.5)
+        default_factory=lambda: TerminationConfig(positives="after", min_steps=10, min_effect=0.25)
     )
     """Beta learns "is this skill's work done?" (every state from a segment's end on is
-    positive), may end a skill after 10 steps and once its objects moved half their usual
-    move."""
+    positive), may end a skill after 10 steps and once its objects moved a quarter of their
+    usual move (a kettle set down short of its usual place, still on its burner, has moved
+    about a third of it)."""
     policy: BCConfig = field(default_factory=lambda: BCConfig(chunk=10, cosine=True, context_swap=0.7))
     """Chunks of 10 actions ensembled over time, a cosine learning-rate decay, and the objects
     other skills move swapped in from random steps in 70% of training steps."""

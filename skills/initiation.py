@@ -10,6 +10,10 @@ started it from; `approach_action` first brings the robot to the nearest demonst
     if starts.distance(obs[dims], k) > radius:
         goal = starts.nearest(obs[dims], k)
         action = approach_action(obs, goal, action_positions, speed=0.5)
+
+A start unlike the others of its skill (a local outlier, `OUTLIER_NEIGHBOURS`: a segment
+that began where the demonstrations seldom began it) stays in the set but is no approach
+goal: heading for it brings the robot somewhere the skill was hardly ever shown.
 """
 
 from __future__ import annotations
@@ -18,9 +22,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from sklearn.neighbors import LocalOutlierFactor
 
 from skills.align import edges
 from skills.features import ActionPositions
+
+#: Neighbours of the local-outlier test of each skill's starts (skills with fewer starts
+#: keep them all as approach goals).
+OUTLIER_NEIGHBOURS = 20
 
 
 @dataclass
@@ -80,7 +89,14 @@ class InitiationSets:
             for (t, _), k in zip(edges(bounds, len(obs)), ks, strict=True):
                 rows.append(np.asarray(obs[t])[list(dims)])
                 ids.append(int(k))
-        return cls(np.array(rows), np.array(ids), n_skills)
+        positions, ids = np.array(rows), np.array(ids)
+        usable = np.ones(len(ids), dtype=bool)
+        for k in range(n_skills):
+            mine = np.flatnonzero(ids == k)
+            if len(mine) > OUTLIER_NEIGHBOURS:
+                lof = LocalOutlierFactor(n_neighbors=OUTLIER_NEIGHBOURS)
+                usable[mine] = lof.fit_predict(positions[mine]) == 1
+        return cls(positions, ids, n_skills, usable)
 
     def _check(self, skill: int) -> np.ndarray:
         if not 0 <= int(skill) < self.n_skills:

@@ -29,6 +29,22 @@ def test_starts_are_the_positions_at_each_segment_start():
     np.testing.assert_array_equal(sets.nearest(np.array([110.0, 1100.0]), 0), [100, 1000])
 
 
+def test_a_start_unlike_the_others_is_no_approach_goal():
+    """Forty trajectories start skill 1 near (1, 1); one starts it far off, at (5, 5)."""
+    rng = np.random.default_rng(0)
+    obs, bounds, skills = [], [], []
+    for i in range(41):
+        o = np.zeros((20, 2))
+        o[10:] = (5.0, 5.0) if i == 40 else 1.0 + rng.normal(0, 0.05, 2)
+        obs.append(o)
+        bounds.append([10])
+        skills.append([0, 1])
+    sets = InitiationSets.from_segments(obs, bounds, skills, n_skills=2, dims=(0, 1))
+    assert sets.usable.sum() < len(sets.usable) and not sets.usable[-1]
+    assert sets.distance(np.array([4.9, 5.0]), 1) == pytest.approx(0.1)  # still in the set ...
+    assert np.abs(sets.nearest(np.array([4.9, 5.0]), 1) - 1.0).max() < 0.3  # ... but not a goal
+
+
 def test_bad_initiation_input_is_named():
     obs, bounds, skills = two_trajectories()
     with pytest.raises(ValueError, match="needs at least one start.*\\[2\\]"):

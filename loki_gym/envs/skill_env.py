@@ -61,7 +61,7 @@ class SkillEnv(gym.Env):
         library: str | os.PathLike | SkillLibrary | None = None,
         tasks_to_complete: Sequence[str] | str = "MKSH",
         max_kitchen_steps: int = 800,
-        max_skill_steps: int = 200,
+        max_skill_steps: int = 300,
         perturb_start: int = 0,
         approach: Approach | None = DEFAULT_APPROACH,
         render_mode: str | None = None,
