@@ -1,6 +1,6 @@
 """Segmentation quality of LOKI stages 1-2 and the baselines on held-out trajectories.
 
-    python benchmarks/discovery_scores.py [--dataset-id loki/kitchen-scripted-v1] [--seeds 0 1 2]
+    python benchmarks/discovery_scores.py [--dataset-id loki/kitchen-scripted-v2] [--seeds 0 1 2]
 
 Fits on the training split of `loki discover` (two thirds of each task), scores on the held
 out third against the ground truth (LOKI with the kitchen recipe; the same with the paper's
@@ -48,7 +48,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--dataset-id", default="loki/kitchen-scripted-v1")
+    parser.add_argument("--dataset-id", default="loki/kitchen-scripted-v2")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="one split and fit per seed")
     args = parser.parse_args()
     print(f"machine: {machine()}")

@@ -1,6 +1,6 @@
 """Stage 3 on held-out trajectories: termination accuracy, the paper's Table I, skill names.
 
-    python benchmarks/stage3_scores.py [--dataset-id loki/kitchen-scripted-v1] [--seed 0]
+    python benchmarks/stage3_scores.py [--dataset-id loki/kitchen-scripted-v2] [--seed 0]
 
 Runs `loki discover` (stages 1-3) on the training split (two thirds of each task) into a
 temporary library, times stage 3, and scores on the held-out third with `loki_gym.evaluate`:
@@ -33,7 +33,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--dataset-id", default="loki/kitchen-scripted-v1")
+    parser.add_argument("--dataset-id", default="loki/kitchen-scripted-v2")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     print(f"machine: {machine()}")

@@ -177,7 +177,12 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"a code ({', '.join(TASK_CODES)}) or a comma-separated subtask order; repeat for more "
         f"(default: {' '.join(DEFAULT_TASKS)})",
     )
-    gen.add_argument("--episodes", type=int, default=24, help="episodes per task (default 24)")
+    gen.add_argument(
+        "--episodes",
+        type=int,
+        default=GenerateConfig.episodes,
+        help=f"episodes per task (default {GenerateConfig.episodes})",
+    )
     gen.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     gen.add_argument("--dataset-id", default=DEFAULT_DATASET_ID, help=f"default {DEFAULT_DATASET_ID}")
     demo = GenerateConfig().demo

@@ -126,7 +126,7 @@ def run(config: RunConfig, progress: bool = True) -> dict:
     ours = config.dataset_id in (DEFAULT_DATASET_ID, QUICK_DATASET_ID)  # made here when missing
     gen = GenerateConfig(
         tasks=DEFAULT_TASKS,
-        episodes=6 if config.quick else 24,
+        episodes=6 if config.quick else GenerateConfig.episodes,
         seed=config.seed,
         dataset_id=config.dataset_id,
     )

@@ -41,7 +41,7 @@ from loki_gym.experts.task import DemoConfig, Episode, check_feasible, run_episo
 from loki_gym.kitchen import SUBTASKS, completed, make_kitchen, parse_task, qpos_from_observation, task_label
 from loki_gym.worker import spawn_pool
 
-DEFAULT_DATASET_ID = "loki/kitchen-scripted-v1"
+DEFAULT_DATASET_ID = "loki/kitchen-scripted-v2"
 DEFAULT_TASKS = ("MKSH", "MBTH", "MSSH")
 #: Seeds of task i, attempt j are `seed + SEED_STRIDE * i + j`; evaluation uses seeds from
 #: `EVAL_SEED_BASE` on, so it never meets a demonstration's start.
@@ -62,7 +62,7 @@ class GenerateConfig:
 
     tasks: tuple[str, ...] = DEFAULT_TASKS
     """Task codes or comma-separated subtask orders."""
-    episodes: int = 24
+    episodes: int = 50
     """Kept episodes per task (with `keep_failures`: attempts per task)."""
     seed: int = 0
     dataset_id: str = DEFAULT_DATASET_ID
