@@ -121,10 +121,7 @@ def handover_matrix(
     cells = handover_cells(names)
     seeds = evaluation_seeds(episodes)
     orders = [[b] if a == START else [a, b] for a, b in cells]
-    experts = _in_processes(expert_runs, orders, seeds, perturb)
-    skills = _in_processes(
-        partial(_skill_runs_in_worker, str(library.path)), orders, seeds, perturb, on_episode
-    )
+    experts, skills = _experts_and_skills(library, orders, seeds, perturb, on_episode)
     result = {"cells": [list(c) for c in cells], "seeds": [seeds[0], seeds[-1]], "perturb_start": perturb}
     for who, runs in (("skills", skills), ("experts", experts)):
         result[who] = [_handover_rate(a, b, r) for (a, b), r in zip(cells, runs, strict=True)]
@@ -162,10 +159,7 @@ def random_orders(
     picked = draw_orders(pool, min(n_orders, len(pool)), draw_seed) if pool else []
     seeds = evaluation_seeds(episodes)
     orders = [list(o) for o in picked]
-    experts = _in_processes(expert_runs, orders, seeds, perturb)
-    skills = _in_processes(
-        partial(_skill_runs_in_worker, str(library.path)), orders, seeds, perturb, on_episode
-    )
+    experts, skills = _experts_and_skills(library, orders, seeds, perturb, on_episode)
     rows = []
     for order, s, e in zip(picked, skills, experts, strict=True):
         counts = {who: [len(r["completed"]) for r in runs] for who, runs in (("skills", s), ("experts", e))}
@@ -216,15 +210,18 @@ def _feasible(order: Sequence[str]) -> bool:
     return True
 
 
-def _in_processes(
-    work: Callable, orders: list, seeds: list[int], perturb: int, on_episode: Callable | None = None
-) -> list:
-    """`work(order, seeds, perturb)` for every order, in two fresh processes (started once);
-    `on_episode` is called once per episode as each order's results come back."""
+def _experts_and_skills(
+    library, orders: list, seeds: list[int], perturb: int, on_episode: Callable | None = None
+) -> tuple[list, list]:
+    """(`expert_runs`, `skill_runs`) for every order, in one pool of two fresh processes;
+    `on_episode` is called once per skill episode as each order's results come back."""
+    n = len(orders)
     with spawn_pool(2) as pool:
-        out = []
-        for result in pool.map(work, orders, [seeds] * len(orders), [perturb] * len(orders)):
-            out.append(result)
+        experts = list(pool.map(expert_runs, orders, [seeds] * n, [perturb] * n))
+        skills = []
+        work = partial(_skill_runs_in_worker, str(library.path))
+        for result in pool.map(work, orders, [seeds] * n, [perturb] * n):
+            skills.append(result)
             for _ in range(len(seeds) if on_episode else 0):
                 on_episode()
-        return out
+    return experts, skills
