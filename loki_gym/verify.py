@@ -66,9 +66,7 @@ def works_from(library: SkillLibrary, skill: int, goals: np.ndarray, seeds, pert
         ),
     )
     # Every subtask to do: the episode does not end when the skill completes one.
-    env = SkillEnv(
-        trial, tasks_to_complete=list(SUBTASKS), perturb_start=perturb, approach=Approach(radius=0.0)
-    )
+    env = SkillEnv(trial, tasks_to_complete=list(SUBTASKS), perturb_start=perturb, approach=Approach())
     ended = []
     for seed in seeds:
         env.reset(seed=int(seed))

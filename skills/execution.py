@@ -2,8 +2,8 @@
 
 Skill k of a library is an option: an initiation set (where the demonstrations started
 it), a policy pi(a | s, k), a termination beta(s, k) and an effect check. Started at
-observation s_0, `SkillRun` first brings the arm into the initiation set when it is far
-from it (`Approach`), then acts with pi until the skill ends, at the first step at which
+observation s_0, `SkillRun` first brings the arm to the nearest start of the initiation
+set (`Approach`), then acts with pi until the skill ends, at the first step at which
 
 1. at least `min_steps` policy steps have run,
 2. the world dimensions k moves have moved, since s_0, by at least `min_effect` of their
@@ -39,25 +39,22 @@ class Approach:
     """How a skill started outside its initiation set first reaches it.
 
     Behaviour cloning knows only the states it was shown: a skill composed in a new order
-    starts where no demonstration started it. Before such a skill, the arm moves in joint
-    space straight to the nearest position the skill was demonstrated from."""
+    starts where no demonstration started it, and even a hand-over a few hundredths of a
+    radian off the demonstrated starts can tip a grasp. Before every skill, the arm moves in
+    joint space straight to the nearest position the skill was demonstrated from, unless it
+    is already there."""
 
-    radius: float = 0.15
-    """Joint-space distance (fingers included) to the nearest demonstrated start beyond which
-    the arm approaches first."""
     speed: float = 0.5
     """Largest action (of the env's [-1, 1]) per joint and step while approaching."""
     tolerance: float = 0.03
-    """The approach ends when every joint is this near the goal ..."""
+    """The approach ends (or is skipped) when every joint is this near the goal ..."""
     max_steps: int = 100
     """... or after this many low-level steps (the position servo's steady-state error under
     gravity can exceed `tolerance`; the arm then holds still at the goal until this)."""
 
     def __post_init__(self) -> None:
-        if not (self.radius >= 0 and 0 < self.speed <= 1 and self.tolerance > 0 and self.max_steps >= 1):
-            raise ValueError(
-                f"Approach needs radius >= 0, 0 < speed <= 1, tolerance > 0 and max_steps >= 1, got {self}"
-            )
+        if not (0 < self.speed <= 1 and self.tolerance > 0 and self.max_steps >= 1):
+            raise ValueError(f"Approach needs 0 < speed <= 1, tolerance > 0 and max_steps >= 1, got {self}")
 
 
 class SkillRun:
@@ -81,7 +78,7 @@ class SkillRun:
         self.config = library.termination.config
         self.max_steps = max_steps
         self.approach = approach
-        self.goal = None if approach is None else library.approach_goal(self.start, skill, approach.radius)
+        self.goal = None if approach is None else library.approach_goal(self.start, skill, approach.tolerance)
         self.approach_steps = 0
         self.steps = 0
         """Policy steps run so far."""

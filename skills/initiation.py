@@ -7,9 +7,8 @@ skill composed after a skill it never followed starts from a position no demonst
 started it from; `approach_action` first brings the robot to the nearest demonstrated start.
 
     starts = InitiationSets.from_segments(observations, boundaries, skills, n_skills, dims)
-    if starts.distance(obs[dims], k) > radius:
-        goal = starts.nearest(obs[dims], k)
-        action = approach_action(obs, goal, action_positions, speed=0.5)
+    goal = starts.nearest(obs[dims], k)
+    action = approach_action(obs, goal, action_positions, speed=0.5)
 
 A start unlike the others of its skill (a local outlier, `OUTLIER_NEIGHBOURS`: a segment
 that began where the demonstrations seldom began it) stays in the set but is no approach
@@ -42,9 +41,9 @@ class InitiationSets:
     """(n,) the skill of each row."""
     n_skills: int
     usable: np.ndarray | None = None
-    """(n,) whether an approach may head for the row (None: every row). Rows a skill was
-    found not to work from when reached by an approach (`loki_gym.verify`) stay in the set:
-    a robot already near one of them arrived as the demonstrations did."""
+    """(n,) whether an approach may head for the row (None: every row). Rows that are local
+    outliers, or that a skill was found not to work from (`loki_gym.verify`), stay in the set
+    for `distance`."""
 
     def __post_init__(self) -> None:
         self.positions = np.asarray(self.positions, dtype=np.float64)

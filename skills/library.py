@@ -134,17 +134,15 @@ class SkillLibrary:
 
         return control
 
-    def approach_goal(self, observation: np.ndarray, skill: int, radius: float) -> np.ndarray | None:
-        """The demonstrated start of `skill` nearest to the robot, when every one is farther than
-        `radius` (joint-space distance of the raw positions); None when the robot is already
-        near one, or the library keeps no starts."""
+    def approach_goal(self, observation: np.ndarray, skill: int, tolerance: float) -> np.ndarray | None:
+        """The usable demonstrated start of `skill` nearest to the robot (raw joint positions);
+        None when every joint is already within `tolerance` of it, or the library keeps no starts."""
         self._check_skill(skill)
         if self.initiation is None or self.action_positions is None:
             return None
         position = np.asarray(observation, dtype=np.float64)[list(self.action_positions.dims)]
-        if self.initiation.distance(position, skill) <= radius:
-            return None
-        return self.initiation.nearest(position, skill)
+        goal = self.initiation.nearest(position, skill)
+        return None if np.abs(goal - position).max() < tolerance else goal
 
     def beta(self, observation: np.ndarray, skill: int) -> float:
         self._check_skill(skill)

@@ -127,7 +127,7 @@ def test_programs_map_names_and_play(env, tiny_library):
 
 
 def test_a_skill_started_far_from_its_starts_approaches_them_first(tiny_library):
-    env = SkillEnv(tiny_library, tasks_to_complete=TASK, perturb_start=20, approach=Approach(radius=0.0))
+    env = SkillEnv(tiny_library, tasks_to_complete=TASK, perturb_start=20, approach=Approach())
     obs, _ = env.reset(seed=2)
     dims = list(tiny_library.action_positions.dims)
     before = tiny_library.initiation.distance(obs[dims], 1)
@@ -152,9 +152,20 @@ def test_a_skill_started_far_from_its_starts_approaches_them_first(tiny_library)
     plain.close()
 
 
+def test_a_skill_approaches_unless_every_joint_is_at_a_demonstrated_start(tiny_library):
+    sets, dims = tiny_library.initiation, list(tiny_library.action_positions.dims)
+    start = sets.nearest(sets.positions[0], int(sets.skills[0]))
+    obs = np.zeros(59)
+    obs[dims] = start + 0.01
+    assert tiny_library.approach_goal(obs, int(sets.skills[0]), tolerance=0.03) is None
+    obs[dims[0]] += 0.05  # one joint a few hundredths off: approach that start
+    goal = tiny_library.approach_goal(obs, int(sets.skills[0]), tolerance=0.03)
+    np.testing.assert_allclose(goal, start)
+
+
 def test_bad_settings_are_named(tiny_library):
     with pytest.raises(ValueError, match="approach must be an Approach or None"):
-        SkillEnv(tiny_library, tasks_to_complete=TASK, approach={"radius": 1})
+        SkillEnv(tiny_library, tasks_to_complete=TASK, approach={"speed": 0.5})
     with pytest.raises(ValueError, match="0 < speed <= 1"):
         Approach(speed=2.0)
     with pytest.raises(ValueError, match="max_skill_steps"):
