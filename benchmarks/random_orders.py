@@ -1,14 +1,18 @@
 """Compositions a user will try: random orders of four subtasks that no demonstration had.
 
-    python benchmarks/random_orders.py [--library PATH] [--orders 20] [--episodes 20]
-        [--perturb-start 8] [--draw-seed 2026] [--out out/random_orders]
+    python benchmarks/random_orders.py [--library PATH] [--references PATH] [--orders 20]
+        [--episodes 20] [--perturb-start 8] [--draw-seed 2026] [--out out/random_orders]
 
 Every order of four distinct subtasks the scripted experts can do and that is not one of the
 library's own tasks is equally likely; `--orders` of them are drawn with `--draw-seed`,
 never picked. Each is composed from the library's named skills in SkillEnv from perturbed
 starts (seeds from 1,000,000 up, disjoint from the demonstration seeds), and the experts play
-it from the very same starts, as the ceiling (`loki_gym.composition`). Prints each order's
-all-four success for both and their ratio, a summary, and writes `random_orders.json`.
+it from the very same starts, as the ceiling (`loki_gym.composition`). With `--references`
+(the `references/` folder of the library's discovery output) the paper's execution (the
+library's skills with the paper's one-step policy, no approach) and flat BC (told the
+library's task that begins most like the order) play the same orders and starts. Prints
+each order's all-four success for all of them, the skills' ratio to the experts, a summary,
+and writes `random_orders.json`.
 """
 
 from __future__ import annotations
@@ -24,6 +28,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine  # noqa: E402
 
+#: Column heads and names of the references.
+COLUMNS = {"paper": "paper", "flat_bc": "flat BC"}
+NAMES = {"paper": "the paper's execution (one-step policy, no approach)", "flat_bc": "flat BC (nearest task)"}
+
 
 def main() -> None:
     from loki_gym.composition import DRAW_SEED, random_orders
@@ -34,6 +42,10 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--library", default=str(DEFAULT_LIBRARY), help="skill-library folder")
+    parser.add_argument(
+        "--references",
+        help="the discovery output's references/ folder: also play the paper's execution and flat BC",
+    )
     parser.add_argument("--orders", type=int, default=20, help="orders drawn (default 20)")
     parser.add_argument("--episodes", type=int, default=20, help="episodes per order (default 20)")
     parser.add_argument("--perturb-start", type=int, default=8)
@@ -43,25 +55,33 @@ def main() -> None:
     print(f"machine: {machine()}")
     library = SkillLibrary.load(args.library)
     start = time.perf_counter()
-    result = random_orders(library, args.orders, args.episodes, args.perturb_start, args.draw_seed)
+    result = random_orders(
+        library, args.orders, args.episodes, args.perturb_start, args.draw_seed, references=args.references
+    )
     seconds = time.perf_counter() - start
     first, last = result["seeds"]
     print(
         f"library {library.path}: {args.orders} of {result['pool']} unseen orders (draw seed "
         f"{args.draw_seed}), {args.episodes} episodes each, seeds {first}-{last}"
     )
-    print(f"\n{'order':60s} {'skills':>7s} {'experts':>8s} {'ratio':>6s}  skills p1..p4")
+    refs = [who for who in ("paper", "flat_bc") if result["orders"] and who in result["orders"][0]]
+    heads = "".join(f"{COLUMNS[who]:>8s}" for who in refs)
+    print(f"\n{'order':60s} {'skills':>7s} {'experts':>8s} {'ratio':>6s}{heads}  skills p1..p4")
     for row in result["orders"]:
         s_all, e_all = row["skills_all"], row["experts_all"]
         ratio = "-" if not e_all else f"{s_all / e_all:.2f}"
+        others = "".join(f"{100 * row[f'{who}_all']:7.0f}%" for who in refs)
         levels = " ".join(f"{100 * np.mean(np.array(row['skills']) >= k):.0f}" for k in range(1, 5))
-        print(f"{', '.join(row['order']):60s} {100 * s_all:6.0f}% {100 * e_all:7.0f}% {ratio:>6s}  {levels}")
+        name = ", ".join(row["order"])
+        print(f"{name:60s} {100 * s_all:6.0f}% {100 * e_all:7.0f}% {ratio:>6s}{others}  {levels}")
     m = result["summary"]
     ratio = "-" if m["ratio"] is None else f"{m['ratio']:.2f}"
     print(
         f"\nlearned skills: {m['at_least_80']} of {m['orders']} orders at or above 80%, mean "
         f"{100 * m['mean']:.1f}%; experts mean {100 * m['experts_mean']:.1f}%; ratio of the means {ratio}"
     )
+    for who in refs:
+        print(f"{NAMES[who]}: mean {100 * m[f'{who}_mean']:.1f}%")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "random_orders.json").write_text(json.dumps({"library": str(library.path)} | result, indent=1))

@@ -205,8 +205,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="stages 1-3: demonstrations -> a skill library",
         description="Fit LOKI's skill discovery and stage 3 (termination, policies) on a kitchen "
         "dataset (a held-out third of each task is only segmented, not fitted) and write an output "
-        "folder: library/ (the skill library SkillEnv runs), references/ (LOKI-E and flat BC), "
-        "segments.json and signals.npz (every episode's segments and discovery signals).",
+        "folder: library/ (the skill library SkillEnv runs), references/ (LOKI-E, flat BC, the "
+        "paper's policy), segments.json and signals.npz (every episode's segments and discovery signals).",
     )
     dis.add_argument("--dataset-id", default=DEFAULT_DATASET_ID)
     dis.add_argument(

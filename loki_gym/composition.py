@@ -9,16 +9,20 @@ demonstration) and the scripted experts from the very same starts, as the ceilin
   cannot do in that order are left out.
 - Random unseen orders: every order of four distinct subtasks the experts can do and that
   is none of the library's tasks is equally likely; `n_orders` are drawn with `draw_seed`,
-  never picked, and scored by all-four success.
+  never picked, and scored by all-four success. Given the discovery output's references,
+  the same orders and starts are also played by the paper's execution (the library's skills
+  with the paper's one-step policy, no approach) and by flat BC (conditioned on the library's
+  task that begins most like the order), as references.
 
     from loki_gym.composition import handover_matrix, random_orders
     matrix = handover_matrix(library, episodes=20)
-    orders = random_orders(library, n_orders=20, episodes=20)
+    orders = random_orders(library, n_orders=20, episodes=20, references="out/discovery/references")
 """
 
 from __future__ import annotations
 
 import itertools
+import os
 import statistics
 from collections.abc import Callable, Sequence
 from functools import partial
@@ -28,6 +32,8 @@ import numpy as np
 
 from loki_gym.data.generate import evaluation_seeds
 from loki_gym.envs.programs import play
+from loki_gym.envs.skill_env import DEFAULT_APPROACH
+from loki_gym.evaluate import flat_bc_episode
 from loki_gym.experts.task import DemoConfig, check_feasible, run_episode
 from loki_gym.kitchen import SUBTASKS, completed, make_kitchen, parse_task, perturbed_start
 from loki_gym.worker import spawn_pool
@@ -38,6 +44,11 @@ START = "start"
 DRAW_SEED = 2026
 #: The experts as the ceiling: SkillEnv's perturbed start, then no noise of their own.
 CLEAN = DemoConfig(perturb_start=0, perturb_actions=0.0)
+#: Who plays random orders beside the experts: the library's skills, then, with references,
+#: the paper's execution and flat BC.
+PLAYERS = ("skills", "paper", "flat_bc")
+#: Low-level steps of one flat-BC episode (SkillEnv's default `max_kitchen_steps`).
+FLAT_BC_STEPS = 800
 
 
 def handover_cells(names: Sequence[str]) -> list[tuple[str, str]]:
@@ -81,10 +92,16 @@ def expert_runs(order: Sequence[str], seeds: Sequence[int], perturb: int) -> lis
     return out
 
 
-def skill_runs(library, order: Sequence[str], seeds: Sequence[int], perturb: int) -> list[dict]:
+def skill_runs(
+    library, order: Sequence[str], seeds: Sequence[int], perturb: int, approach=DEFAULT_APPROACH
+) -> list[dict]:
     """The library's skills named `order`, one after another, from each seed's start."""
     env = gym.make(
-        "loki_gym:LokiKitchenSkills-v0", library=library, tasks_to_complete=list(order), perturb_start=perturb
+        "loki_gym:LokiKitchenSkills-v0",
+        library=library,
+        tasks_to_complete=list(order),
+        perturb_start=perturb,
+        approach=approach,
     )
     program = [library.skill_id(n) for n in order]
     out = []
@@ -96,18 +113,57 @@ def skill_runs(library, order: Sequence[str], seeds: Sequence[int], perturb: int
     return out
 
 
-_libraries: dict[str, object] = {}
+def nearest_task(tasks: Sequence[str], order: Sequence[str]) -> str:
+    """The task whose subtasks begin like `order` for longest (then: shares most of them;
+    then: the first), flat BC's best guess at a task it was never given."""
+
+    def likeness(task: str) -> tuple[int, int]:
+        subtasks = parse_task(task)
+        pairs = zip(subtasks, order, strict=False)
+        prefix = next((i for i, (a, b) in enumerate(pairs) if a != b), min(len(subtasks), len(order)))
+        return prefix, len(set(subtasks) & set(order))
+
+    return max(tasks, key=likeness)
 
 
-def _skill_runs_in_worker(
-    library_path: str, order: Sequence[str], seeds: Sequence[int], perturb: int
+def flat_bc_runs(library, references, order: Sequence[str], seeds: Sequence[int], perturb: int) -> list[dict]:
+    """Flat BC conditioned on `nearest_task`, from each seed's start, for `order`."""
+    env = make_kitchen(FLAT_BC_STEPS, tasks_to_complete=list(order), terminate_on_tasks_completed=True)
+    task = nearest_task(library.tasks, order)
+    out = [
+        {"completed": flat_bc_episode(library, references, env, task, seed, perturb, order)} for seed in seeds
+    ]
+    env.close()
+    return out
+
+
+_loaded: dict[tuple[str, str], object] = {}
+
+
+def _runs_in_worker(
+    player: str,
+    library_path: str,
+    references_path: str | None,
+    order: Sequence[str],
+    seeds: Sequence[int],
+    perturb: int,
 ) -> list[dict]:
-    """`skill_runs` in a worker process, the library loaded once per worker."""
+    """One of `PLAYERS` on `order` in a worker process, the files loaded once per worker."""
     from skills.library import SkillLibrary
+    from skills.references import PolicyReferences
 
-    if library_path not in _libraries:
-        _libraries[library_path] = SkillLibrary.load(library_path)
-    return skill_runs(_libraries[library_path], order, seeds, perturb)
+    def load(kind, path):
+        if (kind, path) not in _loaded:
+            _loaded[kind, path] = (SkillLibrary if kind == "library" else PolicyReferences).load(path)
+        return _loaded[kind, path]
+
+    library = load("library", library_path)
+    if player == "skills":
+        return skill_runs(library, order, seeds, perturb)
+    references = load("references", references_path)
+    if player == "paper":
+        return skill_runs(references.paper_library(library), order, seeds, perturb, approach=None)
+    return flat_bc_runs(library, references, order, seeds, perturb)
 
 
 def handover_matrix(
@@ -121,7 +177,8 @@ def handover_matrix(
     cells = handover_cells(names)
     seeds = evaluation_seeds(episodes)
     orders = [[b] if a == START else [a, b] for a, b in cells]
-    experts, skills = _experts_and_skills(library, orders, seeds, perturb, on_episode)
+    runs = _play(library, orders, seeds, perturb, on_episode)
+    experts, skills = runs["experts"], runs["skills"]
     result = {"cells": [list(c) for c in cells], "seeds": [seeds[0], seeds[-1]], "perturb_start": perturb}
     for who, runs in (("skills", skills), ("experts", experts)):
         result[who] = [_handover_rate(a, b, r) for (a, b), r in zip(cells, runs, strict=True)]
@@ -148,21 +205,23 @@ def random_orders(
     perturb: int = 8,
     draw_seed: int = DRAW_SEED,
     on_episode: Callable[[], None] | None = None,
+    references: str | os.PathLike | None = None,
 ) -> dict:
     """All-four success of `n_orders` random unseen orders, skills and experts on the same
-    starts (a library of fewer than four skills: orders of all of them, as many as there are).
-    Returns {"orders": [{"order", "skills", "experts" (subtasks done per episode),
-    "skills_all", "experts_all" (share of episodes with all done)}], "pool": how many unseen
-    orders there were, "summary": {...}}."""
+    starts (a library of fewer than four skills: orders of all of them, as many as there are),
+    and with `references` (the discovery output's folder) the paper's execution and flat BC.
+    Returns {"orders": [{"order", "skills", "experts", ... (subtasks done per episode),
+    "skills_all", "experts_all", ... (share of episodes with all done)}], "pool": how many
+    unseen orders there were, "summary": {...}}."""
     names = [n for n in SUBTASKS if n in library.skill_names]
     pool = unseen_orders(names, [parse_task(t) for t in library.tasks], min(4, len(names)))
     picked = draw_orders(pool, min(n_orders, len(pool)), draw_seed) if pool else []
     seeds = evaluation_seeds(episodes)
     orders = [list(o) for o in picked]
-    experts, skills = _experts_and_skills(library, orders, seeds, perturb, on_episode)
+    runs = _play(library, orders, seeds, perturb, on_episode, references)
     rows = []
-    for order, s, e in zip(picked, skills, experts, strict=True):
-        counts = {who: [len(r["completed"]) for r in runs] for who, runs in (("skills", s), ("experts", e))}
+    for i, order in enumerate(picked):
+        counts = {who: [len(r["completed"]) for r in played[i]] for who, played in runs.items()}
         rows.append(
             {"order": list(order)} | counts | {f"{who}_all": _all_done(order, c) for who, c in counts.items()}
         )
@@ -177,18 +236,23 @@ def random_orders(
 
 
 def orders_summary(rows: Sequence[dict]) -> dict:
-    """Orders at or above 80% all-four, the mean all-four success and its ratio to the experts'."""
+    """Orders at or above 80% all-four, the mean all-four success and its ratio to the
+    experts', and the references' means (`paper_mean`, `flat_bc_mean`) where they played."""
     if not rows:
         return {"orders": 0, "at_least_80": 0, "mean": None, "experts_mean": None, "ratio": None}
     skills = np.array([_all_done(r["order"], r["skills"]) for r in rows])
     experts = np.array([_all_done(r["order"], r["experts"]) for r in rows])
-    return {
+    out = {
         "orders": len(rows),
         "at_least_80": int((skills >= 0.8).sum()),
         "mean": float(skills.mean()),
         "experts_mean": float(experts.mean()),
         "ratio": float(skills.mean() / experts.mean()) if experts.mean() else None,
     }
+    for who in PLAYERS[1:]:
+        if who in rows[0]:
+            out[f"{who}_mean"] = float(np.mean([_all_done(r["order"], r[who]) for r in rows]))
+    return out
 
 
 def _all_done(order: Sequence[str], counts: Sequence[int]) -> float:
@@ -210,18 +274,27 @@ def _feasible(order: Sequence[str]) -> bool:
     return True
 
 
-def _experts_and_skills(
-    library, orders: list, seeds: list[int], perturb: int, on_episode: Callable | None = None
-) -> tuple[list, list]:
-    """(`expert_runs`, `skill_runs`) for every order, in one pool of two fresh processes;
-    `on_episode` is called once per skill episode as each order's results come back."""
+def _play(
+    library,
+    orders: list,
+    seeds: list[int],
+    perturb: int,
+    on_episode: Callable | None = None,
+    references: str | os.PathLike | None = None,
+) -> dict[str, list]:
+    """{"experts": `expert_runs`, "skills": `skill_runs`, and with `references` "paper" and
+    "flat_bc"} for every order, in one pool of two fresh processes; `on_episode` is called
+    once per skill episode as each order's results come back."""
     n = len(orders)
+    players = PLAYERS if references is not None else PLAYERS[:1]
+    refs = None if references is None else str(references)
     with spawn_pool(2) as pool:
-        experts = list(pool.map(expert_runs, orders, [seeds] * n, [perturb] * n))
-        skills = []
-        work = partial(_skill_runs_in_worker, str(library.path))
-        for result in pool.map(work, orders, [seeds] * n, [perturb] * n):
-            skills.append(result)
-            for _ in range(len(seeds) if on_episode else 0):
-                on_episode()
-    return experts, skills
+        runs = {"experts": list(pool.map(expert_runs, orders, [seeds] * n, [perturb] * n))}
+        for player in players:
+            work = partial(_runs_in_worker, player, str(library.path), refs)
+            runs[player] = []
+            for result in pool.map(work, orders, [seeds] * n, [perturb] * n):
+                runs[player].append(result)
+                for _ in range(len(seeds) if on_episode and player == "skills" else 0):
+                    on_episode()
+    return runs

@@ -79,7 +79,7 @@ def discover(
     stages 1 and 2, for ablations); writes a discovery output folder to `out`:
 
     - `library/`: the skill library (what `SkillEnv` runs);
-    - `references/`: LOKI-E and flat BC, the policies the library is compared with;
+    - `references/`: LOKI-E, flat BC and the paper's policy, what the library is compared with;
     - `segments.json`, `signals.npz`: every episode's segments and discovery signals;
     - `discovery.json`: the dataset id, the split, timings and the files' SHA-256.
 
@@ -147,8 +147,8 @@ def make_library(
     recipe: Recipe = KITCHEN,
     progress: bool = False,
 ) -> tuple[SkillLibrary, PolicyReferences]:
-    """Stage 3 on a fitted discovery: beta, LOKI-O and skill names (the library), LOKI-E and
-    flat BC (its references)."""
+    """Stage 3 on a fitted discovery: beta, LOKI-O and skill names (the library), LOKI-E,
+    flat BC and the paper's policy (its references)."""
     latent = model.micro_.latent_dim
     embeddings = skill_embeddings(
         [e[:, :latent] for e in model.segment_embeddings_], model.skills_, model.n_skills_
@@ -192,6 +192,7 @@ def make_library(
         skill_embeddings=embeddings,
         embedding_policy=parts.embedding_policy,
         flat_bc=parts.flat_bc,
+        paper_policy=parts.paper_policy,
         metadata={"dataset_id": config.dataset_id, "seed": config.seed},
     )
     return library, references

@@ -211,10 +211,19 @@ def _p_levels(counts: Sequence[int], n: int) -> dict:
     }
 
 
-def flat_bc_episode(library, references, env: gym.Env, task: str, seed: int, perturb: int) -> int:
-    """Subtasks flat BC (from `references`) completes in `env` (a kitchen for `task`) from
-    SkillEnv's perturbed start for `seed`."""
-    subtasks = parse_task(task)
+def flat_bc_episode(
+    library,
+    references,
+    env: gym.Env,
+    task: str,
+    seed: int,
+    perturb: int,
+    order: Sequence[str] | None = None,
+) -> list[str]:
+    """The subtasks of `order` (default: the task's) that flat BC conditioned on `task` (from
+    `references`) completes in `env` (a kitchen for them) from SkillEnv's perturbed start for
+    `seed`, in `order`'s order."""
+    subtasks = parse_task(task) if order is None else tuple(order)
     obs, _ = env.reset(seed=seed)
     for action in perturbed_start(seed, perturb):
         obs, *_ = env.step(action)
@@ -226,7 +235,7 @@ def flat_bc_episode(library, references, env: gym.Env, task: str, seed: int, per
         done |= {n for n in subtasks if completed(env.unwrapped.data.qpos, n)}
         if terminated or truncated:
             break
-    return len(done)
+    return [n for n in subtasks if n in done]
 
 
 def closed_loop(
@@ -277,7 +286,7 @@ def closed_loop(
             )
             flat = []
             for seed in seeds:
-                flat.append(flat_bc_episode(library, references, kitchen, task, seed, perturb_start))
+                flat.append(len(flat_bc_episode(library, references, kitchen, task, seed, perturb_start)))
                 if on_episode:
                     on_episode()
             kitchen.close()

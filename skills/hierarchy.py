@@ -2,14 +2,14 @@
 
 Trains, on the same normalised steps, the termination function beta(s, k), the low-level
 policy pi(a | s, k) with a one-hot skill (LOKI-O) and with the skill's embedding (LOKI-E),
-and the flat behaviour-cloning reference pi(a | s, task). The high-level program is the
-canonical sequence per task, which discovery already chose.
+the flat behaviour-cloning reference pi(a | s, task), and LOKI-O trained as the paper does.
+The high-level program is the canonical sequence per task, which discovery already chose.
 """
 
 from __future__ import annotations
 
 from collections.abc import Hashable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -30,6 +30,9 @@ class HierarchyConfig:
     """Also train LOKI-E."""
     flat_bc: bool = True
     """Also train the flat BC reference."""
+    paper_policy: bool = True
+    """Also train LOKI-O as the paper does (`BCConfig`'s defaults: one action a step, no
+    context swap; `policy`'s epochs), the reference for the paper's execution."""
 
 
 #: A world dimension belongs to a skill when the skill moves it by at least this share of the
@@ -128,6 +131,8 @@ class Hierarchy:
     effects: np.ndarray | None = None
     """(K, d) each skill's own moves: `skill_effects` on the dimensions it moves (with
     `world_features`), for the run-time rule's `min_effect`."""
+    paper_policy: ConditionedPolicy | None = None
+    """LOKI-O as the paper trains it (`HierarchyConfig.paper_policy`)."""
 
 
 def fit_hierarchy(
@@ -193,9 +198,15 @@ def fit_hierarchy(
         ]
         flat = ConditionedPolicy(config.policy, random_state=random_state, progress=progress)
         flat.fit(inputs, acts, conds, positions, desc="flat BC")
+    paper = None
+    if config.paper_policy:
+        paper = ConditionedPolicy(
+            replace(BCConfig(), epochs=config.policy.epochs), random_state=random_state, progress=progress
+        )
+        paper.fit(inputs, acts, [onehot[i] for i in ids], positions, desc="LOKI-O, the paper's policy")
     initiation = None
     if action_positions is not None:
         initiation = InitiationSets.from_segments(
             observations, boundaries, skills, n_skills, action_positions.dims
         )
-    return Hierarchy(termination, policy, embedding_policy, flat, task_list, initiation, effects)
+    return Hierarchy(termination, policy, embedding_policy, flat, task_list, initiation, effects, paper)

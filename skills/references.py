@@ -2,16 +2,20 @@
 
 LOKI-E (the low-level policy conditioned on each skill's mean embedding instead of its id)
 and flat BC (one policy conditioned on the task, no skills) are the paper's Table I
-references. `SkillEnv` never runs them, so they are not part of the runtime library; they
-are trained on the same steps and normalisation and saved beside discovery's other outputs.
+references; the paper's policy (LOKI-O trained as the paper does: one action a step, no
+context swap) is the reference for the paper's execution. `SkillEnv` never runs them, so
+they are not part of the runtime library; they are trained on the same steps and
+normalisation and saved beside discovery's other outputs.
 
     refs = PolicyReferences.load("out/discovery/references")
     refs.embedding_actions(library, states, skill_ids)    # LOKI-E, normalised in and out
     control = refs.flat_bc_actor(library, "MKSH")          # raw observation -> raw action
+    paper = refs.paper_library(library)                    # the library with the paper's policy
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from collections.abc import Callable
@@ -24,12 +28,16 @@ from skills.policy import ConditionedPolicy
 from skills.saving import SavedFileError, read_json, read_tensors, write_folder, write_tensors
 
 MANIFEST = "references.json"
-FILES = {"embedding_policy": "policy_embedding.pt", "flat_bc": "flat_bc.pt"}
+FILES = {
+    "embedding_policy": "policy_embedding.pt",
+    "flat_bc": "flat_bc.pt",
+    "paper_policy": "policy_paper.pt",
+}
 
 
 @dataclass
 class PolicyReferences:
-    """LOKI-E and flat BC for one skill library."""
+    """LOKI-E, flat BC and the paper's policy for one skill library."""
 
     tasks: list[str]
     """Flat BC's tasks, in the order of its one-hot condition."""
@@ -37,6 +45,7 @@ class PolicyReferences:
     """(K, latent) each skill's mean sequence-VAE code: LOKI-E's condition."""
     embedding_policy: ConditionedPolicy | None = None
     flat_bc: ConditionedPolicy | None = None
+    paper_policy: ConditionedPolicy | None = None
     metadata: dict = field(default_factory=dict)
     """Provenance: the dataset id they were trained on."""
 
@@ -58,6 +67,12 @@ class PolicyReferences:
         if self.flat_bc is None:
             raise SavedFileError("these references hold no flat BC policy")
         return library.controller(self.flat_bc, self.flat_bc_condition(task)[0])
+
+    def paper_library(self, library):
+        """`library` with the paper's policy in place of its own (same skills, beta, starts)."""
+        if self.paper_policy is None:
+            raise SavedFileError("these references hold no paper's policy (made before it was trained)")
+        return dataclasses.replace(library, policy=self.paper_policy)
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the folder atomically (new, empty, or references already)."""
@@ -94,6 +109,7 @@ class PolicyReferences:
                 skill_embeddings=np.asarray(m["skill_embeddings"], dtype=np.float64),
                 embedding_policy=policies.get("embedding_policy"),
                 flat_bc=policies.get("flat_bc"),
+                paper_policy=policies.get("paper_policy"),
                 metadata=dict(m.get("metadata", {})),
             )
         except SavedFileError:

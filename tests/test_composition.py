@@ -68,3 +68,23 @@ def test_skills_and_experts_play_the_same_starts(tiny_library):
     assert [set(r) for r in experts] == [{"completed", "first"}] * 2
     assert all(r["completed"] == ["light switch"] for r in experts)  # the expert's ceiling
     assert len(skills) == 2 and all(set(r["completed"]) <= {"light switch"} for r in skills)
+
+
+def test_flat_bc_is_told_the_task_that_begins_most_like_the_order():
+    tasks = ["MBTH", "MKSH", "MSSH"]
+    assert composition.nearest_task(tasks, ["microwave", "kettle", "hinge cabinet", "top burner"]) == "MKSH"
+    assert composition.nearest_task(tasks, ["microwave", "light switch", "kettle", "top burner"]) == "MSSH"
+    # No shared beginning: the task sharing most subtasks.
+    assert composition.nearest_task(tasks, ["top burner", "bottom burner", "kettle", "microwave"]) == "MBTH"
+
+
+def test_the_references_play_the_same_orders(tiny_discovery):
+    """The paper's execution and flat BC, from the discovery output's references."""
+    order, seeds = ["light switch", "slide cabinet"], [1_000_000]
+    library, references = str(tiny_discovery / "library"), str(tiny_discovery / "references")
+    for player in composition.PLAYERS:
+        runs = composition._runs_in_worker(player, library, references, order, seeds, 4)
+        assert len(runs) == 1 and set(runs[0]["completed"]) <= set(order)
+    rows = [{"order": order, "skills": [2], "experts": [2], "paper": [1], "flat_bc": [0]}]
+    summary = composition.orders_summary(rows)
+    assert summary["paper_mean"] == 0.0 and summary["flat_bc_mean"] == 0.0 and summary["mean"] == 1.0
