@@ -126,27 +126,41 @@ class SkillLibrary:
         """Any policy trained on this library's normalisation, run as `actor` runs a skill:
         raw observation -> raw action, chunks ensembled (the flat BC reference uses it)."""
         ensemble = ChunkedActor(policy)
-        positions = self.action_positions
+        dims = per_unit = None
+        if self.action_positions is not None:  # `ActionPositions.normalised`, checked once
+            self.action_positions.normalised(np.zeros(max(self.action_positions.dims) + 1), self.scaler)
+            dims = np.asarray(self.action_positions.dims)
+            per_unit = 1.0 / (self.action_positions.scale * self.scaler.act_std_)
 
         def control(observation: np.ndarray) -> np.ndarray:
-            position = None if positions is None else positions.normalised(observation, self.scaler)[0]
+            observation = np.asarray(observation, dtype=np.float64)
+            position = None if dims is None else observation[dims] * per_unit
             return self.env_action(ensemble(self.state(observation), condition, position))
 
         return control
 
-    def approach_goal(self, observation: np.ndarray, skill: int, tolerance: float) -> np.ndarray | None:
+    def approach_goal(self, observation: np.ndarray, skill: int) -> np.ndarray | None:
         """The usable demonstrated start of `skill` nearest to the robot (raw joint positions);
-        None when every joint is already within `tolerance` of it, or the library keeps no starts."""
+        None when the library keeps no starts."""
         self._check_skill(skill)
         if self.initiation is None or self.action_positions is None:
             return None
         position = np.asarray(observation, dtype=np.float64)[list(self.action_positions.dims)]
-        goal = self.initiation.nearest(position, skill)
-        return None if np.abs(goal - position).max() < tolerance else goal
+        return self.initiation.nearest(position, skill)
+
+    def _per_skill(self, kind: str, skill: int, make: Callable[[int], object]):
+        """What `make(skill)` returns, made once per library object (a library is not changed
+        in place: `dataclasses.replace` makes a new one, with nothing cached)."""
+        cache = self.__dict__.setdefault("_run_time_cache", {})
+        if (kind, skill) not in cache:
+            cache[kind, skill] = make(skill)
+        return cache[kind, skill]
 
     def beta(self, observation: np.ndarray, skill: int) -> float:
+        """beta(s, k) for one raw observation (the skill's mask and one-hot folded in numpy)."""
         self._check_skill(skill)
-        return float(self.termination.probability(self.state(observation), skill)[0])
+        probability = self._per_skill("beta", int(skill), self.termination.probability_for)
+        return probability(self.state(observation)[0])
 
     def effect_share(self, start: np.ndarray, observation: np.ndarray, skill: int) -> float:
         """How much of its usual effect `skill` has made since the raw observation `start`:
@@ -155,10 +169,13 @@ class SkillLibrary:
         self._check_skill(skill)
         if self.effects is None or not self.effects[skill].any():
             return float("inf")
+        raw, weights = self._per_skill("effect", int(skill), self._effect_weights)
+        return float(np.abs(np.asarray(observation)[raw] - np.asarray(start)[raw]) @ weights)
+
+    def _effect_weights(self, skill: int) -> tuple[np.ndarray, np.ndarray]:
+        """The raw dims `skill` moves and the weight of each one's |change| in `effect_share`."""
         own = np.flatnonzero(self.effects[skill])  # among the kept dims; normalising is affine
-        raw = self.scaler.keep_[own]
-        moved = np.abs(np.asarray(observation)[raw] - np.asarray(start)[raw]) / self.scaler.obs_std_[own]
-        return float(moved.sum() / self.effects[skill][own].sum())
+        return self.scaler.keep_[own], 1.0 / (self.scaler.obs_std_[own] * self.effects[skill][own].sum())
 
     def skill_id(self, name: str) -> int:
         """The id of the skill called `name`; the error lists the names the library has."""

@@ -126,11 +126,14 @@ class ChunkedActor:
         self.reset()
 
     def reset(self) -> None:
-        # Running weighted sums of every stored prediction for each of the next `chunk` steps,
-        # and their weights: one step older means exp(-ensemble_decay) times the weight.
-        self._sums: np.ndarray | None = None
-        self._weights: np.ndarray | None = None
-        self._condition: bytes | None = None
+        # Row i: the weighted sum of every stored prediction for i steps on (columns :A) and
+        # the sum of their weights (column A); one step older means exp(-ensemble_decay) times
+        # the weight.
+        self._running: np.ndarray | None = None
+        self._forward: Callable[[np.ndarray], np.ndarray] | None = None
+        self._condition: np.ndarray | None = None
+        self._key: bytes | None = None
+        self._fade = np.exp(-self.policy.config.ensemble_decay)
 
     def __call__(
         self, state: np.ndarray, condition: np.ndarray, position: np.ndarray | None = None
@@ -139,23 +142,24 @@ class ChunkedActor:
         relative = getattr(self.policy, "relative_", False)
         if relative and position is None:
             raise ValueError("this policy predicts position targets: pass the current `position`")
-        key = np.asarray(condition, dtype=np.float32).tobytes()
-        if key != self._condition:  # a skill's condition is fixed while it runs
-            self._forward, self._condition = self.policy.chunk_for(condition), key
+        if self._forward is None or condition is not self._condition:  # fixed while a skill runs
+            key = np.asarray(condition, dtype=np.float32).tobytes()
+            if key != self._key:
+                self._forward, self._key = self.policy.chunk_for(condition), key
+            self._condition = condition
         chunk = self._forward(state)
         if relative:
             chunk = chunk + np.asarray(position, dtype=chunk.dtype)
-        if self._sums is None:
-            self._sums, self._weights = np.zeros_like(chunk), np.zeros(len(chunk))
-        else:
-            fade = np.exp(-self.policy.config.ensemble_decay)
-            for running in (self._sums, self._weights):  # one step on: shift, fade, in place
-                running[:-1] = running[1:]
-                running[-1] = 0.0
-                running *= fade
-        self._sums += chunk
-        self._weights += 1.0
-        now = self._sums[0] / self._weights[0]
+        running = self._running
+        if running is None:
+            running = self._running = np.zeros((len(chunk), chunk.shape[1] + 1), dtype=chunk.dtype)
+        else:  # one step on: shift, fade, in place
+            running[:-1] = running[1:]
+            running[-1] = 0.0
+            running *= self._fade
+        running[:, :-1] += chunk
+        running[:, -1] += 1.0
+        now = running[0, :-1] / running[0, -1]
         return now - position if relative else now
 
 
