@@ -47,19 +47,14 @@ class Approach:
     speed: float = 0.5
     """Largest action (of the env's [-1, 1]) per joint and step while approaching."""
     tolerance: float = 0.03
-    """The approach ends when every joint is this near the goal ..."""
-    still: float = 0.005
-    """... and has come to rest there, no position having moved more than this in the last
-    step (an arm still swinging from the last skill can send the next one astray) ..."""
+    """The approach ends (or is skipped) when every joint is this near the goal ..."""
     max_steps: int = 100
     """... or after this many low-level steps (the position servo's steady-state error under
     gravity can exceed `tolerance`; the arm then holds still at the goal until this)."""
 
     def __post_init__(self) -> None:
-        if not (0 < self.speed <= 1 and self.tolerance > 0 and self.still > 0 and self.max_steps >= 1):
-            raise ValueError(
-                f"Approach needs 0 < speed <= 1, tolerance > 0, still > 0 and max_steps >= 1, got {self}"
-            )
+        if not (0 < self.speed <= 1 and self.tolerance > 0 and self.max_steps >= 1):
+            raise ValueError(f"Approach needs 0 < speed <= 1, tolerance > 0 and max_steps >= 1, got {self}")
 
 
 class SkillRun:
@@ -83,7 +78,7 @@ class SkillRun:
         self.config = library.termination.config
         self.max_steps = max_steps
         self.approach = approach
-        self.goal = None if approach is None else library.approach_goal(self.start, skill)
+        self.goal = None if approach is None else library.approach_goal(self.start, skill, approach.tolerance)
         self.approach_steps = 0
         self.steps = 0
         """Policy steps run so far."""
@@ -92,8 +87,6 @@ class SkillRun:
         self.ended_by: str | None = None
         """None while running, then "beta", "cap" or "episode end" (`interrupt`)."""
         self._control = None
-        if self.goal is not None:
-            self._position = self.start[list(library.action_positions.dims)]
 
     @property
     def approaching(self) -> bool:
@@ -118,10 +111,9 @@ class SkillRun:
         `compute_beta` (a recorder plots it at every policy step)."""
         if self.approaching:
             self.approach_steps += 1
-            position = np.asarray(observation)[list(self.library.action_positions.dims)]
-            moved, self._position = np.abs(position - self._position).max(), position
-            there = np.abs(self.goal - position).max() < self.approach.tolerance
-            if (there and moved < self.approach.still) or self.approach_steps >= self.approach.max_steps:
+            dims = list(self.library.action_positions.dims)
+            reached = np.abs(self.goal - np.asarray(observation)[dims]).max() < self.approach.tolerance
+            if reached or self.approach_steps >= self.approach.max_steps:
                 self.goal = None
             return False
         self.steps += 1

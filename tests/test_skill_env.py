@@ -14,7 +14,6 @@ from gymnasium.utils.env_checker import check_env
 import loki_gym  # noqa: F401
 from loki_gym.envs import Approach, SkillEnv
 from loki_gym.envs.programs import canonical_program, compose_program, play, play_many
-from skills.execution import SkillRun
 
 TASK = ["light switch", "slide cabinet"]
 
@@ -153,19 +152,15 @@ def test_a_skill_started_far_from_its_starts_approaches_them_first(tiny_library)
     plain.close()
 
 
-def test_a_skill_starts_once_the_arm_is_at_a_demonstrated_start_and_at_rest(tiny_library):
+def test_a_skill_approaches_unless_every_joint_is_at_a_demonstrated_start(tiny_library):
     sets, dims = tiny_library.initiation, list(tiny_library.action_positions.dims)
-    skill = int(sets.skills[0])
+    start = sets.nearest(sets.positions[0], int(sets.skills[0]))
     obs = np.zeros(59)
-    obs[dims] = sets.nearest(sets.positions[0], skill)
-    run = SkillRun(tiny_library, skill, obs, Approach())
-    for _ in range(3):
-        obs = obs.copy()
-        obs[dims[0]] += 0.008  # there (within 0.03) but still swinging, 0.008 a step
-        run.advance(obs)
-        assert run.approaching
-    run.advance(obs)  # at rest
-    assert not run.approaching and run.approach_steps == 4
+    obs[dims] = start + 0.01
+    assert tiny_library.approach_goal(obs, int(sets.skills[0]), tolerance=0.03) is None
+    obs[dims[0]] += 0.05  # one joint a few hundredths off: approach that start
+    goal = tiny_library.approach_goal(obs, int(sets.skills[0]), tolerance=0.03)
+    np.testing.assert_allclose(goal, start)
 
 
 def test_bad_settings_are_named(tiny_library):
