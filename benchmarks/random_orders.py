@@ -34,7 +34,7 @@ NAMES = {"paper": "the paper's execution (one-step policy, no approach)", "flat_
 
 
 def main() -> None:
-    from loki_gym.composition import DRAW_SEED, random_orders
+    from loki_gym.composition import DRAW_SEED, PLAYERS, random_orders
     from loki_gym.envs.skill_env import DEFAULT_LIBRARY
     from skills.library import SkillLibrary
 
@@ -64,7 +64,7 @@ def main() -> None:
         f"library {library.path}: {args.orders} of {result['pool']} unseen orders (draw seed "
         f"{args.draw_seed}), {args.episodes} episodes each, seeds {first}-{last}"
     )
-    refs = [who for who in ("paper", "flat_bc") if result["orders"] and who in result["orders"][0]]
+    refs = [who for who in PLAYERS[1:] if result["orders"] and who in result["orders"][0]]
     heads = "".join(f"{COLUMNS[who]:>8s}" for who in refs)
     print(f"\n{'order':60s} {'skills':>7s} {'experts':>8s} {'ratio':>6s}{heads}  skills p1..p4")
     for row in result["orders"]:

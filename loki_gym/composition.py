@@ -152,17 +152,20 @@ def _runs_in_worker(
     from skills.library import SkillLibrary
     from skills.references import PolicyReferences
 
-    def load(kind, path):
+    def load(kind, path, make):
         if (kind, path) not in _loaded:
-            _loaded[kind, path] = (SkillLibrary if kind == "library" else PolicyReferences).load(path)
+            _loaded[kind, path] = make()
         return _loaded[kind, path]
 
-    library = load("library", library_path)
+    library = load("library", library_path, lambda: SkillLibrary.load(library_path))
     if player == "skills":
         return skill_runs(library, order, seeds, perturb)
-    references = load("references", references_path)
-    if player == "paper":
-        return skill_runs(references.paper_library(library), order, seeds, perturb, approach=None)
+    references = load("references", references_path, lambda: PolicyReferences.load(references_path))
+    if player == "paper":  # one library object, so its run-time folding is done once
+        paper = load(
+            "paper", f"{library_path} with {references_path}", lambda: references.paper_library(library)
+        )
+        return skill_runs(paper, order, seeds, perturb, approach=None)
     return flat_bc_runs(library, references, order, seeds, perturb)
 
 

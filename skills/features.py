@@ -137,9 +137,13 @@ class ActionPositions:
         """(n, A) positions in the scaler's normalised action units: normalised action + this
         is the normalised target, up to a constant."""
         obs = np.atleast_2d(np.asarray(observations, dtype=np.float64))
+        self.check(scaler)
+        return obs[:, list(self.dims)] / self.scale / scaler.act_std_
+
+    def check(self, scaler: TransitionScaler) -> None:
+        """Raise unless there is one position per action of `scaler`."""
         if len(self.dims) != len(scaler.act_std_):
             raise ValueError(f"ActionPositions has {len(self.dims)} dims for {len(scaler.act_std_)} actions")
-        return obs[:, list(self.dims)] / self.scale / scaler.act_std_
 
     def to_dict(self) -> dict:
         return {"dims": [int(d) for d in self.dims], "scale": float(self.scale)}

@@ -128,7 +128,7 @@ class SkillLibrary:
         ensemble = ChunkedActor(policy)
         dims = per_unit = None
         if self.action_positions is not None:  # `ActionPositions.normalised`, checked once
-            self.action_positions.normalised(np.zeros(max(self.action_positions.dims) + 1), self.scaler)
+            self.action_positions.check(self.scaler)
             dims = np.asarray(self.action_positions.dims)
             per_unit = 1.0 / (self.action_positions.scale * self.scaler.act_std_)
 

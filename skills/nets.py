@@ -41,6 +41,19 @@ class NumpyMLP:
         made.weights, made.biases = weights, biases
         return made
 
+    def with_condition(self, condition: np.ndarray, input_mask: np.ndarray | None = None) -> NumpyMLP:
+        """This net with its last len(`condition`) inputs fixed to `condition` (folded into the
+        first layer's bias) and, with `input_mask` (0/1 per remaining input), the masked
+        inputs weighing nothing: a conditioned net run once a step takes the state alone."""
+        c = np.asarray(condition, dtype=np.float32).reshape(-1)
+        n_state = self.weights[0].shape[0] - len(c)
+        weights, biases = list(self.weights), list(self.biases)  # only the first layer changes
+        biases[0] = biases[0] + c @ weights[0][n_state:]
+        weights[0] = weights[0][:n_state]
+        if input_mask is not None:
+            weights[0] = np.ascontiguousarray(weights[0] * np.asarray(input_mask, dtype=np.float32)[:, None])
+        return NumpyMLP.from_arrays(weights, biases)
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=np.float32)
         last = len(self.weights) - 1

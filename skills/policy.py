@@ -258,12 +258,8 @@ class ConditionedPolicy:
         """One state -> its mean chunk (chunk, A) under a fixed `condition`, in numpy, with the
         condition folded into the first layer's bias and only the mean outputs computed: what
         an env step needs, at about half the cost of `act_chunk`."""
-        full = numpy_copy(self, self.net_.body)
-        c = np.asarray(condition, dtype=np.float32).reshape(-1)
-        n_state = full.weights[0].shape[0] - len(c)
-        weights, biases = list(full.weights), list(full.biases)  # only the ends change
-        biases[0] = biases[0] + c @ weights[0][n_state:]
-        weights[0] = weights[0][:n_state]
+        conditioned = numpy_copy(self, self.net_.body).with_condition(condition)
+        weights, biases = list(conditioned.weights), list(conditioned.biases)  # the outputs change
         chunk, n_action = self.net_.chunk, self.net_.n_action
         means = (np.arange(chunk)[:, None] * 2 * n_action + np.arange(n_action)).reshape(-1)
         # C order, as the full net's (a column pick is not, and BLAS would round differently)

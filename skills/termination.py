@@ -23,7 +23,7 @@ from torch import nn
 from tqdm.auto import trange
 
 from skills.align import edges
-from skills.nets import SMALL_BATCH, NumpyMLP, descend, minibatches, mlp, numpy_copy
+from skills.nets import SMALL_BATCH, descend, minibatches, mlp, numpy_copy
 from skills.saving import config_from
 
 
@@ -130,16 +130,9 @@ class TerminationFunction:
     def probability_for(self, skill: int) -> Callable[[np.ndarray], float]:
         """One normalised state (d,) -> beta under `skill`, in numpy, with the skill's input mask
         and one-hot folded into the first layer: what an env step needs."""
-        full = numpy_copy(self, self.net_)
-        weights, biases = list(full.weights), list(full.biases)  # only the first layer changes
-        n_state = weights[0].shape[0] - self.n_skills_
-        first = weights[0][:n_state]
         masks = getattr(self, "input_masks_", None)
-        if masks is not None:
-            first = first * np.asarray(masks[skill], dtype=np.float32)[:, None]
-        biases[0] = biases[0] + weights[0][n_state + int(skill)]
-        weights[0] = np.ascontiguousarray(first)
-        folded = NumpyMLP.from_arrays(weights, biases)
+        one_hot = np.eye(self.n_skills_, dtype=np.float32)[int(skill)]
+        folded = numpy_copy(self, self.net_).with_condition(one_hot, None if masks is None else masks[skill])
         return lambda state: float(expit(folded(np.reshape(state, -1))[0]))
 
     def to_saved(self) -> tuple[dict, dict[str, torch.Tensor]]:
