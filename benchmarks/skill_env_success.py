@@ -26,7 +26,6 @@ from _machine import machine  # noqa: E402
 from loki_gym import evaluate
 from loki_gym.envs.skill_env import DEFAULT_LIBRARY, Approach
 from skills.library import SkillLibrary
-from skills.references import PolicyReferences
 
 
 def main() -> None:
@@ -60,7 +59,7 @@ def main() -> None:
         library,
         args.episodes,
         args.perturb_start,
-        references=None if args.references is None else PolicyReferences.load(args.references),
+        references=args.references,
         unseen=args.orders,
         approach=approach,
     )

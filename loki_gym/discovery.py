@@ -74,9 +74,11 @@ def discover(
     progress: bool = True,
     recipe: Recipe = KITCHEN,
     discovery: SkillDiscovery | None = None,
+    n_jobs: int = -1,
 ) -> tuple[SkillDiscovery, dict, SkillLibrary]:
     """Stages 1-3 on the training split with `recipe` (`discovery`, if given, replaces its
-    stages 1 and 2, for ablations); writes a discovery output folder to `out`:
+    stages 1 and 2, for ablations; stage 3's trainings run `n_jobs` at a time, default one
+    per core); writes a discovery output folder to `out`:
 
     - `library/`: the skill library (what `SkillEnv` runs);
     - `references/`: LOKI-E, flat BC and the paper's policy, what the library is compared with;
@@ -112,7 +114,7 @@ def discover(
         signals |= _signals(t.episode_id, seg.macro, seg.error, seg.candidates, None)
     segments = dict(sorted(segments.items(), key=lambda kv: int(kv[0])))
     start = time.perf_counter()
-    library, references = make_library(model, obs, act, tasks, config, recipe, progress)
+    library, references = make_library(model, obs, act, tasks, config, recipe, progress, n_jobs)
     seconds = {"stages_1_2": round(fit_seconds, 1), "stage_3": round(time.perf_counter() - start, 1)}
 
     def build(folder: Path) -> None:
@@ -146,9 +148,10 @@ def make_library(
     config: DiscoverConfig,
     recipe: Recipe = KITCHEN,
     progress: bool = False,
+    n_jobs: int = -1,
 ) -> tuple[SkillLibrary, PolicyReferences]:
     """Stage 3 on a fitted discovery: beta, LOKI-O and skill names (the library), LOKI-E,
-    flat BC and the paper's policy (its references)."""
+    flat BC and the paper's policy (its references); `n_jobs` trainings at a time."""
     latent = model.micro_.latent_dim
     embeddings = skill_embeddings(
         [e[:, :latent] for e in model.segment_embeddings_], model.skills_, model.n_skills_
@@ -167,6 +170,7 @@ def make_library(
         progress=progress,
         action_positions=KITCHEN_ACTIONS,
         world_features=OBJECT_POSITIONS,
+        n_jobs=n_jobs,
     )
     names = name_skills(observations, model.boundaries_, model.skills_, model.n_skills_, kitchen_segment_name)
     library = SkillLibrary(

@@ -6,6 +6,7 @@ only, never by discovery), or in closed loop on seeds disjoint from the demonstr
 
 from __future__ import annotations
 
+import os
 from collections import Counter, defaultdict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -20,12 +21,14 @@ from loki_gym.discovery import DiscoveryOutput
 from loki_gym.envs.programs import canonical_program, compose_program, play_many
 from loki_gym.envs.skill_env import DEFAULT_APPROACH, Approach
 from loki_gym.kitchen import ROBOT_FEATURES, completed, make_kitchen, parse_task, perturbed_start
+from loki_gym.worker import spawn_pool
 from skills.align import edges
 from skills.baselines import FixedChunkBaseline, PeltBaseline
 from skills.execution import first_stop
 from skills.hierarchy import step_skills
 from skills.macro import EVQVAESegmenter
 from skills.metrics import boundary_scores, canonical_correct, hungarian_accuracy, step_labels
+from skills.parallel import fit_all
 from skills.primitives import FixedHorizonPrimitives, SkillDynamicsPrimitives
 
 TOLERANCE = 4
@@ -151,17 +154,27 @@ def policy_table(
     segs,
     seed: int,
     epochs: int | None = None,
+    n_jobs: int = -1,
 ) -> dict:
-    """The paper's Table I: one-step action MSE per task on held-out trajectories (x 1e-3)."""
+    """The paper's Table I: one-step action MSE per task on held-out trajectories (x 1e-3);
+    the two baselines train side by side (`n_jobs`, default one per core)."""
     scaler = library.scaler
     states = [scaler.states(t.observations) for t in train]
     acts = [scaler.actions(t.actions) for t in train]
     # The baselines' behaviour cloning has the settings of the policy they are compared with.
     config = library.policy.config if epochs is None else replace(library.policy.config, epochs=epochs)
-    opal = FixedHorizonPrimitives(config=config, random_state=seed).fit(states, acts)
-    dads = SkillDynamicsPrimitives(n_skills=library.n_skills, config=config, random_state=seed).fit(
-        states, acts
+    baselines = fit_all(
+        {
+            "DADS-style": partial(
+                SkillDynamicsPrimitives(n_skills=library.n_skills, config=config, random_state=seed).fit,
+                states,
+                acts,
+            ),
+            "OPAL-style": partial(FixedHorizonPrimitives(config=config, random_state=seed).fit, states, acts),
+        },
+        n_jobs,
     )
+    opal, dads = baselines["OPAL-style"], baselines["DADS-style"]
     errors: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
     for t, seg in zip(test, segs, strict=True):
         full = scaler.states(t.observations)
@@ -238,6 +251,37 @@ def flat_bc_episode(
     return [n for n in subtasks if n in done]
 
 
+def _flat_bc_playback(
+    library, references, seeds, perturb: int, max_steps: int, n_envs: int | None, on_episode
+) -> dict[str, list[int]]:
+    """Subtasks completed by flat BC told each library task, per seed, in worker processes."""
+    n_workers = n_envs or os.cpu_count() or 1
+    jobs = [(task, list(seeds[i::n_workers])) for task in library.tasks for i in range(n_workers)]
+    jobs = [(task, chunk) for task, chunk in jobs if chunk]
+    work = partial(_flat_bc_in_worker, str(library.path), str(references), perturb, max_steps)
+    counts: dict[str, list[int]] = {task: [] for task in library.tasks}
+    with spawn_pool(n_workers) as pool:
+        for (task, _), done in zip(jobs, pool.map(work, *zip(*jobs, strict=True)), strict=True):
+            counts[task] += done
+            for _ in range(len(done) if on_episode else 0):
+                on_episode()
+    return counts
+
+
+def _flat_bc_in_worker(
+    library_path: str, references_path: str, perturb: int, max_steps: int, task: str, seeds: Sequence[int]
+) -> list[int]:
+    from skills.library import SkillLibrary
+    from skills.references import PolicyReferences
+
+    library, references = SkillLibrary.load(library_path), PolicyReferences.load(references_path)
+    subtasks = list(parse_task(task))
+    kitchen = make_kitchen(max_steps, tasks_to_complete=subtasks, terminate_on_tasks_completed=True)
+    done = [len(flat_bc_episode(library, references, kitchen, task, seed, perturb)) for seed in seeds]
+    kitchen.close()
+    return done
+
+
 def closed_loop(
     library,
     episodes: int,
@@ -249,12 +293,12 @@ def closed_loop(
     n_envs: int | None = None,
     approach: Approach | None = DEFAULT_APPROACH,
 ) -> dict:
-    """Canonical playback per task (with flat BC from `references`, if given, on the same
-    starts) and unseen compositions, on seeds from EVAL_SEED_BASE; p1..p4 and each skill's
-    own success.
+    """Canonical playback per task (with flat BC from the `references` folder, if given, on
+    the same starts) and unseen compositions, on seeds from EVAL_SEED_BASE; p1..p4 and each
+    skill's own success.
 
     SkillEnv episodes run in `n_envs` worker processes (default one per core) through
-    `gymnasium.vector.AsyncVectorEnv` (`play_many`); the flat-BC reference runs in this one."""
+    `gymnasium.vector.AsyncVectorEnv` (`play_many`), then flat BC's in as many processes."""
     seeds = evaluation_seeds(episodes)
     kwargs = dict(
         library=library, perturb_start=perturb_start, max_kitchen_steps=max_kitchen_steps, approach=approach
@@ -280,17 +324,11 @@ def closed_loop(
     for task in library.tasks:
         counts = run(task, lambda u, task=task: canonical_program(u, task))
         rows[f"{task} canonical"] = _p_levels(counts, len(parse_task(task)))
-        if references is not None and references.flat_bc is not None:
-            kitchen = make_kitchen(
-                max_kitchen_steps, tasks_to_complete=list(parse_task(task)), terminate_on_tasks_completed=True
-            )
-            flat = []
-            for seed in seeds:
-                flat.append(len(flat_bc_episode(library, references, kitchen, task, seed, perturb_start)))
-                if on_episode:
-                    on_episode()
-            kitchen.close()
-            rows[f"{task} flat BC"] = _p_levels(flat, len(parse_task(task)))
+    if references is not None:
+        flat = _flat_bc_playback(
+            library, references, seeds, perturb_start, max_kitchen_steps, n_envs, on_episode
+        )
+        rows |= {f"{task} flat BC": _p_levels(c, len(parse_task(task))) for task, c in flat.items()}
     for order in unseen:
         try:
             counts = run(order, lambda u, order=order: compose_program(u, order))

@@ -155,7 +155,7 @@ def run(config: RunConfig, progress: bool = True) -> dict:
     print(f"[demonstrations] {config.dataset_id}: {len(trajectories)} episodes, {data['steps']} steps")
 
     # 2. skill library ----------------------------------------------------------------------
-    from loki_gym.discovery import DiscoverConfig, DiscoveryOutput, discover, split_episodes
+    from loki_gym.discovery import REFERENCES, DiscoverConfig, DiscoveryOutput, discover, split_episodes
     from loki_gym.recipe import KITCHEN, QUICK
 
     discovery_dir = out / "discovery"
@@ -221,7 +221,11 @@ def run(config: RunConfig, progress: bool = True) -> dict:
 
     def closed_loop() -> dict:
         result = evaluate.closed_loop(
-            library, config.episodes, config.perturb_start, references=references, on_episode=bar.update
+            library,
+            config.episodes,
+            config.perturb_start,
+            references=output.root / REFERENCES,
+            on_episode=bar.update,
         )
         return result | {
             "handovers": composition.handover_matrix(

@@ -8,14 +8,16 @@ The high-level program is the canonical sequence per task, which discovery alrea
 
 from __future__ import annotations
 
-from collections.abc import Hashable, Sequence
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field, replace
+from functools import partial
 
 import numpy as np
 
 from skills.align import edges
 from skills.features import ActionPositions, TransitionScaler
 from skills.initiation import InitiationSets
+from skills.parallel import fit_all
 from skills.policy import BCConfig, ConditionedPolicy
 from skills.termination import TerminationConfig, TerminationFunction
 
@@ -149,6 +151,7 @@ def fit_hierarchy(
     progress: bool = False,
     action_positions: ActionPositions | None = None,
     world_features: Sequence[int] | None = None,
+    n_jobs: int | None = None,
 ) -> Hierarchy:
     """Train beta and the policies on discovered segments (normalisation from `scaler`).
 
@@ -158,7 +161,8 @@ def fit_hierarchy(
     sees the robot and only the objects it moves (`skill_inputs`): with "after" positives
     every state from k's end on is "done", so a beta that reads everything also learns what
     happens to follow k in the demonstrations. The policies read everything, with the
-    objects other skills move swapped in from random steps (`BCConfig.context_swap`)."""
+    objects other skills move swapped in from random steps (`BCConfig.context_swap`).
+    The trainings are independent: `n_jobs` runs them side by side (`skills.parallel`)."""
     config = config or HierarchyConfig()
     states = [scaler.states(o) for o in observations]
     acts = [scaler.actions(a) for a in actions]
@@ -174,39 +178,48 @@ def fit_hierarchy(
         moves = skill_effects(states, boundaries, skills, n_skills, world)
         masks = effect_masks(moves, world)
         effects = np.where(masks > 0, moves, 0.0)
-    termination = TerminationFunction(config.termination, random_state=random_state, progress=progress)
-    termination.fit(states, boundaries, skills, n_skills, masks)
+    inner = progress and n_jobs in (None, 1)  # a worker's own bars would interleave
+    onehot_ids = [onehot[i] for i in ids]
     context = None
     if masks is not None and config.policy.context_swap > 0:
         others = context_masks(effects)
         context = [others[i] for i in ids]
-    policy = ConditionedPolicy(config.policy, random_state=random_state, progress=progress)
-    policy.fit(inputs, acts, [onehot[i] for i in ids], positions, desc="LOKI-O policy", context=context)
-    embedding_policy = None
+
+    def policy(bc: BCConfig, conditions, desc: str, swap=None) -> Callable[[], ConditionedPolicy]:
+        unfit = ConditionedPolicy(bc, random_state=random_state, progress=inner)
+        return partial(unfit.fit, inputs, acts, conditions, positions, desc=desc, context=swap)
+
+    fits = {"policy": policy(config.policy, onehot_ids, "LOKI-O policy", context)}
     if config.embedding_policy:
-        embedding_policy = ConditionedPolicy(config.policy, random_state=random_state, progress=progress)
-        embedding_policy.fit(
-            inputs, acts, [embeddings[i] for i in ids], positions, desc="LOKI-E policy", context=context
+        fits["embedding_policy"] = policy(
+            config.policy, [embeddings[i] for i in ids], "LOKI-E policy", context
         )
     task_list = sorted(set(tasks), key=str)
-    flat = None
     if config.flat_bc:
         task_onehot = np.eye(len(task_list), dtype=np.float32)
         conds = [
             np.repeat(task_onehot[[task_list.index(t)]], len(a), axis=0)
             for t, a in zip(tasks, acts, strict=True)
         ]
-        flat = ConditionedPolicy(config.policy, random_state=random_state, progress=progress)
-        flat.fit(inputs, acts, conds, positions, desc="flat BC")
-    paper = None
+        fits["flat_bc"] = policy(config.policy, conds, "flat BC")
     if config.paper_policy:
-        paper = ConditionedPolicy(
-            replace(BCConfig(), epochs=config.policy.epochs), random_state=random_state, progress=progress
-        )
-        paper.fit(inputs, acts, [onehot[i] for i in ids], positions, desc="LOKI-O, the paper's policy")
+        paper_config = replace(BCConfig(), epochs=config.policy.epochs)
+        fits["paper_policy"] = policy(paper_config, onehot_ids, "LOKI-O, the paper's policy")
+    termination = TerminationFunction(config.termination, random_state=random_state, progress=inner)
+    fits["termination"] = partial(termination.fit, states, boundaries, skills, n_skills, masks)
+    fitted = fit_all(fits, n_jobs, desc="stage 3", progress=progress)
     initiation = None
     if action_positions is not None:
         initiation = InitiationSets.from_segments(
             observations, boundaries, skills, n_skills, action_positions.dims
         )
-    return Hierarchy(termination, policy, embedding_policy, flat, task_list, initiation, effects, paper)
+    return Hierarchy(
+        fitted["termination"],
+        fitted["policy"],
+        fitted.get("embedding_policy"),
+        fitted.get("flat_bc"),
+        task_list,
+        initiation,
+        effects,
+        fitted.get("paper_policy"),
+    )

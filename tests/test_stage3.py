@@ -20,6 +20,7 @@ from skills.hierarchy import (
 )
 from skills.library import SkillLibrary
 from skills.naming import name_skills
+from skills.parallel import fit_all
 from skills.policy import BCConfig, ChunkedActor, ConditionedPolicy, _future
 from skills.primitives import FixedHorizonPrimitives, SkillDynamicsPrimitives
 from skills.references import PolicyReferences
@@ -469,3 +470,26 @@ def test_each_component_restores_itself_from_its_saved_entry():
             np.testing.assert_array_equal(back.act(states, cond), est.act(states, cond))
             assert back.relative_
         assert back.config == est.config
+
+
+def test_stage_3_trained_side_by_side_matches_one_after_the_other():
+    """Every fit seeds itself: worker processes give the models the main process gives (up
+    to torch's thread count changing the order of float sums)."""
+    obs, act, tasks = synthetic(n=4)
+    scaler = TransitionScaler().fit(obs, act)
+    emb = skill_embeddings([np.eye(2)] * 4, [[0, 1]] * 4, 2)
+    args = (obs, act, tasks, [[30]] * 4, [[0, 1]] * 4, 2, emb, scaler, FAST)
+    here, side_by_side = fit_hierarchy(*args), fit_hierarchy(*args, n_jobs=2)
+    states = scaler.states(obs[0])
+    cond = np.eye(2, dtype=np.float32)[[1] * len(states)]
+    for a, b in ((here.policy, side_by_side.policy), (here.flat_bc, side_by_side.flat_bc)):
+        np.testing.assert_allclose(a.act(states, cond), b.act(states, cond), atol=1e-4)
+    np.testing.assert_allclose(
+        here.termination.probability(states, 1), side_by_side.termination.probability(states, 1), atol=1e-4
+    )
+
+
+@pytest.mark.parametrize("n_jobs", [0, -2, 1.5])
+def test_fit_all_names_the_valid_n_jobs(n_jobs):
+    with pytest.raises(ValueError, match="n_jobs must be None, -1"):
+        fit_all({"a": lambda: 1, "b": lambda: 2}, n_jobs)

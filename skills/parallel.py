@@ -1,0 +1,66 @@
+"""Independent trainings side by side: `fit_all`.
+
+Stage 3 trains beta and several policies that share their data and nothing else. A small
+MLP's training step does not keep two cores busy (a kitchen-sized LOKI-O epoch takes 2.5 s
+with two torch threads, 2.6 s with one): on a 2-core machine four such trainings side by
+side, one thread each, finish 1.45x sooner than one after the other
+(`benchmarks/parallel_fits.py`, worker start-up included). With `n_jobs` > 1 the fits run in joblib's worker
+processes, each with its share of the cores as torch threads; every fit seeds itself, so
+the result does not depend on where it ran.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping
+from typing import TypeVar
+
+from joblib import Parallel, delayed
+from tqdm.auto import tqdm
+
+T = TypeVar("T")
+
+
+def fit_all(
+    fits: Mapping[str, Callable[[], T]],
+    n_jobs: int | None = None,
+    desc: str = "training",
+    progress: bool = False,
+) -> dict[str, T]:
+    """Call every (picklable, argument-free) fit, `n_jobs` at a time (None or 1: here, one
+    after the other; -1: one per core); returns each one's result under its name. Give the
+    longest first: joblib hands them out in order."""
+    n_jobs = _check_n_jobs(n_jobs)
+    bar = tqdm(total=len(fits), desc=desc, unit="fit", disable=not progress)
+    out: dict[str, T] = {}
+    if n_jobs == 1 or len(fits) < 2:
+        for name, fit in fits.items():
+            bar.set_postfix_str(name)
+            out[name] = fit()
+            bar.update()
+    else:
+        threads = max(1, (os.cpu_count() or 1) // n_jobs)
+        calls = (delayed(_in_worker)(name, fit, threads) for name, fit in fits.items())
+        for name, result in Parallel(n_jobs=n_jobs, return_as="generator_unordered")(calls):
+            out[name] = result
+            bar.set_postfix_str(name)
+            bar.update()
+    bar.close()
+    return {name: out[name] for name in fits}
+
+
+def _in_worker(name: str, fit: Callable[[], T], threads: int) -> tuple[str, T]:
+    import torch
+
+    torch.set_num_threads(threads)  # a worker process of its own: nothing outside it changes
+    return name, fit()
+
+
+def _check_n_jobs(n_jobs: int | None) -> int:
+    if n_jobs is None:
+        return 1
+    if n_jobs == -1:
+        return os.cpu_count() or 1
+    if not isinstance(n_jobs, int) or n_jobs < 1:
+        raise ValueError(f"n_jobs must be None, -1 (one per core) or a positive int, got {n_jobs!r}")
+    return n_jobs
