@@ -126,9 +126,16 @@ def nearest_task(tasks: Sequence[str], order: Sequence[str]) -> str:
     return max(tasks, key=likeness)
 
 
-def flat_bc_runs(library, references, order: Sequence[str], seeds: Sequence[int], perturb: int) -> list[dict]:
+def flat_bc_runs(
+    library,
+    references,
+    order: Sequence[str],
+    seeds: Sequence[int],
+    perturb: int,
+    max_steps: int = FLAT_BC_STEPS,
+) -> list[dict]:
     """Flat BC conditioned on `nearest_task`, from each seed's start, for `order`."""
-    env = make_kitchen(FLAT_BC_STEPS, tasks_to_complete=list(order), terminate_on_tasks_completed=True)
+    env = make_kitchen(max_steps, tasks_to_complete=list(order), terminate_on_tasks_completed=True)
     task = nearest_task(library.tasks, order)
     out = [
         {"completed": flat_bc_episode(library, references, env, task, seed, perturb, order)} for seed in seeds
@@ -147,8 +154,10 @@ def _runs_in_worker(
     order: Sequence[str],
     seeds: Sequence[int],
     perturb: int,
+    max_steps: int = FLAT_BC_STEPS,
 ) -> list[dict]:
-    """One of `PLAYERS` on `order` in a worker process, the files loaded once per worker."""
+    """One of `PLAYERS` on `order` in a worker process, the files loaded once per worker
+    (`max_steps`: flat BC's episode length)."""
     from skills.library import SkillLibrary
     from skills.references import PolicyReferences
 
@@ -166,7 +175,7 @@ def _runs_in_worker(
             "paper", f"{library_path} with {references_path}", lambda: references.paper_library(library)
         )
         return skill_runs(paper, order, seeds, perturb, approach=None)
-    return flat_bc_runs(library, references, order, seeds, perturb)
+    return flat_bc_runs(library, references, order, seeds, perturb, max_steps)
 
 
 def handover_matrix(

@@ -20,7 +20,7 @@ from loki_gym.data.load import Trajectory
 from loki_gym.discovery import DiscoveryOutput
 from loki_gym.envs.programs import canonical_program, compose_program, play_many
 from loki_gym.envs.skill_env import DEFAULT_APPROACH, Approach
-from loki_gym.kitchen import ROBOT_FEATURES, completed, make_kitchen, parse_task, perturbed_start
+from loki_gym.kitchen import ROBOT_FEATURES, completed, parse_task, perturbed_start
 from loki_gym.worker import spawn_pool
 from skills.align import edges
 from skills.baselines import FixedChunkBaseline, PeltBaseline
@@ -255,31 +255,21 @@ def _flat_bc_playback(
     library, references, seeds, perturb: int, max_steps: int, n_envs: int | None, on_episode
 ) -> dict[str, list[int]]:
     """Subtasks completed by flat BC told each library task, per seed, in worker processes."""
+    from loki_gym.composition import _runs_in_worker  # composition imports this module
+
     n_workers = n_envs or os.cpu_count() or 1
     jobs = [(task, list(seeds[i::n_workers])) for task in library.tasks for i in range(n_workers)]
     jobs = [(task, chunk) for task, chunk in jobs if chunk]
-    work = partial(_flat_bc_in_worker, str(library.path), str(references), perturb, max_steps)
+    work = partial(_runs_in_worker, "flat_bc", str(library.path), str(references), max_steps=max_steps)
+    orders = [list(parse_task(task)) for task, _ in jobs]
     counts: dict[str, list[int]] = {task: [] for task in library.tasks}
     with spawn_pool(n_workers) as pool:
-        for (task, _), done in zip(jobs, pool.map(work, *zip(*jobs, strict=True)), strict=True):
-            counts[task] += done
+        runs = pool.map(work, orders, [chunk for _, chunk in jobs], [perturb] * len(jobs))
+        for (task, _), done in zip(jobs, runs, strict=True):
+            counts[task] += [len(run["completed"]) for run in done]
             for _ in range(len(done) if on_episode else 0):
                 on_episode()
     return counts
-
-
-def _flat_bc_in_worker(
-    library_path: str, references_path: str, perturb: int, max_steps: int, task: str, seeds: Sequence[int]
-) -> list[int]:
-    from skills.library import SkillLibrary
-    from skills.references import PolicyReferences
-
-    library, references = SkillLibrary.load(library_path), PolicyReferences.load(references_path)
-    subtasks = list(parse_task(task))
-    kitchen = make_kitchen(max_steps, tasks_to_complete=subtasks, terminate_on_tasks_completed=True)
-    done = [len(flat_bc_episode(library, references, kitchen, task, seed, perturb)) for seed in seeds]
-    kitchen.close()
-    return done
 
 
 def closed_loop(
