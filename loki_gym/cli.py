@@ -48,7 +48,7 @@ def _discover(args: argparse.Namespace) -> int:
 
     start = time.perf_counter()
     config = DiscoverConfig(dataset_id=args.dataset_id, seed=args.seed, test_fraction=args.test_fraction)
-    model, segments, library = discover(config, args.out, progress=not args.quiet)
+    model, segments, library = discover(config, args.out, progress=not args.quiet, force=args.force)
     n_test = sum(v["split"] == "test" for v in segments.values())
     print(
         f"discovered {library.n_skills} skills ({len(model.intrinsic_skills_)} shared across tasks) "
@@ -213,6 +213,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--out",
         default="out/discovery",
         help="output folder: new, empty or an earlier output, which it replaces (default out/discovery)",
+    )
+    dis.add_argument(
+        "--force",
+        action="store_true",
+        help="replace --out even if it is not a discovery output (never the working directory)",
     )
     dis.add_argument("--seed", type=int, default=0)
     dis.add_argument(

@@ -18,10 +18,12 @@ from pathlib import Path
 import numpy as np
 
 from loki_gym.data.generate import DEFAULT_DATASET_ID
-from loki_gym.data.load import Trajectory, load_trajectories
+from loki_gym.data.load import Trajectory, check_dataset_id, load_trajectories
 from loki_gym.kitchen import ENV_ID, KITCHEN_ACTIONS, OBJECT_POSITIONS
 from loki_gym.naming import kitchen_segment_name
 from loki_gym.recipe import KITCHEN, Recipe
+from skills import library as library_format
+from skills import references as references_format
 from skills.discovery import SkillDiscovery
 from skills.hierarchy import fit_hierarchy, skill_embeddings
 from skills.library import SkillLibrary, package_version
@@ -30,9 +32,12 @@ from skills.references import PolicyReferences
 from skills.saving import (
     SavedFileError,
     check_file,
+    check_space,
     check_writable,
+    exclusive,
     read_arrays,
     read_json,
+    recover,
     sha256,
     write_folder,
 )
@@ -40,6 +45,11 @@ from skills.saving import (
 #: The files of a discovery output folder.
 OUTPUT_MANIFEST, LIBRARY, REFERENCES = "discovery.json", "library", "references"
 SEGMENTS, SIGNALS = "segments.json", "signals.npz"
+LIBRARY_MANIFEST = f"{LIBRARY}/{library_format.MANIFEST}"
+REFERENCES_MANIFEST = f"{REFERENCES}/{references_format.MANIFEST}"
+#: Files whose SHA-256 `discovery.json` keeps (the two folders' manifests hash their own files).
+CHECKED_FILES = (SEGMENTS, SIGNALS, LIBRARY_MANIFEST, REFERENCES_MANIFEST)
+OUTPUT_FILES = {OUTPUT_MANIFEST, LIBRARY, REFERENCES, SEGMENTS, SIGNALS}
 
 
 @dataclass(frozen=True)
@@ -50,6 +60,11 @@ class DiscoverConfig:
     seed: int = 0
     test_fraction: float = 1 / 3
     """Share of each task's episodes held out from fitting (for evaluation)."""
+
+    def __post_init__(self) -> None:
+        check_dataset_id(self.dataset_id)
+        if not 0.0 <= self.test_fraction < 1.0:
+            raise ValueError(f"test_fraction must be in [0, 1), got {self.test_fraction}")
 
 
 def split_episodes(trajectories: Sequence[Trajectory], test_fraction: float, seed: int):
@@ -75,6 +90,7 @@ def discover(
     recipe: Recipe = KITCHEN,
     discovery: SkillDiscovery | None = None,
     n_jobs: int = -1,
+    force: bool = False,
 ) -> tuple[SkillDiscovery, dict, SkillLibrary]:
     """Stages 1-3 on the training split with `recipe` (`discovery`, if given, replaces its
     stages 1 and 2, for ablations; stage 3's trainings run `n_jobs` at a time, default one
@@ -86,56 +102,60 @@ def discover(
     - `discovery.json`: the dataset id, the split, timings and the files' SHA-256.
 
     The folder is written whole or not at all; `out` must be new, empty or an earlier
-    discovery output, which is checked before any training."""
+    discovery output (anything else only with `force`), which is checked, with the free
+    space and `out`'s lock, before any training."""
     out = Path(out).resolve()
-    check_writable(out, OUTPUT_MANIFEST, "discovery output", DiscoveryError)
-    trajectories = load_trajectories(config.dataset_id)
-    train, test = split_episodes(trajectories, config.test_fraction, config.seed)
-    model = discovery or recipe.discovery(config.seed, progress)
-    obs, act, tasks = [t.observations for t in train], [t.actions for t in train], [t.task for t in train]
-    start = time.perf_counter()
-    model.fit(obs, act, tasks)
-    fit_seconds = time.perf_counter() - start
-    segments, signals = {}, {}
-    for t, bounds, skills, emb, sig, refined in zip(
-        train,
-        model.boundaries_,
-        model.skills_,
-        model.segment_embeddings_,
-        model.train_signals_,
-        model.refined_boundaries_,
-        strict=True,
-    ):
-        segments[str(t.episode_id)] = _entry(t.task, "train", bounds, skills, emb)
-        signals |= _signals(t.episode_id, sig.macro, sig.error, sig.candidates, refined)
-    for t in test:
-        seg = model.segment(t.observations, t.actions, t.task)
-        segments[str(t.episode_id)] = _entry(t.task, "test", seg.boundaries, seg.skills, seg.embeddings)
-        signals |= _signals(t.episode_id, seg.macro, seg.error, seg.candidates, None)
-    segments = dict(sorted(segments.items(), key=lambda kv: int(kv[0])))
-    start = time.perf_counter()
-    library, references = make_library(model, obs, act, tasks, config, recipe, progress, n_jobs)
-    seconds = {"stages_1_2": round(fit_seconds, 1), "stage_3": round(time.perf_counter() - start, 1)}
+    with exclusive(out, DiscoveryError):  # a second writer of `out` is refused before it trains
+        recover(out)
+        check_writable(out, OUTPUT_MANIFEST, "discovery output", DiscoveryError, OUTPUT_FILES, force)
+        check_space(out, DiscoveryError)
+        trajectories = load_trajectories(config.dataset_id)
+        train, test = split_episodes(trajectories, config.test_fraction, config.seed)
+        model = discovery or recipe.discovery(config.seed, progress)
+        obs, act, tasks = [t.observations for t in train], [t.actions for t in train], [t.task for t in train]
+        start = time.perf_counter()
+        model.fit(obs, act, tasks)
+        fit_seconds = time.perf_counter() - start
+        segments, signals = {}, {}
+        for t, bounds, skills, emb, sig, refined in zip(
+            train,
+            model.boundaries_,
+            model.skills_,
+            model.segment_embeddings_,
+            model.train_signals_,
+            model.refined_boundaries_,
+            strict=True,
+        ):
+            segments[str(t.episode_id)] = _entry(t.task, "train", bounds, skills, emb)
+            signals |= _signals(t.episode_id, sig.macro, sig.error, sig.candidates, refined)
+        for t in test:
+            seg = model.segment(t.observations, t.actions, t.task)
+            segments[str(t.episode_id)] = _entry(t.task, "test", seg.boundaries, seg.skills, seg.embeddings)
+            signals |= _signals(t.episode_id, seg.macro, seg.error, seg.candidates, None)
+        segments = dict(sorted(segments.items(), key=lambda kv: int(kv[0])))
+        start = time.perf_counter()
+        library, references = make_library(model, obs, act, tasks, config, recipe, progress, n_jobs)
+        seconds = {"stages_1_2": round(fit_seconds, 1), "stage_3": round(time.perf_counter() - start, 1)}
 
-    def build(folder: Path) -> None:
-        library.save(folder / LIBRARY)
-        references.save(folder / REFERENCES)
-        (folder / SEGMENTS).write_text(json.dumps(segments))
-        np.savez_compressed(folder / SIGNALS, **signals)
-        manifest = {
-            "dataset_id": config.dataset_id,
-            "seed": config.seed,
-            "test_fraction": config.test_fraction,
-            "train_episodes": [t.episode_id for t in train],
-            "test_episodes": [t.episode_id for t in test],
-            "seconds": seconds,
-            "written_by": package_version(),
-            "recipe": recipe.to_dict(),
-            "files": {name: sha256(folder / name) for name in (SEGMENTS, SIGNALS)},
-        }
-        (folder / OUTPUT_MANIFEST).write_text(json.dumps(manifest, indent=1))
+        def build(folder: Path) -> None:
+            library.save(folder / LIBRARY)
+            references.save(folder / REFERENCES)
+            (folder / SEGMENTS).write_text(json.dumps(segments))
+            np.savez_compressed(folder / SIGNALS, **signals)
+            manifest = {
+                "dataset_id": config.dataset_id,
+                "seed": config.seed,
+                "test_fraction": config.test_fraction,
+                "train_episodes": [t.episode_id for t in train],
+                "test_episodes": [t.episode_id for t in test],
+                "seconds": seconds,
+                "written_by": package_version(),
+                "recipe": recipe.to_dict(),
+                "files": {name: sha256(folder / name) for name in CHECKED_FILES},
+            }
+            (folder / OUTPUT_MANIFEST).write_text(json.dumps(manifest, indent=1))
 
-    write_folder(out, build, OUTPUT_MANIFEST, "discovery output", DiscoveryError)
+        write_folder(out, build, OUTPUT_MANIFEST, "discovery output", DiscoveryError, OUTPUT_FILES, force)
     library.path = out / LIBRARY
     return model, segments, library
 
@@ -238,21 +258,32 @@ class DiscoveryOutput:
     def library_path(self) -> Path:
         return self.root / LIBRARY
 
+    def checked(self, name: str) -> Path:
+        """The path of one of `CHECKED_FILES`, after checking it against `discovery.json`."""
+        files = self.manifest.get("files")
+        if not isinstance(files, dict) or not isinstance(files.get(name), str):
+            raise DiscoveryError(
+                f"{self.root / OUTPUT_MANIFEST}: keeps no SHA-256 of {name}; remake the output with "
+                "`loki discover`"
+            )
+        check_file(self.root / name, files[name], DiscoveryError)
+        return self.root / name
+
     def library(self) -> SkillLibrary:
+        self.checked(LIBRARY_MANIFEST)
         return SkillLibrary.load(self.library_path)
 
     def references(self) -> PolicyReferences:
+        self.checked(REFERENCES_MANIFEST)
         return PolicyReferences.load(self.root / REFERENCES)
 
     def segments(self) -> dict:
         """Episode id (a string) -> task, split, boundaries, skills, segment embeddings."""
-        path = self.root / SEGMENTS
-        check_file(path, self.manifest["files"][SEGMENTS], DiscoveryError)
-        return read_json(path, DiscoveryError)
+        return read_json(self.checked(SEGMENTS), DiscoveryError)
 
     def signals(self) -> dict[str, np.ndarray]:
         """ "<episode id>/<signal>" -> per-step array (entropy, code_log_probs, error, ...)."""
-        return read_arrays(self.root / SIGNALS, self.manifest["files"][SIGNALS], DiscoveryError)
+        return read_arrays(self.checked(SIGNALS), self.manifest["files"][SIGNALS], DiscoveryError)
 
 
 def _signals(episode_id: int, macro, error, candidates, refined) -> dict[str, np.ndarray]:

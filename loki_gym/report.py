@@ -7,47 +7,54 @@ Every number in the report is read from the same `results` dict that is written 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
+
+from skills.saving import SavedFileError, write_folder
 
 
 def _pct(x) -> str:
     return "-" if x is None else f"{100 * x:.1f}%"
 
 
-def write_report(results: dict, out: Path, discovery_dir: Path, dataset_id: str, trajectories) -> None:
-    from loki_gym.discovery import DiscoveryOutput
-    from loki_gym.viz.dataset_view import record_episode
-    from loki_gym.viz.figures import handover_heat_maps, paper_figures, success_bars
+#: `loki run`'s report folder and what it holds.
+REPORT_DIR = "report"
+REPORT_FILES = {"report.md", "results.json", "recording.rrd", "figures"}
 
-    figures = out / "figures"
-    figures.mkdir(parents=True, exist_ok=True)
+
+def write_report(results: dict, out: Path, discovery_dir: Path, dataset_id: str, trajectories) -> Path:
+    """Write `<out>/report/` (report.md, results.json, figures/, recording.rrd) whole or not at
+    all: it is built beside the old one and swapped in, so a kill never leaves a mix."""
+    from loki_gym.discovery import DiscoveryOutput
+
+    folder = Path(out).resolve() / REPORT_DIR
     segments = DiscoveryOutput.open(discovery_dir, dataset_id).segments()
     held_out = [int(k) for k, v in segments.items() if v["split"] == "test"] or [int(next(iter(segments)))]
     episode = held_out[0]
-    paper_figures(discovery_dir, dataset_id, episode, figures)
-    rows = {k: v for k, v in results["closed_loop"]["rows"].items() if "p1" in v}
-    if rows:
-        success_bars(rows, figures / "success.png", "closed-loop success (p_k: at least k subtasks)")
-    handover_heat_maps(results["closed_loop"]["handovers"], figures / "handovers.png")
-    record_episode(dataset_id, episode, out / "recording.rrd", discovery_dir)
     results["outputs"] = {
-        "report": str(out / "report.md"),
-        "results": str(out / "results.json"),
-        "figures": sorted(str(p) for p in figures.glob("*.png")),
-        "recording": str(out / "recording.rrd"),
+        "report": str(folder / "report.md"),
+        "results": str(folder / "results.json"),
+        "recording": str(folder / "recording.rrd"),
         "recorded_episode": episode,
     }
-    _atomic_text(out / "results.json", json.dumps(results, indent=1, default=str))
-    _atomic_text(out / "report.md", markdown(results))
 
+    def build(staging: Path) -> None:
+        from loki_gym.viz.dataset_view import record_episode
+        from loki_gym.viz.figures import handover_heat_maps, paper_figures, success_bars
 
-def _atomic_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}-", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
+        figures = staging / "figures"
+        figures.mkdir()
+        paper_figures(discovery_dir, dataset_id, episode, figures)
+        rows = {k: v for k, v in results["closed_loop"]["rows"].items() if "p1" in v}
+        if rows:
+            success_bars(rows, figures / "success.png", "closed-loop success (p_k: at least k subtasks)")
+        handover_heat_maps(results["closed_loop"]["handovers"], figures / "handovers.png")
+        record_episode(dataset_id, episode, staging / "recording.rrd", discovery_dir)
+        pngs = sorted(f.name for f in figures.glob("*.png"))
+        results["outputs"]["figures"] = [str(folder / "figures" / name) for name in pngs]
+        (staging / "results.json").write_text(json.dumps(results, indent=1, default=str))
+        (staging / "report.md").write_text(markdown(results))
+
+    return write_folder(folder, build, "report.md", "loki run report", SavedFileError, REPORT_FILES)
 
 
 def markdown(r: dict) -> str:

@@ -8,7 +8,8 @@ Stages, each written atomically and reused when its inputs and settings are unch
 3. evaluation on the held-out split: segmentation against the ground truth with the
    baselines, termination, the paper's Table I, skill names;
 4. closed loop: canonical playback, the flat BC reference and unseen compositions;
-5. report: `report.md`, `results.json`, PNG figures and a rerun recording.
+5. report: `report/`, with `report.md`, `results.json`, PNG figures and a rerun recording,
+   written whole or not at all.
 """
 
 from __future__ import annotations
@@ -21,16 +22,19 @@ import platform
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from importlib.metadata import version
 from pathlib import Path
 
+import minari
 from tqdm.auto import tqdm
 
 from loki_gym.data.generate import DEFAULT_DATASET_ID, DEFAULT_TASKS, GenerateConfig, generate
-from loki_gym.data.load import DatasetError, load_trajectories, load_truth, open_dataset
+from loki_gym.data.load import DatasetError, check_dataset_id, load_trajectories, load_truth, open_dataset
 from loki_gym.kitchen import SUBTASKS
 from skills.library import package_version
+from skills.saving import SavedFileError, check_writable, exclusive, read_json, sha256
 
 QUICK_DATASET_ID = "loki/kitchen-quick-v1"
 #: The paper's figures (Table I and section IV) for the report.
@@ -53,6 +57,13 @@ class RunConfig:
     orders: int = 20
     """Random unseen orders drawn (`loki_gym.composition.DRAW_SEED`)."""
     perturb_start: int = 8
+
+    def __post_init__(self) -> None:
+        check_dataset_id(self.dataset_id)
+        for name in ("episodes", "composition_episodes", "orders", "perturb_start"):
+            value, least = getattr(self, name), 0 if name == "perturb_start" else 1
+            if not isinstance(value, int) or isinstance(value, bool) or value < least:
+                raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
 
     def effective(self) -> RunConfig:
         if not self.quick:
@@ -81,17 +92,26 @@ def _digest(obj) -> str:
 
 class Stages:
     """Stamps: a stage is reused when its stamp (a digest of its inputs, the recipe among
-    them, and of the package version) is unchanged."""
+    them, and of the package version) is unchanged and what it wrote is still there."""
 
     def __init__(self, out: Path):
         self.dir = out / "stages"
 
-    def done(self, name: str, inputs: dict) -> dict | None:
+    def done(self, name: str, inputs: dict, still_there: Callable[[dict], bool] | None = None) -> dict | None:
         stamp = self.dir / f"{name}.json"
         if not stamp.is_file():
             return None
-        content = json.loads(stamp.read_text())
-        return content if content.get("inputs") == self._digest(inputs) else None
+        try:
+            content = read_json(stamp)
+        except SavedFileError as problem:
+            print(f"[{name}] {problem}: running the stage again")
+            return None
+        if content.get("inputs") != self._digest(inputs) or "result" not in content:
+            return None
+        if still_there is not None and not still_there(content["result"]):
+            print(f"[{name}] its output is missing or changed since it ran: running it again")
+            return None
+        return content
 
     def finish(self, name: str, inputs: dict, result: dict) -> None:
         _atomic_json(self.dir / f"{name}.json", {"inputs": self._digest(inputs), "result": result})
@@ -102,17 +122,29 @@ class Stages:
         return _digest(inputs | {"written_by": package_version()})
 
 
+#: What a `loki run` output folder holds (besides the hidden files of writes under way).
+RUN_FILES = {"stages", "discovery", "report"}
+
+
 def run(config: RunConfig, progress: bool = True) -> dict:
-    """Run (or resume) every stage; returns the results written to `results.json`."""
+    """Run (or resume) every stage; returns the results written to `results.json`. The output
+    folder must be new, empty or an earlier run's; one run at a time writes it."""
+    out = Path(config.effective().out).resolve()
+    with exclusive(out, SavedFileError):
+        check_writable(out, "stages", "loki run folder", SavedFileError, RUN_FILES)
+        return _run(config, progress)
+
+
+def _run(config: RunConfig, progress: bool = True) -> dict:
     started = time.perf_counter()
     config = config.effective()
     out = Path(config.out)
     stages = Stages(out)
     timings: dict[str, float] = {}
 
-    def stage(name: str, inputs: dict, work):
+    def stage(name: str, inputs: dict, work, still_there=None):
         t = time.perf_counter()
-        cached = stages.done(name, inputs)
+        cached = stages.done(name, inputs, still_there)
         if cached is not None:
             print(f"[{name}] reused (inputs unchanged)")
             return cached["result"]
@@ -132,19 +164,22 @@ def run(config: RunConfig, progress: bool = True) -> dict:
     )
 
     def demonstrations() -> dict:
-        if ours and not _dataset_matches(config.dataset_id, gen):
-            summary = generate(gen, progress=progress)
-            return {"generated": True, "episodes": summary.kept}
+        generated = ours and not _dataset_matches(config.dataset_id, gen)
+        if generated:
+            generate(gen, progress=progress)
         try:
             n = open_dataset(config.dataset_id).total_episodes
         except DatasetError as error:
             raise DatasetError(
                 f"{error}; for D4RL data run `minari download {config.dataset_id}` first"
             ) from None
-        return {"generated": False, "episodes": int(n)}
+        return {"generated": generated, "episodes": int(n), "fingerprint": _fingerprint(config.dataset_id)}
 
     data = stage(
-        "demonstrations", {"dataset": config.dataset_id, "gen": asdict(gen) if ours else None}, demonstrations
+        "demonstrations",
+        {"dataset": config.dataset_id, "gen": asdict(gen) if ours else None},
+        demonstrations,
+        lambda result: result.get("fingerprint") == _fingerprint(config.dataset_id),
     )
     trajectories = load_trajectories(config.dataset_id)
     data |= {
@@ -155,7 +190,14 @@ def run(config: RunConfig, progress: bool = True) -> dict:
     print(f"[demonstrations] {config.dataset_id}: {len(trajectories)} episodes, {data['steps']} steps")
 
     # 2. skill library ----------------------------------------------------------------------
-    from loki_gym.discovery import REFERENCES, DiscoverConfig, DiscoveryOutput, discover, split_episodes
+    from loki_gym.discovery import (
+        CHECKED_FILES,
+        REFERENCES,
+        DiscoverConfig,
+        DiscoveryOutput,
+        discover,
+        split_episodes,
+    )
     from loki_gym.recipe import KITCHEN, QUICK
 
     discovery_dir = out / "discovery"
@@ -165,10 +207,24 @@ def run(config: RunConfig, progress: bool = True) -> dict:
     def build_library() -> dict:
         t = time.perf_counter()
         _, _, library = discover(discover_config, discovery_dir, progress, recipe)
-        return {"seconds": time.perf_counter() - t, "skills": library.skill_names}
+        return {
+            "seconds": time.perf_counter() - t,
+            "skills": library.skill_names,
+            "discovery": sha256(discovery_dir / "discovery.json"),
+        }
+
+    def library_still_there(result: dict) -> bool:
+        try:
+            output = DiscoveryOutput.open(discovery_dir, config.dataset_id)
+            for name in CHECKED_FILES:
+                output.checked(name)
+            output.library(), output.references()
+            return result.get("discovery") == sha256(output.root / "discovery.json")
+        except SavedFileError:
+            return False
 
     stamp = {"data": data, "discover": asdict(discover_config), "recipe": recipe.to_dict()}
-    lib_info = stage("library", stamp, build_library)
+    lib_info = stage("library", stamp, build_library, library_still_there)
     output = DiscoveryOutput.open(discovery_dir, config.dataset_id)
     library, references = output.library(), output.references()
     library_dir = output.library_path
@@ -177,9 +233,8 @@ def run(config: RunConfig, progress: bool = True) -> dict:
     # 3. evaluation on held-out trajectories -----------------------------------------------
     from loki_gym import evaluate
 
-    manifest_digest = _digest(
-        [(discovery_dir / name).read_text() for name in ("discovery.json", "library/manifest.json")]
-    )
+    # what the later stages read: the split, the recipe and every file's SHA-256 (not timings)
+    manifest_digest = _digest({k: v for k, v in output.manifest.items() if k != "seconds"})
 
     def evaluation() -> dict:
         truth = load_truth(config.dataset_id)
@@ -283,6 +338,15 @@ def run(config: RunConfig, progress: bool = True) -> dict:
 
 def _share(x: float | None) -> str:
     return "-" if x is None else f"{x:.0%}"
+
+
+def _fingerprint(dataset_id: str) -> str | None:
+    """A cheap digest of a dataset as stored (its metadata and the size of its data file)."""
+    data = minari.storage.get_dataset_path(dataset_id) / "data"
+    try:
+        return _digest([(data / "metadata.json").read_text(), (data / "main_data.hdf5").stat().st_size])
+    except OSError:
+        return None
 
 
 def _dataset_matches(dataset_id: str, gen: GenerateConfig) -> bool:

@@ -44,8 +44,10 @@ def check_trajectories(
                 f"trajectory {i}: dimensions {(obs.shape[1], act.shape[1])} differ from "
                 f"trajectory 0's {dims} (observation, action)"
             )
-        if not (np.isfinite(obs).all() and np.isfinite(act).all()):
-            raise ValueError(f"trajectory {i}: contains NaN or inf")
+        for name, values in (("observations", obs), ("actions", act)):
+            bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
+            if len(bad):
+                raise ValueError(f"trajectory {i} (0-based): {name} hold NaN or inf from step {bad[0]}")
         if len(act) < min_length:
             raise ValueError(
                 f"trajectory {i}: {len(act)} steps, shorter than the {min_length} this stage needs"
@@ -104,10 +106,25 @@ class TransitionScaler:
 
     @classmethod
     def from_dict(cls, d: dict) -> TransitionScaler:
+        """A fitted scaler from `to_dict`'s values, refused (ValueError) unless they are finite,
+        the stds positive, and the state and action arrays of matching lengths."""
         scaler = cls(min_std=float(d["min_std"]))
         for k in ("obs_mean_", "obs_std_", "delta_std_", "act_mean_", "act_std_"):
-            setattr(scaler, k, np.asarray(d[k], dtype=np.float64))
-        scaler.keep_ = np.asarray(d["keep_"], dtype=int)
+            values = np.asarray(d[k], dtype=np.float64)
+            if values.ndim != 1 or not np.isfinite(values).all():
+                raise ValueError(f"normalisation {k} must be a list of finite numbers")
+            if k.endswith("std_") and (values <= 0).any():
+                raise ValueError(f"normalisation {k} must be positive")
+            setattr(scaler, k, values)
+        keep = np.asarray(d["keep_"])
+        if keep.ndim != 1 or not np.issubdtype(keep.dtype, np.integer) or (keep < 0).any():
+            raise ValueError("normalisation keep_ must be a list of observation indices (integers >= 0)")
+        scaler.keep_ = keep.astype(int)
+        n = len(scaler.keep_)
+        if {len(scaler.obs_mean_), len(scaler.obs_std_), len(scaler.delta_std_)} != {n} or len(
+            scaler.act_mean_
+        ) != len(scaler.act_std_):
+            raise ValueError("normalisation arrays have mismatched lengths")
         return scaler
 
 
@@ -150,4 +167,7 @@ class ActionPositions:
 
     @classmethod
     def from_dict(cls, d: dict) -> ActionPositions:
-        return cls(dims=tuple(int(x) for x in d["dims"]), scale=float(d["scale"]))
+        dims, scale = d["dims"], float(d["scale"])
+        if not all(isinstance(x, int) and x >= 0 for x in dims) or not (np.isfinite(scale) and scale > 0):
+            raise ValueError(f"action_positions needs dims >= 0 and a finite positive scale, got {d}")
+        return cls(dims=tuple(dims), scale=scale)

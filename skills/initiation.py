@@ -57,6 +57,8 @@ class InitiationSets:
                 f"initiation positions must be (n, P) with one skill id per row, got "
                 f"{self.positions.shape} positions and {self.skills.shape} skills"
             )
+        if not np.isfinite(self.positions).all():
+            raise ValueError("initiation positions hold NaN or inf")
         missing = sorted(set(range(self.n_skills)) - set(self.skills.tolist()))
         if missing or (len(self.skills) and not 0 <= self.skills.min() <= self.skills.max() < self.n_skills):
             raise ValueError(

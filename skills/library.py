@@ -206,7 +206,8 @@ class SkillLibrary:
                 components["initiation"] = {"file": INITIATION, "sha256": digest}
             (folder / MANIFEST).write_text(json.dumps(self._manifest(components), indent=1))
 
-        self.path = write_folder(Path(path), build, MANIFEST, "skill library", LibraryError)
+        files = {MANIFEST, TERMINATION, POLICY, INITIATION}
+        self.path = write_folder(Path(path), build, MANIFEST, "skill library", LibraryError, files)
         return self.path
 
     def _manifest(self, components: dict) -> dict:
@@ -252,13 +253,17 @@ class SkillLibrary:
         scaler = TransitionScaler.from_dict(m["normalisation"])
         names = [s["name"] for s in sorted(m["skills"], key=lambda s: s["id"])]
         n_skills, n_state = len(names), len(scaler.keep_)
-        if not np.all(np.isfinite(np.concatenate([scaler.obs_mean_, scaler.obs_std_, scaler.act_std_]))):
-            raise ValueError("the normalisation holds NaN or inf")
+        if sorted(s["id"] for s in m["skills"]) != list(range(n_skills)):
+            raise ValueError(f"skill ids must be 0..{n_skills - 1}, each once")
         sequences = {t: [int(s) for s in seq] for t, seq in m["canonical_sequences"].items()}
         bad = sorted({s for seq in sequences.values() for s in seq if not 0 <= s < n_skills})
         if bad:
             raise ValueError(f"canonical sequences name skills {bad}; the library has 0..{n_skills - 1}")
         components = m["components"]
+        expected = {"termination": TERMINATION, "policy": POLICY, "initiation": INITIATION}
+        for name, entry in components.items():
+            if expected.get(name) != entry["file"]:
+                raise ValueError(f"component {name!r} names file {entry['file']!r}; a library has {expected}")
 
         def tensors(name: str) -> dict:
             entry = components[name]
@@ -286,6 +291,8 @@ class SkillLibrary:
             raise ValueError(
                 f"skill_effects is {effects.shape}, not (skills, state dims) {(n_skills, n_state)}"
             )
+        if effects is not None and not (np.isfinite(effects).all() and (effects >= 0).all()):
+            raise ValueError("skill_effects must be finite and >= 0")
         return cls(
             env_id=m["env_id"],
             tasks=list(m["tasks"]),

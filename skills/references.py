@@ -93,13 +93,19 @@ class PolicyReferences:
             }
             (folder / MANIFEST).write_text(json.dumps(manifest, indent=1))
 
-        return write_folder(Path(path), build, MANIFEST, "policy references")
+        files = {MANIFEST, *FILES.values()}
+        return write_folder(Path(path), build, MANIFEST, "policy references", contents=files)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> PolicyReferences:
         root = Path(path)
         m = read_json(root / MANIFEST)
         try:
+            for name, entry in m["components"].items():
+                if FILES.get(name) != entry["file"]:
+                    raise ValueError(f"component {name!r} names file {entry['file']!r}; known: {FILES}")
+            if not np.isfinite(np.asarray(m["skill_embeddings"], dtype=np.float64)).all():
+                raise ValueError("skill_embeddings hold NaN or inf")
             policies = {
                 name: ConditionedPolicy.from_saved(entry, read_tensors(root / entry["file"], entry["sha256"]))
                 for name, entry in m["components"].items()

@@ -22,6 +22,7 @@ SIM_MODULES = {
     "test_dataset.py",
     "test_discovery_kitchen.py",
     "test_experts.py",
+    "test_kitchen_files.py",
     "test_run.py",
     "test_skill_env.py",
     "test_viz.py",

@@ -3,16 +3,21 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
+
+import pytest
 
 from loki_gym.run import RunConfig, run
+from skills.saving import SavedFileError
 
 
-def test_quick_run_report_agrees_and_resumes(discovery_dataset, tmp_path, capsys):
+def test_quick_run_report_agrees_and_resumes(discovery_dataset, tmp_path, capsys, monkeypatch):
     config = RunConfig(dataset_id=discovery_dataset, out=str(tmp_path / "run"), quick=True, episodes=1)
     first = run(config, progress=False)
     out = tmp_path / "run"
-    results = json.loads((out / "results.json").read_text())
-    report = (out / "report.md").read_text()
+    report_dir = out / "report"
+    results = json.loads((report_dir / "results.json").read_text())
+    report = (report_dir / "report.md").read_text()
     loki = results["evaluation"]["segmentation"]["rows"]["LOKI (stages 1-2)"]
     assert f"| LOKI (stages 1-2) | {loki['f1_4']:.3f} |" in report
     ratio = results["evaluation"]["policies"]["loki_o_over_flat_bc"]
@@ -23,7 +28,9 @@ def test_quick_run_report_agrees_and_resumes(discovery_dataset, tmp_path, capsys
     for name, row in results["closed_loop"]["rows"].items():
         if "all" in row:
             assert f"| {name} | {100 * row['all']:.1f}% |" in report
-    assert (out / "recording.rrd").stat().st_size > 0 and (out / "figures" / "fig5_pca.png").is_file()
+    assert (report_dir / "recording.rrd").stat().st_size > 0
+    assert (report_dir / "figures" / "fig5_pca.png").is_file()
+    assert sorted(p.name for p in out.iterdir()) == ["discovery", "report", "stages"]  # nothing left over
     assert (out / "discovery" / "library" / "manifest.json").is_file()
     capsys.readouterr()
 
@@ -31,3 +38,41 @@ def test_quick_run_report_agrees_and_resumes(discovery_dataset, tmp_path, capsys
     printed = capsys.readouterr().out
     assert printed.count("reused (inputs unchanged)") == 4  # demonstrations, library, evaluation, loop
     assert again["evaluation"] == first["evaluation"] and again["closed_loop"] == first["closed_loop"]
+
+    # killed while writing the report: the previous report stays whole, nothing is left over
+    import loki_gym.viz.dataset_view as view
+
+    def report_files() -> dict:
+        return {p.relative_to(out): p.read_bytes() for p in report_dir.rglob("*") if p.is_file()}
+
+    def killed(dataset_id, episode, target, discovery):
+        Path(target).write_bytes(b"half a recording")
+        raise KeyboardInterrupt
+
+    before = report_files()
+    with monkeypatch.context() as patch:
+        patch.setattr(view, "record_episode", killed)
+        with pytest.raises(KeyboardInterrupt):
+            run(config, progress=False)
+    assert report_files() == before
+    assert sorted(p.name for p in out.iterdir()) == ["discovery", "report", "stages"]
+
+    # a stamp is trusted only when readable and with its output still there
+    (out / "stages" / "demonstrations.json").write_text('{"inputs": "12')
+    (out / "discovery" / "segments.json").unlink()
+    capsys.readouterr()
+    run(config, progress=False)
+    printed = capsys.readouterr().out
+    assert "[library] its output is missing or changed since it ran: running it again" in printed
+    assert "demonstrations.json: not valid JSON" in printed and "running the stage again" in printed
+    assert printed.count("reused (inputs unchanged)") == 2  # the same library: evaluation and loop
+    assert (out / "discovery" / "segments.json").is_file()
+
+
+def test_a_run_refuses_a_folder_it_did_not_write(tmp_path):
+    notes = tmp_path / "notes"
+    notes.mkdir()
+    (notes / "todo.txt").write_text("mine")
+    with pytest.raises(SavedFileError, match="holds todo.txt but no stages"):
+        run(RunConfig(dataset_id="loki/none-v0", out=str(notes)), progress=False)
+    assert sorted(p.name for p in notes.iterdir()) == ["todo.txt"]

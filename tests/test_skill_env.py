@@ -9,6 +9,7 @@ import functools
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env
 
 import loki_gym  # noqa: F401
@@ -170,8 +171,15 @@ def test_bad_settings_are_named(tiny_library):
         Approach(speed=2.0)
     with pytest.raises(ValueError, match="max_skill_steps"):
         SkillEnv(tiny_library, tasks_to_complete=TASK, max_skill_steps=0)
-    with pytest.raises(ValueError, match="max_kitchen_steps"):
-        SkillEnv(tiny_library, tasks_to_complete=TASK, max_kitchen_steps=0)
+    for bad in (0, 1.5, "10", True):
+        with pytest.raises(ValueError, match=f"max_kitchen_steps must be an integer .* got {bad!r}"):
+            SkillEnv(tiny_library, tasks_to_complete=TASK, max_kitchen_steps=bad)
+    with pytest.raises(ValueError, match="perturb_start must be an integer"):
+        SkillEnv(tiny_library, tasks_to_complete=TASK, perturb_start=2.5)
+    raw = SkillEnv(tiny_library, tasks_to_complete=TASK)  # outside gym.make: no OrderEnforcing
+    with pytest.raises(ResetNeeded, match=r"step\(\) before reset\(\)"):
+        raw.step(0)
+    raw.close()
     env = gym.make("LokiKitchenSkills-v0", library=tiny_library.path, max_kitchen_steps=37)
     assert env.unwrapped.kitchen.spec.max_episode_steps == 37  # reaches the kitchen, not gym.make
     env.close()

@@ -52,7 +52,9 @@ def test_nan_short_and_lonely_inputs_get_clear_errors():
     obs, act, tasks = synthetic()
     bad = [o.copy() for o in obs]
     bad[2][5, 1] = np.nan
-    with pytest.raises(ValueError, match="trajectory 2: contains NaN"):
+    with pytest.raises(
+        ValueError, match=r"trajectory 2 \(0-based\): observations hold NaN or inf from step 5$"
+    ):
         EVQVAESegmenter(epochs=1).fit(bad, act, tasks)
     with pytest.raises(ValueError, match="shorter than"):
         SequenceVAESegmenter(window=100, epochs=1).fit(obs, act, tasks)

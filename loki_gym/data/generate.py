@@ -18,6 +18,7 @@ for evaluation, through `loki_gym.data.truth`.
 
 from __future__ import annotations
 
+import errno
 import itertools
 import os
 import shutil
@@ -36,10 +37,12 @@ from minari.dataset.minari_dataset import parse_dataset_id
 from minari.namespace import create_namespace, list_local_namespaces
 from tqdm.auto import tqdm
 
+from loki_gym.data.load import DatasetError, check_dataset_id
 from loki_gym.data.truth import completion_matrix
 from loki_gym.experts.task import DemoConfig, Episode, check_feasible, run_episode
 from loki_gym.kitchen import SUBTASKS, completed, make_kitchen, parse_task, qpos_from_observation, task_label
 from loki_gym.worker import spawn_pool
+from skills.saving import check_space, exchange, exclusive, recover
 
 DEFAULT_DATASET_ID = "loki/kitchen-scripted-v2"
 DEFAULT_TASKS = ("MKSH", "MBTH", "MSSH")
@@ -76,6 +79,15 @@ class GenerateConfig:
     max_attempts: int = 4
     """At most this many attempts per wanted episode before giving up on a task."""
 
+    def __post_init__(self) -> None:
+        check_dataset_id(self.dataset_id)
+        for subtasks in map(parse_task, self.tasks):
+            check_feasible(subtasks)
+        for name in ("episodes", "max_attempts"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+
 
 @dataclass
 class GenerateSummary:
@@ -89,6 +101,8 @@ class GenerateSummary:
     attempts_by_subtask: Counter = field(default_factory=Counter)
     successes_by_subtask: Counter = field(default_factory=Counter)
     kept_by_task: Counter = field(default_factory=Counter)
+    buffers: list[EpisodeBuffer] = field(default_factory=list, repr=False)
+    successes: list[bool] = field(default_factory=list, repr=False)
 
     def lines(self) -> list[str]:
         out = [
@@ -149,15 +163,19 @@ def generate(
     complete: it is built in a hidden folder beside the datasets and moved into place at the end.
     """
     config = config or GenerateConfig()
+    final = minari.storage.get_dataset_path() / config.dataset_id
+    with exclusive(final, DatasetError):  # a second writer of this id is refused at once
+        recover(final)
+        check_space(final, DatasetError, need=config.episodes * len(config.tasks) * 2**20)
+        summary = _record_all(config, final, progress, workers)
+        _write_atomically(config.dataset_id, final, summary.buffers, summary.successes, config)
+    return summary
+
+
+def _record_all(config: GenerateConfig, final: Path, progress: bool, workers: int | None) -> GenerateSummary:
     tasks = [parse_task(t) for t in config.tasks]
-    for subtasks in tasks:
-        check_feasible(subtasks)
-    if config.episodes < 1:
-        raise ValueError(f"episodes must be at least 1, got {config.episodes}")
-    root = minari.storage.get_dataset_path()
-    summary = GenerateSummary(dataset_id=config.dataset_id, path=root / config.dataset_id)
-    buffers: list[EpisodeBuffer] = []
-    successes: list[bool] = []
+    summary = GenerateSummary(dataset_id=config.dataset_id, path=final)
+    buffers, successes = summary.buffers, summary.successes
     bar = tqdm(total=config.episodes * len(tasks), desc="demonstrations", unit="ep", disable=not progress)
     n_workers = max(1, workers or os.cpu_count() or 1)
     try:
@@ -191,7 +209,6 @@ def generate(
     finally:
         bar.close()
     summary.kept = len(buffers)
-    _write_atomically(config.dataset_id, buffers, successes, config)
     return summary
 
 
@@ -255,10 +272,15 @@ def _datasets_path(path: Path) -> Iterator[None]:
 
 
 def _write_atomically(
-    dataset_id: str, buffers: Sequence[EpisodeBuffer], successes: Sequence[bool], config: GenerateConfig
+    dataset_id: str,
+    final: Path,
+    buffers: Sequence[EpisodeBuffer],
+    successes: Sequence[bool],
+    config: GenerateConfig,
 ) -> None:
-    root = minari.storage.get_dataset_path()
-    staging = root / f".staging-{uuid.uuid4().hex[:8]}"
+    """Write the dataset in a hidden staging folder beside `final` and swap it in whole (an
+    older dataset is exchanged in one step, so `final` is never missing)."""
+    staging = final.parent / f".{final.name}.staging-{uuid.uuid4().hex[:8]}"
     env = make_kitchen(max_steps=config.demo.max_steps)
     try:
         with _datasets_path(staging), warnings.catch_warnings():
@@ -279,15 +301,15 @@ def _write_atomically(
         namespace = parse_dataset_id(dataset_id)[0]
         if namespace is not None and namespace not in list_local_namespaces():
             create_namespace(namespace)
-        final = root / dataset_id
-        final.parent.mkdir(parents=True, exist_ok=True)
-        old = None
+        built = staging / dataset_id
         if final.exists():
-            old = final.with_name(f".{final.name}.old-{uuid.uuid4().hex[:8]}")
-            final.rename(old)
-        (staging / dataset_id).rename(final)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+            exchange(built, final)  # `built` now holds the old dataset, removed below
+        else:
+            built.rename(final)
+    except OSError as problem:
+        if problem.errno == errno.ENOSPC:
+            raise DatasetError(f"{final}: no space left on its device; nothing was changed") from None
+        raise
     finally:
         env.close()
         shutil.rmtree(staging, ignore_errors=True)

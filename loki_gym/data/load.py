@@ -7,21 +7,73 @@ returned here: ask `load_truth` for it explicitly.
 
 from __future__ import annotations
 
+import re
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import minari
 import numpy as np
 
 from loki_gym.data.truth import EpisodeTruth, completion_matrix, order_of_completion, truth_from_arrays
-from loki_gym.kitchen import OBS_DIM, TASK_CODES, parse_task, task_label
+from loki_gym.kitchen import KITCHEN_ACTIONS, OBS_DIM, TASK_CODES, parse_task, task_label
 
 KITCHEN_ENV_PREFIX = "FrankaKitchen"
+ACTION_DIM = len(KITCHEN_ACTIONS.dims)
+_DATASET_ID = re.compile(r"(?:[A-Za-z0-9_-]+/)*[A-Za-z0-9_-]+-v[0-9]+")
 
 
 class DatasetError(ValueError):
-    """A dataset that does not exist or is not a kitchen dataset."""
+    """A dataset that does not exist, cannot be read or is not a kitchen dataset."""
+
+
+def check_dataset_id(dataset_id: str) -> str:
+    """`dataset_id` if it is a Minari id naming a folder under the datasets folder; else
+    DatasetError before any work (Minari itself fails late, or outside its folder)."""
+    if not isinstance(dataset_id, str) or not _DATASET_ID.fullmatch(dataset_id):
+        raise DatasetError(
+            f"dataset id {dataset_id!r} is not valid: Minari ids are (namespace/)name-v<version>, "
+            "letters, digits, '_' and '-' only, e.g. loki/kitchen-scripted-v2 or D4RL/kitchen/mixed-v2"
+        )
+    return dataset_id
+
+
+@contextmanager
+def _reading(dataset_id: str) -> Iterator[None]:
+    """Turn h5py's and Minari's errors on an unreadable dataset into one naming its files."""
+    try:
+        yield
+    except DatasetError:
+        raise
+    except (OSError, KeyError, ValueError, RuntimeError, TypeError) as problem:
+        path = minari.storage.get_dataset_path(dataset_id)
+        raise DatasetError(
+            f"dataset {dataset_id!r} at {path} cannot be read ({type(problem).__name__}: {problem}); "
+            "it may be truncated or written by another tool: make it again with `loki generate` "
+            "(or `minari download` it again)"
+        ) from None
+
+
+def check_episode(dataset_id: str, episode_id: int, observations: np.ndarray, actions: np.ndarray) -> None:
+    """DatasetError naming the episode, the array and the first bad step unless the episode
+    has (T+1, 59) finite observations and (T, 9) finite actions."""
+    where = f"dataset {dataset_id!r}, episode {episode_id}"
+    if observations.ndim != 2 or observations.shape[1] != OBS_DIM or len(observations) < 2:
+        raise DatasetError(f"{where}: observations are {observations.shape}, expected (T+1, {OBS_DIM}), T>=1")
+    if actions.shape != (len(observations) - 1, ACTION_DIM):
+        raise DatasetError(
+            f"{where}: actions are {actions.shape}, expected ({len(observations) - 1}, {ACTION_DIM}) "
+            f"for {len(observations)} observations"
+        )
+    for name, values in (("observations", observations), ("actions", actions)):
+        bad = np.argwhere(~np.isfinite(values))
+        if len(bad):
+            step, column = bad[0]
+            raise DatasetError(
+                f"{where}: {name} hold NaN or inf from step {step} (column {column}; "
+                f"{len(np.unique(bad[:, 0]))} bad steps); discovery needs finite data"
+            )
 
 
 @dataclass(frozen=True)
@@ -43,7 +95,7 @@ class Trajectory:
 
 def open_dataset(dataset_id: str) -> minari.MinariDataset:
     """Load a Minari dataset and check it is a FrankaKitchen one, with errors that name it."""
-    path = minari.storage.get_dataset_path(dataset_id)
+    path = minari.storage.get_dataset_path(check_dataset_id(dataset_id))
     if not (path / "data").exists():
         local = ", ".join(sorted(minari.list_local_datasets())) or "none"
         raise DatasetError(
@@ -51,7 +103,8 @@ def open_dataset(dataset_id: str) -> minari.MinariDataset:
             f"(MINARI_DATASETS_PATH); local datasets: {local}. Make one with `loki generate`, "
             f"or `minari download D4RL/kitchen/mixed-v2` for the human demonstrations."
         )
-    dataset = minari.load_dataset(dataset_id)
+    with _reading(dataset_id):
+        dataset = minari.load_dataset(dataset_id)
     spec = dataset.spec.env_spec
     env_id = getattr(spec, "id", None) or ""
     obs_space = dataset.observation_space
@@ -90,26 +143,31 @@ def load_trajectories(
     """
     dataset = open_dataset(dataset_id)
     wanted = None if tasks is None else {task_label(parse_task(t)) for t in tasks}
-    ids = list(dataset.episode_indices)
-    metadata = list(dataset.storage.get_episode_metadata(ids))
+    with _reading(dataset_id):
+        ids = list(dataset.episode_indices)
+        metadata = list(dataset.storage.get_episode_metadata(ids))
     counts: Counter = Counter()
     out = []
     for episode_id, meta in zip(ids, metadata, strict=True):
         if successful_only and not bool(meta.get("success", True)):
             continue
-        episode = dataset[int(episode_id)]
+        with _reading(dataset_id):
+            episode = dataset[int(episode_id)]
+            observations = np.asarray(episode.observations["observation"], dtype=np.float64)
+            actions = np.asarray(episode.actions, dtype=np.float64)
         task = _episode_task(episode, meta)
         if wanted is not None and task not in wanted:
             continue
         if per_task is not None and counts[task] >= per_task:
             continue
+        check_episode(dataset_id, int(episode_id), observations, actions)
         counts[task] += 1
         out.append(
             Trajectory(
                 episode_id=int(episode_id),
                 task=task,
-                observations=np.asarray(episode.observations["observation"], dtype=np.float64),
-                actions=np.asarray(episode.actions, dtype=np.float64),
+                observations=observations,
+                actions=actions,
                 seed=meta.get("seed"),
             )
         )

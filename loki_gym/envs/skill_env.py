@@ -23,8 +23,17 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 
-from loki_gym.kitchen import OBS_DIM, SUBTASKS, completed, make_kitchen, parse_task, random_start_action
+from loki_gym.kitchen import (
+    ENV_ID,
+    OBS_DIM,
+    SUBTASKS,
+    completed,
+    make_kitchen,
+    parse_task,
+    random_start_action,
+)
 from skills.execution import Approach, SkillRun
 from skills.library import SkillLibrary
 
@@ -72,11 +81,20 @@ class SkillEnv(gym.Env):
         else:
             self.library = SkillLibrary.load(library if library is not None else DEFAULT_LIBRARY)
         self.tasks_to_complete = parse_task(tasks_to_complete)
-        for name, value in (("max_kitchen_steps", max_kitchen_steps), ("max_skill_steps", max_skill_steps)):
-            if int(value) < 1:
-                raise ValueError(f"{name} must be a positive number of low-level steps, got {value}")
-        if perturb_start < 0:
-            raise ValueError(f"perturb_start must be >= 0, got {perturb_start}")
+        for name, value, least in (
+            ("max_kitchen_steps", max_kitchen_steps, 1),
+            ("max_skill_steps", max_skill_steps, 1),
+            ("perturb_start", perturb_start, 0),
+        ):
+            if not isinstance(value, int | np.integer) or isinstance(value, bool) or value < least:
+                raise ValueError(
+                    f"{name} must be an integer number of low-level steps >= {least}, got {value!r}"
+                )
+        if self.library.env_id != ENV_ID or self.library.scaler.keep_.max() >= OBS_DIM:
+            raise ValueError(
+                f"library {self.library.path} was made for {self.library.env_id!r} with observation indices "
+                f"up to {self.library.scaler.keep_.max()}; SkillEnv runs {ENV_ID} ({OBS_DIM}-D observations)"
+            )
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}")
         if approach is not None and not isinstance(approach, Approach):
@@ -97,6 +115,7 @@ class SkillEnv(gym.Env):
         high = np.concatenate([inner.high, np.ones(len(SUBTASKS))]).astype(np.float64)
         self.observation_space = spaces.Box(low, high, dtype=np.float64)
         self._kitchen_obs = np.zeros(OBS_DIM)
+        self._episode_over: bool | None = None  # None: never reset
         self._done: list[str] = []
         self._recorder = None
         self._clock = 0  # low-level steps since the recording began (its "step" timeline)
@@ -157,8 +176,10 @@ class SkillEnv(gym.Env):
 
     def step(self, action):
         skill = self._check_action(action)
+        if self._episode_over is None:
+            raise ResetNeeded("step() before reset(): call reset() to start an episode")
         if self._episode_over:
-            raise RuntimeError("the episode is over (terminated or truncated); call reset() first")
+            raise ResetNeeded("the episode is over (terminated or truncated); call reset() first")
         self._reward, self._during = 0.0, []
         recorder = self._recorder
         if recorder is not None:

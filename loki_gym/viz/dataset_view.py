@@ -22,9 +22,10 @@ from loki_gym.data.load import load_trajectories, load_truth, open_dataset
 from loki_gym.discovery import DiscoveryOutput
 from loki_gym.kitchen import SUBTASKS, make_kitchen
 from loki_gym.viz.figures import segment_points
-from loki_gym.viz.recorder import APP_ID, skill_colour
+from loki_gym.viz.recorder import APP_ID, check_recording_path, skill_colour
 from loki_gym.viz.scene import PoseBuffer, log_model
 from skills.align import edges
+from skills.saving import staged_file
 
 
 def dataset_blueprint() -> rrb.Blueprint:
@@ -78,47 +79,53 @@ def record_episode(
     `discovery` (a `loki discover` output folder) must have been made from `dataset_id`: its
     segments and signals are keyed by episode id, and another dataset's ids name other
     episodes."""
+    target = check_recording_path(out)
     output = None if discovery is None else DiscoveryOutput.open(discovery, dataset_id)
     trajectories = {t.episode_id: t for t in load_trajectories(dataset_id)}
     if episode_id not in trajectories:
         raise ValueError(f"episode {episode_id} is not in {dataset_id}; it has 0..{max(trajectories)}")
+    found = None  # everything read from the discovery output, checked before the long replay
+    if output is not None:
+        found = output.library(), output.segments(), output.signals()
+        if str(episode_id) not in found[1]:
+            raise ValueError(f"{output.root}/segments.json has no episode {episode_id}")
     traj = trajectories[episode_id]
     executed = _executed_actions(dataset_id, episode_id, traj.actions)
-    rec = rr.RecordingStream(APP_ID)
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
-    rec.save(str(out))
-    rec.send_blueprint(dataset_blueprint())
-    counts: dict[str, int] = {}
+    with staged_file(target) as staging:
+        rec = rr.RecordingStream(APP_ID)
+        rec.save(str(staging))
+        rec.send_blueprint(dataset_blueprint())
+        counts: dict[str, int] = {}
 
-    env = make_kitchen(max_steps=len(executed) + 1)
-    env.reset(seed=traj.seed)
-    u = env.unwrapped
-    log_model(u.model, u.data, rec)
-    poses = PoseBuffer(u.model)
-    poses.add(0, u.data)
-    for t, a in enumerate(executed, start=1):
-        env.step(a)
-        poses.add(t, u.data)
-    counts["poses"] = poses.flush(rec)
-    env.close()
-    rec.set_time("step", sequence=0)
-    rr.log("log", rr.TextLog(f"{dataset_id} episode {episode_id}, task {traj.task}"), recording=rec)
+        env = make_kitchen(max_steps=len(executed) + 1)
+        env.reset(seed=traj.seed)
+        u = env.unwrapped
+        log_model(u.model, u.data, rec)
+        poses = PoseBuffer(u.model)
+        poses.add(0, u.data)
+        for t, a in enumerate(executed, start=1):
+            env.step(a)
+            poses.add(t, u.data)
+        counts["poses"] = poses.flush(rec)
+        env.close()
+        rec.set_time("step", sequence=0)
+        rr.log("log", rr.TextLog(f"{dataset_id} episode {episode_id}, task {traj.task}"), recording=rec)
 
-    n = len(traj.actions)
-    all_truth = load_truth(dataset_id)
-    truth = all_truth.get(episode_id)
-    if truth is not None:
-        order = [SUBTASKS.index(s) for s in truth.subtasks]
-        bounds = truth.boundaries()
-        ids = order if len(bounds) + 1 == len(order) else [-1] * (len(bounds) + 1 - len(order)) + order
-        names = {SUBTASKS.index(s): f"true {s}" for s in SUBTASKS} | {-1: "true start"}
-        _spans(rec, "spans/true", bounds, ids, names, n, len(SUBTASKS))
-        counts["spans/true"] = n
-    if output is not None:
-        lengths = {str(k): len(t) for k, t in trajectories.items()}
-        counts |= _discovery(rec, output, all_truth, episode_id, n, lengths)
-    rec.flush()
-    rec.disconnect()
+        n = len(traj.actions)
+        all_truth = load_truth(dataset_id)
+        truth = all_truth.get(episode_id)
+        if truth is not None:
+            order = [SUBTASKS.index(s) for s in truth.subtasks]
+            bounds = truth.boundaries()
+            ids = order if len(bounds) + 1 == len(order) else [-1] * (len(bounds) + 1 - len(order)) + order
+            names = {SUBTASKS.index(s): f"true {s}" for s in SUBTASKS} | {-1: "true start"}
+            _spans(rec, "spans/true", bounds, ids, names, n, len(SUBTASKS))
+            counts["spans/true"] = n
+        if found is not None:
+            lengths = {str(k): len(t) for k, t in trajectories.items()}
+            counts |= _discovery(rec, *found, all_truth, episode_id, n, lengths)
+        rec.flush()
+        rec.disconnect()
     return counts
 
 
@@ -132,17 +139,14 @@ def _executed_actions(dataset_id: str, episode_id: int, recorded: np.ndarray) ->
     return np.asarray(executed[1:] if executed is not None else recorded)
 
 
-def _discovery(rec, output, truth: dict, episode_id: int, n: int, lengths: dict) -> dict[str, int]:
-    library = output.library()
-    segments = output.segments()
+def _discovery(
+    rec, library, segments: dict, sig: dict, truth: dict, episode_id: int, n: int, lengths: dict
+) -> dict[str, int]:
     key = str(episode_id)
-    if key not in segments:
-        raise ValueError(f"{output.root}/segments.json has no episode {episode_id}")
     entry, counts = segments[key], {}
     names = library.skill_names
     _spans(rec, "spans/discovered", entry["boundaries"], entry["skills"], names, n, len(names))
     counts["spans/discovered"] = n
-    sig = output.signals()
     steps = np.arange(n)
     entropy = sig[f"{key}/entropy"]
     _style(rec, "macro/entropy", "entropy", [30, 30, 30])

@@ -22,6 +22,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from loki_gym.viz.scene import PoseBuffer, log_model
+from skills.saving import recover, staging_path
 
 APP_ID = "loki-gym"
 EE_SITE = "end_effector"
@@ -51,8 +52,15 @@ def episode_blueprint() -> rrb.Blueprint:
 class KitchenRecorder:
     """Logs kitchen episodes to one rerun recording."""
 
-    def __init__(self, recording: rr.RecordingStream, skill_names: list[str] | None = None, threshold=None):
+    def __init__(
+        self,
+        recording: rr.RecordingStream,
+        skill_names: list[str] | None = None,
+        threshold=None,
+        files: tuple[Path, Path] | None = None,
+    ):
         self.rec = recording
+        self._files = files  # (staging, target): the file is moved into place on close
         self.skill_names = list(skill_names or [])
         self.threshold = threshold
         self._poses: PoseBuffer | None = None
@@ -61,17 +69,20 @@ class KitchenRecorder:
 
     @classmethod
     def open(cls, target: str | os.PathLike, **kwargs) -> KitchenRecorder:
-        """`target`: a path ending in `.rrd` (written when closed) or "viewer" (spawn one)."""
+        """`target`: a path ending in `.rrd` (written beside it, moved into place when closed,
+        so an unfinished recording never replaces a good one) or "viewer" (spawn one)."""
         rec = rr.RecordingStream(APP_ID)
+        files = None
         if str(target) == "viewer":
             rec.spawn()
-        elif str(target).endswith(".rrd"):
-            Path(target).parent.mkdir(parents=True, exist_ok=True)
-            rec.save(str(target))
         else:
-            raise ValueError(f"rerun target must be a path ending in .rrd or 'viewer', got {target!r}")
+            path = check_recording_path(target)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            recover(path)
+            files = (staging_path(path), path)
+            rec.save(str(files[0]))
         rec.send_blueprint(episode_blueprint())
-        return cls(rec, **kwargs)
+        return cls(rec, files=files, **kwargs)
 
     def _reset_buffers(self) -> None:
         self._steps: list[int] = []
@@ -173,3 +184,16 @@ class KitchenRecorder:
         self.flush()
         self.rec.flush()
         self.rec.disconnect()
+        if self._files is not None:
+            os.replace(*self._files)
+            self._files = None
+
+
+def check_recording_path(target: str | os.PathLike) -> Path:
+    """`target` as an absolute path if it can take a rerun recording (a file ending in .rrd)."""
+    path = Path(target)
+    if path.suffix != ".rrd":
+        raise ValueError(f"rerun target must be a path ending in .rrd or 'viewer', got {str(target)!r}")
+    if path.is_dir():
+        raise ValueError(f"{path}: is a folder; give a file path ending in .rrd")
+    return path.resolve()
