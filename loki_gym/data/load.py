@@ -71,8 +71,8 @@ def check_episode(dataset_id: str, episode_id: int, observations: np.ndarray, ac
         if len(bad):
             step, column = bad[0]
             raise DatasetError(
-                f"{where}: {name} hold NaN or inf from step {step} (column {column}; "
-                f"{len(np.unique(bad[:, 0]))} bad steps); discovery needs finite data"
+                f"{where}: {name} hold NaN or inf from step {step} (column {column}; bad steps in "
+                f"all: {len(np.unique(bad[:, 0]))}); discovery needs finite data"
             )
 
 
