@@ -1,27 +1,109 @@
-"""The `loki` command: one subcommand per stage of the pipeline."""
+"""The `loki` command (also `python -m loki_gym`): one subcommand per stage of the pipeline.
+
+Exit status: 0 on success; 1 when a command fails, with a one-line message (the traceback
+with `--debug` or `LOKI_DEBUG=1`); 2 for a usage error, found before any work starts. Only
+the subcommand that runs imports the simulator and torch, so `loki --help` answers at once.
+"""
 
 from __future__ import annotations
 
 import argparse
 import contextlib
 import io
+import os
 import sys
 import time
+from importlib.metadata import PackageNotFoundError, version
 
-# gymnasium-robotics prints a notice about its Adroit envs to stderr when first imported; it
-# has nothing to do with the kitchen, so the `loki` command keeps it out of its output.
-with contextlib.redirect_stderr(io.StringIO()):
-    import gymnasium_robotics  # noqa: F401
-
-from loki_gym.data.generate import DEFAULT_DATASET_ID, DEFAULT_TASKS, GenerateConfig, generate
-from loki_gym.data.load import DatasetError
-from loki_gym.discovery import DiscoverConfig
-from loki_gym.experts.task import DemoConfig
-from loki_gym.kitchen import TASK_CODES
-from skills.library import LibraryError
+from loki_gym.defaults import (
+    DEFAULT_DATASET_ID,
+    DEFAULT_TASKS,
+    EPISODES_PER_TASK,
+    EXPERT_ACTION_NOISE,
+    PERTURB_ACTIONS,
+    PERTURB_START,
+    TASK_CODES,
+)
 
 
-def _generate(args: argparse.Namespace) -> int:
+class CommandError(Exception):
+    """A command that cannot do what was asked; its message says what to do instead."""
+
+
+# -- argument types: checked by argparse, so a bad value is a usage error before any work ---------
+
+
+def _at_least(least: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < least:
+            raise argparse.ArgumentTypeError(f"must be at least {least}, got {value}")
+        return value
+
+    parse.__name__ = f"integer >= {least}"
+    return parse
+
+
+def _fraction(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {value}")
+    return value
+
+
+def _non_negative(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def _dataset_id(text: str) -> str:
+    _import_robotics_quietly()
+    from loki_gym.data.load import DatasetError, check_dataset_id
+
+    try:
+        return check_dataset_id(text)
+    except DatasetError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def _task(text: str) -> str:
+    _import_robotics_quietly()
+    from loki_gym.kitchen import parse_task
+
+    try:
+        parse_task(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return text
+
+
+def _import_robotics_quietly() -> None:
+    """gymnasium-robotics prints a notice about its Adroit envs when first imported; it has
+    nothing to do with the kitchen, so the command keeps it out of its output."""
+    with contextlib.redirect_stderr(io.StringIO()):
+        import gymnasium_robotics  # noqa: F401
+
+
+# -- subcommands --------------------------------------------------------------------------------
+
+
+def _generate(args: argparse.Namespace) -> None:
+    import minari
+
+    from loki_gym.data.generate import GenerateConfig, generate
+    from loki_gym.experts.task import DemoConfig
+
     config = GenerateConfig(
         tasks=tuple(args.task) if args.task else DEFAULT_TASKS,
         episodes=args.episodes,
@@ -34,17 +116,23 @@ def _generate(args: argparse.Namespace) -> int:
             action_noise=args.action_noise,
         ),
     )
+    existing = minari.storage.get_dataset_path(args.dataset_id)
+    if (existing / "data").exists() and not args.force:
+        raise CommandError(
+            f"dataset {args.dataset_id!r} exists at {existing}; give another --dataset-id, or --force "
+            "to replace it (a `loki run` made from it will notice and start again)"
+        )
     start = time.perf_counter()
     summary = generate(config, progress=not args.quiet)
     for line in summary.lines():
         print(line)
-    elapsed = time.perf_counter() - start
-    print(f"done in {elapsed:.0f} s; open it with minari.load_dataset({args.dataset_id!r})")
-    return 0
+    print(
+        f"done in {time.perf_counter() - start:.0f} s; open it with minari.load_dataset({args.dataset_id!r})"
+    )
 
 
-def _discover(args: argparse.Namespace) -> int:
-    from loki_gym.discovery import discover
+def _discover(args: argparse.Namespace) -> None:
+    from loki_gym.discovery import DiscoverConfig, discover
 
     start = time.perf_counter()
     config = DiscoverConfig(dataset_id=args.dataset_id, seed=args.seed, test_fraction=args.test_fraction)
@@ -59,30 +147,36 @@ def _discover(args: argparse.Namespace) -> int:
     for task, seq in library.canonical_sequences.items():
         print(f"  {task}: {' -> '.join(library.skill_names[k] for k in seq)}")
     print(f"wrote {args.out} in {time.perf_counter() - start:.0f} s: the skill library is {library.path}")
-    return 0
 
 
-def _play_or_compose(args: argparse.Namespace) -> int:
+def _play_or_compose(args: argparse.Namespace) -> None:
     import gymnasium as gym
 
+    import loki_gym  # noqa: F401 - registers the env
     from loki_gym.envs.programs import canonical_program, compose_program, play
+    from loki_gym.envs.skill_env import DEFAULT_LIBRARY
+    from skills.library import SkillLibrary
 
-    kwargs = {"perturb_start": args.perturb_start}
+    library = SkillLibrary.load(args.library or DEFAULT_LIBRARY)
+    if args.command == "play" and args.task not in library.canonical_sequences:
+        raise CommandError(
+            f"the library has canonical sequences for {', '.join(library.canonical_sequences)}, not "
+            f"{args.task!r}; `loki compose` plays any order of subtasks"
+        )
+    kwargs = {"library": library, "perturb_start": args.perturb_start}
     if args.no_approach:
         kwargs["approach"] = None
-    if args.library:
-        kwargs["library"] = args.library
     if args.rerun:
         kwargs["rerun"] = args.rerun
+    task = args.task if args.command == "play" else args.subtasks
+    env = gym.make("LokiKitchenSkills-v0", tasks_to_complete=task, **kwargs)
+    u = env.unwrapped
     if args.command == "play":
-        env = gym.make("LokiKitchenSkills-v0", tasks_to_complete=args.task, **kwargs)
-        program = canonical_program(env.unwrapped, args.task)
+        program = canonical_program(u, args.task)
     else:
-        env = gym.make("LokiKitchenSkills-v0", tasks_to_complete=args.subtasks, **kwargs)
-        program = compose_program(env.unwrapped, env.unwrapped.tasks_to_complete)
-    names = env.unwrapped.skill_names
-    print(f"library {env.unwrapped.library_path}")
-    print(f"program: {' -> '.join(names[k] for k in program)}")
+        program = compose_program(u, u.tasks_to_complete)
+    print(f"library {u.library_path}")
+    print(f"program: {' -> '.join(u.skill_names[k] for k in program)}")
     wins = 0
     for episode in range(args.episodes):
         result = play(env, program, seed=args.seed + episode)
@@ -96,7 +190,7 @@ def _play_or_compose(args: argparse.Namespace) -> int:
             )
         print(
             f"episode seed {args.seed + episode}: completed {len(result.completed)} of "
-            f"{len(env.unwrapped.tasks_to_complete)} ({', '.join(result.completed) or 'none'}) "
+            f"{len(u.tasks_to_complete)} ({', '.join(result.completed) or 'none'}) "
             f"in {result.low_level_steps} low-level steps{' - success' if result.success else ''}"
         )
     if args.episodes > 1:
@@ -107,20 +201,18 @@ def _play_or_compose(args: argparse.Namespace) -> int:
             f"rerun recording: {args.rerun}"
             + (f" (open it with: rerun {args.rerun})" if args.rerun != "viewer" else "")
         )
-    return 0
 
 
-def _view(args: argparse.Namespace) -> int:
+def _view(args: argparse.Namespace) -> None:
     from loki_gym.viz.dataset_view import record_episode
 
     counts = record_episode(args.dataset_id, args.episode, args.out, args.discovery)
     print(f"episode {args.episode} of {args.dataset_id}: {counts.get('poses', 0)} steps in 3D", end="")
     print(f", discovery signals from {args.discovery}" if args.discovery else "")
     print(f"wrote {args.out}; open it with: rerun {args.out}")
-    return 0
 
 
-def _run(args: argparse.Namespace) -> int:
+def _run(args: argparse.Namespace) -> None:
     from loki_gym.run import RunConfig, run
 
     config = RunConfig(
@@ -137,78 +229,158 @@ def _run(args: argparse.Namespace) -> int:
         f"done in {results['wall_seconds']:.0f} s: report {results['outputs']['report']}, "
         f"results {results['outputs']['results']}, recording {results['outputs']['recording']}"
     )
-    return 0
+
+
+# -- the parser -----------------------------------------------------------------------------------
+
+
+class _DeprecatedAlias(argparse.Action):
+    """An old spelling of an option: still accepted, with a warning naming the new one."""
+
+    def __init__(self, *args, new: str, **kwargs):
+        self.new = new
+        super().__init__(*args, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"loki: {option_string} is now {self.new}", file=sys.stderr)
+        setattr(namespace, self.dest, values)
+
+
+def _dataset_option(parser: argparse.ArgumentParser, old_spelling: bool = False) -> None:
+    parser.add_argument(
+        "--dataset-id",
+        type=_dataset_id,
+        default=DEFAULT_DATASET_ID,
+        help=f"a Minari kitchen dataset id (default {DEFAULT_DATASET_ID}); MINARI_DATASETS_PATH "
+        "says where datasets live",
+    )
+    if old_spelling:
+        parser.add_argument(
+            "--dataset",
+            dest="dataset_id",
+            type=_dataset_id,
+            action=_DeprecatedAlias,
+            new="--dataset-id",
+            help=argparse.SUPPRESS,
+        )
+
+
+def _quiet_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _package_version() -> str:
+    try:
+        return version("loki-gym")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="loki", description="LOKI skill discovery on the Franka kitchen.")
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = argparse.ArgumentParser(
+        prog="loki",
+        description="LOKI skill discovery on the Franka kitchen: demonstrations in, named skills out, "
+        "run as the actions of a Gymnasium env.",
+        epilog="Exit status: 0 success, 1 the command failed (LOKI_DEBUG=1 or --debug for the "
+        "traceback), 2 usage error.",
+    )
+    parser.add_argument("--version", action="version", version=f"loki-gym {_package_version()}")
+    parser.add_argument("--debug", action="store_true", help="show the traceback when a command fails")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
     run = sub.add_parser(
         "run",
-        help="the whole method end to end: data, skills, policies, evaluation, report",
+        help="the whole method end to end: data, skills, policies, evaluation, report (~15 min)",
         description="Generate (or reuse) demonstrations, discover skills, train beta and the policies, "
         "evaluate on held-out data and in closed loop, and write a report, results.json, figures and a "
-        "rerun recording. Finished stages are reused when their inputs are unchanged.",
+        "rerun recording. Finished stages are reused when their inputs are unchanged. About 15 minutes "
+        "on 2 cores; --quick under 3.",
     )
-    run.add_argument("--dataset", dest="dataset_id", default=DEFAULT_DATASET_ID, help="any Minari kitchen id")
-    run.add_argument("--out", default="out/run")
-    run.add_argument("--seed", type=int, default=0)
-    run.add_argument("--quick", action="store_true", help="a small run in about a minute")
-    run.add_argument("--episodes", type=int, default=10, help="closed-loop episodes per task (default 10)")
+    _dataset_option(run, old_spelling=True)
+    run.add_argument(
+        "--out", default="out/run", help="output folder: new, empty or an earlier run's (default out/run)"
+    )
+    run.add_argument(
+        "--seed", type=int, default=0, help="seeds the split, every model and the evaluation (default 0)"
+    )
+    run.add_argument(
+        "--quick",
+        action="store_true",
+        help="a small run (6 episodes per task, short training): under 3 minutes",
+    )
+    run.add_argument(
+        "--episodes", type=_at_least(1), default=10, help="closed-loop episodes per task (default 10)"
+    )
     run.add_argument(
         "--composition-episodes",
-        type=int,
+        type=_at_least(1),
         default=3,
         help="episodes per hand-over cell and per random unseen order (default 3)",
     )
-    run.add_argument("--orders", type=int, default=20, help="random unseen orders drawn (default 20)")
-    run.add_argument("--quiet", action="store_true")
+    run.add_argument(
+        "--orders", type=_at_least(1), default=20, help="random unseen orders drawn (default 20)"
+    )
+    _quiet_option(run)
     run.set_defaults(func=_run)
+
     gen = sub.add_parser(
         "generate",
-        help="scripted demonstrations -> a Minari dataset",
+        help="scripted demonstrations -> a Minari dataset (~5 min for the default 150)",
         description="Run the scripted experts in FrankaKitchen-v1 and write a Minari dataset "
-        "(MINARI_DATASETS_PATH chooses where).",
+        "(MINARI_DATASETS_PATH chooses where). About 2 s per episode on 2 cores.",
     )
     gen.add_argument(
         "--task",
         action="append",
         metavar="T",
+        type=_task,
         help=f"a code ({', '.join(TASK_CODES)}) or a comma-separated subtask order; repeat for more "
         f"(default: {' '.join(DEFAULT_TASKS)})",
     )
     gen.add_argument(
         "--episodes",
-        type=int,
-        default=GenerateConfig.episodes,
-        help=f"episodes per task (default {GenerateConfig.episodes})",
+        type=_at_least(1),
+        default=EPISODES_PER_TASK,
+        help=f"episodes per task (default {EPISODES_PER_TASK})",
     )
-    gen.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
-    gen.add_argument("--dataset-id", default=DEFAULT_DATASET_ID, help=f"default {DEFAULT_DATASET_ID}")
-    demo = GenerateConfig().demo
+    gen.add_argument("--seed", type=int, default=0, help="base seed of the episodes' resets (default 0)")
+    _dataset_option(gen)
+    gen.add_argument("--force", action="store_true", help="replace the dataset if it exists")
     gen.add_argument(
-        "--perturb-start", type=int, default=demo.perturb_start, metavar="N", help="N random actions first"
+        "--perturb-start",
+        type=_at_least(0),
+        default=PERTURB_START,
+        metavar="N",
+        help=f"N random actions before the expert starts (default {PERTURB_START})",
     )
     gen.add_argument(
         "--perturb-actions",
-        type=float,
-        default=demo.perturb_actions,
+        type=_non_negative,
+        default=PERTURB_ACTIONS,
         metavar="SIGMA",
-        help="noise on the executed action only; the recorded action stays the expert's",
+        help="noise on the executed action only; the recorded action stays the expert's "
+        f"(default {PERTURB_ACTIONS})",
     )
-    gen.add_argument("--action-noise", type=float, default=DemoConfig.action_noise, metavar="SIGMA")
+    gen.add_argument(
+        "--action-noise",
+        type=_non_negative,
+        default=EXPERT_ACTION_NOISE,
+        metavar="SIGMA",
+        help=f"noise on the expert's actions, recorded as executed (default {EXPERT_ACTION_NOISE})",
+    )
     gen.add_argument("--keep-failures", action="store_true", help="keep failed episodes, marked failed")
-    gen.add_argument("--quiet", action="store_true", help="no progress bar")
+    _quiet_option(gen)
     gen.set_defaults(func=_generate)
+
     dis = sub.add_parser(
         "discover",
-        help="stages 1-3: demonstrations -> a skill library",
+        help="stages 1-3: demonstrations -> a skill library (~14 min on the default dataset)",
         description="Fit LOKI's skill discovery and stage 3 (termination, policies) on a kitchen "
-        "dataset (a held-out third of each task is only segmented, not fitted) and write an output "
+        "dataset (a held-out share of each task is only segmented, not fitted) and write an output "
         "folder: library/ (the skill library SkillEnv runs), references/ (LOKI-E, flat BC, the "
         "paper's policy), segments.json and signals.npz (every episode's segments and discovery signals).",
     )
-    dis.add_argument("--dataset-id", default=DEFAULT_DATASET_ID)
+    _dataset_option(dis)
     dis.add_argument(
         "--out",
         default="out/discovery",
@@ -219,28 +391,39 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="replace --out even if it is not a discovery output (never the working directory)",
     )
-    dis.add_argument("--seed", type=int, default=0)
+    dis.add_argument("--seed", type=int, default=0, help="seeds the split and every model (default 0)")
     dis.add_argument(
         "--test-fraction",
-        type=float,
-        default=DiscoverConfig.test_fraction,
+        type=_fraction,
+        default=1 / 3,
         help="share of each task's episodes held out from fitting (default 1/3; 0 fits on all)",
     )
-    dis.add_argument("--quiet", action="store_true")
+    _quiet_option(dis)
     dis.set_defaults(func=_discover)
+
     for name, helptext in (
         ("play", "canonical playback of a task's skill sequence in SkillEnv"),
         ("compose", "play an order of subtasks, named, through the library's skills"),
     ):
         cmd = sub.add_parser(name, help=helptext, description=helptext)
         if name == "play":
-            cmd.add_argument("task", help="a task the library was made from (MKSH, MBTH, MSSH by default)")
+            cmd.add_argument(
+                "task", help="a task the library was made from (MKSH, MBTH, MSSH for the shipped one)"
+            )
         else:
-            cmd.add_argument("subtasks", help='comma-separated subtask names, e.g. "kettle,microwave"')
+            cmd.add_argument(
+                "subtasks", type=_task, help='comma-separated subtask names, e.g. "kettle,microwave"'
+            )
         cmd.add_argument("--library", help="skill-library folder (default: the one shipped with loki-gym)")
-        cmd.add_argument("--episodes", type=int, default=1)
-        cmd.add_argument("--seed", type=int, default=0, help="reset seed of the first episode")
-        cmd.add_argument("--perturb-start", type=int, default=8, metavar="N", help="random actions first")
+        cmd.add_argument("--episodes", type=_at_least(1), default=1, help="episodes to play (default 1)")
+        cmd.add_argument("--seed", type=int, default=0, help="reset seed of the first episode (default 0)")
+        cmd.add_argument(
+            "--perturb-start",
+            type=_at_least(0),
+            default=8,
+            metavar="N",
+            help="random actions first (default 8)",
+        )
         cmd.add_argument(
             "--no-approach",
             action="store_true",
@@ -250,15 +433,16 @@ def build_parser() -> argparse.ArgumentParser:
             "--rerun", metavar="FILE.rrd", help="record to a rerun file (or 'viewer' for a live one)"
         )
         cmd.set_defaults(func=_play_or_compose)
+
     view = sub.add_parser(
         "view",
         help="one dataset episode in rerun: 3D replay, the paper's discovery figures, skill spans",
         description="Replay a dataset episode in the simulator and write a rerun recording with the "
-        "3D kitchen, the true subtask spans and, from a skill library, the discovered spans and the "
+        "3D kitchen, the true subtask spans and, from a discovery output, the discovered spans and the "
         "discovery signals (entropy, log-probs, change points, reconstruction error, PCA).",
     )
-    view.add_argument("--dataset-id", default=DEFAULT_DATASET_ID)
-    view.add_argument("--episode", type=int, default=0)
+    _dataset_option(view)
+    view.add_argument("--episode", type=_at_least(0), default=0, help="the episode id (default 0)")
     view.add_argument(
         "--discovery",
         metavar="DIR",
@@ -272,11 +456,20 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    debug = args.debug or os.environ.get("LOKI_DEBUG", "") not in ("", "0")
+    _import_robotics_quietly()
+    from gymnasium.error import Error as GymnasiumError
+
+    from loki_gym.data.generate import GenerationError
+
     try:
-        return args.func(args)
-    except (ValueError, DatasetError, LibraryError, RuntimeError) as error:
+        args.func(args)
+    except (CommandError, ValueError, OSError, GenerationError, GymnasiumError) as error:
+        if debug:
+            raise
         print(f"loki {args.command}: error: {error}", file=sys.stderr)
-        return 2
+        return 1
+    return 0
 
 
 if __name__ == "__main__":

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from loki_gym.data.generate import DEFAULT_DATASET_ID
 from loki_gym.data.load import Trajectory, check_dataset_id, load_trajectories
+from loki_gym.defaults import DEFAULT_DATASET_ID
 from loki_gym.kitchen import ENV_ID, KITCHEN_ACTIONS, OBJECT_POSITIONS
 from loki_gym.naming import kitchen_segment_name
 from loki_gym.recipe import KITCHEN, Recipe

@@ -20,6 +20,7 @@ from gymnasium_robotics.envs.franka_kitchen.kitchen_env import (
     OBS_ELEMENT_INDICES,
 )
 
+from loki_gym.defaults import TASK_CODES
 from skills.features import ActionPositions
 
 ENV_ID = "FrankaKitchen-v1"
@@ -49,11 +50,6 @@ SUBTASKS: tuple[str, ...] = (
     "kettle",
 )
 #: The paper's three tasks.
-TASK_CODES: dict[str, tuple[str, ...]] = {
-    "MKSH": ("microwave", "kettle", "light switch", "hinge cabinet"),
-    "MBTH": ("microwave", "bottom burner", "top burner", "hinge cabinet"),
-    "MSSH": ("microwave", "light switch", "slide cabinet", "hinge cabinet"),
-}
 
 
 def make_kitchen(max_steps: int = 800, **kwargs) -> gym.Env:

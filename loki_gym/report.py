@@ -63,7 +63,9 @@ def markdown(r: dict) -> str:
         "# LOKI on the Franka kitchen: run report",
         "",
         f"Command `{r['command']}`, seed {r['config']['seed']}, quick: {r['config']['quick']}; "
-        f"wall time {r['wall_seconds']:.0f} s on {r['machine']}.",
+        f"stages {sum(r['stage_seconds'].values()):.0f} s when they ran "
+        f"({', '.join(f'{k} {v:.0f} s' for k, v in r['stage_seconds'].items())}), this invocation "
+        f"{r['wall_seconds']:.0f} s, on {r['machine']}.",
         "Versions: " + ", ".join(f"{k} {v}" for k, v in r["versions"].items()) + ".",
         "",
         "## Dataset",

@@ -20,7 +20,6 @@ import json
 import os
 import platform
 import sys
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -30,13 +29,13 @@ from pathlib import Path
 import minari
 from tqdm.auto import tqdm
 
-from loki_gym.data.generate import DEFAULT_DATASET_ID, DEFAULT_TASKS, GenerateConfig, generate
+from loki_gym.data.generate import GenerateConfig, generate
 from loki_gym.data.load import DatasetError, check_dataset_id, load_trajectories, load_truth, open_dataset
+from loki_gym.defaults import DEFAULT_DATASET_ID, DEFAULT_TASKS, QUICK_DATASET_ID
 from loki_gym.kitchen import SUBTASKS
 from skills.library import package_version
-from skills.saving import SavedFileError, check_writable, exclusive, read_json, sha256
+from skills.saving import SavedFileError, check_writable, exclusive, read_json, sha256, staged_file
 
-QUICK_DATASET_ID = "loki/kitchen-quick-v1"
 #: The paper's figures (Table I and section IV) for the report.
 PAPER = {
     "termination_accuracy": 0.937,
@@ -79,11 +78,9 @@ class RunConfig:
 
 
 def _atomic_json(path: Path, content: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}-", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        json.dump(content, f, indent=1)
-    os.replace(tmp, path)
+    """Write `path` whole (beside it, then renamed), with the user's umask."""
+    with staged_file(path, SavedFileError) as staging:
+        staging.write_text(json.dumps(content, indent=1))
 
 
 def _digest(obj) -> str:
@@ -113,8 +110,9 @@ class Stages:
             return None
         return content
 
-    def finish(self, name: str, inputs: dict, result: dict) -> None:
-        _atomic_json(self.dir / f"{name}.json", {"inputs": self._digest(inputs), "result": result})
+    def finish(self, name: str, inputs: dict, result: dict, seconds: float) -> None:
+        stamp = {"inputs": self._digest(inputs), "result": result, "seconds": seconds}
+        _atomic_json(self.dir / f"{name}.json", stamp)
 
     @staticmethod
     def _digest(inputs: dict) -> str:
@@ -146,11 +144,12 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
         t = time.perf_counter()
         cached = stages.done(name, inputs, still_there)
         if cached is not None:
-            print(f"[{name}] reused (inputs unchanged)")
+            timings[name] = cached.get("seconds", 0.0)
+            print(f"[{name}] reused (inputs unchanged; it took {timings[name]:.0f} s)")
             return cached["result"]
         result = work()
-        stages.finish(name, inputs, result)
         timings[name] = time.perf_counter() - t
+        stages.finish(name, inputs, result, timings[name])
         print(f"[{name}] done in {timings[name]:.0f} s")
         return result
 

@@ -26,9 +26,12 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import fields
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
+
+if TYPE_CHECKING:
+    import torch
 
 
 class SavedFileError(ValueError):
@@ -41,6 +44,8 @@ def sha256(path: Path) -> str:
 
 def write_tensors(path: Path, tensors: dict[str, torch.Tensor]) -> str:
     """Save a flat dict of tensors; returns the file's SHA-256."""
+    import torch  # here, not at the top: reading and writing folders needs no torch
+
     torch.save({k: v.detach().cpu() for k, v in tensors.items()}, path)
     return sha256(path)
 
@@ -49,6 +54,8 @@ def read_tensors(
     path: Path, digest: str, error: type[ValueError] = SavedFileError
 ) -> dict[str, torch.Tensor]:
     """Load tensors written by `write_tensors`, after checking the file against `digest`."""
+    import torch
+
     check_file(path, digest, error)
     try:
         tensors = torch.load(path, weights_only=True, map_location="cpu")

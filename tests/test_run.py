@@ -36,7 +36,7 @@ def test_quick_run_report_agrees_and_resumes(discovery_dataset, tmp_path, capsys
 
     again = run(config, progress=False)
     printed = capsys.readouterr().out
-    assert printed.count("reused (inputs unchanged)") == 4  # demonstrations, library, evaluation, loop
+    assert printed.count("reused (inputs unchanged;") == 4  # demonstrations, library, evaluation, loop
     assert again["evaluation"] == first["evaluation"] and again["closed_loop"] == first["closed_loop"]
 
     # killed while writing the report: the previous report stays whole, nothing is left over
@@ -65,8 +65,28 @@ def test_quick_run_report_agrees_and_resumes(discovery_dataset, tmp_path, capsys
     printed = capsys.readouterr().out
     assert "[library] its output is missing or changed since it ran: running it again" in printed
     assert "demonstrations.json: not valid JSON" in printed and "running the stage again" in printed
-    assert printed.count("reused (inputs unchanged)") == 2  # the same library: evaluation and loop
+    assert printed.count("reused (inputs unchanged;") == 2  # the same library: evaluation and loop
     assert (out / "discovery" / "segments.json").is_file()
+
+    from loki_gym.cli import main
+
+    argv = ["run", "--dataset", discovery_dataset, "--quick", "--episodes", "1", "--out", str(out), "--quiet"]
+    assert main(argv) == 0  # the old spelling of --dataset-id still works
+    captured = capsys.readouterr()
+    assert "loki: --dataset is now --dataset-id" in captured.err
+    assert (
+        f"report {report_dir / 'report.md'}" in captured.out
+        and "reused (inputs unchanged; it took" in captured.out
+    )
+    assert (report_dir / "report.md").stat().st_mode & 0o777 == 0o777 & ~_umask()
+
+
+def _umask() -> int:
+    import os
+
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask | 0o111  # files are written without the execute bits
 
 
 def test_a_run_refuses_a_folder_it_did_not_write(tmp_path):

@@ -267,3 +267,46 @@ def test_constructing_the_env_leaves_torch_threads_alone(tiny_library):
     env = SkillEnv(tiny_library, tasks_to_complete=TASK)
     env.close()
     assert torch.get_num_threads() == before
+
+
+def test_both_env_checkers_pass_headless_without_mujoco_gl(tmp_path):
+    """No display and no MUJOCO_GL: importing loki_gym picks the offscreen backend itself."""
+    import os
+    import subprocess
+    import sys
+
+    script = """
+import gymnasium as gym
+import loki_gym
+from gymnasium.utils.env_checker import check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+env = gym.make("LokiKitchenSkills-v0", render_mode="rgb_array", max_skill_steps=5).unwrapped
+check_env(env)
+sb3_check_env(env, warn=True)
+print("frame", env.render().shape)
+env.close()
+"""
+    environment = {
+        k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")
+    }
+    result = subprocess.run(
+        [sys.executable, "-W", "ignore", "-c", script],
+        env=environment,
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "frame (480, 480, 3)" in result.stdout and "Traceback" not in result.stderr
+
+
+def test_a_chosen_mujoco_gl_is_never_overridden(monkeypatch):
+    from loki_gym import _headless_backend
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.setenv("MUJOCO_GL", "osmesa")
+    assert _headless_backend() is None
+    monkeypatch.delenv("MUJOCO_GL")
+    assert _headless_backend() in ("egl", "osmesa", None)
+    monkeypatch.setenv("DISPLAY", ":0")
+    assert _headless_backend() is None

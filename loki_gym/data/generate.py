@@ -39,17 +39,26 @@ from tqdm.auto import tqdm
 
 from loki_gym.data.load import DatasetError, check_dataset_id
 from loki_gym.data.truth import completion_matrix
+from loki_gym.defaults import (
+    DEFAULT_DATASET_ID,
+    DEFAULT_TASKS,
+    EPISODES_PER_TASK,
+    PERTURB_ACTIONS,
+    PERTURB_START,
+)
 from loki_gym.experts.task import DemoConfig, Episode, check_feasible, run_episode
 from loki_gym.kitchen import SUBTASKS, completed, make_kitchen, parse_task, qpos_from_observation, task_label
 from loki_gym.worker import spawn_pool
 from skills.saving import check_space, exchange, exclusive, recover
 
-DEFAULT_DATASET_ID = "loki/kitchen-scripted-v2"
-DEFAULT_TASKS = ("MKSH", "MBTH", "MSSH")
 #: Seeds of task i, attempt j are `seed + SEED_STRIDE * i + j`; evaluation uses seeds from
 #: `EVAL_SEED_BASE` on, so it never meets a demonstration's start.
 SEED_STRIDE = 1000
 EVAL_SEED_BASE = 1_000_000
+
+
+class GenerationError(RuntimeError):
+    """The experts could not record the episodes asked for; nothing was written."""
 
 
 def evaluation_seeds(episodes: int) -> list[int]:
@@ -65,11 +74,13 @@ class GenerateConfig:
 
     tasks: tuple[str, ...] = DEFAULT_TASKS
     """Task codes or comma-separated subtask orders."""
-    episodes: int = 50
+    episodes: int = EPISODES_PER_TASK
     """Kept episodes per task (with `keep_failures`: attempts per task)."""
     seed: int = 0
     dataset_id: str = DEFAULT_DATASET_ID
-    demo: DemoConfig = field(default_factory=lambda: DemoConfig(perturb_start=8, perturb_actions=0.1))
+    demo: DemoConfig = field(
+        default_factory=lambda: DemoConfig(perturb_start=PERTURB_START, perturb_actions=PERTURB_ACTIONS)
+    )
     """DART-style: each episode starts from 8 random actions and the executed arm actions
     carry noise of std 0.1 while the expert's clean action is recorded, so the policies see
     how the expert recovers from states off its path (clean demonstrations make skills that
@@ -202,7 +213,7 @@ def _record_all(config: GenerateConfig, final: Path, progress: bool, workers: in
                         bar.update(1)
                         bar.set_postfix(discarded=summary.discarded)
                 if kept < config.episodes:
-                    raise RuntimeError(
+                    raise GenerationError(
                         f"task {task_label(subtasks)}: only {kept} of {config.episodes} episodes "
                         f"succeeded in {config.episodes * config.max_attempts} attempts; nothing was written"
                     )

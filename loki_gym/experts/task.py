@@ -15,6 +15,7 @@ from types import ModuleType
 import gymnasium as gym
 import numpy as np
 
+from loki_gym.defaults import EXPERT_ACTION_NOISE
 from loki_gym.experts import (
     bottom_burner,
     hinge_cabinet,
@@ -55,7 +56,7 @@ class DemoConfig:
 
     perturb_start: int = 0
     """Random actions (uniform in +-0.4) before the expert takes over; recorded, subtask_index -1."""
-    action_noise: float = 0.02
+    action_noise: float = EXPERT_ACTION_NOISE
     """Std of Gaussian noise on the arm part of every recorded and executed action."""
     perturb_actions: float = 0.0
     """Std of extra noise on the *executed* action only; the recorded action stays clean."""

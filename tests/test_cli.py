@@ -1,0 +1,103 @@
+"""The `loki` command: every subcommand's success path, its main errors, and the exit codes."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+import pytest
+
+from loki_gym.cli import main
+
+
+def test_help_and_version_answer_at_once(capsys):
+    start = time.perf_counter()
+    result = subprocess.run(
+        [sys.executable, "-m", "loki_gym", "--help"], capture_output=True, text=True, check=True
+    )
+    assert "run" in result.stdout and "Exit status" in result.stdout
+    assert time.perf_counter() - start < 10  # the simulator and torch are not imported
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0 and capsys.readouterr().out.startswith("loki-gym ")
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["run", "--episodes", "0"], "argument --episodes: must be at least 1, got 0"),
+        (["generate", "--dataset-id", "no-version"], "dataset id 'no-version' is not valid"),
+        (["generate", "--task", "fridge"], "unknown task 'fridge'"),
+        (["discover", "--test-fraction", "1"], "must be in [0, 1), got 1.0"),
+        (["compose", "kettle,kettle"], "repeats a subtask"),
+        (["play", "MKSH", "--episodes", "-1"], "must be at least 1"),
+        (["view", "--episode", "x"], "'x' is not an integer"),
+    ],
+)
+def test_usage_errors_exit_2_before_any_work(argv, message, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    assert exit_.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_a_failing_command_exits_1_with_one_line_and_a_traceback_on_request(minari_root, capsys, monkeypatch):
+    assert main(["discover", "--dataset-id", "loki/none-v0", "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("loki discover: error: no Minari dataset 'loki/none-v0'") and err.count("\n") == 1
+    from loki_gym.data.load import DatasetError
+
+    with pytest.raises(DatasetError):
+        main(["--debug", "discover", "--dataset-id", "loki/none-v0", "--quiet"])
+    monkeypatch.setenv("LOKI_DEBUG", "1")
+    with pytest.raises(DatasetError):
+        main(["discover", "--dataset-id", "loki/none-v0", "--quiet"])
+
+
+def test_generate_writes_a_dataset_and_replaces_it_only_with_force(minari_root, capsys):
+    argv = [
+        "generate",
+        "--dataset-id",
+        "loki/test-cli-v0",
+        "--task",
+        "light switch",
+        "--episodes",
+        "1",
+        "--quiet",
+    ]
+    assert main(argv) == 0
+    assert "minari.load_dataset('loki/test-cli-v0')" in capsys.readouterr().out
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert "dataset 'loki/test-cli-v0' exists at" in err and "or --force to replace it" in err
+    assert main([*argv, "--force", "--task", "microwave"]) == 0
+    from loki_gym.data.load import load_trajectories
+
+    assert {t.task for t in load_trajectories("loki/test-cli-v0")} == {"light switch", "microwave"}
+
+
+def test_discover_writes_an_output_folder(discovery_dataset, tmp_path, capsys):
+    out = tmp_path / "discovery"
+    assert main(["discover", "--dataset-id", discovery_dataset, "--out", str(out), "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert "skills" in printed and f"the skill library is {out / 'library'}" in printed
+    assert (out / "discovery.json").is_file()
+
+
+def test_play_compose_and_view(tiny_discovery, discovery_dataset, tmp_path, capsys):
+    library = str(tiny_discovery / "library")
+    task = json.loads((tiny_discovery / "library" / "manifest.json").read_text())["tasks"][0]
+    assert main(["play", task, "--library", library, "--perturb-start", "0"]) == 0
+    assert "episode seed 0: completed" in capsys.readouterr().out
+    assert main(["play", "MKSH", "--library", library]) == 1
+    assert "`loki compose` plays any order" in capsys.readouterr().err
+    recording = tmp_path / "compose.rrd"
+    assert main(["compose", task, "--library", library, "--rerun", str(recording)]) == 0
+    assert recording.stat().st_size > 0 and f"rerun {recording}" in capsys.readouterr().out
+    out = tmp_path / "view.rrd"
+    view = ["view", "--dataset-id", discovery_dataset, "--out", str(out)]
+    assert main([*view, "--discovery", str(tiny_discovery)]) == 0
+    assert out.stat().st_size > 0 and "discovery signals from" in capsys.readouterr().out
+    assert main(["view", "--dataset-id", discovery_dataset, "--episode", "99", "--out", str(out)]) == 1
+    assert "episode 99 is not in" in capsys.readouterr().err
