@@ -21,6 +21,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 SIM_MODULES = {
     "test_cli.py",
     "test_dataset.py",
+    "test_docs.py",
     "test_discovery_kitchen.py",
     "test_experts.py",
     "test_kitchen_files.py",
