@@ -166,8 +166,9 @@ def _play_or_compose(args: argparse.Namespace) -> None:
     kwargs = {"library": library, "perturb_start": args.perturb_start}
     if args.no_approach:
         kwargs["approach"] = None
-    if args.rerun:
-        kwargs["rerun"] = args.rerun
+    recording = _recording(args)
+    if recording is not None:
+        kwargs["rerun"] = recording
     task = args.task if args.command == "play" else args.subtasks
     env = gym.make("LokiKitchenSkills-v0", tasks_to_complete=task, **kwargs)
     u = env.unwrapped
@@ -196,20 +197,22 @@ def _play_or_compose(args: argparse.Namespace) -> None:
     if args.episodes > 1:
         print(f"success {wins}/{args.episodes}")
     env.close()
-    if args.rerun:
-        print(
-            f"rerun recording: {args.rerun}"
-            + (f" (open it with: rerun {args.rerun})" if args.rerun != "viewer" else "")
-        )
+    if args.save:
+        print(f"rerun recording: {args.save} (open it with: rerun {args.save})")
+    _rerun_teardown(args)
 
 
 def _view(args: argparse.Namespace) -> None:
     from loki_gym.viz.dataset_view import record_episode
 
-    counts = record_episode(args.dataset_id, args.episode, args.out, args.discovery)
+    if not (args.connect or args.serve or args.stdout or args.save):
+        args.save = "out/view.rrd"
+    counts = record_episode(args.dataset_id, args.episode, _recording(args), args.discovery)
     print(f"episode {args.episode} of {args.dataset_id}: {counts.get('poses', 0)} steps in 3D", end="")
     print(f", discovery signals from {args.discovery}" if args.discovery else "")
-    print(f"wrote {args.out}; open it with: rerun {args.out}")
+    if args.save:
+        print(f"wrote {args.save}; open it with: rerun {args.save}")
+    _rerun_teardown(args)
 
 
 def _run(args: argparse.Namespace) -> None:
@@ -263,6 +266,38 @@ def _dataset_option(parser: argparse.ArgumentParser, old_spelling: bool = False)
             new="--dataset-id",
             help=argparse.SUPPRESS,
         )
+
+
+def _rerun_options(parser: argparse.ArgumentParser, save_help: str) -> None:
+    """rerun's standard script flags (those of `rr.script_add_args`, which would import rerun
+    for `--help`); a recording is made when one of them is given."""
+    group = parser.add_argument_group("rerun", "where the recording goes (rerun's script flags)")
+    group.add_argument("--save", metavar="FILE.rrd", help=save_help)
+    group.add_argument("--connect", action="store_true", help="log to a running viewer (at --url)")
+    group.add_argument("--url", help="the viewer to --connect to (default: rerun's own)")
+    group.add_argument("--serve", action="store_true", help="serve it and open rerun's web viewer")
+    group.add_argument("--stdout", action="store_true", help="log to standard output, for `rerun -`")
+    group.add_argument("--headless", action="store_true", help="no viewer of its own (the default here)")
+
+
+def _recording(args: argparse.Namespace):
+    """What the rerun flags ask for: a .rrd path (written whole), a `RecordingStream`, or None."""
+    if args.connect or args.serve or args.stdout:
+        import rerun as rr
+
+        from loki_gym.viz.recorder import APP_ID
+
+        args.headless = True  # `rr.script_setup` spawns a viewer only without an output
+        return rr.script_setup(args, APP_ID)
+    return args.save
+
+
+def _rerun_teardown(args: argparse.Namespace) -> None:
+    if args.serve:
+        import rerun as rr
+
+        print("serving the recording to the web viewer; Ctrl-C to stop")
+        rr.script_teardown(args)
 
 
 def _quiet_option(parser: argparse.ArgumentParser) -> None:
@@ -429,8 +464,9 @@ def build_parser() -> argparse.ArgumentParser:
             action="store_true",
             help="run each skill from wherever the arm is (no approach to its demonstrated starts)",
         )
+        _rerun_options(cmd, "record the episodes to this .rrd file")
         cmd.add_argument(
-            "--rerun", metavar="FILE.rrd", help="record to a rerun file (or 'viewer' for a live one)"
+            "--rerun", dest="save", action=_DeprecatedAlias, new="--save", help=argparse.SUPPRESS
         )
         cmd.set_defaults(func=_play_or_compose)
 
@@ -448,7 +484,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="a `loki discover` output folder made from this dataset: adds its signals and segments",
     )
-    view.add_argument("--out", default="out/view.rrd", help="recording to write (default out/view.rrd)")
+    _rerun_options(view, "the recording to write (default out/view.rrd, unless streamed elsewhere)")
+    view.add_argument("--out", dest="save", action=_DeprecatedAlias, new="--save", help=argparse.SUPPRESS)
     view.set_defaults(func=_view)
     return parser
 

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from loki_gym.cli import main
+from loki_gym.cli import build_parser, main
 
 
 def test_help_and_version_answer_at_once(capsys):
@@ -93,11 +93,33 @@ def test_play_compose_and_view(tiny_discovery, discovery_dataset, tmp_path, caps
     assert main(["play", "MKSH", "--library", library]) == 1
     assert "`loki compose` plays any order" in capsys.readouterr().err
     recording = tmp_path / "compose.rrd"
-    assert main(["compose", task, "--library", library, "--rerun", str(recording)]) == 0
+    assert main(["compose", task, "--library", library, "--save", str(recording)]) == 0
     assert recording.stat().st_size > 0 and f"rerun {recording}" in capsys.readouterr().out
     out = tmp_path / "view.rrd"
-    view = ["view", "--dataset-id", discovery_dataset, "--out", str(out)]
+    view = ["view", "--dataset-id", discovery_dataset, "--save", str(out)]
     assert main([*view, "--discovery", str(tiny_discovery)]) == 0
     assert out.stat().st_size > 0 and "discovery signals from" in capsys.readouterr().out
-    assert main(["view", "--dataset-id", discovery_dataset, "--episode", "99", "--out", str(out)]) == 1
+    assert main(["view", "--dataset-id", discovery_dataset, "--episode", "99", "--save", str(out)]) == 1
     assert "episode 99 is not in" in capsys.readouterr().err
+
+
+def test_the_rerun_flags_are_rerun_s_own():
+    import argparse
+
+    import rerun as rr
+
+    flags = [
+        "--save",
+        "x.rrd",
+        "--connect",
+        "--url",
+        "rerun+http://h:1/proxy",
+        "--serve",
+        "--stdout",
+        "--headless",
+    ]
+    theirs = argparse.ArgumentParser()
+    rr.script_add_args(theirs)
+    expected = vars(theirs.parse_args(flags))
+    ours = vars(build_parser().parse_args(["play", "MKSH", *flags]))
+    assert {k: ours[k] for k in expected} == expected

@@ -40,7 +40,9 @@ def test_bad_dataset_ids_are_refused_before_any_work(bad, minari_root, capsys):
         GenerateConfig(dataset_id=bad)
     with pytest.raises(DatasetError, match="is not valid"):
         DiscoverConfig(dataset_id=bad)
-    assert main(["generate", "--dataset-id", bad, "--episodes", "1", "--quiet"]) == 2
+    with pytest.raises(SystemExit) as exit_:
+        main(["generate", "--dataset-id", bad, "--episodes", "1", "--quiet"])
+    assert exit_.value.code == 2
     assert "is not valid" in capsys.readouterr().err
     assert not (Path(minari_root).parent / "escape-v0").exists()
 
@@ -120,10 +122,10 @@ def test_discover_refuses_a_folder_it_did_not_write(tmp_path, capsys, monkeypatc
     notes = tmp_path / "notes"
     notes.mkdir()
     (notes / "todo.txt").write_text("mine")
-    assert main(["discover", "--dataset-id", "loki/none-v0", "--out", str(notes), "--quiet"]) == 2
+    assert main(["discover", "--dataset-id", "loki/none-v0", "--out", str(notes), "--quiet"]) == 1
     assert "holds todo.txt but no discovery.json" in capsys.readouterr().err
     monkeypatch.chdir(notes)
-    assert main(["discover", "--dataset-id", "loki/none-v0", "--out", ".", "--quiet", "--force"]) == 2
+    assert main(["discover", "--dataset-id", "loki/none-v0", "--out", ".", "--quiet", "--force"]) == 1
     assert "is the working directory" in capsys.readouterr().err
     assert (notes / "todo.txt").read_text() == "mine"
 
@@ -185,5 +187,5 @@ def test_a_library_with_nan_in_its_manifest_is_refused_by_loki_play(tiny_discove
         from skills.library import SkillLibrary
 
         SkillLibrary.load(library)
-    assert main(["play", manifest["tasks"][0], "--library", str(library)]) == 2
+    assert main(["play", manifest["tasks"][0], "--library", str(library)]) == 1
     assert "obs_mean_ must be a list of finite numbers" in capsys.readouterr().err

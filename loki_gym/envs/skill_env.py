@@ -19,6 +19,7 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import gymnasium as gym
 import numpy as np
@@ -36,6 +37,9 @@ from loki_gym.kitchen import (
 )
 from skills.execution import Approach, SkillRun
 from skills.library import SkillLibrary
+
+if TYPE_CHECKING:
+    import rerun as rr
 
 #: The library made by `loki discover` from the project's own MKSH/MBTH/MSSH demonstrations.
 DEFAULT_LIBRARY = Path(__file__).resolve().parent.parent / "library" / "default"
@@ -59,8 +63,9 @@ class SkillEnv(gym.Env):
     approach : how a skill started far from where it was demonstrated first gets there
         (`Approach`), or None to run every skill from wherever the arm is.
     render_mode : None or "rgb_array" (passed to the kitchen).
-    rerun : None, a path ending in `.rrd` (the recording is written there) or "viewer" (a
-        live rerun viewer): the 3D kitchen every low-level step, skill spans, beta, events.
+    rerun : None, a `rerun.RecordingStream` (set up as you like: `rr.script_setup`, a
+        viewer, a server), a path ending in `.rrd` (written there when the env closes) or
+        "viewer" (spawns one): the 3D kitchen every low-level step, skill spans, beta, events.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 12}
@@ -74,7 +79,7 @@ class SkillEnv(gym.Env):
         perturb_start: int = 0,
         approach: Approach | None = DEFAULT_APPROACH,
         render_mode: str | None = None,
-        rerun: str | os.PathLike | None = None,
+        rerun: str | os.PathLike | rr.RecordingStream | None = None,
     ):
         if isinstance(library, SkillLibrary):
             self.library = library

@@ -72,14 +72,19 @@ def _spans(rec, root: str, bounds, ids, names, n_steps: int, n_colours: int) -> 
 
 
 def record_episode(
-    dataset_id: str, episode_id: int, out: str | Path, discovery: str | Path | None = None
+    dataset_id: str,
+    episode_id: int,
+    out: str | Path | rr.RecordingStream,
+    discovery: str | Path | None = None,
 ) -> dict[str, int]:
-    """Write the recording of one episode to `out` (.rrd); returns entity -> rows logged.
+    """Record one episode to `out`, a `.rrd` path (written whole: beside it, then renamed) or
+    a `RecordingStream` (a viewer, a server); returns entity -> rows logged.
 
     `discovery` (a `loki discover` output folder) must have been made from `dataset_id`: its
     segments and signals are keyed by episode id, and another dataset's ids name other
-    episodes."""
-    target = check_recording_path(out)
+    episodes. Every input is read and checked before the replay."""
+    stream = out if isinstance(out, rr.RecordingStream) else None
+    target = None if stream is not None else check_recording_path(out)
     output = None if discovery is None else DiscoveryOutput.open(discovery, dataset_id)
     trajectories = {t.episode_id: t for t in load_trajectories(dataset_id)}
     if episode_id not in trajectories:
@@ -89,43 +94,53 @@ def record_episode(
         found = output.library(), output.segments(), output.signals()
         if str(episode_id) not in found[1]:
             raise ValueError(f"{output.root}/segments.json has no episode {episode_id}")
-    traj = trajectories[episode_id]
-    executed = _executed_actions(dataset_id, episode_id, traj.actions)
+    episode = (dataset_id, episode_id, trajectories, found)
+    if stream is not None:
+        stream.send_blueprint(dataset_blueprint())
+        return _log_episode(stream, *episode)
     with staged_file(target) as staging:
         rec = rr.RecordingStream(APP_ID)
         rec.save(str(staging))
         rec.send_blueprint(dataset_blueprint())
-        counts: dict[str, int] = {}
-
-        env = make_kitchen(max_steps=len(executed) + 1)
-        env.reset(seed=traj.seed)
-        u = env.unwrapped
-        log_model(u.model, u.data, rec)
-        poses = PoseBuffer(u.model)
-        poses.add(0, u.data)
-        for t, a in enumerate(executed, start=1):
-            env.step(a)
-            poses.add(t, u.data)
-        counts["poses"] = poses.flush(rec)
-        env.close()
-        rec.set_time("step", sequence=0)
-        rr.log("log", rr.TextLog(f"{dataset_id} episode {episode_id}, task {traj.task}"), recording=rec)
-
-        n = len(traj.actions)
-        all_truth = load_truth(dataset_id)
-        truth = all_truth.get(episode_id)
-        if truth is not None:
-            order = [SUBTASKS.index(s) for s in truth.subtasks]
-            bounds = truth.boundaries()
-            ids = order if len(bounds) + 1 == len(order) else [-1] * (len(bounds) + 1 - len(order)) + order
-            names = {SUBTASKS.index(s): f"true {s}" for s in SUBTASKS} | {-1: "true start"}
-            _spans(rec, "spans/true", bounds, ids, names, n, len(SUBTASKS))
-            counts["spans/true"] = n
-        if found is not None:
-            lengths = {str(k): len(t) for k, t in trajectories.items()}
-            counts |= _discovery(rec, *found, all_truth, episode_id, n, lengths)
+        counts = _log_episode(rec, *episode)
         rec.flush()
         rec.disconnect()
+    return counts
+
+
+def _log_episode(rec, dataset_id: str, episode_id: int, trajectories: dict, found) -> dict[str, int]:
+    """The 3D replay, the true spans and the discovery's figures, logged to `rec`."""
+    traj = trajectories[episode_id]
+    executed = _executed_actions(dataset_id, episode_id, traj.actions)
+    counts: dict[str, int] = {}
+
+    env = make_kitchen(max_steps=len(executed) + 1)
+    env.reset(seed=traj.seed)
+    u = env.unwrapped
+    log_model(u.model, u.data, rec)
+    poses = PoseBuffer(u.model)
+    poses.add(0, u.data)
+    for t, a in enumerate(executed, start=1):
+        env.step(a)
+        poses.add(t, u.data)
+    counts["poses"] = poses.flush(rec)
+    env.close()
+    rec.set_time("step", sequence=0)
+    rr.log("log", rr.TextLog(f"{dataset_id} episode {episode_id}, task {traj.task}"), recording=rec)
+
+    n = len(traj.actions)
+    all_truth = load_truth(dataset_id)
+    truth = all_truth.get(episode_id)
+    if truth is not None:
+        order = [SUBTASKS.index(s) for s in truth.subtasks]
+        bounds = truth.boundaries()
+        ids = order if len(bounds) + 1 == len(order) else [-1] * (len(bounds) + 1 - len(order)) + order
+        names = {SUBTASKS.index(s): f"true {s}" for s in SUBTASKS} | {-1: "true start"}
+        _spans(rec, "spans/true", bounds, ids, names, n, len(SUBTASKS))
+        counts["spans/true"] = n
+    if found is not None:
+        lengths = {str(k): len(t) for k, t in trajectories.items()}
+        counts |= _discovery(rec, *found, all_truth, episode_id, n, lengths)
     return counts
 
 

@@ -68,9 +68,13 @@ class KitchenRecorder:
         self._reset_buffers()
 
     @classmethod
-    def open(cls, target: str | os.PathLike, **kwargs) -> KitchenRecorder:
-        """`target`: a path ending in `.rrd` (written beside it, moved into place when closed,
-        so an unfinished recording never replaces a good one) or "viewer" (spawn one)."""
+    def open(cls, target: str | os.PathLike | rr.RecordingStream, **kwargs) -> KitchenRecorder:
+        """`target`: a `RecordingStream` (logged to as it is), a path ending in `.rrd`
+        (written beside it, moved into place when closed, so an unfinished recording never
+        replaces a good one) or "viewer" (spawn one)."""
+        if isinstance(target, rr.RecordingStream):
+            target.send_blueprint(episode_blueprint())
+            return cls(target, **kwargs)
         rec = rr.RecordingStream(APP_ID)
         files = None
         if str(target) == "viewer":
@@ -117,6 +121,12 @@ class KitchenRecorder:
                 static=True,
                 recording=self.rec,
             )
+            rr.log(
+                "signals/completed",
+                rr.SeriesPoints(colors=[[0, 160, 60]], names=["subtask completed"], markers=["diamond"]),
+                static=True,
+                recording=self.rec,
+            )
             self._model_logged = True
         self.rec.set_time("step", sequence=step)
         rr.log("log", rr.TextLog(f"episode starts (seed {seed})", level="INFO"), recording=self.rec)
@@ -136,7 +146,8 @@ class KitchenRecorder:
     def completed(self, t: int, names: list[str]) -> None:
         self.rec.set_time("step", sequence=t)
         for name in names:
-            rr.log("log", rr.TextLog(f"completed {name}", level="WARN"), recording=self.rec)
+            rr.log("log", rr.TextLog(f"completed {name}", level="INFO"), recording=self.rec)
+        rr.log("signals/completed", rr.Scalars(1.0), recording=self.rec)
 
     def flush(self) -> int:
         """Send the buffered steps; returns how many."""
@@ -159,6 +170,11 @@ class KitchenRecorder:
                     columns=rr.Scalars.columns(scalars=np.full(ok.sum(), float(self.threshold))),
                     recording=self.rec,
                 )
+        # beta is not computed while a skill approaches its start: break the line there
+        for i in np.flatnonzero(~ok & np.r_[True, ok[:-1]]):
+            self.rec.set_time("step", sequence=int(steps[i]))
+            for path in ("signals/beta", "signals/threshold"):
+                rr.log(path, rr.Clear(recursive=False), recording=self.rec)
         skills = np.asarray(self._skill)
         for k in np.unique(skills[skills >= 0]):
             mask = skills == k

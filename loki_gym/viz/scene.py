@@ -75,9 +75,11 @@ def _geom_archetype(model: mujoco.MjModel, g: int, rgba: np.ndarray):
         mesh = model.geom_dataid[g]
         v0, nv = model.mesh_vertadr[mesh], model.mesh_vertnum[mesh]
         f0, nf = model.mesh_faceadr[mesh], model.mesh_facenum[mesh]
+        vertices, faces = model.mesh_vert[v0 : v0 + nv], model.mesh_face[f0 : f0 + nf]
         return rr.Mesh3D(
-            vertex_positions=model.mesh_vert[v0 : v0 + nv],
-            triangle_indices=model.mesh_face[f0 : f0 + nf],
+            vertex_positions=vertices,
+            triangle_indices=faces,
+            vertex_normals=vertex_normals(vertices, faces),
             albedo_factor=rgba,
         )
     if kind == mujoco.mjtGeom.mjGEOM_BOX:
@@ -93,6 +95,18 @@ def _geom_archetype(model: mujoco.MjModel, g: int, rgba: np.ndarray):
     if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
         return rr.Cylinders3D(lengths=[2 * size[1]], radii=[size[0]], colors=[rgba], fill_mode="solid")
     return None  # planes, height fields: not drawn
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Per-vertex normals, the area-weighted mean of the faces around each vertex: rerun shades
+    a mesh only when it has them (without, the arm's links draw as one flat, pale shape)."""
+    triangles = vertices[faces]
+    face_normals = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    normals = np.zeros_like(vertices, dtype=np.float64)
+    for corner in range(3):
+        np.add.at(normals, faces[:, corner], face_normals)
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    return (normals / np.where(length > 0, length, 1.0)).astype(np.float32)
 
 
 class PoseBuffer:
