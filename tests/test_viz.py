@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import re
 import shutil
 import subprocess
@@ -9,9 +10,11 @@ import sys
 from collections import Counter
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
+import loki_gym  # noqa: F401
 from loki_gym.envs import SkillEnv
 from loki_gym.viz.dataset_view import record_episode
 
@@ -73,3 +76,26 @@ def test_dataset_view_refuses_the_output_of_another_dataset(small_dataset, tiny_
     with pytest.raises(ValueError, match="was made from 'loki/test-discovery-v0', not 'loki/test-small-v0'"):
         record_episode(small_dataset, 0, tmp_path / "view.rrd", tiny_discovery)
     assert not (tmp_path / "view.rrd").exists()
+
+
+@pytest.mark.skipif(
+    __import__("loki_gym.viz.screenshot", fromlist=["find_browser"]).find_browser() is None
+    or importlib.util.find_spec("websocket") is None,
+    reason="needs a Chromium on the PATH (apt install chromium) and websocket-client",
+)
+def test_the_real_web_viewer_draws_a_skill_env_recording(tmp_path):
+    """rerun's own web viewer, in headless Chromium, draws the kitchen: the screenshot is not blank."""
+    import numpy as np
+    from PIL import Image
+
+    from loki_gym.envs.programs import canonical_program, play
+    from loki_gym.viz.screenshot import screenshot
+
+    recording = tmp_path / "play.rrd"
+    env = gym.make("LokiKitchenSkills-v0", tasks_to_complete="MKSH", rerun=str(recording), max_skill_steps=40)
+    play(env, canonical_program(env.unwrapped, "MKSH")[:1], seed=1_000_000)
+    env.close()
+    png = screenshot(recording, tmp_path / "viewer.png", wait=40)
+    pixels = np.asarray(Image.open(png).convert("L"), dtype=float)
+    kitchen = pixels[150:700, 100:800]  # the 3D view: empty, it is one grey with a grid
+    assert pixels.shape[1] == 1600 and kitchen.std() > 20

@@ -1,0 +1,149 @@
+"""A screenshot of a rerun recording as rerun's own web viewer draws it, in headless Chromium.
+
+    python -m loki_gym.viz.screenshot out/play.rrd docs/img/viewer_play.png
+
+Serves the recording with the `rerun` CLI (`--serve-web`), opens the viewer in Chromium
+(headless, software WebGL: no GPU or display needed), waits for it to draw and saves a PNG
+through the DevTools protocol (a plain `chromium --screenshot` fires before the viewer's wasm
+has loaded and captures a blank page). Needs a `chromium` on the PATH and `websocket-client`
+(`pip install loki-gym[screenshots]`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import json
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+
+BROWSERS = ("chromium", "chromium-browser", "google-chrome")
+
+
+def find_browser() -> str | None:
+    """The path of a Chromium-family browser, or None."""
+    return next((path for name in BROWSERS if (path := shutil.which(name))), None)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait_for(url: str, seconds: float) -> str:
+    deadline = time.monotonic() + seconds
+    while True:
+        try:
+            with urllib.request.urlopen(url, timeout=2) as response:
+                return response.read().decode()
+        except OSError:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"nothing answered at {url} in {seconds:.0f} s") from None
+            time.sleep(0.5)
+
+
+def screenshot(recording: str | Path, out: str | Path, wait: float = 45.0, size=(1600, 1000)) -> Path:
+    """Open `recording` in rerun's web viewer in headless Chromium, wait `wait` seconds for it to
+    draw, and write the PNG to `out` (written whole)."""
+    import websocket
+
+    from skills.saving import staged_file
+
+    browser = find_browser()
+    if browser is None:
+        raise RuntimeError(
+            f"no Chromium found (looked for {', '.join(BROWSERS)}); e.g. `apt install chromium`"
+        )
+    recording = Path(recording).resolve()
+    if not recording.is_file():
+        raise ValueError(f"{recording}: no such recording")
+    rerun = Path(sys.executable).with_name("rerun")
+    web, grpc, devtools = _free_port(), _free_port(), _free_port()
+    processes = []
+    try:
+        processes.append(
+            subprocess.Popen(
+                [
+                    str(rerun),
+                    "--serve-web",
+                    "--web-viewer-port",
+                    str(web),
+                    "--port",
+                    str(grpc),
+                    str(recording),
+                ],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+        )
+        _wait_for(f"http://127.0.0.1:{web}/", 60)
+        profile = tempfile.mkdtemp(prefix="loki-chromium-")
+        processes.append(
+            subprocess.Popen(
+                [
+                    browser,
+                    "--headless=new",
+                    "--no-sandbox",
+                    "--enable-unsafe-swiftshader",
+                    "--use-angle=swiftshader",
+                    f"--window-size={size[0]},{size[1]}",
+                    f"--remote-debugging-port={devtools}",
+                    f"--user-data-dir={profile}",
+                    "about:blank",
+                ],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+        )
+        pages = json.loads(_wait_for(f"http://127.0.0.1:{devtools}/json", 60))
+        page = next(p for p in pages if p.get("type") == "page")
+        ws = websocket.create_connection(page["webSocketDebuggerUrl"], timeout=120, suppress_origin=True)
+        source = f"rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy"
+        calls = iter(range(1, 1_000_000))
+
+        def call(method: str, **params) -> dict:
+            ident = next(calls)
+            ws.send(json.dumps({"id": ident, "method": method, "params": params}))
+            while True:
+                message = json.loads(ws.recv())
+                if message.get("id") == ident:
+                    return message.get("result", {})
+
+        call("Page.navigate", url=f"http://127.0.0.1:{web}/?url={source}&renderer=webgl")
+        time.sleep(wait)
+        png = base64.b64decode(call("Page.captureScreenshot", format="png")["data"])
+        ws.close()
+        out = Path(out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with staged_file(out) as staging:
+            staging.write_bytes(png)
+        shutil.rmtree(profile, ignore_errors=True)
+        return out.resolve()
+    finally:
+        for process in processes:
+            process.kill()
+            process.wait()
+        subprocess.run(["pkill", "-f", f"--web-viewer-port {web}"], check=False)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("recording", help="a .rrd file")
+    parser.add_argument("out", help="the PNG to write")
+    parser.add_argument(
+        "--wait", type=float, default=45.0, help="seconds to let the viewer draw (default 45)"
+    )
+    args = parser.parse_args(argv)
+    print(f"wrote {screenshot(args.recording, args.out, args.wait)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
