@@ -4,8 +4,9 @@
 
 One round: a canonical-playback SkillEnv episode (reset with its perturbed start, then the
 skills: pi and beta every low-level step), its low-level actions recorded; then a bare
-`FrankaKitchen-v1` reset and stepped with exactly those actions. Rounds alternate; prints
-the median time of each and their ratio.
+`FrankaKitchen-v1` reset and stepped with exactly those actions, right after. Prints the
+median time of each and the median of the rounds' ratios (each measured back to back, so a
+shared machine's drift between rounds cancels).
 """
 
 from __future__ import annotations
@@ -81,11 +82,12 @@ def main() -> None:
         wrapped.append(seconds)
         bare.append(bare_episode(args.task, args.seed, actions))
     a, b = statistics.median(bare), statistics.median(wrapped)
+    ratio = statistics.median(w / x for w, x in zip(wrapped, bare, strict=True))
     n = len(actions)
     print(f"{args.task} episode of {n} low-level steps, median of {args.rounds} rounds")
     print(f"  bare FrankaKitchen-v1: {a:.2f} s ({1e3 * a / n:.2f} ms a step)")
     print(f"  SkillEnv:              {b:.2f} s ({1e3 * b / n:.2f} ms a step)")
-    print(f"  overhead: {b / a - 1:+.1%}")
+    print(f"  overhead: {ratio - 1:+.1%} (median of the rounds' ratios)")
 
 
 if __name__ == "__main__":

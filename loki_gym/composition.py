@@ -179,14 +179,21 @@ def _runs_in_worker(
 
 
 def handover_matrix(
-    library, episodes: int, perturb: int = 8, on_episode: Callable[[], None] | None = None
+    library,
+    episodes: int,
+    perturb: int = 8,
+    on_episode: Callable[[], None] | None = None,
+    n_cells: int | None = None,
 ) -> dict:
-    """Success of every skill B after every skill A (and from the start), skills and experts.
+    """Success of every skill B after every skill A (and from the start), skills and experts;
+    with `n_cells`, of that many cells drawn at random (`DRAW_SEED`), for a quick look.
 
     Returns {"cells": [[A, B], ...], "skills"/"experts": [[rate or None, n], ...] in the
     cells' order, "seeds": [first, last], "summary": {"skills": ..., "experts": ...}}."""
     names = [n for n in SUBTASKS if n in library.skill_names]
     cells = handover_cells(names)
+    if n_cells is not None and n_cells < len(cells):
+        cells = draw_orders(cells, n_cells)
     seeds = evaluation_seeds(episodes)
     orders = [[b] if a == START else [a, b] for a, b in cells]
     runs = _play(library, orders, seeds, perturb, on_episode)

@@ -55,6 +55,8 @@ class RunConfig:
     """Episodes per hand-over cell and per random unseen order."""
     orders: int = 20
     """Random unseen orders drawn (`loki_gym.composition.DRAW_SEED`)."""
+    handover_cells: int | None = None
+    """Hand-over cells measured, drawn at random (None: all of them)."""
     perturb_start: int = 8
 
     def __post_init__(self) -> None:
@@ -73,7 +75,8 @@ class RunConfig:
             dataset_id=dataset,
             episodes=min(self.episodes, 1),
             composition_episodes=1,
-            orders=min(self.orders, 5),
+            orders=min(self.orders, 3),
+            handover_cells=8,
         )
 
 
@@ -268,6 +271,7 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
     from loki_gym import composition
 
     n_cells = len(composition.handover_cells([n for n in SUBTASKS if n in library.skill_names]))
+    n_cells = min(n_cells, config.handover_cells or n_cells)
     n_runs = config.episodes * 2 * len(library.tasks) + config.composition_episodes * (
         n_cells + config.orders
     )
@@ -283,7 +287,11 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
         )
         return result | {
             "handovers": composition.handover_matrix(
-                library, config.composition_episodes, config.perturb_start, on_episode=bar.update
+                library,
+                config.composition_episodes,
+                config.perturb_start,
+                on_episode=bar.update,
+                n_cells=config.handover_cells,
             ),
             "random_orders": composition.random_orders(
                 library,
@@ -299,7 +307,7 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
         {
             "library": manifest_digest,
             "episodes": config.episodes,
-            "composition": [config.composition_episodes, config.orders],
+            "composition": [config.composition_episodes, config.orders, config.handover_cells],
             "perturb": config.perturb_start,
         },
         closed_loop,
