@@ -13,8 +13,11 @@ from __future__ import annotations
 
 import argparse
 import base64
+import contextlib
 import json
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -81,6 +84,7 @@ def screenshot(recording: str | Path, out: str | Path, wait: float = 45.0, size=
                 ],
                 stdout=subprocess.DEVNULL,
                 stderr=subprocess.DEVNULL,
+                start_new_session=True,  # the `rerun` wrapper starts the viewer's binary: end both
             )
         )
         _wait_for(f"http://127.0.0.1:{web}/", 60)
@@ -100,6 +104,7 @@ def screenshot(recording: str | Path, out: str | Path, wait: float = 45.0, size=
                 ],
                 stdout=subprocess.DEVNULL,
                 stderr=subprocess.DEVNULL,
+                start_new_session=True,
             )
         )
         pages = json.loads(_wait_for(f"http://127.0.0.1:{devtools}/json", 60))
@@ -127,10 +132,10 @@ def screenshot(recording: str | Path, out: str | Path, wait: float = 45.0, size=
         shutil.rmtree(profile, ignore_errors=True)
         return out.resolve()
     finally:
-        for process in processes:
-            process.kill()
+        for process in processes:  # each leads its own process group: end it with its children
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(process.pid, signal.SIGKILL)
             process.wait()
-        subprocess.run(["pkill", "-f", f"--web-viewer-port {web}"], check=False)
 
 
 def main(argv: list[str] | None = None) -> int:
