@@ -47,24 +47,22 @@ def _at_least(least: int):
     return parse
 
 
-def _fraction(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not 0.0 <= value < 1.0:
-        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {value}")
-    return value
+def _number(least: float, below: float | None = None):
+    """A number >= `least` (and < `below`, if given)."""
 
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if below is not None and not least <= value < below:
+            raise argparse.ArgumentTypeError(f"must be in [{least:g}, {below:g}), got {value}")
+        if value < least:
+            raise argparse.ArgumentTypeError(f"must be >= {least:g}, got {value}")
+        return value
 
-def _non_negative(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
+    parse.__name__ = "number"
+    return parse
 
 
 def _dataset_id(text: str) -> str:
@@ -390,7 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     gen.add_argument(
         "--perturb-actions",
-        type=_non_negative,
+        type=_number(0),
         default=PERTURB_ACTIONS,
         metavar="SIGMA",
         help="noise on the executed action only; the recorded action stays the expert's "
@@ -398,7 +396,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     gen.add_argument(
         "--action-noise",
-        type=_non_negative,
+        type=_number(0),
         default=EXPERT_ACTION_NOISE,
         metavar="SIGMA",
         help=f"noise on the expert's actions, recorded as executed (default {EXPERT_ACTION_NOISE})",
@@ -429,7 +427,7 @@ def build_parser() -> argparse.ArgumentParser:
     dis.add_argument("--seed", type=int, default=0, help="seeds the split and every model (default 0)")
     dis.add_argument(
         "--test-fraction",
-        type=_fraction,
+        type=_number(0, below=1),
         default=1 / 3,
         help="share of each task's episodes held out from fitting (default 1/3; 0 fits on all)",
     )

@@ -32,12 +32,9 @@ from skills.references import PolicyReferences
 from skills.saving import (
     SavedFileError,
     check_file,
-    check_space,
-    check_writable,
-    exclusive,
+    claim,
     read_arrays,
     read_json,
-    recover,
     sha256,
     write_folder,
 )
@@ -104,11 +101,7 @@ def discover(
     The folder is written whole or not at all; `out` must be new, empty or an earlier
     discovery output (anything else only with `force`), which is checked, with the free
     space and `out`'s lock, before any training."""
-    out = Path(out).resolve()
-    with exclusive(out, DiscoveryError):  # a second writer of `out` is refused before it trains
-        recover(out)
-        check_writable(out, OUTPUT_MANIFEST, "discovery output", DiscoveryError, OUTPUT_FILES, force)
-        check_space(out, DiscoveryError)
+    with claim(out, OUTPUT_MANIFEST, "discovery output", DiscoveryError, OUTPUT_FILES, force) as out:
         trajectories = load_trajectories(config.dataset_id)
         train, test = split_episodes(trajectories, config.test_fraction, config.seed)
         model = discovery or recipe.discovery(config.seed, progress)
@@ -258,15 +251,19 @@ class DiscoveryOutput:
     def library_path(self) -> Path:
         return self.root / LIBRARY
 
-    def checked(self, name: str) -> Path:
-        """The path of one of `CHECKED_FILES`, after checking it against `discovery.json`."""
+    def _recorded(self, name: str) -> str:
+        """The SHA-256 `discovery.json` keeps of `name`, one of `CHECKED_FILES`."""
         files = self.manifest.get("files")
         if not isinstance(files, dict) or not isinstance(files.get(name), str):
             raise DiscoveryError(
                 f"{self.root / OUTPUT_MANIFEST}: keeps no SHA-256 of {name}; remake the output with "
                 "`loki discover`"
             )
-        check_file(self.root / name, files[name], DiscoveryError)
+        return files[name]
+
+    def checked(self, name: str) -> Path:
+        """The path of one of `CHECKED_FILES`, after checking it against `discovery.json`."""
+        check_file(self.root / name, self._recorded(name), DiscoveryError)
         return self.root / name
 
     def library(self) -> SkillLibrary:
@@ -283,7 +280,7 @@ class DiscoveryOutput:
 
     def signals(self) -> dict[str, np.ndarray]:
         """ "<episode id>/<signal>" -> per-step array (entropy, code_log_probs, error, ...)."""
-        return read_arrays(self.checked(SIGNALS), self.manifest["files"][SIGNALS], DiscoveryError)
+        return read_arrays(self.root / SIGNALS, self._recorded(SIGNALS), DiscoveryError)
 
 
 def _signals(episode_id: int, macro, error, candidates, refined) -> dict[str, np.ndarray]:

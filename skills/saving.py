@@ -250,6 +250,27 @@ def staged_file(out: Path, error: type[ValueError] = SavedFileError) -> Iterator
             staging.unlink(missing_ok=True)
 
 
+@contextmanager
+def claim(
+    out: Path,
+    marker: str,
+    kind: str,
+    error: type[ValueError] = SavedFileError,
+    contents: set[str] | None = None,
+    force: bool = False,
+) -> Iterator[Path]:
+    """Hold `out`'s lock, clean what a killed writer left, and check that `out` may be
+    written (`check_writable`) and that there is room: the prologue of a write, which a
+    caller holds over long work (training) so that a second writer or a full disk is refused
+    before that work, not after. Yields `out`, resolved."""
+    out = Path(out).resolve()
+    with exclusive(out, error):
+        recover(out)
+        check_writable(out, marker, kind, error, contents, force)
+        check_space(out, error)
+        yield out
+
+
 def write_folder(
     out: Path,
     build: Callable[[Path], None],
@@ -263,11 +284,7 @@ def write_folder(
     failure leaves `out` as it was, and an existing folder is exchanged in one step, so that
     `out` is never missing. `out` must pass `check_writable` (else `error`); the write holds
     `out`'s lock, first cleans what a killed writer left, and names a full disk as such."""
-    out = Path(out).resolve()
-    with exclusive(out, error):
-        recover(out)
-        check_writable(out, marker, kind, error, contents, force)
-        check_space(out, error)
+    with claim(out, marker, kind, error, contents, force) as out:
         staging = staging_path(out)
         staging.mkdir(mode=0o755)
         try:

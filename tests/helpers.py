@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 
 from skills.hierarchy import HierarchyConfig
@@ -74,3 +76,29 @@ def strip_annotations(source_id: str, target_id: str) -> None:
         eval_env=env.spec,
     )
     env.close()
+
+
+@contextmanager
+def lock_held_elsewhere(path):
+    """`path`'s write lock (`skills.saving.exclusive`) held by another process until the block ends."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import time; from skills.saving import exclusive\n"
+            f"with exclusive({str(path)!r}):\n    print('held', flush=True); time.sleep(60)",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=Path(__file__).resolve().parent.parent,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        yield
+    finally:
+        holder.kill()
+        holder.wait()

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import h5py
@@ -18,6 +16,7 @@ from loki_gym.data.generate import GenerateConfig, generate
 from loki_gym.data.load import DatasetError, load_trajectories
 from loki_gym.discovery import DiscoverConfig, DiscoveryError, DiscoveryOutput, discover
 from skills.library import LibraryError
+from tests.helpers import lock_held_elsewhere
 
 
 @pytest.fixture
@@ -87,27 +86,8 @@ def test_a_second_generate_of_one_id_is_refused_and_the_first_kept(one_episode):
     final = minari.storage.get_dataset_path(one_episode)
     other = GenerateConfig(tasks=("microwave",), episodes=1, seed=1, dataset_id=one_episode)
     before = _data_file(one_episode).read_bytes()
-    holder = subprocess.Popen(
-        [
-            sys.executable,
-            "-c",
-            "import time; from skills.saving import exclusive\n"
-            f"with exclusive({str(final)!r}):\n    print('held', flush=True); time.sleep(60)",
-        ],
-        stdout=subprocess.PIPE,
-        text=True,
-        cwd=Path(__file__).resolve().parent.parent,
-    )
-    try:
-        assert holder.stdout.readline().strip() == "held"
-        with pytest.raises(DatasetError, match="another process is writing it now"):
-            generate(
-                GenerateConfig(tasks=("microwave",), episodes=1, seed=1, dataset_id=one_episode),
-                progress=False,
-            )
-    finally:
-        holder.kill()
-        holder.wait()
+    with lock_held_elsewhere(final), pytest.raises(DatasetError, match="another process is writing it now"):
+        generate(other, progress=False)
     assert _data_file(one_episode).read_bytes() == before
     stale = final.parent / f".{final.name}.staging-0123abcd"
     stale.mkdir()

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import errno
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +21,7 @@ from skills.saving import (
     write_folder,
     write_tensors,
 )
+from tests.helpers import lock_held_elsewhere
 
 
 def _build(folder: Path) -> None:
@@ -72,25 +71,10 @@ def test_the_working_directory_and_its_parents_are_never_replaced(tmp_path, monk
 
 def test_a_second_writer_in_another_process_gets_a_clear_error(tmp_path):
     out = tmp_path / "out"
-    holder = subprocess.Popen(
-        [
-            sys.executable,
-            "-c",
-            "import sys, time; from skills.saving import exclusive\n"
-            f"with exclusive({str(out)!r}):\n    print('held', flush=True); time.sleep(60)",
-        ],
-        stdout=subprocess.PIPE,
-        text=True,
-        cwd=Path(__file__).resolve().parent.parent,
-    )
-    try:
-        assert holder.stdout.readline().strip() == "held"
+    with lock_held_elsewhere(out):
         with pytest.raises(SavedFileError, match="another process is writing it now"):
             write_folder(out, _build, "marker.json", "thing")
         assert not out.exists()
-    finally:
-        holder.kill()
-        holder.wait()
     write_folder(out, _build, "marker.json", "thing")  # the lock died with its holder
     assert (out / "data.bin").read_bytes() == b"new"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no lock file left
