@@ -214,6 +214,7 @@ def _view(args: argparse.Namespace) -> None:
 
 
 def _run(args: argparse.Namespace) -> None:
+    start = time.perf_counter()
     from loki_gym.run import RunConfig, run
 
     config = RunConfig(
@@ -227,7 +228,7 @@ def _run(args: argparse.Namespace) -> None:
     )
     results = run(config, progress=not args.quiet)
     print(
-        f"done in {results['wall_seconds']:.0f} s: report {results['outputs']['report']}, "
+        f"done in {time.perf_counter() - start:.0f} s: report {results['outputs']['report']}, "
         f"results {results['outputs']['results']}, recording {results['outputs']['recording']}"
     )
 

@@ -6,22 +6,21 @@ only, never by discovery), or in closed loop on seeds disjoint from the demonstr
 
 from __future__ import annotations
 
-import os
 from collections import Counter, defaultdict
 from collections.abc import Callable, Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass, replace
 from functools import partial
 
-import gymnasium as gym
 import numpy as np
 
 from loki_gym.data.generate import EVAL_SEED_BASE, evaluation_seeds
 from loki_gym.data.load import Trajectory
 from loki_gym.discovery import DiscoveryOutput
-from loki_gym.envs.programs import canonical_program, compose_program, play_many
+from loki_gym.envs.programs import compose_program
 from loki_gym.envs.skill_env import DEFAULT_APPROACH, Approach
-from loki_gym.kitchen import ROBOT_FEATURES, completed, parse_task, perturbed_start
-from loki_gym.worker import spawn_pool
+from loki_gym.kitchen import ROBOT_FEATURES, parse_task
+from loki_gym.players import fan_out, worker_pool
 from skills.align import edges
 from skills.baselines import FixedChunkBaseline, PeltBaseline
 from skills.execution import first_stop
@@ -224,108 +223,57 @@ def _p_levels(counts: Sequence[int], n: int) -> dict:
     }
 
 
-def flat_bc_episode(
-    library,
-    references,
-    env: gym.Env,
-    task: str,
-    seed: int,
-    perturb: int,
-    order: Sequence[str] | None = None,
-) -> list[str]:
-    """The subtasks of `order` (default: the task's) that flat BC conditioned on `task` (from
-    `references`) completes in `env` (a kitchen for them) from SkillEnv's perturbed start for
-    `seed`, in `order`'s order."""
-    subtasks = parse_task(task) if order is None else tuple(order)
-    obs, _ = env.reset(seed=seed)
-    for action in perturbed_start(seed, perturb):
-        obs, *_ = env.step(action)
-    control = references.flat_bc_actor(library, task)  # chunked and ensembled, as the skills run
-    done: set[str] = set()
-    for _ in range(env.spec.max_episode_steps - perturb):
-        action = control(obs["observation"])
-        obs, _, terminated, truncated, _ = env.step(action)
-        done |= {n for n in subtasks if completed(env.unwrapped.data.qpos, n)}
-        if terminated or truncated:
-            break
-    return [n for n in subtasks if n in done]
-
-
-def _flat_bc_playback(
-    library, references, seeds, perturb: int, max_steps: int, n_envs: int | None, on_episode
-) -> dict[str, list[int]]:
-    """Subtasks completed by flat BC told each library task, per seed, in worker processes."""
-    from loki_gym.composition import _runs_in_worker  # composition imports this module
-
-    n_workers = n_envs or os.cpu_count() or 1
-    jobs = [(task, list(seeds[i::n_workers])) for task in library.tasks for i in range(n_workers)]
-    jobs = [(task, chunk) for task, chunk in jobs if chunk]
-    work = partial(_runs_in_worker, "flat_bc", str(library.path), str(references), max_steps=max_steps)
-    orders = [list(parse_task(task)) for task, _ in jobs]
-    counts: dict[str, list[int]] = {task: [] for task in library.tasks}
-    with spawn_pool(n_workers) as pool:
-        runs = pool.map(work, orders, [chunk for _, chunk in jobs], [perturb] * len(jobs))
-        for (task, _), done in zip(jobs, runs, strict=True):
-            counts[task] += [len(run["completed"]) for run in done]
-            for _ in range(len(done) if on_episode else 0):
-                on_episode()
-    return counts
-
-
 def closed_loop(
     library,
     episodes: int,
     perturb_start: int = 8,
-    max_kitchen_steps: int = 800,
     references=None,
     unseen: Sequence[str] = (),
     on_episode: Callable[[], None] | None = None,
-    n_envs: int | None = None,
     approach: Approach | None = DEFAULT_APPROACH,
+    pool: Executor | None = None,
 ) -> dict:
     """Canonical playback per task (with flat BC from the `references` folder, if given, on
-    the same starts) and unseen compositions, on seeds from EVAL_SEED_BASE; p1..p4 and each
-    skill's own success.
-
-    SkillEnv episodes run in `n_envs` worker processes (default one per core) through
-    `gymnasium.vector.AsyncVectorEnv` (`play_many`), then flat BC's in as many processes."""
+    the same starts) and the `unseen` compositions, on seeds from EVAL_SEED_BASE; p1..p4 and
+    each skill's own success. Episodes run in `pool` (default: a pool of its own, one
+    process per core)."""
     seeds = evaluation_seeds(episodes)
-    kwargs = dict(
-        library=library, perturb_start=perturb_start, max_kitchen_steps=max_kitchen_steps, approach=approach
-    )
-    # Worker processes load the library from its folder (a path pickles; torch modules need not).
-    worker_kwargs = kwargs | {"library": str(library.path)}
-    skill_hits: dict[str, list[bool]] = defaultdict(list)
-    rows: dict[str, dict] = {}
-
-    def run(task, program_of) -> list[int]:
-        env = gym.make("LokiKitchenSkills-v0", tasks_to_complete=task, **kwargs)
-        program = program_of(env.unwrapped)
-        env.close()
-        make = partial(gym.make, "loki_gym:LokiKitchenSkills-v0", tasks_to_complete=task, **worker_kwargs)
-        counts = []
-        tick = (lambda _: on_episode()) if on_episode else None
-        for result in play_many(make, program, seeds, n_envs, on_episode=tick):
-            counts.append(len(result.completed))
-            for s in result.skills:
-                skill_hits[s["name"]].append(s["name"] in s["completed"])
-        return counts
-
-    for task in library.tasks:
-        counts = run(task, lambda u, task=task: canonical_program(u, task))
-        rows[f"{task} canonical"] = _p_levels(counts, len(parse_task(task)))
-    if references is not None:
-        flat = _flat_bc_playback(
-            library, references, seeds, perturb_start, max_kitchen_steps, n_envs, on_episode
-        )
-        rows |= {f"{task} flat BC": _p_levels(c, len(parse_task(task))) for task, c in flat.items()}
+    errors, composable = {}, {}
     for order in unseen:
         try:
-            counts = run(order, lambda u, order=order: compose_program(u, order))
+            compose_program(library, order)  # names it cannot compose raise here, not in a worker
+            composable[order] = list(parse_task(order))
         except ValueError as error:
-            rows[f"{order} (unseen)"] = {"error": str(error)}
-            continue
-        rows[f"{order} (unseen)"] = _p_levels(counts, len(parse_task(order)))
+            errors[order] = {"error": str(error)}
+    play = partial(
+        fan_out, library_path=library.path, seeds=seeds, perturb=perturb_start, on_episode=on_episode
+    )
+    with worker_pool(pool) as pool:
+        canonical = play(pool, "canonical", orders=list(library.tasks), approach=approach)
+        flat = (
+            []
+            if references is None
+            else play(pool, "flat_bc", orders=[parse_task(t) for t in library.tasks], references=references)
+        )
+        composed = play(pool, "skills", orders=list(composable.values()), approach=approach)
+
+    def levels(runs: list[dict], order) -> dict:
+        return _p_levels([len(r["completed"]) for r in runs], len(parse_task(order)))
+
+    rows = {
+        f"{task} canonical": levels(runs, task) for task, runs in zip(library.tasks, canonical, strict=True)
+    }
+    rows |= {f"{task} flat BC": levels(runs, task) for task, runs in zip(library.tasks, flat, strict=False)}
+    composed_rows = dict(zip(composable, composed, strict=True))
+    for order in unseen:
+        rows[f"{order} (unseen)"] = (
+            levels(composed_rows[order], order) if order in composed_rows else errors[order]
+        )
+    skill_hits: dict[str, list[bool]] = defaultdict(list)
+    for runs in canonical + composed:
+        for run in runs:
+            for name, done in run["skills"]:
+                skill_hits[name].append(done)
     skills = {
         name: {"success": float(np.mean(h)), "executions": len(h)} for name, h in sorted(skill_hits.items())
     }

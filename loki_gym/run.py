@@ -269,38 +269,44 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
 
     # 4. closed loop ------------------------------------------------------------------------
     from loki_gym import composition
+    from loki_gym.players import worker_pool
 
     n_cells = len(composition.handover_cells([n for n in SUBTASKS if n in library.skill_names]))
     n_cells = min(n_cells, config.handover_cells or n_cells)
-    n_runs = config.episodes * 2 * len(library.tasks) + config.composition_episodes * (
+    # Canonical playback and flat BC per task; skills and experts per cell and per order.
+    n_runs = config.episodes * 2 * len(library.tasks) + 2 * config.composition_episodes * (
         n_cells + config.orders
     )
     bar = tqdm(total=n_runs, desc="closed loop", unit="ep", disable=not progress)
 
     def closed_loop() -> dict:
-        result = evaluate.closed_loop(
-            library,
-            config.episodes,
-            config.perturb_start,
-            references=output.root / REFERENCES,
-            on_episode=bar.update,
-        )
-        return result | {
-            "handovers": composition.handover_matrix(
+        with worker_pool() as pool:  # one pool: its processes start once for the whole stage
+            result = evaluate.closed_loop(
                 library,
-                config.composition_episodes,
+                config.episodes,
                 config.perturb_start,
+                references=output.root / REFERENCES,
                 on_episode=bar.update,
-                n_cells=config.handover_cells,
-            ),
-            "random_orders": composition.random_orders(
-                library,
-                config.orders,
-                config.composition_episodes,
-                config.perturb_start,
-                on_episode=bar.update,
-            ),
-        }
+                pool=pool,
+            )
+            return result | {
+                "handovers": composition.handover_matrix(
+                    library,
+                    config.composition_episodes,
+                    config.perturb_start,
+                    on_episode=bar.update,
+                    n_cells=config.handover_cells,
+                    pool=pool,
+                ),
+                "random_orders": composition.random_orders(
+                    library,
+                    config.orders,
+                    config.composition_episodes,
+                    config.perturb_start,
+                    on_episode=bar.update,
+                    pool=pool,
+                ),
+            }
 
     loop = stage(
         "closed_loop",

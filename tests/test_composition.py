@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from loki_gym import composition
+from loki_gym import composition, players
 from loki_gym.kitchen import SUBTASKS, TASK_CODES, parse_task
 
 
@@ -63,8 +63,8 @@ def test_orders_summary_scores_all_four_against_the_experts():
 def test_skills_and_experts_play_the_same_starts(tiny_library):
     """One order from two seeds: the experts from SkillEnv's start, the skills in SkillEnv."""
     order = ["light switch"]
-    experts = composition.expert_runs(order, [1_000_000, 1_000_001], perturb=4)
-    skills = composition.skill_runs(tiny_library, order, [1_000_000, 1_000_001], perturb=4)
+    experts = players.expert_runs(order, [1_000_000, 1_000_001], perturb=4)
+    skills = players.skill_runs(tiny_library, order, [1_000_000, 1_000_001], perturb=4)
     assert [set(r) for r in experts] == [{"completed", "first"}] * 2
     assert all(r["completed"] == ["light switch"] for r in experts)  # the expert's ceiling
     assert len(skills) == 2 and all(set(r["completed"]) <= {"light switch"} for r in skills)
@@ -72,19 +72,37 @@ def test_skills_and_experts_play_the_same_starts(tiny_library):
 
 def test_flat_bc_is_told_the_task_that_begins_most_like_the_order():
     tasks = ["MBTH", "MKSH", "MSSH"]
-    assert composition.nearest_task(tasks, ["microwave", "kettle", "hinge cabinet", "top burner"]) == "MKSH"
-    assert composition.nearest_task(tasks, ["microwave", "light switch", "kettle", "top burner"]) == "MSSH"
+    assert players.nearest_task(tasks, ["microwave", "kettle", "hinge cabinet", "top burner"]) == "MKSH"
+    assert players.nearest_task(tasks, ["microwave", "light switch", "kettle", "top burner"]) == "MSSH"
     # No shared beginning: the task sharing most subtasks.
-    assert composition.nearest_task(tasks, ["top burner", "bottom burner", "kettle", "microwave"]) == "MBTH"
+    assert players.nearest_task(tasks, ["top burner", "bottom burner", "kettle", "microwave"]) == "MBTH"
 
 
 def test_the_references_play_the_same_orders(tiny_discovery):
     """The paper's execution and flat BC, from the discovery output's references."""
     order, seeds = ["light switch", "slide cabinet"], [1_000_000]
     library, references = str(tiny_discovery / "library"), str(tiny_discovery / "references")
-    for player in composition.PLAYERS:
-        runs = composition._runs_in_worker(player, library, references, order, seeds, 4)
+    for player in ("skills", "experts", *composition.REFERENCE_PLAYERS):
+        runs = players.play_in_worker(player, library, references, order, seeds, 4)
         assert len(runs) == 1 and set(runs[0]["completed"]) <= set(order)
     rows = [{"order": order, "skills": [2], "experts": [2], "paper": [1], "flat_bc": [0]}]
     summary = composition.orders_summary(rows)
     assert summary["paper_mean"] == 0.0 and summary["flat_bc_mean"] == 0.0 and summary["mean"] == 1.0
+
+
+def test_one_pool_plays_every_player_in_the_seeds_order(tiny_discovery, tiny_library):
+    """Chunks of seeds come back per order in the seeds' order, whoever plays them."""
+    library, references = tiny_discovery / "library", tiny_discovery / "references"
+    seeds, task = [1_000_000, 1_000_001, 1_000_002], tiny_library.tasks[0]
+    ticks = []
+    with players.worker_pool() as pool:
+        canonical = players.fan_out(
+            pool, "canonical", library, [task], seeds, 4, on_episode=lambda: ticks.append(1)
+        )
+        flat = players.fan_out(pool, "flat_bc", library, [parse_task(task)], seeds, 4, references)
+    assert len(ticks) == 3 and [len(r) for r in canonical + flat] == [3, 3]
+    one_by_one = [players.play_in_worker("canonical", str(library), None, task, [s], 4)[0] for s in seeds]
+    assert canonical[0] == one_by_one
+    assert all(set(name for name, _ in r["skills"]) <= set(tiny_library.skill_names) for r in canonical[0])
+    with pytest.raises(ValueError, match="player must be one of"):
+        players.fan_out(pool, "nobody", library, [task], seeds)

@@ -1,0 +1,214 @@
+"""Who plays closed-loop episodes, and one pool of worker processes in which they all play.
+
+A player runs one order of subtasks from each seed's perturbed start (SkillEnv's: random
+actions drawn from the reset seed) and says what was done:
+
+- "skills": the library's skills named after the order, one after another, in SkillEnv;
+- "canonical": a library task's own canonical sequence (the order is the task's code);
+- "paper": the library's skills with the paper's one-step policy and no approach;
+- "flat_bc": flat BC conditioned on the library task that begins most like the order;
+- "experts": the scripted experts, the ceiling.
+
+`fan_out` spreads a player's orders and seeds over a pool (`worker_pool`); a worker loads
+each file once, whatever it plays next, so one pool serves a whole evaluation and its
+processes (each importing torch and MuJoCo) start once.
+
+    with worker_pool() as pool:
+        runs = fan_out(pool, "skills", library.path, [["kettle", "microwave"]], seeds=[1_000_000])
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Executor
+from functools import partial
+
+import gymnasium as gym
+import numpy as np
+
+from loki_gym.envs.programs import play
+from loki_gym.envs.skill_env import DEFAULT_APPROACH, Approach
+from loki_gym.experts.task import DemoConfig, run_episode
+from loki_gym.kitchen import completed, make_kitchen, parse_task, perturbed_start
+from loki_gym.worker import spawn_pool
+
+PLAYERS = ("skills", "canonical", "paper", "flat_bc", "experts")
+#: The experts as the ceiling: SkillEnv's perturbed start, then no noise of their own.
+CLEAN = DemoConfig(perturb_start=0, perturb_actions=0.0)
+#: Low-level steps of one flat-BC episode (SkillEnv's default `max_kitchen_steps`).
+FLAT_BC_STEPS = 800
+
+
+def expert_runs(order: Sequence[str], seeds: Sequence[int], perturb: int) -> list[dict]:
+    """The experts on `order` from each seed's start: which subtasks were done at the end
+    and whether the first was completed at all."""
+    env = make_kitchen()
+    out = []
+    for seed in seeds:
+        episode = run_episode(env, order, seed, CLEAN, start_actions=perturbed_start(seed, perturb))
+        done = [n for n in order if completed(env.unwrapped.data.qpos, n)]
+        out.append({"completed": done, "first": order[0] in episode.completion_steps})
+    env.close()
+    return out
+
+
+def skill_runs(
+    library,
+    order: Sequence[str],
+    seeds: Sequence[int],
+    perturb: int,
+    approach: Approach | None = DEFAULT_APPROACH,
+    program: Sequence[int] | None = None,
+) -> list[dict]:
+    """`program` (default: the library's skills named `order`) in SkillEnv from each seed's
+    start, `order` being the subtasks to complete; per episode also each executed skill's
+    name and whether the subtask it is named after was completed while it ran."""
+    env = gym.make(
+        "loki_gym:LokiKitchenSkills-v0",
+        library=library,
+        tasks_to_complete=list(order),
+        perturb_start=perturb,
+        approach=approach,
+    )
+    program = [library.skill_id(n) for n in order] if program is None else list(program)
+    out = []
+    for seed in seeds:
+        result = play(env, program, seed=seed)
+        first = bool(result.skills) and order[0] in result.skills[0]["completed"]
+        skills = [[s["name"], s["name"] in s["completed"]] for s in result.skills]
+        out.append({"completed": list(result.completed), "first": first, "skills": skills})
+    env.close()
+    return out
+
+
+def nearest_task(tasks: Sequence[str], order: Sequence[str]) -> str:
+    """The task whose subtasks begin like `order` for longest (then: shares most of them;
+    then: the first), flat BC's best guess at a task it was never given."""
+
+    def likeness(task: str) -> tuple[int, int]:
+        subtasks = parse_task(task)
+        pairs = zip(subtasks, order, strict=False)
+        prefix = next((i for i, (a, b) in enumerate(pairs) if a != b), min(len(subtasks), len(order)))
+        return prefix, len(set(subtasks) & set(order))
+
+    return max(tasks, key=likeness)
+
+
+def flat_bc_episode(
+    library, references, env: gym.Env, task: str, seed: int, perturb: int, order: Sequence[str]
+) -> list[str]:
+    """The subtasks of `order` that flat BC conditioned on `task` (from `references`)
+    completes in `env` (a kitchen) from SkillEnv's perturbed start for `seed`."""
+    obs, _ = env.reset(seed=seed)
+    for action in perturbed_start(seed, perturb):
+        obs, *_ = env.step(action)
+    control = references.flat_bc_actor(library, task)  # chunked and ensembled, as the skills run
+    done: set[str] = set()
+    for _ in range(env.spec.max_episode_steps - perturb):
+        obs, _, terminated, truncated, _ = env.step(control(obs["observation"]))
+        done |= {n for n in order if completed(env.unwrapped.data.qpos, n)}
+        if terminated or truncated:
+            break
+    return [n for n in order if n in done]
+
+
+def flat_bc_runs(library, references, order: Sequence[str], seeds: Sequence[int], perturb: int) -> list[dict]:
+    """Flat BC conditioned on `nearest_task`, from each seed's start, for `order`."""
+    env = make_kitchen(FLAT_BC_STEPS, tasks_to_complete=list(order), terminate_on_tasks_completed=True)
+    task = nearest_task(library.tasks, order)
+    out = [
+        {"completed": flat_bc_episode(library, references, env, task, seed, perturb, order)} for seed in seeds
+    ]
+    env.close()
+    return out
+
+
+_loaded: dict[tuple[str, str], object] = {}
+
+
+def play_in_worker(
+    player: str,
+    library_path: str | None,
+    references_path: str | None,
+    order: Sequence[str] | str,
+    seeds: Sequence[int],
+    perturb: int,
+    approach: Approach | None = DEFAULT_APPROACH,
+) -> list[dict]:
+    """One of `PLAYERS` on `order` from each of `seeds`, the files loaded once per process."""
+    from skills.library import SkillLibrary
+    from skills.references import PolicyReferences
+
+    if player == "experts":
+        return expert_runs(order, seeds, perturb)
+
+    def load(kind, path, make):
+        if (kind, path) not in _loaded:
+            _loaded[kind, path] = make()
+        return _loaded[kind, path]
+
+    library = load("library", library_path, lambda: SkillLibrary.load(library_path))
+    if player == "skills":
+        return skill_runs(library, order, seeds, perturb, approach)
+    if player == "canonical":
+        return skill_runs(
+            library, parse_task(order), seeds, perturb, approach, library.canonical_sequences[order]
+        )
+    references = load("references", references_path, lambda: PolicyReferences.load(references_path))
+    if player == "paper":  # one library object, so its run-time folding is done once
+        paper = load(
+            "paper", f"{library_path} with {references_path}", lambda: references.paper_library(library)
+        )
+        return skill_runs(paper, order, seeds, perturb, approach=None)
+    return flat_bc_runs(library, references, order, seeds, perturb)
+
+
+@contextlib.contextmanager
+def worker_pool(pool: Executor | None = None) -> Iterator[Executor]:
+    """`pool` if given, else a pool of one spawned process per core, closed on exit."""
+    if pool is not None:
+        yield pool
+        return
+    with spawn_pool(os.cpu_count() or 1) as own:
+        yield own
+
+
+def fan_out(
+    pool: Executor,
+    player: str,
+    library_path,
+    orders: Sequence[Sequence[str] | str],
+    seeds: Sequence[int],
+    perturb: int = 8,
+    references=None,
+    approach: Approach | None = DEFAULT_APPROACH,
+    on_episode: Callable[[], None] | None = None,
+) -> list[list[dict]]:
+    """`player`'s runs of every order from every seed, per order in the seeds' order.
+
+    Each order's seeds are cut into one chunk per core, so that a few orders still keep
+    every worker busy; `on_episode` is called once per episode as the chunks come back."""
+    if player not in PLAYERS:
+        raise ValueError(f"player must be one of {PLAYERS}, got {player!r}")
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        return [[] for _ in orders]
+    chunks = [list(c) for c in np.array_split(seeds, min(len(seeds), os.cpu_count() or 1))]
+    jobs = [(i, chunk) for i in range(len(orders)) for chunk in chunks]
+    work = partial(
+        play_in_worker,
+        player,
+        None if library_path is None else str(library_path),
+        None if references is None else str(references),
+        perturb=perturb,
+        approach=approach,
+    )
+    out: list[list[dict]] = [[] for _ in orders]
+    done = pool.map(work, [orders[i] for i, _ in jobs], [[int(s) for s in chunk] for _, chunk in jobs])
+    for (i, _), runs in zip(jobs, done, strict=True):
+        out[i] += runs
+        for _ in range(len(runs) if on_episode else 0):
+            on_episode()
+    return out
