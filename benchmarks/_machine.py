@@ -1,9 +1,21 @@
-"""One line describing the machine a benchmark ran on, printed with every figure."""
+"""What a benchmark ran on and from which code: printed with every figure, kept in its record.
+
+A record (`write_record`) is one JSON file per benchmark run: the command, the machine, the
+commit, the date, the seconds it took and the benchmark's results, which
+`benchmarks/results_page.py` turns into docs/results.md.
+"""
 
 from __future__ import annotations
 
+import datetime
+import json
 import os
 import platform
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def machine() -> str:
@@ -22,3 +34,43 @@ def machine() -> str:
     except (OSError, ValueError, IndexError):
         mem = "? GiB"
     return f"{platform.node()} | {cpu} | {os.cpu_count()} cores | {mem} | Python {platform.python_version()}"
+
+
+def commit() -> str:
+    """The checked-out commit, with "+changes" when the work tree differs from it."""
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "--short=12", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True, text=True
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + ("+changes" if dirty else "")
+
+
+def shown_path(path) -> str:
+    """`path` relative to the repository when inside it, so records read the same anywhere."""
+    path = Path(path).resolve()
+    return str(path.relative_to(ROOT) if path.is_relative_to(ROOT) else path)
+
+
+def write_record(path: Path, benchmark: str, results: dict, seconds: float) -> Path:
+    """Write the record of this run to `path` (temporary file, then rename)."""
+    from skills.saving import staged_file
+
+    record = {
+        "benchmark": benchmark,
+        "command": " ".join(["python", shown_path(sys.argv[0]), *sys.argv[1:]]),
+        "machine": machine(),
+        "commit": commit(),
+        "date": datetime.date.today().isoformat(),
+        "seconds": round(seconds, 1),
+        "results": results,
+    }
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with staged_file(path) as staging:
+        staging.write_text(json.dumps(record, indent=1, default=str) + "\n")
+    return path

@@ -8,19 +8,18 @@ drawn from the reset seed); the column "start" plays B alone. B's success is cou
 the episodes in which A completed its subtask. The experts play the same pairs from the very
 same starts, as the ceiling (`loki_gym.composition`). Seeds from 1,000,000 up, disjoint
 from the demonstration seeds. Prints both tables and a summary, and writes `handovers.png`
-(heat maps) and `handovers.json` to `--out`.
+(heat maps) and the record `handovers.json` to `--out`.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _machine import machine  # noqa: E402
+from _machine import machine, shown_path, write_record  # noqa: E402
 
 
 def table(matrix: dict, who: str, title: str) -> str:
@@ -92,7 +91,7 @@ def main() -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     handover_heat_maps(matrix, out / "handovers.png")
-    (out / "handovers.json").write_text(json.dumps({"library": str(library.path)} | matrix, indent=1))
+    write_record(out / "handovers.json", "handovers", {"library": shown_path(library.path)} | matrix, seconds)
     print(f"wrote {out / 'handovers.png'} and {out / 'handovers.json'} in {seconds:.0f} s")
 
 

@@ -12,13 +12,12 @@ it from the very same starts, as the ceiling (`loki_gym.composition`). With `--r
 library's skills with the paper's one-step policy, no approach) and flat BC (told the
 library's task that begins most like the order) play the same orders and starts. Prints
 each order's all-four success for all of them, the skills' ratio to the experts, a summary,
-and writes `random_orders.json`.
+and writes the record `random_orders.json` (`benchmarks/results_page.py` reads it).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -26,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _machine import machine  # noqa: E402
+from _machine import machine, shown_path, write_record  # noqa: E402
 
 #: Column heads and names of the references.
 COLUMNS = {"paper": "paper", "flat_bc": "flat BC"}
@@ -34,7 +33,7 @@ NAMES = {"paper": "the paper's execution (one-step policy, no approach)", "flat_
 
 
 def main() -> None:
-    from loki_gym.composition import DRAW_SEED, PLAYERS, random_orders
+    from loki_gym.composition import DRAW_SEED, REFERENCE_PLAYERS, random_orders
     from loki_gym.envs.skill_env import DEFAULT_LIBRARY
     from skills.library import SkillLibrary
 
@@ -50,7 +49,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=20, help="episodes per order (default 20)")
     parser.add_argument("--perturb-start", type=int, default=8)
     parser.add_argument("--draw-seed", type=int, default=DRAW_SEED, help="seed of the draw of orders")
-    parser.add_argument("--out", default="out/random_orders", help="folder for random_orders.json")
+    parser.add_argument("--out", default="out/random_orders", help="folder for the record random_orders.json")
     args = parser.parse_args()
     print(f"machine: {machine()}")
     library = SkillLibrary.load(args.library)
@@ -64,7 +63,7 @@ def main() -> None:
         f"library {library.path}: {args.orders} of {result['pool']} unseen orders (draw seed "
         f"{args.draw_seed}), {args.episodes} episodes each, seeds {first}-{last}"
     )
-    refs = [who for who in PLAYERS[1:] if result["orders"] and who in result["orders"][0]]
+    refs = [who for who in REFERENCE_PLAYERS if result["orders"] and who in result["orders"][0]]
     heads = "".join(f"{COLUMNS[who]:>8s}" for who in refs)
     print(f"\n{'order':60s} {'skills':>7s} {'experts':>8s} {'ratio':>6s}{heads}  skills p1..p4")
     for row in result["orders"]:
@@ -82,10 +81,13 @@ def main() -> None:
     )
     for who in refs:
         print(f"{NAMES[who]}: mean {100 * m[f'{who}_mean']:.1f}%")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "random_orders.json").write_text(json.dumps({"library": str(library.path)} | result, indent=1))
-    print(f"wrote {out / 'random_orders.json'} in {seconds:.0f} s")
+    path = write_record(
+        Path(args.out) / "random_orders.json",
+        "random_orders",
+        {"library": shown_path(library.path)} | result,
+        seconds,
+    )
+    print(f"wrote {path} in {seconds:.0f} s")
 
 
 if __name__ == "__main__":

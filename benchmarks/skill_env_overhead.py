@@ -1,12 +1,13 @@
 """Cost of SkillEnv over stepping bare FrankaKitchen-v1 for the same low-level steps.
 
-    python benchmarks/skill_env_overhead.py [--rounds 5] [--task MSSH]
+    python benchmarks/skill_env_overhead.py [--rounds 5] [--task MSSH] [--out out/skill_env_overhead]
 
 One round: a canonical-playback SkillEnv episode (reset with its perturbed start, then the
 skills: pi and beta every low-level step), its low-level actions recorded; then a bare
 `FrankaKitchen-v1` reset and stepped with exactly those actions, right after. Prints the
 median time of each and the median of the rounds' ratios (each measured back to back, so a
-shared machine's drift between rounds cancels).
+shared machine's drift between rounds cancels), and writes the record
+`skill_env_overhead.json` to `--out`.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import gymnasium as gym
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _machine import machine  # noqa: E402
+from _machine import machine, write_record  # noqa: E402
 
 import loki_gym  # noqa: F401
 from loki_gym.envs.programs import canonical_program, play
@@ -73,8 +74,10 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--task", default="MSSH")
     parser.add_argument("--seed", type=int, default=1_000_000)
+    parser.add_argument("--out", default="out/skill_env_overhead", help="folder for the record")
     args = parser.parse_args()
     print(f"machine: {machine()}")
+    started = time.perf_counter()
     skill_env_episode(args.task, args.seed)  # warm-up: imports, first env, torch
     wrapped, bare = [], []
     for _ in range(args.rounds):
@@ -88,6 +91,21 @@ def main() -> None:
     print(f"  bare FrankaKitchen-v1: {a:.2f} s ({1e3 * a / n:.2f} ms a step)")
     print(f"  SkillEnv:              {b:.2f} s ({1e3 * b / n:.2f} ms a step)")
     print(f"  overhead: {ratio - 1:+.1%} (median of the rounds' ratios)")
+    results = {
+        "task": args.task,
+        "rounds": args.rounds,
+        "low_level_steps": n,
+        "bare_ms_per_step": 1e3 * a / n,
+        "skill_env_ms_per_step": 1e3 * b / n,
+        "overhead": ratio - 1,
+    }
+    path = write_record(
+        Path(args.out) / "skill_env_overhead.json",
+        "skill_env_overhead",
+        results,
+        time.perf_counter() - started,
+    )
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":

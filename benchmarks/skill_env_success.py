@@ -1,7 +1,7 @@
 """Closed-loop success of SkillEnv: canonical playback, the flat BC reference, given orders.
 
     python benchmarks/skill_env_success.py [--library PATH] [--episodes 50] [--perturb-start 8]
-        [--references DIR] [--no-approach] [--orders "a,b,c,d" ...]
+        [--references DIR] [--no-approach] [--orders "a,b,c,d" ...] [--out out/skill_env_success]
 
 Every episode starts from a perturbed start (random actions drawn from the reset seed) on
 seeds from 1,000,000 up, disjoint from the demonstration seeds. For each of the library's
@@ -10,7 +10,8 @@ tasks, canonical playback in SkillEnv and, with `--references`, flat BC on the s
 `--orders`, the composition of named skills (`loki_gym.evaluate.closed_loop`; random unseen
 orders are `random_orders.py`'s). Prints all-four success,
 p1..p4 (share of episodes completing at least 1..4 subtasks) and each skill's own success
-(the share of its executions in which the subtask it is named after was completed).
+(the share of its executions in which the subtask it is named after was completed), and
+writes the record `skill_env_success.json` to `--out`.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _machine import machine  # noqa: E402
+from _machine import machine, shown_path, write_record  # noqa: E402
 
 from loki_gym import evaluate
 from loki_gym.envs.skill_env import DEFAULT_LIBRARY, Approach
@@ -49,6 +50,7 @@ def main() -> None:
     parser.add_argument(
         "--orders", nargs="*", default=[], help="orders to compose as well (random_orders.py draws them)"
     )
+    parser.add_argument("--out", default="out/skill_env_success", help="folder for the record")
     args = parser.parse_args()
     print(f"machine: {machine()}")
     library = SkillLibrary.load(args.library)
@@ -76,7 +78,10 @@ def main() -> None:
     print("\neach skill's own success (its named subtask completed while it ran):")
     for name, s in result["skills"].items():
         print(f"  {name:18s} {s['success']:5.1%} of {s['executions']} executions")
-    print(f"\ntotal {time.perf_counter() - start:.0f} s")
+    seconds = time.perf_counter() - start
+    record = {"library": shown_path(library.path), "approach": str(approach)} | result
+    path = write_record(Path(args.out) / "skill_env_success.json", "skill_env_success", record, seconds)
+    print(f"\nwrote {path} in {seconds:.0f} s")
 
 
 if __name__ == "__main__":
