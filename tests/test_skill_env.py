@@ -15,6 +15,7 @@ from gymnasium.utils.env_checker import check_env
 import loki_gym  # noqa: F401
 from loki_gym.envs import Approach, SkillEnv
 from loki_gym.envs.programs import canonical_program, compose_program, play, play_many
+from loki_gym.kitchen import SUBTASKS
 
 TASK = ["light switch", "slide cabinet"]
 
@@ -199,6 +200,47 @@ def test_default_env_loads_the_shipped_library():
     obs, _ = env.reset(seed=0)
     _, _, _, _, info = env.step(u.canonical_sequences["MKSH"][0])
     assert info["low_level_steps"] >= 1
+    env.close()
+
+
+def test_a_random_task_is_drawn_from_the_reset_seed(tiny_library):
+    env = SkillEnv(tiny_library, tasks_to_complete="random", perturb_start=3)
+    fixed = SkillEnv(tiny_library, tasks_to_complete=TASK, perturb_start=3)
+    tasks = {}
+    for seed in range(6):
+        obs, info = env.reset(seed=seed)
+        task = tuple(info["tasks_to_complete"])
+        assert len(set(task)) == 4 and set(task) <= set(SUBTASKS) and env.tasks_to_complete == task
+        assert obs[59:].tolist() == [float(n in task and n not in info["completed"]) for n in SUBTASKS]
+        assert np.array_equal(obs[:59], fixed.reset(seed=seed)[0][:59])  # the start any env makes
+        tasks[seed] = task
+    assert env.reset(seed=2)[1]["tasks_to_complete"] == list(tasks[2])
+    assert len(set(tasks.values())) > 1
+
+
+def test_reset_options_set_one_episode_s_task(tiny_library):
+    env = SkillEnv(tiny_library, tasks_to_complete=TASK)
+    obs, info = env.reset(seed=0, options={"tasks_to_complete": "kettle,microwave"})
+    assert info["tasks_to_complete"] == ["kettle", "microwave"]
+    assert obs[59:].tolist() == [float(n in ("kettle", "microwave")) for n in SUBTASKS]
+    assert env.step(0)[4]["tasks_to_complete"] == ["kettle", "microwave"]
+    assert env.reset(seed=0)[1]["tasks_to_complete"] == TASK  # the next episode: the env's own
+    with pytest.raises(ValueError, match="unknown subtask 'toaster'"):
+        env.reset(options={"tasks_to_complete": ["toaster"]})
+    with pytest.raises(ValueError, match="only 'tasks_to_complete'"):
+        env.reset(options={"task": "MKSH"})
+
+
+def test_the_reward_and_the_end_follow_the_episode_s_task():
+    """The kitchen's sparse reward: one per subtask of this episode's task, none for others."""
+    env = gym.make("LokiKitchenSkills-v0")
+    microwave = env.unwrapped.skill_id("microwave")
+    env.reset(seed=1_000_000, options={"tasks_to_complete": ["microwave"]})
+    _, reward, terminated, _, info = env.step(microwave)
+    assert info["completed"] == ["microwave"] and reward == 1.0 and terminated
+    env.reset(seed=1_000_000, options={"tasks_to_complete": ["kettle"]})
+    _, reward, terminated, _, info = env.step(microwave)
+    assert info["completed"] == [] and reward == 0.0 and not terminated
     env.close()
 
 

@@ -75,7 +75,7 @@ def play(env: gym.Env, program: Sequence[int], seed: int | None = None) -> Playb
         )
         if terminated or truncated:
             break
-    goal = env.unwrapped.tasks_to_complete
+    goal = info["tasks_to_complete"]
     completed = list(info["completed"])
     return Playback(
         completed=completed,
@@ -111,7 +111,6 @@ def play_many(
     factory = QuietFactory(make_env)
     envs = AsyncVectorEnv([factory] * n, autoreset_mode=AutoresetMode.DISABLED, context="spawn")
     try:
-        goal = envs.get_attr("tasks_to_complete")
         current: list[int | None] = [queue.pop(0) for _ in range(n)]
         step = [0] * n
         records: list[list[dict]] = [[] for _ in range(n)]
@@ -143,7 +142,7 @@ def play_many(
                     completed = list(info["completed"][i])
                     playback = Playback(
                         completed=completed,
-                        success=all(g in completed for g in goal[i]),
+                        success=all(g in completed for g in info["tasks_to_complete"][i]),
                         skills=records[i],
                         low_level_steps=int(info["episode_low_level_steps"][i]),
                         reward=rewards[i],

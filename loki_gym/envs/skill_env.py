@@ -11,7 +11,14 @@ first moves to the nearest of them (`Approach`); then the library's policy pi(a 
 in FrankaKitchen-v1 until beta ends the skill (once the objects k moves have moved), the
 kitchen episode ends, or `max_skill_steps` policy steps pass. The
 observation is the kitchen's 59-D `observation` followed by a 7-D mask of the subtasks still
-to do (in `SUBTASKS` order), so a high-level policy knows its goal.
+to do (in `SUBTASKS` order), so a high-level policy knows its goal. The reward is the number
+of the episode's subtasks completed during the step (the kitchen's own sparse reward), and
+the episode terminates when all of them are done.
+
+The task can change per episode: `tasks_to_complete="random"` draws four distinct subtasks
+at every reset (from the reset seed: the same seed, the same task and the same start), and
+`reset(options={"tasks_to_complete": [...]})` sets one episode's task on any SkillEnv; the
+episode's task is in `info["tasks_to_complete"]`.
 """
 
 from __future__ import annotations
@@ -47,6 +54,10 @@ DEFAULT_LIBRARY = Path(__file__).resolve().parent.parent / "library" / "default"
 #: SkillEnv's default approach.
 DEFAULT_APPROACH = Approach()
 
+#: `tasks_to_complete` that draws a new task at every reset, and how many subtasks it draws.
+RANDOM_TASK = "random"
+RANDOM_TASK_SIZE = 4
+
 
 class SkillEnv(gym.Env):
     """Temporally-abstract FrankaKitchen-v1 whose actions are skill ids.
@@ -54,7 +65,8 @@ class SkillEnv(gym.Env):
     Parameters
     ----------
     library : a skill-library folder or a loaded `SkillLibrary` (default: the shipped one).
-    tasks_to_complete : subtask names, in order, or one of the task codes (MKSH, MBTH, MSSH).
+    tasks_to_complete : subtask names, in order, one of the task codes (MKSH, MBTH, MSSH), or
+        "random": four distinct subtasks drawn at every reset from its seed.
     max_kitchen_steps : low-level kitchen step limit of an episode (approaches included).
         Not `max_episode_steps`: `gym.make` takes that name for itself and wraps the env in a
         `TimeLimit` counting skills.
@@ -85,7 +97,10 @@ class SkillEnv(gym.Env):
             self.library = library
         else:
             self.library = SkillLibrary.load(library if library is not None else DEFAULT_LIBRARY)
-        self.tasks_to_complete = parse_task(tasks_to_complete)
+        self.random_task = isinstance(tasks_to_complete, str) and tasks_to_complete == RANDOM_TASK
+        self._fixed_task = () if self.random_task else parse_task(tasks_to_complete)
+        self.tasks_to_complete: tuple[str, ...] = self._fixed_task
+        """The current episode's subtasks (with "random", empty until the first reset)."""
         for name, value, least in (
             ("max_kitchen_steps", max_kitchen_steps, 1),
             ("max_skill_steps", max_skill_steps, 1),
@@ -108,12 +123,9 @@ class SkillEnv(gym.Env):
         self.max_skill_steps = int(max_skill_steps)
         self.perturb_start = int(perturb_start)
         self.render_mode = render_mode
-        self.kitchen = make_kitchen(
-            int(max_kitchen_steps),
-            tasks_to_complete=list(self.tasks_to_complete),
-            terminate_on_tasks_completed=True,
-            render_mode=render_mode,
-        )
+        # The kitchen tracks all seven subtasks and never ends an episode itself: the task
+        # can change at every reset, so reward and termination are counted here.
+        self.kitchen = make_kitchen(int(max_kitchen_steps), render_mode=render_mode)
         self.action_space = spaces.Discrete(self.library.n_skills)
         inner = self.kitchen.observation_space["observation"]
         low = np.concatenate([inner.low, np.zeros(len(SUBTASKS))]).astype(np.float64)
@@ -161,7 +173,9 @@ class SkillEnv(gym.Env):
         return [n for n in self.tasks_to_complete if n not in self._done and completed(qpos, n)]
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode; `options={"tasks_to_complete": ...}` sets this episode's task."""
         super().reset(seed=seed)
+        task = self._episode_task(options)
         obs, _ = self.kitchen.reset(seed=seed)
         self._kitchen_obs = np.array(obs["observation"], dtype=np.float64)
         self._done = []
@@ -171,13 +185,36 @@ class SkillEnv(gym.Env):
             obs, _, _, _, _ = self.kitchen.step(random_start_action(self.np_random))
             self._steps += 1
         self._kitchen_obs = np.array(obs["observation"], dtype=np.float64)
+        # Drawn after the start's random actions, so a seed starts every env the same way.
+        self.tasks_to_complete = task if task is not None else self._draw_task()
         self._done += self._completed_now()
         if self._recorder is not None:
             self._recorder.flush()
             self._clock += self._steps + 1
             unwrapped = self.kitchen.unwrapped
             self._recorder.start_episode(unwrapped.model, unwrapped.data, seed, step=self._clock)
-        return self._observation(), {"completed": list(self._done), "low_level_steps": self._steps}
+        info = {
+            "tasks_to_complete": list(self.tasks_to_complete),
+            "completed": list(self._done),
+            "low_level_steps": self._steps,
+        }
+        return self._observation(), info
+
+    def _episode_task(self, options: dict | None) -> tuple[str, ...] | None:
+        """The task `options` set for this episode, or None (the env's own)."""
+        if options is None:
+            return None
+        if not isinstance(options, dict) or set(options) - {"tasks_to_complete"}:
+            raise ValueError(f"reset options may hold only 'tasks_to_complete', got {options!r}")
+        if "tasks_to_complete" not in options:
+            return None
+        return parse_task(options["tasks_to_complete"])
+
+    def _draw_task(self) -> tuple[str, ...]:
+        if not self.random_task:
+            return self._fixed_task
+        picked = self.np_random.choice(len(SUBTASKS), RANDOM_TASK_SIZE, replace=False)
+        return tuple(SUBTASKS[i] for i in picked)
 
     def step(self, action):
         skill = self._check_action(action)
@@ -200,9 +237,10 @@ class SkillEnv(gym.Env):
             self._record(skill, float("nan") if approaching else run.beta, new)
         if recorder is not None:
             recorder.flush()
-        terminated = terminated or all(n in self._done for n in self.tasks_to_complete)
+        terminated = all(n in self._done for n in self.tasks_to_complete)
         self._episode_over = terminated or truncated
         info = {
+            "tasks_to_complete": list(self.tasks_to_complete),
             "skill": skill,
             "skill_name": self.library.skill_names[skill],
             "low_level_steps": run.approach_steps + run.steps,
@@ -216,15 +254,16 @@ class SkillEnv(gym.Env):
         return self._observation(), self._reward, terminated, truncated, info
 
     def _advance(self, action: np.ndarray) -> tuple[bool, bool, list[str]]:
-        """One low-level kitchen step; (terminated, truncated, subtasks it completed)."""
-        obs, reward, terminated, truncated, _ = self.kitchen.step(action)
+        """One low-level kitchen step; (terminated: the task is done, truncated, subtasks it
+        completed). The reward is the kitchen's: one for each of the task's subtasks done."""
+        obs, _, _, truncated, _ = self.kitchen.step(action)
         self._kitchen_obs = np.array(obs["observation"], dtype=np.float64)
-        self._reward += float(reward)
         self._steps += 1
         new = self._completed_now()
+        self._reward += float(len(new))
         self._during += new
         self._done += new
-        return bool(terminated), bool(truncated), new
+        return all(n in self._done for n in self.tasks_to_complete), bool(truncated), new
 
     def _record(self, skill: int, beta: float, new: list[str]) -> None:
         if self._recorder is not None:
