@@ -24,12 +24,13 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine, shown_path, write_record  # noqa: E402
 
-from loki_gym import evaluate
-from loki_gym.envs.skill_env import DEFAULT_LIBRARY, Approach
-from skills.library import SkillLibrary
-
 
 def main() -> None:
+    # Imported here, not at the top: the worker processes re-import this script.
+    from loki_gym import evaluate
+    from loki_gym.envs.skill_env import DEFAULT_LIBRARY, Approach
+    from skills.library import SkillLibrary
+
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

@@ -324,11 +324,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser(
         "run",
-        help="the whole method end to end: data, skills, policies, evaluation, report (~15 min)",
+        help="the whole method end to end: data, skills, policies, evaluation, report (15-25 min)",
         description="Generate (or reuse) demonstrations, discover skills, train beta and the policies, "
         "evaluate on held-out data and in closed loop, and write a report, results.json, figures and a "
-        "rerun recording. Finished stages are reused when their inputs are unchanged. About 15 minutes "
-        "on 2 cores; --quick under 3.",
+        "rerun recording. Finished stages are reused when their inputs are unchanged. 15 to 25 minutes "
+        "on 2 cores; --quick about 3.",
     )
     _dataset_option(run, old_spelling=True)
     run.add_argument(
@@ -340,7 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--quick",
         action="store_true",
-        help="a small run (6 episodes per task, short training): under 3 minutes",
+        help="a small run (6 episodes per task, short training): about 3 minutes",
     )
     run.add_argument(
         "--episodes", type=_at_least(1), default=10, help="closed-loop episodes per task (default 10)"
@@ -408,7 +408,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     dis = sub.add_parser(
         "discover",
-        help="stages 1-3: demonstrations -> a skill library (~14 min on the default dataset)",
+        help="stages 1-3: demonstrations -> a skill library (8-14 min on 2 cores)",
         description="Fit LOKI's skill discovery and stage 3 (termination, policies) on a kitchen "
         "dataset (a held-out share of each task is only segmented, not fitted) and write an output "
         "folder: library/ (the skill library SkillEnv runs), references/ (LOKI-E, flat BC, the "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
@@ -123,3 +124,21 @@ def test_the_rerun_flags_are_rerun_s_own():
     expected = vars(theirs.parse_args(flags))
     ours = vars(build_parser().parse_args(["play", "MKSH", *flags]))
     assert {k: ours[k] for k in expected} == expected
+
+
+def test_the_reference_page_documents_every_option():
+    """docs/cli.md names every subcommand and each of its options."""
+    from pathlib import Path
+
+    page = (Path(__file__).resolve().parent.parent / "docs" / "cli.md").read_text()
+    parser = build_parser()
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
+    missing = []
+    for name, sub in commands.items():
+        if f"`loki {name}" not in page:
+            missing.append(name)
+        for action in sub._actions:
+            shown = [o for o in action.option_strings if o.startswith("--") and o != "--help"]
+            if shown and not any(f"`{o}" in page for o in shown) and action.help != argparse.SUPPRESS:
+                missing.append(f"{name} {shown[0]}")
+    assert not missing, f"docs/cli.md does not document {missing}"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import subprocess
@@ -28,12 +29,46 @@ def test_the_readme_example_runs_as_written(tmp_path):
     assert (tmp_path / "composed.rrd").stat().st_size > 0
 
 
-@pytest.mark.parametrize("page", ["skill-env.md", "visualisation.md"])
-def test_a_reference_page_s_examples_run_as_written(page, tmp_path):
+@pytest.fixture(scope="module")
+def docs_minari(tmp_path_factory) -> str:
+    """A Minari folder whose `loki/kitchen-scripted-v2` (the pages' dataset) is a small one:
+    two episodes each of MKSH and MBTH, so the pages' examples run in seconds."""
+    from loki_gym.data.generate import GenerateConfig, generate
+    from loki_gym.defaults import DEFAULT_DATASET_ID
+
+    root = tmp_path_factory.mktemp("docs_minari")
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(root)
+    try:
+        config = GenerateConfig(tasks=("MKSH", "MBTH"), episodes=2, seed=5, dataset_id=DEFAULT_DATASET_ID)
+        generate(config, progress=False)
+    finally:
+        if old is None:
+            os.environ.pop("MINARI_DATASETS_PATH")
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = old
+    return str(root)
+
+
+@pytest.mark.parametrize(
+    "page",
+    [
+        "skill-env.md",
+        "visualisation.md",
+        "skill-library.md",
+        "demonstrations.md",
+        "method.md",
+        "quickstart.md",
+    ],
+)
+def test_a_reference_page_s_examples_run_as_written(page, tmp_path, docs_minari):
     """A page's Python blocks, in order, as one script, in a folder where `out/discovery` holds
-    a discovery output's library (the shipped one), as the pages assume."""
+    a discovery output's library (the shipped one) and the default dataset exists, as the
+    pages assume."""
     shutil.copytree(ROOT / "loki_gym" / "library" / "default", tmp_path / "out" / "discovery" / "library")
     blocks = re.findall(r"```python\n(.*?)```", (ROOT / "docs" / page).read_text(), re.S)
+    assert blocks, f"{page} has no Python example"
     command = [sys.executable, "-W", "ignore", "-c", "\n".join(blocks)]
-    result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    env = os.environ | {"MINARI_DATASETS_PATH": docs_minari}
+    result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=900, env=env)
     assert result.returncode == 0, result.stderr[-2000:]

@@ -1,0 +1,204 @@
+"""docs/results.md from the benchmarks' records: every figure with its command, machine and commit.
+
+    python benchmarks/results_page.py [--records docs/results] [--page docs/results.md] [--check]
+
+Reads the records the benchmarks write (`--out docs/results`: skill_env_success.json,
+handovers.json with handovers.png, random_orders.json, skill_env_overhead.json) and writes
+the page; a record that is missing leaves its section out. `--check` writes nothing and
+exits 1 when the page differs from what the records make.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+
+INTRO = """# Results
+
+Every figure on this page is generated from the records in [results/](results/), which the
+benchmarks write (`--out docs/results`), by `python benchmarks/results_page.py`. Each section
+gives the command that made it, the machine it ran on, the commit and the date. Closed-loop
+episodes start from SkillEnv's perturbed start (random actions drawn from the reset seed) on
+seeds from 1,000,000 up, disjoint from every demonstration seed; the scripted experts play
+the very same starts, as the ceiling. The main job's own figures are in its report
+(`out/run/report/report.md`, see [quickstart.md](quickstart.md)).
+"""
+
+
+def pct(x) -> str:
+    return "-" if x is None else f"{100 * x:.0f}%"
+
+
+def provenance(record: dict) -> str:
+    minutes = record["seconds"] / 60
+    return (
+        f"`{record['command']}` ({minutes:.0f} min), commit `{record['commit']}`, {record['date']}, "
+        f"on {record['machine'].split(' | ', 1)[1]}."
+    )
+
+
+def canonical(record: dict) -> str:
+    r = record["results"]
+    rows = {k: v for k, v in r["rows"].items() if "all" in v}
+    levels = sorted({k for v in rows.values() for k in v if k.startswith("p")})
+    lines = [
+        "## Canonical playback",
+        "",
+        f"Library `{r['library']}`, {r['episodes']} episodes per row. {provenance(record)}",
+        "",
+        "| row | all subtasks | " + " | ".join(levels) + " |",
+        "| --- | --- | " + " | ".join("---" for _ in levels) + " |",
+    ]
+    for name, row in rows.items():
+        lines.append(f"| {name} | {pct(row['all'])} | " + " | ".join(pct(row.get(k)) for k in levels) + " |")
+    lines += ["", "Each skill's own success (its named subtask completed while it ran):", ""]
+    lines += ["| skill | success | executions |", "| --- | --- | --- |"]
+    for name, s in r["skills"].items():
+        lines.append(f"| {name} | {pct(s['success'])} | {s['executions']} |")
+    return "\n".join(lines)
+
+
+def handovers(record: dict, image: Path | None) -> str:
+    r = record["results"]
+    n = r["seeds"][1] - r["seeds"][0] + 1
+    lines = ["## Hand-overs", ""]
+    lines.append(
+        f"Library `{r['library']}`: skill B right after skill A (column `start`: B alone), {n} "
+        f"episodes per cell, B's success counted where A succeeded. {provenance(record)}"
+    )
+    lines.append("")
+    for who, label in (("skills", "Learned skills"), ("experts", "Scripted experts")):
+        s = r["summary"][who]
+        if not s["measurable"]:
+            lines.append(f"- {label}: no cell measurable.")
+            continue
+        lines.append(
+            f"- {label}: **{s['at_least_90']} of {s['measurable']}** measurable cells at or above 90% "
+            f"(of {s['cells']}), median {pct(s['median'])}, lowest {pct(s['lowest'])}."
+        )
+    failing = sorted(
+        (rate, a, b)
+        for (a, b), (rate, _) in zip(r["cells"], r["skills"], strict=True)
+        if rate is not None and rate < 0.9
+    )
+    if failing:
+        lines += [
+            "",
+            "Cells below 90%:",
+            "",
+            "| skill | after | success | experts |",
+            "| --- | --- | --- | --- |",
+        ]
+        experts = {tuple(c): e for c, e in zip(r["cells"], r["experts"], strict=True)}
+        for rate, a, b in failing:
+            lines.append(f"| {b} | {a} | {pct(rate)} | {pct(experts[a, b][0])} |")
+    if image is not None:
+        lines += ["", f"![hand-over heat maps](results/{image.name})"]
+    return "\n".join(lines)
+
+
+def random_orders(record: dict) -> str:
+    r = record["results"]
+    n = r["seeds"][1] - r["seeds"][0] + 1
+    heads = {"paper": "the paper's execution", "flat_bc": "flat BC"}
+    refs = [w for w in heads if r["orders"] and w in r["orders"][0]]
+    columns = ["order", "skills", "experts", *(heads[w] for w in refs)]
+    lines = [
+        "## Random unseen orders",
+        "",
+        f"Library `{r['library']}`: {len(r['orders'])} of the {r['pool']} orders of four subtasks "
+        f"that the experts can do and no demonstration had, drawn with seed {r['draw_seed']}, "
+        f"{n} episodes each, all-four success. {provenance(record)}",
+        "",
+        "| " + " | ".join(columns) + " |",
+        "|" + " --- |" * len(columns),
+    ]
+    for row in r["orders"]:
+        others = "".join(f" {pct(row[f'{w}_all'])} |" for w in refs)
+        lines.append(
+            f"| {', '.join(row['order'])} | {pct(row['skills_all'])} | {pct(row['experts_all'])} |{others}"
+        )
+    s = r["summary"]
+    ratio = "-" if s["ratio"] is None else f"{s['ratio']:.2f}"
+    lines += [
+        "",
+        f"**{s['at_least_80']} of {s['orders']} orders at or above 80%; mean all-four success "
+        f"{100 * s['mean']:.1f}% against the experts' {100 * s['experts_mean']:.1f}%, a ratio of {ratio}.**",
+    ]
+    counts = np.concatenate([row["skills"] for row in r["orders"]]) if r["orders"] else np.array([])
+    if counts.size:
+        levels = ", ".join(f"p{k} {pct(np.mean(counts >= k))}" for k in range(1, 5))
+        lines.append(f"Subtasks done per episode, all orders: {levels}.")
+    for w in refs:
+        lines.append(f"{heads[w].capitalize()}: mean {100 * s[f'{w}_mean']:.1f}%.")
+    return "\n".join(lines)
+
+
+def overhead(record: dict) -> str:
+    r = record["results"]
+    return "\n".join(
+        [
+            "## Cost",
+            "",
+            f"A {r['task']} canonical episode of {r['low_level_steps']} low-level steps in SkillEnv, then "
+            f"bare `FrankaKitchen-v1` stepped with the same actions right after, {r['rounds']} rounds: "
+            f"**SkillEnv costs {r['overhead']:+.1%}** (median of the rounds' ratios; "
+            f"{r['bare_ms_per_step']:.2f} ms a step bare, {r['skill_env_ms_per_step']:.2f} ms in SkillEnv). "
+            f"{provenance(record)}",
+        ]
+    )
+
+
+def page(records: Path) -> str:
+    def load(name: str) -> dict | None:
+        path = records / f"{name}.json"
+        return json.loads(path.read_text()) if path.exists() else None
+
+    sections = [INTRO.strip()]
+    if (r := load("skill_env_success")) is not None:
+        sections.append(canonical(r))
+    if (r := load("handovers")) is not None:
+        image = records / "handovers.png"
+        sections.append(handovers(r, image if image.exists() else None))
+    if (r := load("random_orders")) is not None:
+        sections.append(random_orders(r))
+    if (r := load("skill_env_overhead")) is not None:
+        sections.append(overhead(r))
+    return "\n\n".join(sections) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--records", type=Path, default=ROOT / "docs" / "results", help="folder of records")
+    parser.add_argument("--page", type=Path, default=ROOT / "docs" / "results.md", help="page to write")
+    parser.add_argument(
+        "--check", action="store_true", help="exit 1 if the page is not what the records make"
+    )
+    args = parser.parse_args()
+    if not args.records.is_dir():
+        parser.error(f"--records {args.records} is not a folder of benchmark records")
+    text = page(args.records)
+    if args.check:
+        current = args.page.read_text() if args.page.exists() else ""
+        if current != text:
+            sys.exit(f"{args.page} is not what {args.records} makes: run python benchmarks/results_page.py")
+        print(f"{args.page} is up to date")
+        return
+    sys.path.insert(0, str(ROOT))
+    from skills.saving import staged_file
+
+    with staged_file(args.page) as staging:
+        staging.write_text(text)
+    print(f"wrote {args.page}")
+
+
+if __name__ == "__main__":
+    main()
