@@ -50,6 +50,10 @@ def commit() -> str:
     return head + ("+changes" if dirty else "")
 
 
+#: The code a benchmark runs: taken when it starts, not when it writes its record.
+COMMIT_AT_START = commit()
+
+
 def shown_path(path) -> str:
     """`path` relative to the repository when inside it, so records read the same anywhere."""
     path = Path(path).resolve()
@@ -64,7 +68,7 @@ def write_record(path: Path, benchmark: str, results: dict, seconds: float) -> P
         "benchmark": benchmark,
         "command": " ".join(["python", shown_path(sys.argv[0]), *sys.argv[1:]]),
         "machine": machine(),
-        "commit": commit(),
+        "commit": COMMIT_AT_START,
         "date": datetime.date.today().isoformat(),
         "seconds": round(seconds, 1),
         "results": results,
