@@ -1,0 +1,52 @@
+"""The benchmark scripts start, and the results page is what their records make."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+BENCHMARKS = ROOT / "benchmarks"
+
+#: Runs each script given with --help in this one process: an import or argument error fails it.
+HELP_EACH = """
+import runpy, sys
+for path in sys.argv[1:]:
+    sys.argv = [path, "--help"]
+    try:
+        runpy.run_path(path, run_name="__main__")
+    except SystemExit as exit_:
+        if exit_.code not in (0, None):
+            raise SystemExit(f"{path} --help exited {exit_.code}")
+    else:
+        raise SystemExit(f"{path} --help did not exit")
+"""
+
+
+def test_every_benchmark_starts():
+    scripts = sorted(str(p) for p in BENCHMARKS.glob("*.py") if not p.name.startswith("_"))
+    result = subprocess.run(
+        [sys.executable, "-W", "ignore", "-c", HELP_EACH, *scripts],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.count("usage:") == len(scripts)
+
+
+def test_the_results_page_is_what_the_records_make(tmp_path):
+    result = subprocess.run(
+        [sys.executable, str(BENCHMARKS / "results_page.py"), "--check"], capture_output=True, text=True
+    )
+    assert result.returncode == 0, result.stderr
+    # The check can fail: a page that is not the records' is refused.
+    stale = tmp_path / "results.md"
+    stale.write_text((ROOT / "docs" / "results.md").read_text().replace("%", " percent", 1))
+    result = subprocess.run(
+        [sys.executable, str(BENCHMARKS / "results_page.py"), "--check", "--page", str(stale)],
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 1 and "is not what" in result.stderr
