@@ -1,0 +1,64 @@
+"""Learning over the skills: the semi-MDP discount that reaches stable-baselines3's DQN."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from gymnasium import spaces
+from stable_baselines3 import DQN
+
+from loki_gym.high_level.semi_mdp import SemiMDPReplayBuffer
+
+
+def test_each_transition_is_discounted_by_its_duration():
+    obs_space, act_space = spaces.Box(-1, 1, (3,), dtype=np.float64), spaces.Discrete(2)
+    buffer = SemiMDPReplayBuffer(100, obs_space, act_space, device="cpu", n_envs=2, gamma=0.99)
+    for k in (1, 7, 250):  # the reward names the duration, to find it in a sample
+        infos = [{"low_level_steps": k}, {"low_level_steps": k + 1}]
+        buffer.add(
+            np.zeros((2, 3)), np.zeros((2, 3)), np.zeros(2), np.array([k, k + 1.0]), np.zeros(2), infos
+        )
+    sample = buffer.sample(64)
+    durations = sample.rewards.numpy().ravel()
+    np.testing.assert_allclose(sample.discounts.numpy().ravel(), 0.99**durations, rtol=1e-5)
+    assert {1, 7, 250} <= set(durations.astype(int).tolist())
+    with pytest.raises(ValueError, match="gamma .* must be in"):
+        SemiMDPReplayBuffer(10, obs_space, act_space, gamma=1.5)
+
+
+class _Durations(gym.Env):
+    """One-step episodes whose step takes 3 or 300 low-level steps, by the action."""
+
+    observation_space = spaces.Box(-1, 1, (2,), dtype=np.float32)
+    action_space = spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(2, dtype=np.float32), {}
+
+    def step(self, action):
+        return np.zeros(2, dtype=np.float32), 0.0, False, True, {"low_level_steps": 3 if action == 0 else 300}
+
+
+def test_dqn_reads_the_discount_from_the_buffer(monkeypatch):
+    model = DQN(
+        "MlpPolicy",
+        _Durations(),
+        learning_starts=8,
+        batch_size=8,
+        train_freq=1,
+        replay_buffer_class=SemiMDPReplayBuffer,
+        replay_buffer_kwargs={"gamma": 0.9},
+        seed=0,
+    )
+    model.learn(16)
+    seen = []
+    sample = model.replay_buffer.sample
+    monkeypatch.setattr(
+        model.replay_buffer, "sample", lambda *a, **k: seen.append(sample(*a, **k)) or seen[-1]
+    )
+    model.train(gradient_steps=1, batch_size=8)
+    steps = torch.where(seen[0].actions == 0, 3.0, 300.0)
+    torch.testing.assert_close(seen[0].discounts, 0.9**steps)
