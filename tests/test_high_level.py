@@ -62,3 +62,18 @@ def test_dqn_reads_the_discount_from_the_buffer(monkeypatch):
     model.train(gradient_steps=1, batch_size=8)
     steps = torch.where(seen[0].actions == 0, 3.0, 300.0)
     torch.testing.assert_close(seen[0].discounts, 0.9**steps)
+
+
+def test_held_out_tasks_are_never_drawn_for_training(tiny_library):
+    from loki_gym.envs import SkillEnv
+    from loki_gym.high_level.tasks import TaskSampler, split_tasks
+
+    train, held = split_tasks(10, seed=0)
+    assert len(train) == 25 and len(held) == 10 and not set(train) & set(held)
+    assert split_tasks(10, seed=0) == (train, held) and split_tasks(10, seed=1)[1] != held
+    env = TaskSampler(SkillEnv(tiny_library, tasks_to_complete="MKSH"), train)
+    drawn = [tuple(env.reset(seed=s)[1]["tasks_to_complete"]) for s in range(20)]
+    assert set(drawn) <= set(train) and len(set(drawn)) > 3
+    assert env.reset(seed=3)[1]["tasks_to_complete"] == list(drawn[3])
+    with pytest.raises(ValueError, match="n_held_out must be between 1 and 34"):
+        split_tasks(35, seed=0)
