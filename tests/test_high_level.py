@@ -77,3 +77,26 @@ def test_held_out_tasks_are_never_drawn_for_training(tiny_library):
     assert env.reset(seed=3)[1]["tasks_to_complete"] == list(drawn[3])
     with pytest.raises(ValueError, match="n_held_out must be between 1 and 34"):
         split_tasks(35, seed=0)
+
+
+def test_a_saved_policy_acts_as_the_trained_one(tiny_library, tmp_path):
+    from loki_gym.envs import SkillEnv
+    from loki_gym.high_level.policy import HighLevelPolicy
+    from skills.saving import SavedFileError
+
+    env = SkillEnv(tiny_library, tasks_to_complete="random")
+    model = DQN("MlpPolicy", env, policy_kwargs={"net_arch": [16]}, seed=0)
+    trained_on = [("kettle", "microwave", "light switch", "top burner")]
+    HighLevelPolicy.from_dqn(model, tiny_library, trained_on).save(tmp_path / "policy")
+    loaded = HighLevelPolicy.load(tmp_path / "policy")
+    observations = [env.observation_space.sample() for _ in range(8)]
+    assert [loaded.act(o) for o in observations] == [
+        int(model.predict(o, deterministic=True)[0]) for o in observations
+    ]
+    loaded.check_library(tiny_library)
+    assert loaded.settings["trained_on"] == [list(t) for t in trained_on]
+    with pytest.raises(ValueError, match="observation must have 66 values"):
+        loaded.act(np.zeros(3))
+    (tmp_path / "policy" / "q_net.pt").write_bytes(b"not torch")
+    with pytest.raises(SavedFileError, match="corrupted"):
+        HighLevelPolicy.load(tmp_path / "policy")

@@ -1,0 +1,241 @@
+"""One high-level policy for every task: DQN over the skills, semi-MDP discounted.
+
+    python -m loki_gym.high_level.train [--skill-steps 20000] [--out out/high_level]
+
+Training episodes draw their task (four subtasks) from the training tasks (`split_tasks`: a
+seeded draw of ten of the 35 is held out, never trained on); the observation's mask says
+what is left, the reward is the kitchen's sparse one, and each skill step is discounted by
+gamma^k for its k low-level steps (`SemiMDPReplayBuffer`). Every `eval_every` skill steps
+the greedy policy plays the held-out tasks on evaluation seeds (disjoint from training);
+writes the policy (`policy/`, loadable without unpickling), the learning curve
+(`curve.json`, `curve.png`) and its scalars in a rerun recording (`curve.rrd`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import asdict, dataclass, fields
+from functools import partial
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from loki_gym.data.generate import EVAL_SEED_BASE
+from loki_gym.envs.skill_env import DEFAULT_LIBRARY
+from loki_gym.high_level.tasks import TaskSampler, split_tasks
+from skills.saving import SavedFileError, claim, write_folder
+
+#: Evaluation seeds of the held-out tasks: past those the closed-loop benchmarks use.
+EVAL_SEEDS = EVAL_SEED_BASE + 700_000
+#: What the output folder holds; `curve.json` (the results) marks it as one.
+MARKER = "curve.json"
+OUTPUTS = {"policy", MARKER, "curve.png", "curve.rrd"}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Every setting of one training run."""
+
+    library: str | None = None
+    """Skill-library folder (default: the shipped one)."""
+    skill_steps: int = 20_000
+    """Training budget in skill steps (decisions), all envs together."""
+    n_envs: int = 2
+    seed: int = 0
+    held_out: int = 10
+    """Tasks held out from training (drawn with `split_seed`)."""
+    split_seed: int = 0
+    perturb_start: int = 8
+    max_skills: int = 8
+    """Decisions per episode (a task needs four)."""
+    gamma: float = 0.995
+    """Discount of one low-level step; a skill step of k steps is discounted by gamma^k."""
+    learning_rate: float = 5e-4
+    buffer_size: int = 50_000
+    learning_starts: int = 500
+    batch_size: int = 64
+    target_update_interval: int = 500
+    exploration_fraction: float = 0.3
+    exploration_final_eps: float = 0.05
+    net_arch: tuple[int, ...] = (256, 256)
+    eval_every: int = 2_000
+    eval_episodes: int = 2
+    """Episodes per held-out task at each evaluation (20 at the end)."""
+    final_eval_episodes: int = 20
+
+
+def make_env(config: TrainConfig, tasks, rank: int = 0) -> gym.Env:
+    """A SkillEnv whose every episode plays one of `tasks`, at most `max_skills` decisions."""
+    import loki_gym  # noqa: F401 - registers the env in a fresh worker
+
+    env = gym.make(
+        "LokiKitchenSkills-v0",
+        library=config.library,
+        tasks_to_complete=list(tasks[0]),
+        perturb_start=config.perturb_start,
+        max_episode_steps=config.max_skills,
+    )
+    return TaskSampler(env, tasks)
+
+
+def evaluate(policy, config: TrainConfig, tasks, episodes: int) -> dict:
+    """All-four success and subtasks done of `policy(obs) -> skill` on every task, the
+    episodes on seeds from EVAL_SEEDS."""
+    env = make_env(config, tasks)
+    per_task = []
+    for task in tasks:
+        done = []
+        for i in range(episodes):
+            obs, info = env.reset(seed=EVAL_SEEDS + i, options={"tasks_to_complete": list(task)})
+            for _ in range(config.max_skills):
+                obs, _, terminated, truncated, info = env.step(policy(obs))
+                if terminated or truncated:
+                    break
+            done.append(len(info["completed"]))
+        per_task.append(
+            {"task": list(task), "subtasks_done": done, "all": float(np.mean(np.array(done) == 4))}
+        )
+    env.close()
+    return {
+        "all": float(np.mean([t["all"] for t in per_task])),
+        "subtasks": float(np.mean([d for t in per_task for d in t["subtasks_done"]])),
+        "tasks": per_task,
+    }
+
+
+def train(config: TrainConfig, out: str | Path, progress: bool = True) -> dict:
+    """Train, evaluate and write `out` (policy/, curve.json, curve.png, curve.rrd) whole; `out`
+    is checked and locked before the training starts."""
+    with claim(Path(out), MARKER, "high-level training output", SavedFileError, OUTPUTS) as out:
+        return _train(config, out, progress)
+
+
+def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
+    from stable_baselines3 import DQN
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    from loki_gym.high_level.policy import HighLevelPolicy
+    from loki_gym.high_level.semi_mdp import SemiMDPReplayBuffer
+    from skills.library import SkillLibrary
+
+    library = SkillLibrary.load(config.library or DEFAULT_LIBRARY)
+    train_tasks, held_out = split_tasks(config.held_out, config.split_seed)
+    envs = SubprocVecEnv([partial(make_env, config, train_tasks, i) for i in range(config.n_envs)], "spawn")
+    envs.seed(config.seed)
+    model = DQN(
+        "MlpPolicy",
+        envs,
+        learning_rate=config.learning_rate,
+        buffer_size=config.buffer_size,
+        learning_starts=config.learning_starts,
+        batch_size=config.batch_size,
+        target_update_interval=config.target_update_interval,
+        exploration_fraction=config.exploration_fraction,
+        exploration_final_eps=config.exploration_final_eps,
+        replay_buffer_class=SemiMDPReplayBuffer,
+        replay_buffer_kwargs={"gamma": config.gamma},
+        policy_kwargs={"net_arch": list(config.net_arch)},
+        seed=config.seed,
+        verbose=0,
+    )
+    curve: list[dict] = []
+    started = time.perf_counter()
+
+    def greedy(obs) -> int:
+        return int(model.predict(obs, deterministic=True)[0])
+
+    class Evaluate(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps // config.eval_every > len(curve) - 1:
+                score = evaluate(greedy, config, held_out, config.eval_episodes)
+                curve.append(
+                    {"skill_steps": self.num_timesteps, "seconds": time.perf_counter() - started} | score
+                )
+            return True
+
+    curve.append(
+        {"skill_steps": 0, "seconds": 0.0} | evaluate(greedy, config, held_out, config.eval_episodes)
+    )
+    model.learn(config.skill_steps, callback=Evaluate(), progress_bar=progress)
+    envs.close()
+    seconds = time.perf_counter() - started
+    final = evaluate(greedy, config, held_out, config.final_eval_episodes)
+    policy = HighLevelPolicy.from_dqn(model, library, train_tasks, config=asdict(config))
+    result = {
+        "config": asdict(config),
+        "held_out": held_out,
+        "curve": curve,
+        "final": final,
+        "seconds": seconds,
+    }
+
+    def build(staging: Path) -> None:
+        policy.save(staging / "policy")
+        (staging / MARKER).write_text(json.dumps(result, indent=1))
+        plot_curve(curve, staging / "curve.png")
+        log_curve(curve, staging / "curve.rrd")
+
+    write_folder(out, build, MARKER, "high-level training output", SavedFileError, OUTPUTS)
+    return result
+
+
+def plot_curve(curve: list[dict], path: Path) -> None:
+    """Held-out all-four success and subtasks done against training skill steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = [c["skill_steps"] for c in curve]
+    fig, (left, right) = plt.subplots(1, 2, figsize=(9, 3.2))
+    left.plot(steps, [100 * c["all"] for c in curve], marker="o")
+    left.set(
+        xlabel="training skill steps", ylabel="all four done (%)", ylim=(-2, 102), title="held-out tasks"
+    )
+    right.plot(steps, [c["subtasks"] for c in curve], marker="o", color="tab:green")
+    right.set(xlabel="training skill steps", ylabel="subtasks done per episode", ylim=(-0.1, 4.1))
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def log_curve(curve: list[dict], path: Path) -> None:
+    """The same scalars in a rerun recording, on a `skill_steps` timeline."""
+    import rerun as rr
+
+    rec = rr.RecordingStream("loki-high-level")
+    rec.save(str(path))
+    for c in curve:
+        rec.set_time("skill_steps", sequence=int(c["skill_steps"]))
+        rec.log("held_out/all_four", rr.Scalars(c["all"]))
+        rec.log("held_out/subtasks", rr.Scalars(c["subtasks"]))
+    rec.flush()
+    rec.disconnect()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    for f in fields(TrainConfig):
+        flag = "--" + f.name.replace("_", "-")
+        if f.type in ("int", "float", "str | None"):
+            kind = {"int": int, "float": float, "str | None": str}[f.type]
+            parser.add_argument(flag, type=kind, default=f.default)
+    parser.add_argument("--out", default="out/high_level")
+    args = vars(parser.parse_args())
+    out = args.pop("out")
+    config = TrainConfig(**{k: v for k, v in args.items()})
+    result = train(config, out)
+    print(
+        f"held-out tasks: all four {result['final']['all']:.0%}, subtasks {result['final']['subtasks']:.2f} "
+        f"after {config.skill_steps} skill steps in {result['seconds']:.0f} s; wrote {out}"
+    )
+
+
+if __name__ == "__main__":
+    main()
