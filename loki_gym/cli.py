@@ -151,12 +151,18 @@ def _play_or_compose(args: argparse.Namespace) -> None:
     import gymnasium as gym
 
     import loki_gym  # noqa: F401 - registers the env
-    from loki_gym.envs.programs import canonical_program, compose_program, play
+    from loki_gym.envs.programs import canonical_program, compose_program, play, play_policy
     from loki_gym.envs.skill_env import DEFAULT_LIBRARY
     from skills.library import SkillLibrary
 
     library = SkillLibrary.load(args.library or DEFAULT_LIBRARY)
-    if args.command == "play" and args.task not in library.canonical_sequences:
+    policy = None
+    if getattr(args, "policy", None):
+        from loki_gym.high_level.policy import HighLevelPolicy
+
+        policy = HighLevelPolicy.load(args.policy)
+        policy.check_library(library)
+    elif args.command == "play" and args.task not in library.canonical_sequences:
         raise CommandError(
             f"the library has canonical sequences for {', '.join(library.canonical_sequences)}, not "
             f"{args.task!r}; `loki compose` plays any order of subtasks"
@@ -170,15 +176,22 @@ def _play_or_compose(args: argparse.Namespace) -> None:
     task = args.task if args.command == "play" else args.subtasks
     env = gym.make("LokiKitchenSkills-v0", tasks_to_complete=task, **kwargs)
     u = env.unwrapped
-    if args.command == "play":
+    print(f"library {u.library_path}")
+    if policy is not None:
+        max_skills = int(policy.settings.get("config", {}).get("max_skills", 8))
+        print(f"high-level policy {args.policy}: up to {max_skills} skills an episode")
+    elif args.command == "play":
         program = canonical_program(u, args.task)
     else:
         program = compose_program(u, u.tasks_to_complete)
-    print(f"library {u.library_path}")
-    print(f"program: {' -> '.join(u.skill_names[k] for k in program)}")
+    if policy is None:
+        print(f"program: {' -> '.join(u.skill_names[k] for k in program)}")
     wins = 0
     for episode in range(args.episodes):
-        result = play(env, program, seed=args.seed + episode)
+        if policy is None:
+            result = play(env, program, seed=args.seed + episode)
+        else:
+            result = play_policy(env, policy.act, seed=args.seed + episode, max_skills=max_skills)
         wins += result.success
         for s in result.skills:
             done = ", ".join(s["completed"]) or "nothing"
@@ -442,7 +455,14 @@ def build_parser() -> argparse.ArgumentParser:
         cmd = sub.add_parser(name, help=helptext, description=helptext)
         if name == "play":
             cmd.add_argument(
-                "task", help="a task the library was made from (MKSH, MBTH, MSSH for the shipped one)"
+                "task",
+                help="a task the library was made from (MKSH, MBTH, MSSH for the shipped one); with "
+                '--policy, any task: a code or comma-separated subtasks, e.g. "kettle,microwave"',
+            )
+            cmd.add_argument(
+                "--policy",
+                metavar="DIR",
+                help="a high-level policy folder (python -m loki_gym.high_level.train): it picks the skills",
             )
         else:
             cmd.add_argument(

@@ -104,6 +104,23 @@ def test_play_compose_and_view(tiny_discovery, discovery_dataset, tmp_path, caps
     assert "episode 99 is not in" in capsys.readouterr().err
 
 
+def test_play_with_a_high_level_policy(tiny_library, tmp_path, capsys):
+    from stable_baselines3 import DQN
+
+    from loki_gym.envs import SkillEnv
+    from loki_gym.high_level.policy import HighLevelPolicy
+
+    model = DQN(
+        "MlpPolicy", SkillEnv(tiny_library, tasks_to_complete="random"), policy_kwargs={"net_arch": [8]}
+    )
+    HighLevelPolicy.from_dqn(model, tiny_library, []).save(tmp_path / "policy")
+    play = ["play", "kettle,light switch", "--policy", str(tmp_path / "policy"), "--perturb-start", "0"]
+    assert main([*play, "--library", str(tiny_library.path)]) == 0
+    assert "high-level policy" in capsys.readouterr().out
+    assert main(play) == 1  # the shipped library is not the one it chose skills of
+    assert "trained over another skill library" in capsys.readouterr().err
+
+
 def test_the_rerun_flags_are_rerun_s_own():
     import argparse
 

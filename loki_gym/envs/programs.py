@@ -58,10 +58,23 @@ class Playback:
 
 def play(env: gym.Env, program: Sequence[int], seed: int | None = None) -> Playback:
     """Reset `env` and run the skills of `program` in order until the episode ends."""
-    _, info = env.reset(seed=seed)
+    return _play(env, lambda _, i: int(program[i]) if i < len(program) else None, seed)
+
+
+def play_policy(
+    env: gym.Env, policy: Callable[[np.ndarray], int], seed: int | None = None, max_skills: int = 8
+) -> Playback:
+    """Reset `env` and run the skills `policy(observation)` picks, at most `max_skills` of
+    them, until the episode ends."""
+    return _play(env, lambda obs, i: int(policy(obs)) if i < max_skills else None, seed)
+
+
+def _play(env: gym.Env, next_skill: Callable[[np.ndarray, int], int | None], seed: int | None) -> Playback:
+    """Run the skills `next_skill(observation, i)` names (None: stop) from a reset."""
+    obs, info = env.reset(seed=seed)
     record, reward = [], 0.0
-    for skill in program:
-        _, r, terminated, truncated, info = env.step(int(skill))
+    while (skill := next_skill(obs, len(record))) is not None:
+        obs, r, terminated, truncated, info = env.step(skill)
         reward += float(r)
         record.append(
             {
