@@ -7,7 +7,10 @@ actions drawn from the reset seed) and says what was done:
 - "canonical": a library task's own canonical sequence (the order is the task's code);
 - "paper": the library's skills with the paper's one-step policy and no approach;
 - "flat_bc": flat BC conditioned on the library task that begins most like the order;
-- "experts": the scripted experts, the ceiling.
+- "experts": the scripted experts, the ceiling;
+- "high_level": a saved high-level policy picking the skills for the task (the order given
+  is the task; the policy chooses the order);
+- "random_skills": skills picked uniformly at random, as many decisions as a policy gets.
 
 `fan_out` spreads a player's orders and seeds over a pool (`worker_pool`); a worker loads
 each file once, whatever it plays next, so one pool serves a whole evaluation and its
@@ -28,13 +31,15 @@ from functools import partial
 import gymnasium as gym
 import numpy as np
 
-from loki_gym.envs.programs import play
+from loki_gym.envs.programs import play, play_policy
 from loki_gym.envs.skill_env import DEFAULT_APPROACH, Approach
 from loki_gym.experts.task import DemoConfig, run_episode
 from loki_gym.kitchen import completed, make_kitchen, parse_task, perturbed_start
 from loki_gym.worker import spawn_pool
 
-PLAYERS = ("skills", "canonical", "paper", "flat_bc", "experts")
+PLAYERS = ("skills", "canonical", "paper", "flat_bc", "experts", "high_level", "random_skills")
+#: Decisions a high-level player gets per episode (a task of four needs four).
+MAX_SKILLS = 8
 #: The experts as the ceiling: SkillEnv's perturbed start, then no noise of their own.
 CLEAN = DemoConfig(perturb_start=0, perturb_actions=0.0)
 #: Low-level steps of one flat-BC episode (SkillEnv's default `max_kitchen_steps`).
@@ -79,6 +84,23 @@ def skill_runs(
         first = bool(result.skills) and order[0] in result.skills[0]["completed"]
         skills = [[s["name"], s["name"] in s["completed"]] for s in result.skills]
         out.append({"completed": list(result.completed), "first": first, "skills": skills})
+    env.close()
+    return out
+
+
+def chooser_runs(
+    library, choose, order: Sequence[str], seeds: Sequence[int], perturb: int, max_skills: int = MAX_SKILLS
+) -> list[dict]:
+    """The skills `choose(observation, rng)` picks (at most `max_skills`), from each seed's
+    start, the task being `order`'s subtasks; `rng` is seeded with the episode's seed."""
+    env = gym.make(
+        "loki_gym:LokiKitchenSkills-v0", library=library, tasks_to_complete=list(order), perturb_start=perturb
+    )
+    out = []
+    for seed in seeds:
+        rng = np.random.default_rng(seed)
+        result = play_policy(env, lambda obs, rng=rng: choose(obs, rng), seed=seed, max_skills=max_skills)
+        out.append({"completed": list(result.completed), "skills": [s["name"] for s in result.skills]})
     env.close()
     return out
 
@@ -137,19 +159,28 @@ def play_in_worker(
     perturb: int,
     approach: Approach | None = DEFAULT_APPROACH,
 ) -> list[dict]:
-    """One of `PLAYERS` on `order` from each of `seeds`, the files loaded once per process."""
+    """One of `PLAYERS` on `order` from each of `seeds`, the files loaded once per process;
+    `references_path` is the references folder ("paper", "flat_bc") or the high-level
+    policy's folder ("high_level")."""
     from skills.library import SkillLibrary
     from skills.references import PolicyReferences
-
-    if player == "experts":
-        return expert_runs(order, seeds, perturb)
 
     def load(kind, path, make):
         if (kind, path) not in _loaded:
             _loaded[kind, path] = make()
         return _loaded[kind, path]
 
+    if player == "experts":
+        return expert_runs(order, seeds, perturb)
     library = load("library", library_path, lambda: SkillLibrary.load(library_path))
+    if player == "high_level":  # read afresh: a training run rewrites its policy between calls
+        from loki_gym.high_level.policy import HighLevelPolicy
+
+        policy = HighLevelPolicy.load(references_path)
+        return chooser_runs(library, lambda obs, _: policy.act(obs), order, seeds, perturb)
+    if player == "random_skills":
+        n = library.n_skills
+        return chooser_runs(library, lambda _, rng: int(rng.integers(n)), order, seeds, perturb)
     if player == "skills":
         return skill_runs(library, order, seeds, perturb, approach)
     if player == "canonical":

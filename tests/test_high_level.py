@@ -100,3 +100,34 @@ def test_a_saved_policy_acts_as_the_trained_one(tiny_library, tmp_path):
     (tmp_path / "policy" / "q_net.pt").write_bytes(b"not torch")
     with pytest.raises(SavedFileError, match="corrupted"):
         HighLevelPolicy.load(tmp_path / "policy")
+
+
+def test_training_writes_a_policy_and_its_curve(tiny_library, tmp_path):
+    """A few skill steps of the real loop: the outputs, and an output folder refused up front."""
+    from loki_gym.high_level.policy import HighLevelPolicy
+    from loki_gym.high_level.train import TrainConfig, train
+    from skills.saving import SavedFileError
+
+    config = TrainConfig(
+        library=str(tiny_library.path),
+        skill_steps=8,
+        learning_starts=4,
+        batch_size=4,
+        eval_every=4,
+        eval_episodes=1,
+        final_eval_episodes=1,
+        held_out=2,
+        net_arch=(16,),
+    )
+    foreign = tmp_path / "notes"
+    foreign.mkdir()
+    (foreign / "mine.txt").write_text("keep")
+    with pytest.raises(SavedFileError, match="mine.txt"):
+        train(config, foreign, progress=False)
+    result = train(config, tmp_path / "hl", progress=False)
+    assert [p["skill_steps"] for p in result["curve"]] == [0, 4, 8]
+    assert len(result["final"]["tasks"]) == 2 and 0.0 <= result["final"]["all"] <= 1.0
+    assert {p.name for p in (tmp_path / "hl").iterdir()} == {"policy", "curve.json", "curve.png", "curve.rrd"}
+    policy = HighLevelPolicy.load(tmp_path / "hl" / "policy")
+    assert policy.settings["config"]["skill_steps"] == 8
+    assert not {tuple(t) for t in policy.settings["trained_on"]} & {tuple(t) for t in result["held_out"]}

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
+import tempfile
 import time
 from dataclasses import asdict, dataclass, fields
 from functools import partial
@@ -26,6 +28,7 @@ import numpy as np
 from loki_gym.data.generate import EVAL_SEED_BASE
 from loki_gym.envs.skill_env import DEFAULT_LIBRARY
 from loki_gym.high_level.tasks import TaskSampler, split_tasks
+from loki_gym.players import MAX_SKILLS, fan_out, worker_pool
 from skills.saving import SavedFileError, claim, write_folder
 
 #: Evaluation seeds of the held-out tasks: past those the closed-loop benchmarks use.
@@ -49,8 +52,6 @@ class TrainConfig:
     """Tasks held out from training (drawn with `split_seed`)."""
     split_seed: int = 0
     perturb_start: int = 8
-    max_skills: int = 8
-    """Decisions per episode (a task needs four)."""
     gamma: float = 0.995
     """Discount of one low-level step; a skill step of k steps is discounted by gamma^k."""
     learning_rate: float = 5e-4
@@ -68,7 +69,7 @@ class TrainConfig:
 
 
 def make_env(config: TrainConfig, tasks, rank: int = 0) -> gym.Env:
-    """A SkillEnv whose every episode plays one of `tasks`, at most `max_skills` decisions."""
+    """A SkillEnv whose every episode plays one of `tasks`, at most `MAX_SKILLS` decisions."""
     import loki_gym  # noqa: F401 - registers the env in a fresh worker
 
     env = gym.make(
@@ -76,29 +77,24 @@ def make_env(config: TrainConfig, tasks, rank: int = 0) -> gym.Env:
         library=config.library,
         tasks_to_complete=list(tasks[0]),
         perturb_start=config.perturb_start,
-        max_episode_steps=config.max_skills,
+        max_episode_steps=MAX_SKILLS,
     )
     return TaskSampler(env, tasks)
 
 
-def evaluate(policy, config: TrainConfig, tasks, episodes: int) -> dict:
-    """All-four success and subtasks done of `policy(obs) -> skill` on every task, the
-    episodes on seeds from EVAL_SEEDS."""
-    env = make_env(config, tasks)
-    per_task = []
-    for task in tasks:
-        done = []
-        for i in range(episodes):
-            obs, info = env.reset(seed=EVAL_SEEDS + i, options={"tasks_to_complete": list(task)})
-            for _ in range(config.max_skills):
-                obs, _, terminated, truncated, info = env.step(policy(obs))
-                if terminated or truncated:
-                    break
-            done.append(len(info["completed"]))
-        per_task.append(
-            {"task": list(task), "subtasks_done": done, "all": float(np.mean(np.array(done) == 4))}
-        )
-    env.close()
+def evaluate(pool, player: str, library_path, tasks, episodes: int, perturb: int, policy=None) -> dict:
+    """All-four success and subtasks done per episode of `player` ("high_level" with the
+    `policy` folder, or "random_skills") on every task, on seeds from EVAL_SEEDS."""
+    seeds = [EVAL_SEEDS + i for i in range(episodes)]
+    runs = fan_out(pool, player, library_path, [list(t) for t in tasks], seeds, perturb, references=policy)
+    per_task = [
+        {
+            "task": list(task),
+            "subtasks_done": [len(r["completed"]) for r in played],
+            "all": float(np.mean([len(r["completed"]) == len(task) for r in played])),
+        }
+        for task, played in zip(tasks, runs, strict=True)
+    ]
     return {
         "all": float(np.mean([t["all"] for t in per_task])),
         "subtasks": float(np.mean([d for t in per_task for d in t["subtasks_done"]])),
@@ -144,26 +140,30 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
     )
     curve: list[dict] = []
     started = time.perf_counter()
+    scratch = Path(tempfile.mkdtemp(prefix="loki-policy-"))  # the policy the evaluations read
 
-    def greedy(obs) -> int:
-        return int(model.predict(obs, deterministic=True)[0])
+    def score(episodes: int) -> dict:
+        HighLevelPolicy.from_dqn(model, library, train_tasks).save(scratch / "policy")
+        return evaluate(
+            pool, "high_level", library.path, held_out, episodes, config.perturb_start, scratch / "policy"
+        )
 
     class Evaluate(BaseCallback):
         def _on_step(self) -> bool:
             if self.num_timesteps // config.eval_every > len(curve) - 1:
-                score = evaluate(greedy, config, held_out, config.eval_episodes)
-                curve.append(
-                    {"skill_steps": self.num_timesteps, "seconds": time.perf_counter() - started} | score
-                )
+                point = {"skill_steps": self.num_timesteps, "seconds": time.perf_counter() - started}
+                curve.append(point | score(config.eval_episodes))
             return True
 
-    curve.append(
-        {"skill_steps": 0, "seconds": 0.0} | evaluate(greedy, config, held_out, config.eval_episodes)
-    )
-    model.learn(config.skill_steps, callback=Evaluate(), progress_bar=progress)
-    envs.close()
-    seconds = time.perf_counter() - started
-    final = evaluate(greedy, config, held_out, config.final_eval_episodes)
+    try:
+        with worker_pool() as pool:
+            curve.append({"skill_steps": 0, "seconds": 0.0} | score(config.eval_episodes))
+            model.learn(config.skill_steps, callback=Evaluate(), progress_bar=progress)
+            envs.close()
+            seconds = time.perf_counter() - started
+            final = score(config.final_eval_episodes)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
     policy = HighLevelPolicy.from_dqn(model, library, train_tasks, config=asdict(config))
     result = {
         "config": asdict(config),
