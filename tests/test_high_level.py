@@ -131,3 +131,26 @@ def test_training_writes_a_policy_and_its_curve(tiny_library, tmp_path):
     policy = HighLevelPolicy.load(tmp_path / "hl" / "policy")
     assert policy.settings["config"]["skill_steps"] == 8
     assert not {tuple(t) for t in policy.settings["trained_on"]} & {tuple(t) for t in result["held_out"]}
+
+
+def test_the_flat_reference_starts_where_skill_env_starts(tiny_library):
+    from gymnasium.utils.env_checker import check_env
+
+    from loki_gym.envs import SkillEnv
+    from loki_gym.high_level.flat import KitchenTaskEnv
+
+    flat = KitchenTaskEnv(perturb_start=5, max_kitchen_steps=30)
+    skills = SkillEnv(tiny_library, tasks_to_complete="MKSH", perturb_start=5)
+    task = ["kettle", "microwave", "top burner", "light switch"]
+    obs, info = flat.reset(seed=11, options={"tasks_to_complete": task})
+    assert np.array_equal(obs, skills.reset(seed=11, options={"tasks_to_complete": task})[0])
+    assert info["tasks_to_complete"] == task and flat.action_space.shape == (9,)
+    steps = 0
+    while True:
+        obs, reward, terminated, truncated, info = flat.step(flat.action_space.sample() * 0)
+        steps += 1
+        assert reward == 0.0 and not terminated
+        if truncated:
+            break
+    assert steps == 30 - 5  # the start's random actions count against the episode's steps
+    check_env(KitchenTaskEnv(perturb_start=2), skip_render_check=True)

@@ -148,16 +148,25 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
             pool, "high_level", library.path, held_out, episodes, config.perturb_start, scratch / "policy"
         )
 
+    low_level_steps = [0]
+
     class Evaluate(BaseCallback):
         def _on_step(self) -> bool:
+            low_level_steps[0] += sum(int(i.get("low_level_steps", 0)) for i in self.locals["infos"])
             if self.num_timesteps // config.eval_every > len(curve) - 1:
-                point = {"skill_steps": self.num_timesteps, "seconds": time.perf_counter() - started}
+                point = {
+                    "skill_steps": self.num_timesteps,
+                    "low_level_steps": low_level_steps[0],
+                    "seconds": time.perf_counter() - started,
+                }
                 curve.append(point | score(config.eval_episodes))
             return True
 
     try:
         with worker_pool() as pool:
-            curve.append({"skill_steps": 0, "seconds": 0.0} | score(config.eval_episodes))
+            curve.append(
+                {"skill_steps": 0, "low_level_steps": 0, "seconds": 0.0} | score(config.eval_episodes)
+            )
             model.learn(config.skill_steps, callback=Evaluate(), progress_bar=progress)
             envs.close()
             seconds = time.perf_counter() - started
