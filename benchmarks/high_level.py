@@ -1,0 +1,172 @@
+"""One high-level policy for every task, against the skills' best fixed orders, random skills
+and PPO on raw actions.
+
+    python benchmarks/high_level.py [--skill-steps 20000] [--episodes 20] [--out out/high_level]
+
+A DQN over SkillEnv's skills (`loki_gym.high_level.train`: semi-MDP discount, tasks of four
+subtasks drawn from 25 of the 35 sets) is judged on the 10 held-out sets, never trained on,
+`--episodes` episodes each on seeds disjoint from training. In the same run, on the same
+tasks and seeds:
+- the skills' ceiling: every order of each task the experts can do, tried on selection
+  seeds (5 episodes each), the best one measured on the evaluation seeds;
+- uniformly random skills, as many decisions (8) as the policy gets;
+- PPO on bare FrankaKitchen-v1's raw actions (`loki_gym.high_level.flat`): the same
+  observation, start, reward and tasks, for as many low-level steps as the DQN's training
+  used.
+Prints each and writes the record `high_level.json`, the learning curve (curve.png,
+curve.rrd) and the policy (`loki play TASK --policy OUT/policy`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _machine import machine, write_record  # noqa: E402
+
+#: Seeds on which the best fixed order of a task is chosen (the evaluation seeds measure it).
+SELECTION_SEEDS = 1_900_000
+
+
+def best_orders(pool, library_path, tasks, episodes: int, perturb: int, select_episodes: int = 5) -> dict:
+    """Per task, the order of its subtasks (of those the experts can do) whose skills do best
+    on the selection seeds, then measured on the evaluation seeds."""
+    from loki_gym.composition import _feasible
+    from loki_gym.high_level.train import EVAL_SEEDS
+    from loki_gym.players import fan_out
+
+    orders = {task: [o for o in itertools.permutations(task) if _feasible(o)] for task in tasks}
+    flat = [list(o) for task in tasks for o in orders[task]]
+    selection = [SELECTION_SEEDS + i for i in range(select_episodes)]
+    runs = iter(fan_out(pool, "skills", library_path, flat, selection, perturb))
+    best = {}
+    for task in tasks:
+        scores = [np.mean([len(r["completed"]) == 4 for r in next(runs)]) for _ in orders[task]]
+        best[task] = list(orders[task][int(np.argmax(scores))])
+    seeds = [EVAL_SEEDS + i for i in range(episodes)]
+    measured = fan_out(pool, "skills", library_path, [best[t] for t in tasks], seeds, perturb)
+    per_task = [
+        {"task": list(t), "order": best[t], "subtasks_done": [len(r["completed"]) for r in m]}
+        for t, m in zip(tasks, measured, strict=True)
+    ]
+    for row in per_task:
+        row["all"] = float(np.mean(np.array(row["subtasks_done"]) == 4))
+    return {
+        "all": float(np.mean([r["all"] for r in per_task])),
+        "subtasks": float(np.mean([d for r in per_task for d in r["subtasks_done"]])),
+        "tasks": per_task,
+    }
+
+
+def flat_ppo(train_tasks, held_out, low_level_steps: int, episodes: int, perturb: int, seed: int) -> dict:
+    """PPO on raw actions for `low_level_steps`, then its deterministic policy on `held_out`."""
+    from functools import partial
+
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    from loki_gym.high_level.flat import KitchenTaskEnv
+    from loki_gym.high_level.tasks import TaskSampler
+    from loki_gym.high_level.train import EVAL_SEEDS
+
+    def make(tasks):
+        return TaskSampler(KitchenTaskEnv(tasks[0], perturb_start=perturb), tasks)
+
+    started = time.perf_counter()
+    envs = SubprocVecEnv([partial(make, train_tasks) for _ in range(2)], "spawn")
+    envs.seed(seed)
+    model = PPO("MlpPolicy", envs, seed=seed, verbose=0).learn(low_level_steps, progress_bar=True)
+    envs.close()
+    seconds = time.perf_counter() - started
+    env = make(held_out)
+    per_task = []
+    for task in held_out:
+        done = []
+        for i in range(episodes):
+            obs, info = env.reset(seed=EVAL_SEEDS + i, options={"tasks_to_complete": list(task)})
+            terminated = truncated = False
+            while not (terminated or truncated):
+                obs, _, terminated, truncated, info = env.step(model.predict(obs, deterministic=True)[0])
+            done.append(len(info["completed"]))
+        per_task.append(
+            {"task": list(task), "subtasks_done": done, "all": float(np.mean(np.array(done) == 4))}
+        )
+    env.close()
+    return {
+        "all": float(np.mean([t["all"] for t in per_task])),
+        "subtasks": float(np.mean([d for t in per_task for d in t["subtasks_done"]])),
+        "tasks": per_task,
+        "seconds": seconds,
+        "low_level_steps": low_level_steps,
+    }
+
+
+def main() -> None:
+    from loki_gym.high_level.train import TrainConfig, evaluate, train
+    from loki_gym.players import worker_pool
+
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--library", help="skill-library folder (default: the shipped one)")
+    parser.add_argument(
+        "--skill-steps", type=int, default=TrainConfig.skill_steps, help="DQN training budget"
+    )
+    parser.add_argument("--episodes", type=int, default=20, help="episodes per held-out task (default 20)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default="out/high_level", help="folder for the policy, curve and record")
+    args = parser.parse_args()
+    print(f"machine: {machine()}")
+    started = time.perf_counter()
+    config = TrainConfig(
+        library=args.library, skill_steps=args.skill_steps, seed=args.seed, final_eval_episodes=args.episodes
+    )
+    learned = train(config, Path(args.out) / "training")
+    held_out = [tuple(t) for t in learned["held_out"]]
+    print(
+        f"DQN over the skills: {args.skill_steps} skill steps ({learned['low_level_steps']} low-level) in "
+        f"{learned['seconds']:.0f} s; held-out all four {learned['final']['all']:.1%}, "
+        f"subtasks {learned['final']['subtasks']:.2f}"
+    )
+    from loki_gym.envs.skill_env import DEFAULT_LIBRARY
+    from loki_gym.high_level.tasks import split_tasks
+
+    library_path = args.library or str(DEFAULT_LIBRARY)
+    with worker_pool() as pool:
+        ceiling = best_orders(pool, library_path, held_out, args.episodes, config.perturb_start)
+        random_skills = evaluate(
+            pool, "random_skills", library_path, held_out, args.episodes, config.perturb_start
+        )
+    print(f"the skills' best fixed orders: all four {ceiling['all']:.1%}, subtasks {ceiling['subtasks']:.2f}")
+    print(f"random skills: all four {random_skills['all']:.1%}, subtasks {random_skills['subtasks']:.2f}")
+    train_tasks, _ = split_tasks(config.held_out, config.split_seed)
+    flat = flat_ppo(
+        train_tasks, held_out, learned["low_level_steps"], args.episodes, config.perturb_start, args.seed
+    )
+    print(
+        f"PPO on raw actions ({flat['low_level_steps']} steps, {flat['seconds']:.0f} s): "
+        f"all four {flat['all']:.1%}, subtasks {flat['subtasks']:.2f}"
+    )
+    ratio = learned["final"]["all"] / ceiling["all"] if ceiling["all"] else None
+    print(f"learned / best fixed orders: {'-' if ratio is None else f'{ratio:.2f}'}")
+    results = {
+        "learned": learned,
+        "best_fixed_orders": ceiling,
+        "random_skills": random_skills,
+        "flat_ppo": flat,
+        "ratio_to_best_orders": ratio,
+    }
+    path = write_record(
+        Path(args.out) / "high_level.json", "high_level", results, time.perf_counter() - started
+    )
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
