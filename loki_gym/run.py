@@ -29,6 +29,7 @@ from pathlib import Path
 import minari
 from tqdm.auto import tqdm
 
+from loki_gym.checks import check_counts
 from loki_gym.data.generate import GenerateConfig, generate
 from loki_gym.data.load import DatasetError, check_dataset_id, load_trajectories, load_truth, open_dataset
 from loki_gym.defaults import DEFAULT_DATASET_ID, DEFAULT_TASKS, QUICK_DATASET_ID
@@ -61,10 +62,12 @@ class RunConfig:
 
     def __post_init__(self) -> None:
         check_dataset_id(self.dataset_id)
-        for name in ("episodes", "composition_episodes", "orders", "perturb_start"):
-            value, least = getattr(self, name), 0 if name == "perturb_start" else 1
-            if not isinstance(value, int) or isinstance(value, bool) or value < least:
-                raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
+        check_counts(
+            episodes=(self.episodes, 1),
+            composition_episodes=(self.composition_episodes, 1),
+            orders=(self.orders, 1),
+            perturb_start=(self.perturb_start, 0),
+        )
 
     def effective(self) -> RunConfig:
         if not self.quick:

@@ -37,6 +37,7 @@ from minari.dataset.minari_dataset import parse_dataset_id
 from minari.namespace import create_namespace, list_local_namespaces
 from tqdm.auto import tqdm
 
+from loki_gym.checks import check_counts
 from loki_gym.data.load import DatasetError, check_dataset_id
 from loki_gym.data.truth import completion_matrix
 from loki_gym.defaults import (
@@ -94,10 +95,7 @@ class GenerateConfig:
         check_dataset_id(self.dataset_id)
         for subtasks in map(parse_task, self.tasks):
             check_feasible(subtasks)
-        for name in ("episodes", "max_attempts"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        check_counts(episodes=(self.episodes, 1), max_attempts=(self.max_attempts, 1))
 
 
 @dataclass

@@ -33,6 +33,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
+from loki_gym.checks import check_counts
 from loki_gym.kitchen import (
     ENV_ID,
     OBS_DIM,
@@ -101,15 +102,12 @@ class SkillEnv(gym.Env):
         self._fixed_task = () if self.random_task else parse_task(tasks_to_complete)
         self.tasks_to_complete: tuple[str, ...] = self._fixed_task
         """The current episode's subtasks (with "random", empty until the first reset)."""
-        for name, value, least in (
-            ("max_kitchen_steps", max_kitchen_steps, 1),
-            ("max_skill_steps", max_skill_steps, 1),
-            ("perturb_start", perturb_start, 0),
-        ):
-            if not isinstance(value, int | np.integer) or isinstance(value, bool) or value < least:
-                raise ValueError(
-                    f"{name} must be an integer number of low-level steps >= {least}, got {value!r}"
-                )
+        check_counts(
+            "low-level steps",
+            max_kitchen_steps=(max_kitchen_steps, 1),
+            max_skill_steps=(max_skill_steps, 1),
+            perturb_start=(perturb_start, 0),
+        )
         if self.library.env_id != ENV_ID or self.library.scaler.keep_.max() >= OBS_DIM:
             raise ValueError(
                 f"library {self.library.path} was made for {self.library.env_id!r} with observation indices "
