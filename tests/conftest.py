@@ -20,6 +20,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 #: Test modules that run the kitchen simulator, and fixtures that do.
 SIM_MODULES = {
     "test_benchmarks.py",
+    "test_checks.py",
     "test_cli.py",
     "test_dataset.py",
     "test_docs.py",
