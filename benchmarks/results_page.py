@@ -146,7 +146,7 @@ def overhead(record: dict) -> str:
         [
             "## Cost",
             "",
-            f"A {r['task']} canonical episode of {r['low_level_steps']} low-level steps in SkillEnv, then "
+            f"One {r['task']} canonical episode of {r['low_level_steps']} low-level steps in SkillEnv, then "
             f"bare `FrankaKitchen-v1` stepped with the same actions right after, {r['rounds']} rounds: "
             f"**SkillEnv costs {r['overhead']:+.1%}** (median of the rounds' ratios; "
             f"{r['bare_ms_per_step']:.2f} ms a step bare, {r['skill_env_ms_per_step']:.2f} ms in SkillEnv). "
