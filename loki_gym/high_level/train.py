@@ -180,6 +180,7 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
         "curve": curve,
         "final": final,
         "seconds": seconds,
+        "low_level_steps": low_level_steps[0],
     }
 
     def build(staging: Path) -> None:
