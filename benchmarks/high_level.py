@@ -38,7 +38,7 @@ def best_orders(pool, library_path, tasks, episodes: int, perturb: int, select_e
     """Per task, the order of its subtasks (of those the experts can do) whose skills do best
     on the selection seeds, then measured on the evaluation seeds."""
     from loki_gym.composition import _feasible
-    from loki_gym.high_level.train import EVAL_SEEDS
+    from loki_gym.high_level.train import EVAL_SEEDS, summarise
     from loki_gym.players import fan_out
 
     orders = {task: [o for o in itertools.permutations(task) if _feasible(o)] for task in tasks}
@@ -51,17 +51,10 @@ def best_orders(pool, library_path, tasks, episodes: int, perturb: int, select_e
         best[task] = list(orders[task][int(np.argmax(scores))])
     seeds = [EVAL_SEEDS + i for i in range(episodes)]
     measured = fan_out(pool, "skills", library_path, [best[t] for t in tasks], seeds, perturb)
-    per_task = [
-        {"task": list(t), "order": best[t], "subtasks_done": [len(r["completed"]) for r in m]}
-        for t, m in zip(tasks, measured, strict=True)
-    ]
-    for row in per_task:
-        row["all"] = float(np.mean(np.array(row["subtasks_done"]) == 4))
-    return {
-        "all": float(np.mean([r["all"] for r in per_task])),
-        "subtasks": float(np.mean([d for r in per_task for d in r["subtasks_done"]])),
-        "tasks": per_task,
-    }
+    result = summarise(tasks, [[len(r["completed"]) for r in m] for m in measured])
+    for row in result["tasks"]:
+        row["order"] = best[tuple(row["task"])]
+    return result
 
 
 def flat_ppo(train_tasks, held_out, low_level_steps: int, episodes: int, perturb: int, seed: int) -> dict:
@@ -73,7 +66,7 @@ def flat_ppo(train_tasks, held_out, low_level_steps: int, episodes: int, perturb
 
     from loki_gym.high_level.flat import KitchenTaskEnv
     from loki_gym.high_level.tasks import TaskSampler
-    from loki_gym.high_level.train import EVAL_SEEDS
+    from loki_gym.high_level.train import EVAL_SEEDS, summarise
 
     def make(tasks):
         return TaskSampler(KitchenTaskEnv(tasks[0], perturb_start=perturb), tasks)
@@ -85,7 +78,7 @@ def flat_ppo(train_tasks, held_out, low_level_steps: int, episodes: int, perturb
     envs.close()
     seconds = time.perf_counter() - started
     env = make(held_out)
-    per_task = []
+    subtasks_done = []
     for task in held_out:
         done = []
         for i in range(episodes):
@@ -94,17 +87,9 @@ def flat_ppo(train_tasks, held_out, low_level_steps: int, episodes: int, perturb
             while not (terminated or truncated):
                 obs, _, terminated, truncated, info = env.step(model.predict(obs, deterministic=True)[0])
             done.append(len(info["completed"]))
-        per_task.append(
-            {"task": list(task), "subtasks_done": done, "all": float(np.mean(np.array(done) == 4))}
-        )
+        subtasks_done.append(done)
     env.close()
-    return {
-        "all": float(np.mean([t["all"] for t in per_task])),
-        "subtasks": float(np.mean([d for t in per_task for d in t["subtasks_done"]])),
-        "tasks": per_task,
-        "seconds": seconds,
-        "low_level_steps": low_level_steps,
-    }
+    return summarise(held_out, subtasks_done) | {"seconds": seconds, "low_level_steps": low_level_steps}
 
 
 def main() -> None:

@@ -86,6 +86,18 @@ def completed(qpos: np.ndarray, subtask: str) -> bool:
     )
 
 
+def newly_completed(qpos: np.ndarray, task: Sequence[str], done: Sequence[str]) -> list[str]:
+    """The subtasks of `task`, not in `done`, that count as done in `qpos` (task order)."""
+    return [n for n in task if n not in done and completed(qpos, n)]
+
+
+def with_task_mask(observation: np.ndarray, task: Sequence[str], done: Sequence[str]) -> np.ndarray:
+    """The kitchen's observation followed by the mask of the subtasks still to do, in
+    `SUBTASKS` order: what SkillEnv (and the flat reference) observe."""
+    todo = [float(n in task and n not in done) for n in SUBTASKS]
+    return np.concatenate([observation, todo])
+
+
 def qpos_from_observation(observation: np.ndarray) -> np.ndarray:
     """(T, 30) simulator qpos (robot and objects) read back from (T, 59) observations."""
     observation = np.atleast_2d(observation)

@@ -38,10 +38,11 @@ from loki_gym.kitchen import (
     ENV_ID,
     OBS_DIM,
     SUBTASKS,
-    completed,
     make_kitchen,
+    newly_completed,
     parse_task,
     random_start_action,
+    with_task_mask,
 )
 from skills.execution import Approach, SkillRun
 from skills.library import SkillLibrary
@@ -163,12 +164,10 @@ class SkillEnv(gym.Env):
     # -- Gymnasium API --------------------------------------------------------------------------
 
     def _observation(self) -> np.ndarray:
-        todo = np.array([float(n in self.tasks_to_complete and n not in self._done) for n in SUBTASKS])
-        return np.concatenate([self._kitchen_obs, todo])
+        return with_task_mask(self._kitchen_obs, self.tasks_to_complete, self._done)
 
     def _completed_now(self) -> list[str]:
-        qpos = self.kitchen.unwrapped.data.qpos
-        return [n for n in self.tasks_to_complete if n not in self._done and completed(qpos, n)]
+        return newly_completed(self.kitchen.unwrapped.data.qpos, self.tasks_to_complete, self._done)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start an episode; `options={"tasks_to_complete": ...}` sets this episode's task."""

@@ -17,7 +17,15 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from loki_gym.kitchen import OBS_DIM, SUBTASKS, completed, make_kitchen, parse_task, random_start_action
+from loki_gym.kitchen import (
+    OBS_DIM,
+    SUBTASKS,
+    make_kitchen,
+    newly_completed,
+    parse_task,
+    random_start_action,
+    with_task_mask,
+)
 
 
 class KitchenTaskEnv(gym.Env):
@@ -44,12 +52,10 @@ class KitchenTaskEnv(gym.Env):
         self._done: list[str] = []
 
     def _observation(self) -> np.ndarray:
-        todo = [float(n in self.tasks_to_complete and n not in self._done) for n in SUBTASKS]
-        return np.concatenate([self._obs, todo])
+        return with_task_mask(self._obs, self.tasks_to_complete, self._done)
 
     def _completed_now(self) -> list[str]:
-        qpos = self.kitchen.unwrapped.data.qpos
-        return [n for n in self.tasks_to_complete if n not in self._done and completed(qpos, n)]
+        return newly_completed(self.kitchen.unwrapped.data.qpos, self.tasks_to_complete, self._done)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

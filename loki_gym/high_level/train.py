@@ -87,13 +87,15 @@ def evaluate(pool, player: str, library_path, tasks, episodes: int, perturb: int
     `policy` folder, or "random_skills") on every task, on seeds from EVAL_SEEDS."""
     seeds = [EVAL_SEEDS + i for i in range(episodes)]
     runs = fan_out(pool, player, library_path, [list(t) for t in tasks], seeds, perturb, references=policy)
+    return summarise(tasks, [[len(r["completed"]) for r in played] for played in runs])
+
+
+def summarise(tasks, subtasks_done) -> dict:
+    """All-four success per task and overall, and subtasks done per episode, from the count
+    of subtasks each episode of each task completed."""
     per_task = [
-        {
-            "task": list(task),
-            "subtasks_done": [len(r["completed"]) for r in played],
-            "all": float(np.mean([len(r["completed"]) == len(task) for r in played])),
-        }
-        for task, played in zip(tasks, runs, strict=True)
+        {"task": list(task), "subtasks_done": list(done), "all": float(np.mean(np.array(done) == len(task)))}
+        for task, done in zip(tasks, subtasks_done, strict=True)
     ]
     return {
         "all": float(np.mean([t["all"] for t in per_task])),
