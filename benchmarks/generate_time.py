@@ -1,4 +1,4 @@
-"""Wall time to generate the default dataset (50 episodes each of MKSH, MBTH, MSSH).
+"""Wall time to generate the default dataset (120 episodes each of MKSH, MBTH, MSSH).
 
     python benchmarks/generate_time.py [--workers N]   # default: one worker process per core
 
@@ -28,10 +28,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as root:
         os.environ["MINARI_DATASETS_PATH"] = root
         os.environ.setdefault("OMP_NUM_THREADS", "1")
+        from loki_gym.backends import Backend
         from loki_gym.data.generate import GenerateConfig, generate
 
         start = time.perf_counter()
-        summary = generate(GenerateConfig(), progress=False, workers=args.workers)
+        summary = generate(GenerateConfig(), progress=False, backend=Backend(workers=args.workers))
         wall = time.perf_counter() - start
     for line in summary.lines():
         print(line)

@@ -15,11 +15,14 @@ import sys
 import time
 from importlib.metadata import PackageNotFoundError, version
 
+from loki_gym.backends import BackendError, add_backend_options, backend_from_options
 from loki_gym.defaults import (
     DEFAULT_DATASET_ID,
     DEFAULT_TASKS,
+    DEMO_SEED,
     EPISODES_PER_TASK,
     EXPERT_ACTION_NOISE,
+    HELD_OUT_FRACTION,
     PERTURB_ACTIONS,
     PERTURB_START,
     TASK_CODES,
@@ -121,7 +124,7 @@ def _generate(args: argparse.Namespace) -> None:
             "to replace it (a `loki run` made from it will notice and start again)"
         )
     start = time.perf_counter()
-    summary = generate(config, progress=not args.quiet)
+    summary = generate(config, progress=not args.quiet, backend=args.backend)
     for line in summary.lines():
         print(line)
     print(
@@ -238,6 +241,7 @@ def _run(args: argparse.Namespace) -> None:
         episodes=args.episodes,
         composition_episodes=args.composition_episodes,
         orders=args.orders,
+        backend=args.backend,
     )
     results = run(config, progress=not args.quiet)
     print(
@@ -348,7 +352,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", default="out/run", help="output folder: new, empty or an earlier run's (default out/run)"
     )
     run.add_argument(
-        "--seed", type=int, default=0, help="seeds the split, every model and the evaluation (default 0)"
+        "--seed",
+        type=int,
+        default=0,
+        help="seeds every model (default 0); the demonstrations are the same for every seed",
     )
     run.add_argument(
         "--quick",
@@ -367,6 +374,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--orders", type=_at_least(1), default=20, help="random unseen orders drawn (default 20)"
     )
+    add_backend_options(run)
     _quiet_option(run)
     run.set_defaults(func=_run)
 
@@ -390,7 +398,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=EPISODES_PER_TASK,
         help=f"episodes per task (default {EPISODES_PER_TASK})",
     )
-    gen.add_argument("--seed", type=int, default=0, help="base seed of the episodes' resets (default 0)")
+    gen.add_argument(
+        "--seed", type=int, default=DEMO_SEED, help=f"base seed of the episodes' resets (default {DEMO_SEED})"
+    )
     _dataset_option(gen)
     gen.add_argument("--force", action="store_true", help="replace the dataset if it exists")
     gen.add_argument(
@@ -416,6 +426,7 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"noise on the expert's actions, recorded as executed (default {EXPERT_ACTION_NOISE})",
     )
     gen.add_argument("--keep-failures", action="store_true", help="keep failed episodes, marked failed")
+    add_backend_options(gen)
     _quiet_option(gen)
     gen.set_defaults(func=_generate)
 
@@ -438,12 +449,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="replace --out even if it is not a discovery output (never the working directory)",
     )
-    dis.add_argument("--seed", type=int, default=0, help="seeds the split and every model (default 0)")
+    dis.add_argument("--seed", type=int, default=0, help="seeds every model (default 0)")
     dis.add_argument(
         "--test-fraction",
         type=_number(0, below=1),
-        default=1 / 3,
-        help="share of each task's episodes held out from fitting (default 1/3; 0 fits on all)",
+        default=HELD_OUT_FRACTION,
+        help="share of each task's episodes, its last ones, held out from fitting (default 1/6; 0 "
+        "fits on all)",
     )
     _quiet_option(dis)
     dis.set_defaults(func=_discover)
@@ -513,6 +525,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     debug = args.debug or os.environ.get("LOKI_DEBUG", "") not in ("", "0")
+    if hasattr(args, "backend"):
+        try:
+            args.backend = backend_from_options(args)
+        except ValueError as problem:  # a usage error, found before any work
+            print(f"loki {args.command}: error: {problem}", file=sys.stderr)
+            return 2
     _import_robotics_quietly()
     from gymnasium.error import Error as GymnasiumError
 
@@ -520,7 +538,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         args.func(args)
-    except (CommandError, ValueError, OSError, GenerationError, GymnasiumError) as error:
+    except (CommandError, ValueError, OSError, GenerationError, GymnasiumError, BackendError) as error:
         if debug:
             raise
         print(f"loki {args.command}: error: {error}", file=sys.stderr)

@@ -23,7 +23,6 @@ processes (each importing torch and MuJoCo) start once.
 from __future__ import annotations
 
 import contextlib
-import os
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor
 from functools import partial
@@ -31,11 +30,11 @@ from functools import partial
 import gymnasium as gym
 import numpy as np
 
+from loki_gym.backends import Backend, pool_workers
 from loki_gym.envs.programs import play, play_policy
 from loki_gym.envs.skill_env import DEFAULT_APPROACH, Approach
 from loki_gym.experts.task import DemoConfig, run_episode
 from loki_gym.kitchen import completed, make_kitchen, parse_task, perturbed_start
-from loki_gym.worker import spawn_pool
 
 PLAYERS = ("skills", "canonical", "paper", "flat_bc", "experts", "high_level", "random_skills")
 #: Decisions a high-level player gets per episode (a task of four needs four).
@@ -197,12 +196,13 @@ def play_in_worker(
 
 
 @contextlib.contextmanager
-def worker_pool(pool: Executor | None = None) -> Iterator[Executor]:
-    """`pool` if given, else a pool of one spawned process per core, closed on exit."""
+def worker_pool(pool: Executor | None = None, backend: Backend | None = None) -> Iterator[Executor]:
+    """`pool` if given, else a pool of `backend`'s workers (default: one local process per
+    core), shut down on exit."""
     if pool is not None:
         yield pool
         return
-    with spawn_pool(os.cpu_count() or 1) as own:
+    with (backend or Backend()).pool() as own:
         yield own
 
 
@@ -219,14 +219,14 @@ def fan_out(
 ) -> list[list[dict]]:
     """`player`'s runs of every order from every seed, per order in the seeds' order.
 
-    Each order's seeds are cut into one chunk per core, so that a few orders still keep
+    Each order's seeds are cut into one chunk per worker, so that a few orders still keep
     every worker busy; `on_episode` is called once per episode as the chunks come back."""
     if player not in PLAYERS:
         raise ValueError(f"player must be one of {PLAYERS}, got {player!r}")
     seeds = [int(s) for s in seeds]
     if not seeds:
         return [[] for _ in orders]
-    chunks = [list(c) for c in np.array_split(seeds, min(len(seeds), os.cpu_count() or 1))]
+    chunks = [list(c) for c in np.array_split(seeds, min(len(seeds), pool_workers(pool)))]
     jobs = [(i, chunk) for i in range(len(orders)) for chunk in chunks]
     work = partial(
         play_in_worker,

@@ -22,17 +22,24 @@ import platform
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from importlib.metadata import version
 from pathlib import Path
 
 import minari
 from tqdm.auto import tqdm
 
+from loki_gym.backends import Backend
 from loki_gym.checks import check_counts
 from loki_gym.data.generate import GenerateConfig, generate
 from loki_gym.data.load import DatasetError, check_dataset_id, load_trajectories, load_truth, open_dataset
-from loki_gym.defaults import DEFAULT_DATASET_ID, DEFAULT_TASKS, QUICK_DATASET_ID
+from loki_gym.defaults import (
+    DEFAULT_DATASET_ID,
+    DEFAULT_TASKS,
+    DEMO_SEED,
+    EPISODES_PER_TASK,
+    QUICK_DATASET_ID,
+)
 from loki_gym.kitchen import SUBTASKS
 from skills.library import package_version
 from skills.saving import SavedFileError, check_writable, exclusive, read_json, sha256, staged_file
@@ -49,6 +56,7 @@ class RunConfig:
     dataset_id: str = DEFAULT_DATASET_ID
     out: str = "out/run"
     seed: int = 0
+    """Seeds every model; the demonstrations are the same for every seed (`DEMO_SEED`)."""
     quick: bool = False
     episodes: int = 10
     """Closed-loop episodes per task (canonical playback and flat BC)."""
@@ -59,6 +67,8 @@ class RunConfig:
     handover_cells: int | None = None
     """Hand-over cells measured, drawn at random (None: all of them)."""
     perturb_start: int = 8
+    backend: Backend = field(default_factory=Backend)
+    """Where the demonstrations and the closed-loop episodes run (the results are the same)."""
 
     def __post_init__(self) -> None:
         check_dataset_id(self.dataset_id)
@@ -163,15 +173,15 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
     ours = config.dataset_id in (DEFAULT_DATASET_ID, QUICK_DATASET_ID)  # made here when missing
     gen = GenerateConfig(
         tasks=DEFAULT_TASKS,
-        episodes=6 if config.quick else GenerateConfig.episodes,
-        seed=config.seed,
+        episodes=6 if config.quick else EPISODES_PER_TASK,
+        seed=DEMO_SEED,
         dataset_id=config.dataset_id,
     )
 
     def demonstrations() -> dict:
         generated = ours and not _dataset_matches(config.dataset_id, gen)
         if generated:
-            generate(gen, progress=progress)
+            generate(gen, progress=progress, backend=config.backend)
         try:
             n = open_dataset(config.dataset_id).total_episodes
         except DatasetError as error:
@@ -243,7 +253,7 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
 
     def evaluation() -> dict:
         truth = load_truth(config.dataset_id)
-        train, test = split_episodes(trajectories, discover_config.test_fraction, config.seed)
+        train, test = split_episodes(trajectories, discover_config.test_fraction)
         stored = evaluate.load_segmentations(output)
         segs = [stored[t.episode_id] for t in test]
         parts = {
@@ -283,7 +293,7 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
     bar = tqdm(total=n_runs, desc="closed loop", unit="ep", disable=not progress)
 
     def closed_loop() -> dict:
-        with worker_pool() as pool:  # one pool: its processes start once for the whole stage
+        with worker_pool(backend=config.backend) as pool:  # its processes start once for the stage
             result = evaluate.closed_loop(
                 library,
                 config.episodes,

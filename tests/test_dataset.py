@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from minari.data_collector.episode_buffer import EpisodeBuffer
 
+from loki_gym.backends import Backend
 from loki_gym.data import generate as gen
 from loki_gym.data.load import DatasetError, load_trajectories, load_truth, open_dataset
 from loki_gym.kitchen import SUBTASKS, make_kitchen
@@ -183,7 +184,7 @@ def test_the_dataset_does_not_depend_on_the_number_of_workers(minari_root):
     )
     actions = []
     for workers in (1, 2):
-        gen.generate(config, progress=False, workers=workers)
+        gen.generate(config, progress=False, backend=Backend(workers=workers))
         dataset = minari.load_dataset(config.dataset_id)
         actions.append([ep.actions for ep in dataset.iterate_episodes()])
     assert len(actions[0]) == len(actions[1]) == 4

@@ -37,19 +37,20 @@ from minari.dataset.minari_dataset import parse_dataset_id
 from minari.namespace import create_namespace, list_local_namespaces
 from tqdm.auto import tqdm
 
+from loki_gym.backends import Backend
 from loki_gym.checks import check_counts
 from loki_gym.data.load import DatasetError, check_dataset_id
 from loki_gym.data.truth import completion_matrix
 from loki_gym.defaults import (
     DEFAULT_DATASET_ID,
     DEFAULT_TASKS,
+    DEMO_SEED,
     EPISODES_PER_TASK,
     PERTURB_ACTIONS,
     PERTURB_START,
 )
 from loki_gym.experts.task import DemoConfig, Episode, check_feasible, run_episode
 from loki_gym.kitchen import SUBTASKS, completed, make_kitchen, parse_task, qpos_from_observation, task_label
-from loki_gym.worker import spawn_pool
 from skills.saving import check_space, exchange, exclusive, recover
 
 #: Seeds of task i, attempt j are `seed + SEED_STRIDE * i + j`; evaluation uses seeds from
@@ -77,7 +78,7 @@ class GenerateConfig:
     """Task codes or comma-separated subtask orders."""
     episodes: int = EPISODES_PER_TASK
     """Kept episodes per task (with `keep_failures`: attempts per task)."""
-    seed: int = 0
+    seed: int = DEMO_SEED
     dataset_id: str = DEFAULT_DATASET_ID
     demo: DemoConfig = field(
         default_factory=lambda: DemoConfig(perturb_start=PERTURB_START, perturb_actions=PERTURB_ACTIONS)
@@ -163,32 +164,32 @@ def episode_buffer(episode: Episode, episode_id: int) -> EpisodeBuffer:
 
 
 def generate(
-    config: GenerateConfig | None = None, progress: bool = True, workers: int | None = None
+    config: GenerateConfig | None = None, progress: bool = True, backend: Backend | None = None
 ) -> GenerateSummary:
     """Run the experts and write the dataset `config.dataset_id` (replacing an older one).
 
-    Episodes are recorded in `workers` processes (default: one per core); the dataset is the
-    same for any number. Nothing is written where Minari looks until the whole dataset is
-    complete: it is built in a hidden folder beside the datasets and moved into place at the end.
+    Episodes are recorded by `backend`'s workers (default: one process per core here; one
+    worker records in this process); the dataset is the same for any back end and number of
+    workers. Nothing is written where Minari looks until the whole dataset is complete: it
+    is built in a hidden folder beside the datasets and moved into place at the end.
     """
     config = config or GenerateConfig()
     final = minari.storage.get_dataset_path() / config.dataset_id
     with exclusive(final, DatasetError):  # a second writer of this id is refused at once
         recover(final)
         check_space(final, DatasetError, need=config.episodes * len(config.tasks) * 2**20)
-        summary = _record_all(config, final, progress, workers)
+        summary = _record_all(config, final, progress, backend or Backend())
         _write_atomically(config.dataset_id, final, summary.buffers, summary.successes, config)
     return summary
 
 
-def _record_all(config: GenerateConfig, final: Path, progress: bool, workers: int | None) -> GenerateSummary:
+def _record_all(config: GenerateConfig, final: Path, progress: bool, backend: Backend) -> GenerateSummary:
     tasks = [parse_task(t) for t in config.tasks]
     summary = GenerateSummary(dataset_id=config.dataset_id, path=final)
     buffers, successes = summary.buffers, summary.successes
     bar = tqdm(total=config.episodes * len(tasks), desc="demonstrations", unit="ep", disable=not progress)
-    n_workers = max(1, workers or os.cpu_count() or 1)
     try:
-        with _recorders(n_workers, config.demo) as record:
+        with _recorders(backend, config.demo) as (record, n_workers):
             for i, subtasks in enumerate(tasks):
                 first = config.seed + SEED_STRIDE * i
                 seeds = iter(range(first, first + config.episodes * config.max_attempts))
@@ -239,18 +240,24 @@ def _record_one(job: tuple[list[str], int, DemoConfig]) -> Episode:
 
 
 @contextmanager
-def _recorders(n_workers: int, demo: DemoConfig) -> Iterator[Callable[[list[str], list[int]], list[Episode]]]:
-    """A function recording one episode per seed, in order: in this process for one worker,
-    else in a pool of fresh processes (each with its own kitchen)."""
-    if n_workers == 1:
+def _recorders(
+    backend: Backend, demo: DemoConfig
+) -> Iterator[tuple[Callable[[list[str], list[int]], Iterator[Episode]], int]]:
+    """(a function recording one episode per seed, yielded in seed order as each is done so
+    the progress bar moves with them; how many run at once): in this process for one local
+    worker, else in `backend`'s pool (each worker with its own kitchen)."""
+    if backend.name == "local" and backend.workers == 1:
         env = make_kitchen(max_steps=demo.max_steps)
         try:
-            yield lambda subtasks, seeds: [run_episode(env, subtasks, s, demo) for s in seeds]
+            yield (lambda subtasks, seeds: (run_episode(env, subtasks, s, demo) for s in seeds)), 1
         finally:
             env.close()
         return
-    with spawn_pool(n_workers) as pool:
-        yield lambda subtasks, seeds: list(pool.map(_record_one, [(subtasks, s, demo) for s in seeds]))
+    with backend.pool() as pool:
+        yield (
+            (lambda subtasks, seeds: pool.map(_record_one, [(subtasks, s, demo) for s in seeds])),
+            pool.workers,
+        )
 
 
 def _count(summary: GenerateSummary, episode: Episode) -> None:

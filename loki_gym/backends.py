@@ -1,0 +1,168 @@
+"""Where independent episodes run: processes on this machine, or a Ray cluster.
+
+An episode's seed alone decides it, and a pool's `map` gives results back in the order
+asked, so neither the back end nor the number of workers changes a dataset or a figure.
+Both pools are `concurrent.futures.Executor`s with a `workers` count (the jobs are cut to
+keep every worker busy); a worker keeps what it loads (a kitchen, a library) between jobs.
+
+    with Backend("ray", address="auto").pool() as pool:   # or Backend() for local processes
+        episodes = list(pool.map(record, jobs))
+
+The Ray back end is an optional extra (`pip install "loki-gym[ray]"`); it runs the jobs on
+`ray.util.multiprocessing.Pool`'s actors, on a cluster given by `address` or `RAY_ADDRESS`,
+else on a Ray instance it starts on this machine.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import os
+from collections.abc import Callable, Iterator
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from dataclasses import dataclass
+from functools import partial
+
+from loki_gym.worker import import_quietly
+
+BACKENDS = ("local", "ray")
+
+
+class BackendError(RuntimeError):
+    """A back end that cannot start; the message says what to do."""
+
+
+class LocalPool(ProcessPoolExecutor):
+    """`workers` fresh (spawned) processes on this machine."""
+
+    def __init__(self, workers: int):
+        super().__init__(workers, mp_context=multiprocessing.get_context("spawn"), initializer=import_quietly)
+        self.workers = workers
+
+
+class RayPool(Executor):
+    """`ray.util.multiprocessing.Pool` as an Executor: `map` is lazy and in order."""
+
+    def __init__(self, workers: int | None, address: str | None):
+        try:
+            import ray
+            from ray.util.multiprocessing import Pool
+        except ImportError:
+            raise BackendError(
+                'the ray back end needs Ray, which is not installed: pip install "loki-gym[ray]" '
+                "(or use the local back end, the default)"
+            ) from None
+        started_here = not ray.is_initialized()
+        try:
+            self._pool = Pool(processes=workers, initializer=import_quietly, ray_address=address)
+        except (ConnectionError, TimeoutError, ValueError) as problem:
+            where = address or os.environ.get("RAY_ADDRESS") or "a local instance"
+            if started_here and ray.is_initialized():
+                ray.shutdown()
+            raise BackendError(
+                f"cannot start the ray back end on {where}: {problem}; start a cluster with "
+                "`ray start --head` and give its address (--address HOST:6379), or give no address "
+                "for a Ray instance on this machine"
+            ) from None
+        self._started_here = started_here
+        self.workers = int(self._pool._processes)
+
+    def submit(self, fn: Callable, /, *args, **kwargs) -> Future:
+        future: Future = Future()
+        self._pool.apply_async(
+            fn, args, kwargs, callback=future.set_result, error_callback=future.set_exception
+        )
+        return future
+
+    def map(self, fn: Callable, *iterables, timeout=None, chunksize: int = 1):
+        return self._pool.imap(partial(_star, fn), zip(*iterables, strict=True), chunksize=chunksize)
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        self._pool.close() if wait else self._pool.terminate()
+        if wait:
+            self._pool.join()
+        if self._started_here:
+            import ray
+
+            ray.shutdown()
+
+
+def _star(fn: Callable, args: tuple):
+    return fn(*args)
+
+
+@dataclass(frozen=True)
+class Backend:
+    """Where a pool's workers run: "local" processes (the default) or "ray"."""
+
+    name: str = "local"
+    workers: int | None = None
+    """Worker processes (default: one per core here; on Ray, every CPU of the cluster)."""
+    address: str | None = None
+    """An existing Ray cluster (default `RAY_ADDRESS`, else a Ray instance on this machine)."""
+
+    def __post_init__(self) -> None:
+        if self.name not in BACKENDS:
+            raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {self.name!r}")
+        if self.workers is not None and (isinstance(self.workers, bool) or self.workers < 1):
+            raise ValueError(f"workers must be at least 1, got {self.workers!r}")
+        if self.address is not None and self.name != "ray":
+            raise ValueError(f"an address is for the ray back end, not the {self.name} one")
+
+    @contextlib.contextmanager
+    def pool(self) -> Iterator[LocalPool | RayPool]:
+        """A pool of this back end's workers, shut down on exit."""
+        if self.name == "local":
+            with LocalPool(self.workers or os.cpu_count() or 1) as pool:
+                yield pool
+            return
+        pool = RayPool(self.workers, self.address)
+        try:
+            yield pool
+        finally:
+            pool.shutdown()
+
+
+def pool_workers(pool: Executor) -> int:
+    """How many jobs `pool` runs at once (any Executor: one per core if it does not say)."""
+    return getattr(pool, "workers", None) or os.cpu_count() or 1
+
+
+def add_backend_options(parser) -> None:
+    """`--backend`, `--workers` and `--address`, for every command that fans episodes out."""
+    parser.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="local",
+        help="where the episodes run: local processes (default) or a Ray cluster "
+        '(pip install "loki-gym[ray]"); the results are the same',
+    )
+    parser.add_argument(
+        "--workers",
+        type=_positive,
+        default=None,
+        help="worker processes (default: one per core here; with ray, every CPU of the cluster)",
+    )
+    parser.add_argument(
+        "--address",
+        default=None,
+        help="with --backend ray: an existing cluster, e.g. HOST:6379 or auto (default RAY_ADDRESS, "
+        "else a Ray instance on this machine)",
+    )
+
+
+def backend_from_options(args) -> Backend:
+    """The `Backend` that `add_backend_options`' parsed values name (ValueError if none)."""
+    return Backend(args.backend, args.workers, args.address)
+
+
+def _positive(text: str) -> int:
+    import argparse
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
