@@ -60,8 +60,10 @@ def summary(matrix: dict, who: str) -> str:
 
 
 def main() -> None:
+    from loki_gym.backends import add_backend_options, backend_from_options
     from loki_gym.composition import handover_matrix
     from loki_gym.envs.skill_env import DEFAULT_LIBRARY
+    from loki_gym.players import worker_pool
     from loki_gym.viz.figures import handover_heat_maps
     from skills.library import SkillLibrary
 
@@ -72,11 +74,13 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=20, help="episodes per cell (default 20)")
     parser.add_argument("--perturb-start", type=int, default=8)
     parser.add_argument("--out", default="out/handovers", help="folder for handovers.png and .json")
+    add_backend_options(parser)
     args = parser.parse_args()
     print(f"machine: {machine()}")
     library = SkillLibrary.load(args.library)
     start = time.perf_counter()
-    matrix = handover_matrix(library, args.episodes, args.perturb_start)
+    with worker_pool(backend=backend_from_options(args)) as pool:
+        matrix = handover_matrix(library, args.episodes, args.perturb_start, pool=pool)
     seconds = time.perf_counter() - start
     first, last = matrix["seeds"]
     print(

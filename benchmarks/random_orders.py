@@ -33,8 +33,10 @@ NAMES = {"paper": "the paper's execution (one-step policy, no approach)", "flat_
 
 
 def main() -> None:
+    from loki_gym.backends import add_backend_options, backend_from_options
     from loki_gym.composition import DRAW_SEED, REFERENCE_PLAYERS, random_orders
     from loki_gym.envs.skill_env import DEFAULT_LIBRARY
+    from loki_gym.players import worker_pool
     from skills.library import SkillLibrary
 
     parser = argparse.ArgumentParser(
@@ -50,13 +52,21 @@ def main() -> None:
     parser.add_argument("--perturb-start", type=int, default=8)
     parser.add_argument("--draw-seed", type=int, default=DRAW_SEED, help="seed of the draw of orders")
     parser.add_argument("--out", default="out/random_orders", help="folder for the record random_orders.json")
+    add_backend_options(parser)
     args = parser.parse_args()
     print(f"machine: {machine()}")
     library = SkillLibrary.load(args.library)
     start = time.perf_counter()
-    result = random_orders(
-        library, args.orders, args.episodes, args.perturb_start, args.draw_seed, references=args.references
-    )
+    with worker_pool(backend=backend_from_options(args)) as pool:
+        result = random_orders(
+            library,
+            args.orders,
+            args.episodes,
+            args.perturb_start,
+            args.draw_seed,
+            references=args.references,
+            pool=pool,
+        )
     seconds = time.perf_counter() - start
     first, last = result["seeds"]
     print(

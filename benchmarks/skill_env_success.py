@@ -28,7 +28,9 @@ from _machine import machine, shown_path, write_record  # noqa: E402
 def main() -> None:
     # Imported here, not at the top: the worker processes re-import this script.
     from loki_gym import evaluate
+    from loki_gym.backends import add_backend_options, backend_from_options
     from loki_gym.envs.skill_env import DEFAULT_LIBRARY, Approach
+    from loki_gym.players import worker_pool
     from skills.library import SkillLibrary
 
     parser = argparse.ArgumentParser(
@@ -52,20 +54,23 @@ def main() -> None:
         "--orders", nargs="*", default=[], help="orders to compose as well (random_orders.py draws them)"
     )
     parser.add_argument("--out", default="out/skill_env_success", help="folder for the record")
+    add_backend_options(parser)
     args = parser.parse_args()
     print(f"machine: {machine()}")
     library = SkillLibrary.load(args.library)
     print(f"library {library.path}: skills {library.skill_names}")
     start = time.perf_counter()
     approach = None if args.no_approach else Approach()
-    result = evaluate.closed_loop(
-        library,
-        args.episodes,
-        args.perturb_start,
-        references=args.references,
-        unseen=args.orders,
-        approach=approach,
-    )
+    with worker_pool(backend=backend_from_options(args)) as pool:
+        result = evaluate.closed_loop(
+            library,
+            args.episodes,
+            args.perturb_start,
+            references=args.references,
+            unseen=args.orders,
+            approach=approach,
+            pool=pool,
+        )
     print(
         f"{args.episodes} episodes per row, perturbed starts ({args.perturb_start} random actions), "
         f"approach {approach}\n"

@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import socket
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from dataclasses import dataclass
@@ -52,20 +53,30 @@ class RayPool(Executor):
                 'the ray back end needs Ray, which is not installed: pip install "loki-gym[ray]" '
                 "(or use the local back end, the default)"
             ) from None
-        started_here = not ray.is_initialized()
+        self._started_here = not ray.is_initialized()
+        where = address or os.environ.get("RAY_ADDRESS") or "a Ray instance on this machine"
+        _check_reachable(address or os.environ.get("RAY_ADDRESS"))
         try:
-            self._pool = Pool(processes=workers, initializer=import_quietly, ray_address=address)
-        except (ConnectionError, TimeoutError, ValueError) as problem:
-            where = address or os.environ.get("RAY_ADDRESS") or "a local instance"
-            if started_here and ray.is_initialized():
+            if self._started_here:
+                # An address (or RAY_ADDRESS) joins that cluster; none starts an instance here.
+                local = address is None and "RAY_ADDRESS" not in os.environ
+                ray.init(
+                    address=address,
+                    num_cpus=workers if local else None,
+                    include_dashboard=False,
+                    logging_level="WARNING",
+                    log_to_driver=False,
+                )
+            self.workers = workers or int(ray.cluster_resources().get("CPU", 1))
+            self._pool = Pool(processes=self.workers, initializer=import_quietly)
+        except (ConnectionError, TimeoutError, ValueError, RuntimeError) as problem:
+            if self._started_here and ray.is_initialized():
                 ray.shutdown()
             raise BackendError(
                 f"cannot start the ray back end on {where}: {problem}; start a cluster with "
                 "`ray start --head` and give its address (--address HOST:6379), or give no address "
                 "for a Ray instance on this machine"
             ) from None
-        self._started_here = started_here
-        self.workers = int(self._pool._processes)
 
     def submit(self, fn: Callable, /, *args, **kwargs) -> Future:
         future: Future = Future()
@@ -78,13 +89,33 @@ class RayPool(Executor):
         return self._pool.imap(partial(_star, fn), zip(*iterables, strict=True), chunksize=chunksize)
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
-        self._pool.close() if wait else self._pool.terminate()
         if wait:
+            self._pool.close()
             self._pool.join()
+        else:
+            self._pool.terminate()
         if self._started_here:
             import ray
 
             ray.shutdown()
+
+
+def _check_reachable(address: str | None) -> None:
+    """Fail at once on a cluster address nothing listens at (Ray itself retries for minutes)."""
+    if address in (None, "auto", "local"):
+        return
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    try:
+        socket.create_connection((host or "localhost", int(port)), timeout=5).close()
+    except ValueError:
+        raise BackendError(
+            f"the Ray address {address!r} is not HOST:PORT (e.g. 10.0.0.1:6379) or auto"
+        ) from None
+    except OSError as problem:
+        raise BackendError(
+            f"no Ray cluster answers at {address}: {problem.strerror or problem}; start one there with "
+            "`ray start --head`, or give no address for a Ray instance on this machine"
+        ) from None
 
 
 def _star(fn: Callable, args: tuple):

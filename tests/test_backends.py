@@ -1,0 +1,79 @@
+"""Back ends: an episode's seed alone decides it, whichever back end and however many workers."""
+
+from __future__ import annotations
+
+import sys
+
+import minari
+import numpy as np
+import pytest
+
+from loki_gym.backends import Backend, BackendError
+from loki_gym.cli import main
+from loki_gym.data.generate import GenerateConfig, generate
+from loki_gym.envs.skill_env import DEFAULT_LIBRARY
+from loki_gym.players import fan_out
+
+#: One worker (in this process), two local processes, Ray on a local instance of 2 CPUs.
+BACKENDS = {
+    "one worker": Backend(workers=1),
+    "local, 2 workers": Backend(workers=2),
+    "ray, 2 CPUs": Backend("ray", workers=2),
+}
+ORDERS = [["microwave"], ["kettle", "light switch"]]
+SEEDS = [1_000_000 + i for i in range(3)]
+
+
+def test_settings_are_checked_and_say_what_is_valid():
+    with pytest.raises(ValueError, match="backend must be one of local, ray, got 'dask'"):
+        Backend("dask")
+    with pytest.raises(ValueError, match="workers must be at least 1, got 0"):
+        Backend(workers=0)
+    with pytest.raises(ValueError, match="an address is for the ray back end, not the local one"):
+        Backend(address="10.0.0.1:6379")
+
+
+def test_a_bad_combination_is_a_usage_error_before_any_work(capsys):
+    assert main(["generate", "--address", "10.0.0.1:6379", "--dataset-id", "loki/test-never-v0"]) == 2
+    assert "loki generate: error: an address is for the ray back end" in capsys.readouterr().err
+
+
+def test_ray_asked_for_but_missing_is_named_and_nothing_is_written(minari_root, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` now fails as if not installed
+    config = GenerateConfig(tasks=("microwave",), episodes=1, dataset_id="loki/test-no-ray-v0")
+    missing = r'needs Ray, which is not installed: pip install "loki-gym\[ray\]"'
+    with pytest.raises(BackendError, match=missing):
+        generate(config, progress=False, backend=Backend("ray"))
+    assert not minari.storage.get_dataset_path(config.dataset_id).exists()
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_every_back_end_records_the_same_dataset_and_plays_the_same_episodes(minari_root):
+    pytest.importorskip("ray", reason='the ray back end is an extra: pip install "loki-gym[ray]"')
+    datasets, played = {}, {}
+    for name, backend in BACKENDS.items():
+        dataset_id = f"loki/test-backend-{len(datasets)}-v0"
+        config = GenerateConfig(tasks=("light switch", "microwave"), episodes=3, dataset_id=dataset_id)
+        generate(config, progress=False, backend=backend)
+        episodes = list(minari.load_dataset(config.dataset_id).iterate_episodes())
+        datasets[name] = [(e.observations["observation"], e.actions) for e in episodes]
+        with backend.pool() as pool:
+            played[name] = fan_out(pool, "skills", DEFAULT_LIBRARY, ORDERS, SEEDS)
+    reference = datasets.pop("one worker")
+    assert len(reference) == 6
+    for episodes in datasets.values():
+        assert len(episodes) == len(reference)
+        for (obs, act), (ref_obs, ref_act) in zip(episodes, reference, strict=True):
+            np.testing.assert_array_equal(obs, ref_obs)
+            np.testing.assert_array_equal(act, ref_act)
+    assert played["local, 2 workers"] == played["one worker"] == played["ray, 2 CPUs"]
+    assert [len(runs) for runs in played["one worker"]] == [3, 3]
+
+
+def test_an_unreachable_ray_cluster_is_named(minari_root):
+    pytest.importorskip("ray", reason='the ray back end is an extra: pip install "loki-gym[ray]"')
+    config = GenerateConfig(tasks=("microwave",), episodes=1, dataset_id="loki/test-no-cluster-v0")
+    with pytest.raises(BackendError, match="no Ray cluster answers at 127.0.0.1:9: Connection refused"):
+        generate(config, progress=False, backend=Backend("ray", address="127.0.0.1:9"))
+    assert not minari.storage.get_dataset_path(config.dataset_id).exists()
