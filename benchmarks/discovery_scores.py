@@ -1,9 +1,9 @@
 """Segmentation quality of LOKI stages 1-2 and the baselines on held-out trajectories.
 
-    python benchmarks/discovery_scores.py [--dataset-id loki/kitchen-scripted-v3] [--seeds 0 1 2]
+    python benchmarks/discovery_scores.py [--dataset-id loki/kitchen-scripted-v2] [--seeds 0 1 2]
 
-Fits on the training split of `loki discover` (each task but its last sixth), scores on the
-held-out sixth against the ground truth (LOKI with the kitchen recipe; the same with the paper's
+Fits on the training split of `loki discover` (two thirds of each task), scores on the held
+out third against the ground truth (LOKI with the kitchen recipe; the same with the paper's
 K-means merging in place of the effect refinement, without stage 1 (the sequence VAE on
 every window) and without stage 2 (no sequence VAE), `skills.ablations`): boundary
 precision/recall/F1 within +-4 and +-10 steps, per-step skill accuracy after Hungarian
@@ -25,7 +25,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine  # noqa: E402
 
 from loki_gym.data.load import load_trajectories, load_truth
-from loki_gym.defaults import DEFAULT_DATASET_ID, HELD_OUT_FRACTION
 from loki_gym.discovery import split_episodes
 from loki_gym.kitchen import ROBOT_FEATURES
 from loki_gym.recipe import KITCHEN
@@ -49,8 +48,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--dataset-id", default=DEFAULT_DATASET_ID)
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="one fit per seed")
+    parser.add_argument("--dataset-id", default="loki/kitchen-scripted-v2")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="one split and fit per seed")
     args = parser.parse_args()
     print(f"machine: {machine()}")
     summary = [evaluate(args.dataset_id, seed) for seed in args.seeds]
@@ -63,10 +62,10 @@ def main() -> None:
 
 
 def evaluate(dataset_id: str, seed: int) -> tuple[float, float, int]:
-    """One fit, every method scored; returns LOKI's (F1@10, accuracy, canonical right)."""
+    """One split, one fit, every method scored; returns LOKI's (F1@10, accuracy, canonical right)."""
     trajectories = load_trajectories(dataset_id)
     truth = load_truth(dataset_id)
-    train, test = split_episodes(trajectories, HELD_OUT_FRACTION)
+    train, test = split_episodes(trajectories, 1 / 3, seed)
     obs, act, tasks = [t.observations for t in train], [t.actions for t in train], [t.task for t in train]
     true_b = [truth[t.episode_id].boundaries() for t in test]
     true_l = [true_labels(truth[t.episode_id], len(t)) for t in test]

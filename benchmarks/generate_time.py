@@ -1,4 +1,4 @@
-"""Wall time to generate the default dataset (120 episodes each of MKSH, MBTH, MSSH).
+"""Wall time to generate the default dataset (50 episodes each of MKSH, MBTH, MSSH).
 
     python benchmarks/generate_time.py [--workers N]   # default: one worker process per core
 

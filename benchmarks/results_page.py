@@ -3,9 +3,9 @@
     python benchmarks/results_page.py [--records docs/results] [--page docs/results.md] [--check]
 
 Reads the records the benchmarks write (`--out docs/results`: skill_env_success.json,
-handovers.json with handovers.png, random_orders.json, skill_env_overhead.json) and writes
-the page; a record that is missing leaves its section out. `--check` writes nothing and
-exits 1 when the page differs from what the records make.
+handovers.json with handovers.png, random_orders.json, skill_env_overhead.json,
+backends.json) and writes the page; a record that is missing leaves its section out.
+`--check` writes nothing and exits 1 when the page differs from what the records make.
 """
 
 from __future__ import annotations
@@ -155,6 +155,36 @@ def overhead(record: dict) -> str:
     )
 
 
+def backends(record: dict) -> str:
+    r = record["results"]
+    names = list(r["backends"])
+    lines = [
+        "## Back ends",
+        "",
+        f"The same episodes ({r['episodes']['demonstrations']} expert demonstrations, "
+        f"{r['episodes']['playbacks']} SkillEnv playbacks) on each back end, median of {r['rounds']} "
+        f"alternating rounds, each pool warmed up first. {provenance(record)}",
+        "",
+        "| back end | demonstrations / s | playbacks / s | pool start |",
+        "| --- | --- | --- | --- |",
+    ]
+    for name in names:
+        row = r["backends"][name]
+        cells = [
+            f"{row[w]['episodes_per_second']:.2f} (x{row[w]['speed_over_one_worker']:.2f})"
+            for w in ("demonstrations", "playbacks")
+        ]
+        lines.append(f"| {name} | {cells[0]} | {cells[1]} | {row['pool_start_s']:.1f} s |")
+    ray = r["backends"][names[-1]]
+    lines += [
+        "",
+        f"(x: speed over one local worker.) Ray's overhead over local processes with as many workers: "
+        f"{1000 * ray['demonstrations']['overhead_per_episode_s']:+.0f} ms per demonstration, "
+        f"{1000 * ray['playbacks']['overhead_per_episode_s']:+.0f} ms per playback, besides its start.",
+    ]
+    return "\n".join(lines)
+
+
 def page(records: Path) -> str:
     def load(name: str) -> dict | None:
         path = records / f"{name}.json"
@@ -170,6 +200,8 @@ def page(records: Path) -> str:
         sections.append(random_orders(r))
     if (r := load("skill_env_overhead")) is not None:
         sections.append(overhead(r))
+    if (r := load("backends")) is not None:
+        sections.append(backends(r))
     return "\n\n".join(sections) + "\n"
 
 

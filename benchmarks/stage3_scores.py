@@ -1,9 +1,9 @@
 """Stage 3 on held-out trajectories: termination accuracy, the paper's Table I, skill names.
 
-    python benchmarks/stage3_scores.py [--dataset-id loki/kitchen-scripted-v3] [--seed 0]
+    python benchmarks/stage3_scores.py [--dataset-id loki/kitchen-scripted-v2] [--seed 0]
 
-Runs `loki discover` (stages 1-3) on the training split (each task but its last sixth)
-into a temporary library, times stage 3, and scores on the held-out sixth with `loki_gym.evaluate`:
+Runs `loki discover` (stages 1-3) on the training split (two thirds of each task) into a
+temporary library, times stage 3, and scores on the held-out third with `loki_gym.evaluate`:
 
 - termination: beta, started at each held-out segment's start with its skill, first fires
   within +-4 steps of the segment's end (discovered segments; and true subtask switches);
@@ -25,7 +25,6 @@ from _machine import machine  # noqa: E402
 
 from loki_gym import evaluate
 from loki_gym.data.load import load_trajectories, load_truth
-from loki_gym.defaults import DEFAULT_DATASET_ID
 from loki_gym.discovery import DiscoverConfig, DiscoveryOutput, discover, split_episodes
 from skills.termination import TerminationFunction
 
@@ -34,14 +33,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--dataset-id", default=DEFAULT_DATASET_ID)
+    parser.add_argument("--dataset-id", default="loki/kitchen-scripted-v2")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     print(f"machine: {machine()}")
     config = DiscoverConfig(dataset_id=args.dataset_id, seed=args.seed)
     trajectories = load_trajectories(args.dataset_id)
     truth = load_truth(args.dataset_id)
-    train, test = split_episodes(trajectories, config.test_fraction)
+    train, test = split_episodes(trajectories, config.test_fraction, config.seed)
     with tempfile.TemporaryDirectory() as tmp:
         discover(config, Path(tmp) / "discovery", progress=False)
         output = DiscoveryOutput.open(Path(tmp) / "discovery", args.dataset_id)  # what a user gets back

@@ -19,10 +19,8 @@ from loki_gym.backends import BackendError, add_backend_options, backend_from_op
 from loki_gym.defaults import (
     DEFAULT_DATASET_ID,
     DEFAULT_TASKS,
-    DEMO_SEED,
     EPISODES_PER_TASK,
     EXPERT_ACTION_NOISE,
-    HELD_OUT_FRACTION,
     PERTURB_ACTIONS,
     PERTURB_START,
     TASK_CODES,
@@ -352,10 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", default="out/run", help="output folder: new, empty or an earlier run's (default out/run)"
     )
     run.add_argument(
-        "--seed",
-        type=int,
-        default=0,
-        help="seeds every model (default 0); the demonstrations are the same for every seed",
+        "--seed", type=int, default=0, help="seeds the split, every model and the evaluation (default 0)"
     )
     run.add_argument(
         "--quick",
@@ -398,9 +393,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=EPISODES_PER_TASK,
         help=f"episodes per task (default {EPISODES_PER_TASK})",
     )
-    gen.add_argument(
-        "--seed", type=int, default=DEMO_SEED, help=f"base seed of the episodes' resets (default {DEMO_SEED})"
-    )
+    gen.add_argument("--seed", type=int, default=0, help="base seed of the episodes' resets (default 0)")
     _dataset_option(gen)
     gen.add_argument("--force", action="store_true", help="replace the dataset if it exists")
     gen.add_argument(
@@ -449,13 +442,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="replace --out even if it is not a discovery output (never the working directory)",
     )
-    dis.add_argument("--seed", type=int, default=0, help="seeds every model (default 0)")
+    dis.add_argument("--seed", type=int, default=0, help="seeds the split and every model (default 0)")
     dis.add_argument(
         "--test-fraction",
         type=_number(0, below=1),
-        default=HELD_OUT_FRACTION,
-        help="share of each task's episodes, its last ones, held out from fitting (default 1/6; 0 "
-        "fits on all)",
+        default=1 / 3,
+        help="share of each task's episodes held out from fitting (default 1/3; 0 fits on all)",
     )
     _quiet_option(dis)
     dis.set_defaults(func=_discover)

@@ -11,14 +11,9 @@ TASK_CODES: dict[str, tuple[str, ...]] = {
 }
 DEFAULT_TASKS = tuple(TASK_CODES)
 #: The main job's demonstrations, and the quick run's.
-DEFAULT_DATASET_ID = "loki/kitchen-scripted-v3"
-QUICK_DATASET_ID = "loki/kitchen-quick-v2"
-#: Episodes per task of the default dataset; the main job fits on the first 100 of each task
-#: (the shipped library's 300 demonstrations) and evaluates on the last sixth.
-EPISODES_PER_TASK = 120
-HELD_OUT_FRACTION = 1 / 6
-#: Task i's attempt j starts from reset seed `DEMO_SEED + 1000 i + j`.
-DEMO_SEED = 5000
+DEFAULT_DATASET_ID = "loki/kitchen-scripted-v2"
+QUICK_DATASET_ID = "loki/kitchen-quick-v1"
+EPISODES_PER_TASK = 50
 #: DART-style demonstrations: random actions first, noise on the executed arm actions.
 PERTURB_START = 8
 PERTURB_ACTIONS = 0.1

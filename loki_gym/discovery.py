@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from loki_gym.data.load import Trajectory, check_dataset_id, load_trajectories
-from loki_gym.defaults import DEFAULT_DATASET_ID, HELD_OUT_FRACTION
+from loki_gym.defaults import DEFAULT_DATASET_ID
 from loki_gym.kitchen import ENV_ID, KITCHEN_ACTIONS, OBJECT_POSITIONS
 from loki_gym.naming import kitchen_segment_name
 from loki_gym.recipe import KITCHEN, Recipe
@@ -55,8 +55,8 @@ class DiscoverConfig:
 
     dataset_id: str = DEFAULT_DATASET_ID
     seed: int = 0
-    test_fraction: float = HELD_OUT_FRACTION
-    """Share of each task's episodes held out from fitting (for evaluation): its last ones."""
+    test_fraction: float = 1 / 3
+    """Share of each task's episodes held out from fitting (for evaluation)."""
 
     def __post_init__(self) -> None:
         check_dataset_id(self.dataset_id)
@@ -64,22 +64,19 @@ class DiscoverConfig:
             raise ValueError(f"test_fraction must be in [0, 1), got {self.test_fraction}")
 
 
-def split_episodes(trajectories: Sequence[Trajectory], test_fraction: float):
-    """Per task, the last `test_fraction` of its episodes (in dataset order; at least one of
-    a task with two or more when the fraction is not 0) held out; returns (train, test).
-    Demonstrations are recorded in seed order, so the fitted ones do not depend on how many
-    are held out: 120 per task with a sixth held out fit on the first 100."""
+def split_episodes(trajectories: Sequence[Trajectory], test_fraction: float, seed: int):
+    """Per task, a seeded random `test_fraction` of episodes held out; returns (train, test)."""
     if not 0.0 <= test_fraction < 1.0:
         raise ValueError(f"test_fraction must be in [0, 1), got {test_fraction}")
+    rng = np.random.default_rng(seed)
     train, test = [], []
     for task in sorted({t.task for t in trajectories}):
         members = [t for t in trajectories if t.task == task]
+        order = rng.permutation(len(members))
         n_test = int(round(test_fraction * len(members)))
-        if test_fraction > 0 and len(members) > 1:
-            n_test = max(n_test, 1)
-        n_train = len(members) - n_test
-        train += members[:n_train]
-        test += members[n_train:]
+        held = set(order[:n_test].tolist())
+        for i, t in enumerate(members):
+            (test if i in held else train).append(t)
     return train, test
 
 
@@ -106,7 +103,7 @@ def discover(
     space and `out`'s lock, before any training."""
     with claim(out, OUTPUT_MANIFEST, "discovery output", DiscoveryError, OUTPUT_FILES, force) as out:
         trajectories = load_trajectories(config.dataset_id)
-        train, test = split_episodes(trajectories, config.test_fraction)
+        train, test = split_episodes(trajectories, config.test_fraction, config.seed)
         model = discovery or recipe.discovery(config.seed, progress)
         obs, act, tasks = [t.observations for t in train], [t.actions for t in train], [t.task for t in train]
         start = time.perf_counter()

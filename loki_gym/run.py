@@ -36,8 +36,6 @@ from loki_gym.data.load import DatasetError, check_dataset_id, load_trajectories
 from loki_gym.defaults import (
     DEFAULT_DATASET_ID,
     DEFAULT_TASKS,
-    DEMO_SEED,
-    EPISODES_PER_TASK,
     QUICK_DATASET_ID,
 )
 from loki_gym.kitchen import SUBTASKS
@@ -56,7 +54,6 @@ class RunConfig:
     dataset_id: str = DEFAULT_DATASET_ID
     out: str = "out/run"
     seed: int = 0
-    """Seeds every model; the demonstrations are the same for every seed (`DEMO_SEED`)."""
     quick: bool = False
     episodes: int = 10
     """Closed-loop episodes per task (canonical playback and flat BC)."""
@@ -173,8 +170,8 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
     ours = config.dataset_id in (DEFAULT_DATASET_ID, QUICK_DATASET_ID)  # made here when missing
     gen = GenerateConfig(
         tasks=DEFAULT_TASKS,
-        episodes=6 if config.quick else EPISODES_PER_TASK,
-        seed=DEMO_SEED,
+        episodes=6 if config.quick else GenerateConfig.episodes,
+        seed=config.seed,
         dataset_id=config.dataset_id,
     )
 
@@ -253,7 +250,7 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
 
     def evaluation() -> dict:
         truth = load_truth(config.dataset_id)
-        train, test = split_episodes(trajectories, discover_config.test_fraction)
+        train, test = split_episodes(trajectories, discover_config.test_fraction, config.seed)
         stored = evaluate.load_segmentations(output)
         segs = [stored[t.episode_id] for t in test]
         parts = {

@@ -113,18 +113,3 @@ class _Fits:
 
 class _Library:
     canonical_sequences: dict = {}
-
-
-def test_the_held_out_episodes_are_each_tasks_last_so_more_data_fits_the_same_first_ones():
-    from loki_gym.data.load import Trajectory
-    from loki_gym.discovery import split_episodes
-
-    def episodes(per_task: int) -> list[Trajectory]:
-        empty = np.zeros((1, 59)), np.zeros((0, 9))
-        return [Trajectory(i * 100 + j, task, *empty) for i, task in enumerate("BA") for j in range(per_task)]
-
-    train, test = split_episodes(episodes(12), 1 / 6)
-    assert [t.episode_id for t in test] == [110, 111, 10, 11]  # tasks in sorted order: A, then B
-    assert [t.episode_id for t in train] == [t.episode_id for t in split_episodes(episodes(10), 0.0)[0]]
-    assert len(split_episodes(episodes(3), 1 / 6)[1]) == 2  # a positive share holds out one at least
-    assert split_episodes(episodes(1), 1 / 6)[1] == []

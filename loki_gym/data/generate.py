@@ -44,7 +44,6 @@ from loki_gym.data.truth import completion_matrix
 from loki_gym.defaults import (
     DEFAULT_DATASET_ID,
     DEFAULT_TASKS,
-    DEMO_SEED,
     EPISODES_PER_TASK,
     PERTURB_ACTIONS,
     PERTURB_START,
@@ -78,7 +77,7 @@ class GenerateConfig:
     """Task codes or comma-separated subtask orders."""
     episodes: int = EPISODES_PER_TASK
     """Kept episodes per task (with `keep_failures`: attempts per task)."""
-    seed: int = DEMO_SEED
+    seed: int = 0
     dataset_id: str = DEFAULT_DATASET_ID
     demo: DemoConfig = field(
         default_factory=lambda: DemoConfig(perturb_start=PERTURB_START, perturb_actions=PERTURB_ACTIONS)

@@ -34,7 +34,7 @@ def check_dataset_id(dataset_id: str) -> str:
     if not isinstance(dataset_id, str) or not _DATASET_ID.fullmatch(dataset_id):
         raise DatasetError(
             f"dataset id {dataset_id!r} is not valid: Minari ids are (namespace/)name-v<version>, "
-            "letters, digits, '_' and '-' only, e.g. loki/kitchen-scripted-v3 or D4RL/kitchen/mixed-v2"
+            "letters, digits, '_' and '-' only, e.g. loki/kitchen-scripted-v2 or D4RL/kitchen/mixed-v2"
         )
     return dataset_id
 
