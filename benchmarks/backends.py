@@ -21,6 +21,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine, write_record  # noqa: E402
 
@@ -54,7 +56,8 @@ def main() -> None:
     play_seeds = [1_000_000 + i for i in range(args.episodes // len(ORDERS))]
 
     def demonstrations(pool, seeds):
-        return [e.actions for e in pool.map(_record_one, [(DEMO_TASK, s, demo) for s in seeds])]
+        episodes = pool.map(_record_one, [(DEMO_TASK, s, demo) for s in seeds])
+        return [np.asarray(e.actions) for e in episodes]
 
     def playbacks(pool, seeds):
         return fan_out(pool, "skills", DEFAULT_LIBRARY, ORDERS, seeds)
@@ -108,8 +111,6 @@ def main() -> None:
 
 
 def _same(a, b) -> bool:
-    import numpy as np
-
     if a and isinstance(a[0], np.ndarray):
         return len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
     return a == b
