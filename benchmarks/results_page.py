@@ -180,7 +180,9 @@ def backends(record: dict) -> str:
         "",
         f"(x: speed over one local worker.) Ray's overhead over local processes with as many workers: "
         f"{1000 * ray['demonstrations']['overhead_per_episode_s']:+.0f} ms per demonstration, "
-        f"{1000 * ray['playbacks']['overhead_per_episode_s']:+.0f} ms per playback, besides its start.",
+        f"{1000 * ray['playbacks']['overhead_per_episode_s']:+.0f} ms per playback, besides its start "
+        "(a Ray instance and its actors; local processes start with their first job, in the warm-up). "
+        "An episode's seed decides it: every back end gave the same actions and the same playbacks.",
     ]
     return "\n".join(lines)
 
