@@ -60,7 +60,7 @@ def summary(matrix: dict, who: str) -> str:
 
 
 def main() -> None:
-    from loki_gym.backends import add_backend_options, backend_from_options
+    from loki_gym.cli import add_backend_options, backend_from_options
     from loki_gym.composition import handover_matrix
     from loki_gym.envs.skill_env import DEFAULT_LIBRARY
     from loki_gym.players import worker_pool

@@ -33,7 +33,7 @@ NAMES = {"paper": "the paper's execution (one-step policy, no approach)", "flat_
 
 
 def main() -> None:
-    from loki_gym.backends import add_backend_options, backend_from_options
+    from loki_gym.cli import add_backend_options, backend_from_options
     from loki_gym.composition import DRAW_SEED, REFERENCE_PLAYERS, random_orders
     from loki_gym.envs.skill_env import DEFAULT_LIBRARY
     from loki_gym.players import worker_pool

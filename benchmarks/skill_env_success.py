@@ -28,7 +28,7 @@ from _machine import machine, shown_path, write_record  # noqa: E402
 def main() -> None:
     # Imported here, not at the top: the worker processes re-import this script.
     from loki_gym import evaluate
-    from loki_gym.backends import add_backend_options, backend_from_options
+    from loki_gym.cli import add_backend_options, backend_from_options
     from loki_gym.envs.skill_env import DEFAULT_LIBRARY, Approach
     from loki_gym.players import worker_pool
     from skills.library import SkillLibrary

@@ -15,7 +15,7 @@ import sys
 import time
 from importlib.metadata import PackageNotFoundError, version
 
-from loki_gym.backends import BackendError, add_backend_options, backend_from_options
+from loki_gym.backends import BACKENDS, Backend, BackendError
 from loki_gym.defaults import (
     DEFAULT_DATASET_ID,
     DEFAULT_TASKS,
@@ -92,6 +92,34 @@ def _import_robotics_quietly() -> None:
     nothing to do with the kitchen, so the command keeps it out of its output."""
     with contextlib.redirect_stderr(io.StringIO()):
         import gymnasium_robotics  # noqa: F401
+
+
+def add_backend_options(parser: argparse.ArgumentParser) -> None:
+    """`--backend`, `--workers` and `--address`, for every command that fans episodes out."""
+    parser.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="local",
+        help="where the episodes run: local processes (default) or a Ray cluster "
+        '(pip install "loki-gym[ray]"); the results are the same',
+    )
+    parser.add_argument(
+        "--workers",
+        type=_at_least(1),
+        default=None,
+        help="worker processes (default: one per core here; with ray, every CPU of the cluster)",
+    )
+    parser.add_argument(
+        "--address",
+        default=None,
+        help="with --backend ray: an existing cluster, e.g. HOST:6379 or auto (default RAY_ADDRESS, "
+        "else a Ray instance on this machine)",
+    )
+
+
+def backend_from_options(args: argparse.Namespace) -> Backend:
+    """The `Backend` that `add_backend_options`' parsed values name (ValueError if none)."""
+    return Backend(args.backend, args.workers, args.address)
 
 
 # -- subcommands --------------------------------------------------------------------------------

@@ -33,11 +33,7 @@ from loki_gym.backends import Backend
 from loki_gym.checks import check_counts
 from loki_gym.data.generate import GenerateConfig, generate
 from loki_gym.data.load import DatasetError, check_dataset_id, load_trajectories, load_truth, open_dataset
-from loki_gym.defaults import (
-    DEFAULT_DATASET_ID,
-    DEFAULT_TASKS,
-    QUICK_DATASET_ID,
-)
+from loki_gym.defaults import DEFAULT_DATASET_ID, DEFAULT_TASKS, QUICK_DATASET_ID
 from loki_gym.kitchen import SUBTASKS
 from skills.library import package_version
 from skills.saving import SavedFileError, check_writable, exclusive, read_json, sha256, staged_file
