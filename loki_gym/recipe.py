@@ -80,9 +80,13 @@ class Recipe:
     positive), may end a skill after 10 steps and once its objects moved a quarter of their
     usual move (a kettle set down short of its usual place, still on its burner, has moved
     about a third of it)."""
-    policy: BCConfig = field(default_factory=lambda: BCConfig(chunk=10, cosine=True, context_swap=0.7))
-    """Chunks of 10 actions ensembled over time, a cosine learning-rate decay, and the objects
-    other skills move swapped in from random steps in 70% of training steps."""
+    policy: BCConfig = field(
+        default_factory=lambda: BCConfig(chunk=10, cosine=True, context_swap=0.7, members=3)
+    )
+    """Chunks of 10 actions ensembled over time, a cosine learning-rate decay, the objects
+    other skills move swapped in from random steps in 70% of training steps, and three
+    networks whose chunks are averaged (which unseen orders one network composes moves with
+    its training run)."""
 
     def discovery(
         self, seed: int = 0, progress: bool = False, refiner: Refiner | None = None

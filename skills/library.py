@@ -5,7 +5,7 @@
     a = library.act(observation, skill)     # raw observation in, raw action out
     run = SkillRun(library, skill, observation)   # skills.execution: when the skill ends
 
-Layout (format version 4):
+Layout (format version 5):
 
 - `manifest.json`: format version, the package that wrote it, env id, the tasks the library
   was made from, skill ids and names, canonical sequence per task, normalisation, what the
@@ -46,7 +46,7 @@ from skills.saving import (
 )
 from skills.termination import TerminationFunction
 
-FORMAT_VERSION = 4
+FORMAT_VERSION = 5
 MANIFEST = "manifest.json"
 TERMINATION, POLICY, INITIATION = "termination.pt", "policy.pt", "initiation.npz"
 
@@ -271,7 +271,7 @@ class SkillLibrary:
 
         termination = TerminationFunction.from_saved(components["termination"], tensors("termination"))
         policy = ConditionedPolicy.from_saved(components["policy"], tensors("policy"))
-        if termination.n_skills_ != n_skills or policy.net_.body[0].in_features != n_state + n_skills:
+        if termination.n_skills_ != n_skills or policy.net_.n_input != n_state + n_skills:
             raise ValueError(
                 f"beta and the policy are not sized for {n_skills} skills of {n_state} state dims"
             )

@@ -69,11 +69,12 @@ SMALL_BATCH = 8
 
 
 def numpy_copy(owner: object, net: nn.Sequential) -> NumpyMLP:
-    """`owner`'s cached `NumpyMLP` of `net`, made again whenever `net` is another object."""
-    cached = getattr(owner, "_numpy_mlp", None)
+    """`owner`'s cached `NumpyMLP` of `net` (one per net it owns), made again whenever
+    `owner`'s net under that key is another object."""
+    cache = owner.__dict__.setdefault("_numpy_mlps", {})
+    cached = cache.get(id(net))
     if cached is None or cached[0] is not net:
-        cached = (net, NumpyMLP(net))
-        owner._numpy_mlp = cached
+        cached = cache[id(net)] = (net, NumpyMLP(net))
     return cached[1]
 
 

@@ -49,6 +49,11 @@ class BCConfig:
     cosine: bool = False
     """Decay the learning rate to 0 along a cosine over the epochs, so that the last
     minibatches' noise does not decide what the policy ends up doing."""
+    members: int = 1
+    """Networks trained side by side on the same steps, each from its own initialisation and
+    minibatch order; the policy acts on the mean of their predictions. Which unseen
+    compositions one network gets right moves with its training run; the mean of a few
+    does not depend on one run's luck. 1: one network, as the paper."""
     context_swap: float = 0.0
     """Share of training steps whose context dimensions (`fit`'s `context`: in `fit_hierarchy`
     the world dimensions other skills move, `context_masks`) are replaced by those of a random
@@ -57,6 +62,8 @@ class BCConfig:
     losing the context entirely. Acts only where a context is given; 0: off."""
 
     def __post_init__(self) -> None:
+        if self.members < 1:
+            raise ValueError(f"members is a number of networks, at least 1; got {self.members}")
         if not 0.0 <= self.context_swap <= 1.0:
             raise ValueError(f"context_swap is a share of training steps, in [0, 1]; got {self.context_swap}")
 
@@ -78,6 +85,24 @@ class GaussianPolicyNet(nn.Module):
             out = out.reshape(*out.shape[:-1], self.chunk, 2 * self.n_action)
         mean, log_std = out[..., : self.n_action], out[..., self.n_action :]
         return mean, log_std.clamp(*self.log_std_range)
+
+
+class PolicyMembers(nn.Module):
+    """`config.members` `GaussianPolicyNet`s of one size, trained side by side."""
+
+    def __init__(self, n_state: int, n_condition: int, n_action: int, config: BCConfig):
+        super().__init__()
+        self.members = nn.ModuleList(
+            GaussianPolicyNet(n_state, n_condition, n_action, config) for _ in range(config.members)
+        )
+        self.n_input, self.n_action, self.chunk = n_state + n_condition, n_action, config.chunk
+
+    def forward(
+        self, states: Sequence[torch.Tensor], conditions: Sequence[torch.Tensor]
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Every member's mean and log-std on its own batch, stacked on a first axis."""
+        out = [net(s, c) for net, s, c in zip(self.members, states, conditions, strict=True)]
+        return torch.stack([mean for mean, _ in out]), torch.stack([log_std for _, log_std in out])
 
 
 def gaussian_nll(
@@ -210,7 +235,8 @@ class ConditionedPolicy:
         torch.manual_seed(self.random_state)
         rng = np.random.default_rng(self.random_state)
         self.n_state_ = s.shape[1]
-        self.net_ = GaussianPolicyNet(s.shape[1], c.shape[1], a.shape[-1], self.config)
+        self.net_ = PolicyMembers(s.shape[1], c.shape[1], a.shape[-1], self.config)
+        members = self.config.members
         opt = torch.optim.AdamW(
             self.net_.parameters(), lr=self.config.lr, weight_decay=self.config.weight_decay
         )
@@ -222,11 +248,14 @@ class ConditionedPolicy:
         self.losses_ = []
         for _ in trange(self.config.epochs, desc=desc, disable=not self.progress, leave=False):
             total = 0.0
-            for idx in minibatches(len(s), batch, rng):
-                x = st[idx] if swap is None else self._swapped(st, swap, idx, rng)
-                loss = gaussian_nll(*self.net_(x, ct[idx]), at[idx], mt[idx] if chunk > 1 else None)
+            # every member its own pass over the steps; summed, each loss drives its own member
+            for idx in zip(*(minibatches(len(s), batch, rng) for _ in range(members)), strict=True):
+                x = [st[i] if swap is None else self._swapped(st, swap, i, rng) for i in idx]
+                target, mask = torch.stack([at[i] for i in idx]), torch.stack([mt[i] for i in idx])
+                out = self.net_(x, [ct[i] for i in idx])
+                loss = members * gaussian_nll(*out, target, mask if chunk > 1 else None)
                 descend(opt, loss)
-                total += loss.item() * len(idx)
+                total += loss.item() / members * len(idx[0])
             self.losses_.append(total / len(s))
             if schedule is not None:
                 schedule.step()
@@ -248,24 +277,32 @@ class ConditionedPolicy:
         c = np.atleast_2d(np.asarray(condition, dtype=np.float32))
         chunk, n_action = self.net_.chunk, self.net_.n_action
         if len(s) <= SMALL_BATCH:  # one env step: numpy beats torch's per-call overhead
-            out = numpy_copy(self, self.net_.body)(np.hstack([s, c])).reshape(len(s), chunk, 2 * n_action)
-            return out[..., :n_action]
+            x = np.hstack([s, c])
+            out = np.mean([numpy_copy(self, net.body)(x) for net in self.net_.members], axis=0)
+            return out.reshape(len(s), chunk, 2 * n_action)[..., :n_action]
         with torch.no_grad():
-            mean, _ = self.net_(torch.as_tensor(s), torch.as_tensor(c))
-        return mean.numpy().reshape(len(s), chunk, n_action)
+            st, ct = torch.as_tensor(s), torch.as_tensor(c)
+            mean, _ = self.net_([st] * self.config.members, [ct] * self.config.members)
+        return mean.mean(dim=0).numpy().reshape(len(s), chunk, n_action)
 
     def chunk_for(self, condition: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
         """One state -> its mean chunk (chunk, A) under a fixed `condition`, in numpy, with the
         condition folded into the first layer's bias and only the mean outputs computed: what
         an env step needs, at about half the cost of `act_chunk`."""
-        conditioned = numpy_copy(self, self.net_.body).with_condition(condition)
-        weights, biases = list(conditioned.weights), list(conditioned.biases)  # the outputs change
         chunk, n_action = self.net_.chunk, self.net_.n_action
         means = (np.arange(chunk)[:, None] * 2 * n_action + np.arange(n_action)).reshape(-1)
-        # C order, as the full net's (a column pick is not, and BLAS would round differently)
-        weights[-1], biases[-1] = np.ascontiguousarray(weights[-1][:, means]), biases[-1][means]
-        folded = NumpyMLP.from_arrays(weights, biases)
-        return lambda state: folded(np.reshape(state, -1)).reshape(chunk, n_action)
+        folded = []
+        for net in self.net_.members:
+            conditioned = numpy_copy(self, net.body).with_condition(condition)
+            weights, biases = list(conditioned.weights), list(conditioned.biases)  # the outputs change
+            # C order, as the full net's (a column pick is not, and BLAS would round differently)
+            weights[-1], biases[-1] = np.ascontiguousarray(weights[-1][:, means]), biases[-1][means]
+            folded.append(NumpyMLP.from_arrays(weights, biases))
+        if len(folded) == 1:
+            return lambda state: folded[0](np.reshape(state, -1)).reshape(chunk, n_action)
+        return lambda state: np.mean([f(np.reshape(state, -1)) for f in folded], axis=0).reshape(
+            chunk, n_action
+        )
 
     def act(self, state: np.ndarray, condition: np.ndarray) -> np.ndarray:
         """The mean action (n, A) for states (n, d): with chunking, the chunk's first action."""
@@ -273,9 +310,7 @@ class ConditionedPolicy:
 
     def to_saved(self) -> tuple[dict, dict[str, torch.Tensor]]:
         """(JSON entry, tensors): the settings, the network's sizes, the weights."""
-        body = self.net_.body
-        n_in = body[0].in_features
-        n_condition = n_in - self.n_state_
+        n_condition = self.net_.n_input - self.n_state_
         entry = {
             "config": asdict(self.config),
             "random_state": self.random_state,
@@ -293,9 +328,8 @@ class ConditionedPolicy:
         policy = cls(config, random_state=int(entry["random_state"]))
         policy.n_state_ = int(entry["n_state"])
         policy.relative_ = bool(entry["relative"])
-        policy.net_ = GaussianPolicyNet(
-            policy.n_state_, int(entry["n_condition"]), int(entry["n_action"]), config
-        )
+        n_condition, n_action = int(entry["n_condition"]), int(entry["n_action"])
+        policy.net_ = PolicyMembers(policy.n_state_, n_condition, n_action, config)
         policy.net_.load_state_dict(tensors)
         policy.net_.eval()
         return policy

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from skills.features import ActionPositions, TransitionScaler
 from skills.hierarchy import (
@@ -200,13 +201,13 @@ def test_numpy_forward_matches_torch_for_single_steps():
     obs, act, _ = synthetic(n=4)
     states = [np.asarray(o, dtype=np.float32) for o in obs]
     conditions = [np.tile(np.eye(2, dtype=np.float32)[i % 2], (len(a), 1)) for i, a in enumerate(act)]
-    policy = ConditionedPolicy(BCConfig(epochs=2, hidden=32, layers=2, chunk=3)).fit(
-        [s[:-1] for s in states], act, conditions
-    )
     batch = np.vstack([s[:-1] for s in states])[:20]
     cond = np.vstack(conditions)[:20]
-    one_by_one = np.stack([policy.act_chunk(x, c)[0] for x, c in zip(batch, cond, strict=True)])
-    np.testing.assert_allclose(one_by_one, policy.act_chunk(batch, cond), rtol=1e-4, atol=1e-5)
+    for members in (1, 2):
+        policy = ConditionedPolicy(BCConfig(epochs=2, hidden=32, layers=2, chunk=3, members=members))
+        policy.fit([s[:-1] for s in states], act, conditions)
+        one_by_one = np.stack([policy.act_chunk(x, c)[0] for x, c in zip(batch, cond, strict=True)])
+        np.testing.assert_allclose(one_by_one, policy.act_chunk(batch, cond), rtol=1e-4, atol=1e-5)
     beta = TerminationFunction(TerminationConfig(epochs=2, hidden=16))
     beta.fit(states, [[30]] * 4, [[0, 1]] * 4, 2)
     single = np.array([beta.probability(x, 1)[0] for x in batch])
@@ -217,8 +218,8 @@ def test_chunk_for_a_fixed_condition_matches_act_chunk():
     obs, act, tasks = synthetic(n=2)
     states = [np.asarray(o[:-1], dtype=np.float32) for o in obs]
     conds = [np.tile(np.eye(3, dtype=np.float32)[[i]], (len(a), 1)) for i, a in enumerate(act)]
-    for chunk in (1, 4):
-        config = BCConfig(epochs=2, hidden=16, chunk=chunk)
+    for chunk, members in ((1, 1), (4, 1), (4, 3)):
+        config = BCConfig(epochs=2, hidden=16, chunk=chunk, members=members)
         policy = ConditionedPolicy(config).fit(states, act, conds)
         probe = np.random.default_rng(1).normal(size=(5, 2)).astype(np.float32)
         for k in range(3):
@@ -226,6 +227,27 @@ def test_chunk_for_a_fixed_condition_matches_act_chunk():
             expected = policy.act_chunk(probe, np.tile(np.eye(3)[[k]], (5, 1)))
             got = np.stack([forward(p) for p in probe])
             np.testing.assert_allclose(got, expected.reshape(5, chunk, -1), rtol=1e-5, atol=1e-6)
+
+
+def test_members_train_apart_and_the_policy_acts_on_their_mean():
+    obs, act, _ = synthetic(n=4)
+    states = [np.asarray(o[:-1], dtype=np.float32) for o in obs]
+    conds = [np.tile(np.eye(2, dtype=np.float32)[[i % 2]], (len(a), 1)) for i, a in enumerate(act)]
+    config = BCConfig(epochs=3, hidden=16, chunk=2, members=3)
+    policy = ConditionedPolicy(config, random_state=4).fit(states, act, conds)
+    probe, cond = np.vstack(states)[:30], np.vstack(conds)[:30]
+    with torch.no_grad():
+        s, c = torch.as_tensor(probe), torch.as_tensor(cond)
+        each = np.stack([net(s, c)[0].numpy() for net in policy.net_.members])
+    assert min(np.abs(each[i] - each[j]).max() for i, j in ((0, 1), (0, 2), (1, 2))) > 1e-3
+    np.testing.assert_allclose(policy.act_chunk(probe, cond), each.mean(axis=0), rtol=1e-5, atol=1e-6)
+    again = ConditionedPolicy(config, random_state=4).fit(states, act, conds)
+    np.testing.assert_array_equal(again.act_chunk(probe, cond), policy.act_chunk(probe, cond))
+    entry, tensors = policy.to_saved()
+    back = ConditionedPolicy.from_saved(json.loads(json.dumps(entry)), tensors)
+    np.testing.assert_array_equal(back.act_chunk(probe, cond), policy.act_chunk(probe, cond))
+    with pytest.raises(ValueError, match="members is a number of networks, at least 1; got 0"):
+        BCConfig(members=0)
 
 
 def test_chunked_actor_is_the_exponentially_weighted_mean_of_overlapping_chunks():
