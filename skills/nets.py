@@ -36,7 +36,8 @@ class NumpyMLP:
 
     @classmethod
     def from_arrays(cls, weights: list[np.ndarray], biases: list[np.ndarray]) -> NumpyMLP:
-        """The same forward pass over given (in, out) weights and biases."""
+        """The same forward pass over given (in, out) weights and biases, or over a stack of
+        nets: (n, in, out) weights and (n, 1, out) biases run inputs (1, 1, in) to (n, 1, out)."""
         made = cls.__new__(cls)
         made.weights, made.biases = weights, biases
         return made

@@ -297,12 +297,15 @@ class ConditionedPolicy:
             weights, biases = list(conditioned.weights), list(conditioned.biases)  # the outputs change
             # C order, as the full net's (a column pick is not, and BLAS would round differently)
             weights[-1], biases[-1] = np.ascontiguousarray(weights[-1][:, means]), biases[-1][means]
-            folded.append(NumpyMLP.from_arrays(weights, biases))
+            folded.append((weights, biases))
         if len(folded) == 1:
-            return lambda state: folded[0](np.reshape(state, -1)).reshape(chunk, n_action)
-        return lambda state: np.mean([f(np.reshape(state, -1)) for f in folded], axis=0).reshape(
-            chunk, n_action
-        )
+            one = NumpyMLP.from_arrays(*folded[0])
+            return lambda state: one(np.reshape(state, -1)).reshape(chunk, n_action)
+        # the members as one stack of (members, in, out) layers: a third cheaper than one by one
+        weights = [np.stack(layer) for layer in zip(*(w for w, _ in folded), strict=True)]
+        biases = [np.stack(layer)[:, None, :] for layer in zip(*(b for _, b in folded), strict=True)]
+        stacked = NumpyMLP.from_arrays(weights, biases)
+        return lambda state: stacked(np.reshape(state, (1, 1, -1))).mean(axis=0).reshape(chunk, n_action)
 
     def act(self, state: np.ndarray, condition: np.ndarray) -> np.ndarray:
         """The mean action (n, A) for states (n, d): with chunking, the chunk's first action."""
