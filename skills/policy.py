@@ -50,8 +50,8 @@ class BCConfig:
     """Decay the learning rate to 0 along a cosine over the epochs, so that the last
     minibatches' noise does not decide what the policy ends up doing."""
     members: int = 1
-    """Networks trained side by side on the same steps, each from its own initialisation and
-    minibatch order; the policy acts on the mean of their predictions. Which unseen
+    """Networks trained on the same steps, each a training run of its own seed
+    (`member_seed`); the policy acts on the mean of their predictions. Which unseen
     compositions one network gets right moves with its training run; the mean of a few
     does not depend on one run's luck. 1: one network, as the paper."""
     context_swap: float = 0.0
@@ -88,21 +88,31 @@ class GaussianPolicyNet(nn.Module):
 
 
 class PolicyMembers(nn.Module):
-    """`config.members` `GaussianPolicyNet`s of one size, trained side by side."""
+    """Several fitted `GaussianPolicyNet`s of one size, run as one policy."""
 
-    def __init__(self, n_state: int, n_condition: int, n_action: int, config: BCConfig):
+    def __init__(self, members: Sequence[GaussianPolicyNet], n_input: int):
         super().__init__()
-        self.members = nn.ModuleList(
-            GaussianPolicyNet(n_state, n_condition, n_action, config) for _ in range(config.members)
-        )
-        self.n_input, self.n_action, self.chunk = n_state + n_condition, n_action, config.chunk
+        self.members = nn.ModuleList(members)
+        self.n_input, self.n_action, self.chunk = n_input, members[0].n_action, members[0].chunk
 
-    def forward(
-        self, states: Sequence[torch.Tensor], conditions: Sequence[torch.Tensor]
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Every member's mean and log-std on its own batch, stacked on a first axis."""
-        out = [net(s, c) for net, s, c in zip(self.members, states, conditions, strict=True)]
+    @classmethod
+    def untrained(cls, n_state: int, n_condition: int, n_action: int, config: BCConfig) -> PolicyMembers:
+        """`config.members` fresh nets (to load saved weights into)."""
+        nets = [GaussianPolicyNet(n_state, n_condition, n_action, config) for _ in range(config.members)]
+        return cls(nets, n_state + n_condition)
+
+    def forward(self, state: torch.Tensor, condition: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Every member's mean and log-std, stacked on a first axis."""
+        out = [net(state, condition) for net in self.members]
         return torch.stack([mean for mean, _ in out]), torch.stack([log_std for _, log_std in out])
+
+
+def member_seed(random_state: int, member: int) -> int:
+    """Member 0 trains with `random_state` itself (one member is the plain policy); the others
+    with seeds drawn from (random_state, member), so no two policies' members share a seed."""
+    if member == 0:
+        return random_state
+    return int(np.random.SeedSequence([random_state, member]).generate_state(1)[0])
 
 
 def gaussian_nll(
@@ -232,35 +242,39 @@ class ConditionedPolicy:
             swap = torch.from_numpy(np.concatenate(context).astype(np.float32))
             if swap.shape != s.shape:
                 raise ValueError(f"context must be shaped like the states {s.shape}, got {tuple(swap.shape)}")
-        torch.manual_seed(self.random_state)
-        rng = np.random.default_rng(self.random_state)
         self.n_state_ = s.shape[1]
-        self.net_ = PolicyMembers(s.shape[1], c.shape[1], a.shape[-1], self.config)
-        members = self.config.members
-        opt = torch.optim.AdamW(
-            self.net_.parameters(), lr=self.config.lr, weight_decay=self.config.weight_decay
-        )
         st, at, ct, mt = (torch.from_numpy(x) for x in (s, a, c, m))
-        batch = self.config.batch_size
+        nets, self.losses_ = [], []
+        for i in range(self.config.members):  # each member a training run of its own
+            name = desc if self.config.members == 1 else f"{desc}, member {i + 1} of {self.config.members}"
+            net, losses = self._fit_net(st, at, ct, mt, swap, member_seed(self.random_state, i), name)
+            nets.append(net)
+            self.losses_.append(losses)
+        self.net_ = PolicyMembers(nets, s.shape[1] + c.shape[1])
+        return self
+
+    def _fit_net(self, st, at, ct, mt, swap, seed: int, desc: str) -> tuple[GaussianPolicyNet, list[float]]:
+        """One network trained by maximum likelihood from `seed`; its loss per epoch."""
+        torch.manual_seed(seed)
+        rng = np.random.default_rng(seed)
+        net = GaussianPolicyNet(st.shape[1], ct.shape[1], at.shape[-1], self.config)
+        opt = torch.optim.AdamW(net.parameters(), lr=self.config.lr, weight_decay=self.config.weight_decay)
         schedule = None
         if self.config.cosine:
             schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=self.config.epochs)
-        self.losses_ = []
+        chunked = self.config.chunk > 1
+        losses = []
         for _ in trange(self.config.epochs, desc=desc, disable=not self.progress, leave=False):
             total = 0.0
-            # every member its own pass over the steps; summed, each loss drives its own member
-            for idx in zip(*(minibatches(len(s), batch, rng) for _ in range(members)), strict=True):
-                x = [st[i] if swap is None else self._swapped(st, swap, i, rng) for i in idx]
-                target, mask = torch.stack([at[i] for i in idx]), torch.stack([mt[i] for i in idx])
-                out = self.net_(x, [ct[i] for i in idx])
-                loss = members * gaussian_nll(*out, target, mask if chunk > 1 else None)
+            for idx in minibatches(len(st), self.config.batch_size, rng):
+                x = st[idx] if swap is None else self._swapped(st, swap, idx, rng)
+                loss = gaussian_nll(*net(x, ct[idx]), at[idx], mt[idx] if chunked else None)
                 descend(opt, loss)
-                total += loss.item() / members * len(idx[0])
-            self.losses_.append(total / len(s))
+                total += loss.item() * len(idx)
+            losses.append(total / len(st))
             if schedule is not None:
                 schedule.step()
-        self.net_.eval()
-        return self
+        return net.eval(), losses
 
     def _swapped(
         self, states: torch.Tensor, context: torch.Tensor, idx: torch.Tensor, rng: np.random.Generator
@@ -282,7 +296,7 @@ class ConditionedPolicy:
             return out.reshape(len(s), chunk, 2 * n_action)[..., :n_action]
         with torch.no_grad():
             st, ct = torch.as_tensor(s), torch.as_tensor(c)
-            mean, _ = self.net_([st] * self.config.members, [ct] * self.config.members)
+            mean, _ = self.net_(st, ct)
         return mean.mean(dim=0).numpy().reshape(len(s), chunk, n_action)
 
     def chunk_for(self, condition: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
@@ -332,7 +346,7 @@ class ConditionedPolicy:
         policy.n_state_ = int(entry["n_state"])
         policy.relative_ = bool(entry["relative"])
         n_condition, n_action = int(entry["n_condition"]), int(entry["n_action"])
-        policy.net_ = PolicyMembers(policy.n_state_, n_condition, n_action, config)
+        policy.net_ = PolicyMembers.untrained(policy.n_state_, n_condition, n_action, config)
         policy.net_.load_state_dict(tensors)
         policy.net_.eval()
         return policy
