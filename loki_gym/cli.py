@@ -367,10 +367,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser(
         "run",
-        help="the whole method end to end: data, skills, policies, evaluation, report (15-30 min)",
+        help="the whole method end to end: data, skills, policies, evaluation, report (20-40 min)",
         description="Generate (or reuse) demonstrations, discover skills, train beta and the policies, "
         "evaluate on held-out data and in closed loop, and write a report, results.json, figures and a "
-        "rerun recording. Finished stages are reused when their inputs are unchanged. 15 to 30 minutes "
+        "rerun recording. Finished stages are reused when their inputs are unchanged. 20 to 40 minutes "
         "on 2 cores; --quick about 3.",
     )
     _dataset_option(run, old_spelling=True)
