@@ -1,6 +1,7 @@
 """Cost of SkillEnv over stepping bare FrankaKitchen-v1 for the same low-level steps.
 
-    python benchmarks/skill_env_overhead.py [--rounds 5] [--task MSSH] [--out out/skill_env_overhead]
+    python benchmarks/skill_env_overhead.py [--library PATH] [--rounds 5] [--task MSSH]
+        [--out out/skill_env_overhead]
 
 One round: a canonical-playback SkillEnv episode (reset with its perturbed start, then the
 skills: pi and beta every low-level step), its low-level actions recorded; then a bare
@@ -22,10 +23,11 @@ import gymnasium as gym
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _machine import machine, write_record  # noqa: E402
+from _machine import machine, shown_path, write_record  # noqa: E402
 
 import loki_gym  # noqa: F401
 from loki_gym.envs.programs import canonical_program, play
+from loki_gym.envs.skill_env import DEFAULT_LIBRARY
 from loki_gym.kitchen import make_kitchen, parse_task
 
 
@@ -41,8 +43,8 @@ class RecordActions(gym.Wrapper):
         return self.env.step(action)
 
 
-def skill_env_episode(task: str, seed: int) -> tuple[float, list[np.ndarray]]:
-    env = gym.make("LokiKitchenSkills-v0", tasks_to_complete=task, perturb_start=8)
+def skill_env_episode(library: str, task: str, seed: int) -> tuple[float, list[np.ndarray]]:
+    env = gym.make("LokiKitchenSkills-v0", library=library, tasks_to_complete=task, perturb_start=8)
     unwrapped = env.unwrapped
     unwrapped.kitchen = RecordActions(unwrapped.kitchen)
     program = canonical_program(unwrapped, task)
@@ -71,6 +73,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
+    parser.add_argument("--library", default=str(DEFAULT_LIBRARY), help="skill-library folder")
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--task", default="MSSH")
     parser.add_argument("--seed", type=int, default=1_000_000)
@@ -78,10 +81,10 @@ def main() -> None:
     args = parser.parse_args()
     print(f"machine: {machine()}")
     started = time.perf_counter()
-    skill_env_episode(args.task, args.seed)  # warm-up: imports, first env, torch
+    skill_env_episode(args.library, args.task, args.seed)  # warm-up: imports, first env, torch
     wrapped, bare = [], []
     for _ in range(args.rounds):
-        seconds, actions = skill_env_episode(args.task, args.seed)
+        seconds, actions = skill_env_episode(args.library, args.task, args.seed)
         wrapped.append(seconds)
         bare.append(bare_episode(args.task, args.seed, actions))
     a, b = statistics.median(bare), statistics.median(wrapped)
@@ -92,6 +95,7 @@ def main() -> None:
     print(f"  SkillEnv:              {b:.2f} s ({1e3 * b / n:.2f} ms a step)")
     print(f"  overhead: {ratio - 1:+.1%} (median of the rounds' ratios)")
     results = {
+        "library": shown_path(args.library),
         "task": args.task,
         "rounds": args.rounds,
         "low_level_steps": n,
