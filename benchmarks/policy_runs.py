@@ -3,9 +3,8 @@
     python benchmarks/policy_runs.py [--library PATH] [--orders 20] [--episodes 3]
         [--out out/policy_runs]
 
-A library's LOKI-O is the mean of several networks trained side by side (`BCConfig.members`,
-each from its own initialisation and minibatch order: what separate training runs differ
-by). Each member alone, then all of them as the library runs them, play the same random
+A library's LOKI-O is the mean of several networks, each a training run of its own seed
+(`BCConfig.members`). Each member alone, then all of them as the library runs them, play the same random
 unseen orders (`loki_gym.composition`'s draw, seeds from 1,000,000 up) with the library's
 beta, initiation sets and approach. Prints all-four success per member and for the mean,
 and writes the record `policy_runs.json`.
@@ -24,19 +23,6 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine, shown_path, write_record  # noqa: E402
-
-MEMBER = "members.{}."
-
-
-def member_policy(policy, i: int):
-    """Member `i` of a fitted `ConditionedPolicy` as a policy of its own."""
-    from skills.policy import ConditionedPolicy
-
-    entry, tensors = policy.to_saved()
-    entry = entry | {"config": dataclasses.asdict(dataclasses.replace(policy.config, members=1))}
-    prefix = MEMBER.format(i)
-    own = {MEMBER.format(0) + k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)}
-    return ConditionedPolicy.from_saved(entry, own)
 
 
 def main() -> None:
@@ -71,7 +57,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp, worker_pool(backend=backend_from_options(args)) as pool:
         paths = {}
         for i in range(members):
-            alone = dataclasses.replace(library, policy=member_policy(library.policy, i))
+            alone = dataclasses.replace(library, policy=library.policy.member(i))
             paths[f"member {i}"] = alone.save(Path(tmp) / f"member{i}")
         paths[f"mean of the {members}"] = library.path
         for name, path in paths.items():

@@ -15,7 +15,7 @@ absolute targets (`ChunkedActor`).
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 import torch
@@ -295,8 +295,7 @@ class ConditionedPolicy:
             out = np.mean([numpy_copy(self, net.body)(x) for net in self.net_.members], axis=0)
             return out.reshape(len(s), chunk, 2 * n_action)[..., :n_action]
         with torch.no_grad():
-            st, ct = torch.as_tensor(s), torch.as_tensor(c)
-            mean, _ = self.net_(st, ct)
+            mean, _ = self.net_(torch.as_tensor(s), torch.as_tensor(c))
         return mean.mean(dim=0).numpy().reshape(len(s), chunk, n_action)
 
     def chunk_for(self, condition: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
@@ -320,6 +319,14 @@ class ConditionedPolicy:
         biases = [np.stack(layer)[:, None, :] for layer in zip(*(b for _, b in folded), strict=True)]
         stacked = NumpyMLP.from_arrays(weights, biases)
         return lambda state: stacked(np.reshape(state, (1, 1, -1))).mean(axis=0).reshape(chunk, n_action)
+
+    def member(self, i: int) -> ConditionedPolicy:
+        """Member `i` alone, as a fitted policy of one network (sharing its weights)."""
+        seed = member_seed(self.random_state, i)
+        alone = ConditionedPolicy(replace(self.config, members=1), random_state=seed)
+        alone.n_state_, alone.relative_ = self.n_state_, self.relative_
+        alone.net_ = PolicyMembers([self.net_.members[i]], self.net_.n_input)
+        return alone
 
     def act(self, state: np.ndarray, condition: np.ndarray) -> np.ndarray:
         """The mean action (n, A) for states (n, d): with chunking, the chunk's first action."""

@@ -241,6 +241,8 @@ def test_members_train_apart_and_the_policy_acts_on_their_mean():
         each = np.stack([net(s, c)[0].numpy() for net in policy.net_.members])
     assert min(np.abs(each[i] - each[j]).max() for i, j in ((0, 1), (0, 2), (1, 2))) > 1e-3
     np.testing.assert_allclose(policy.act_chunk(probe, cond), each.mean(axis=0), rtol=1e-5, atol=1e-6)
+    for i in range(3):
+        np.testing.assert_array_equal(policy.member(i).act_chunk(probe, cond), each[i])
     again = ConditionedPolicy(config, random_state=4).fit(states, act, conds)
     np.testing.assert_array_equal(again.act_chunk(probe, cond), policy.act_chunk(probe, cond))
     entry, tensors = policy.to_saved()
