@@ -36,8 +36,7 @@ class NumpyMLP:
 
     @classmethod
     def from_arrays(cls, weights: list[np.ndarray], biases: list[np.ndarray]) -> NumpyMLP:
-        """The same forward pass over given (in, out) weights and biases, or over a stack of
-        nets: (n, in, out) weights and (n, 1, out) biases run inputs (1, 1, in) to (n, 1, out)."""
+        """The same forward pass over given (in, out) weights and biases."""
         made = cls.__new__(cls)
         made.weights, made.biases = weights, biases
         return made
@@ -63,6 +62,47 @@ class NumpyMLP:
             if i < last:
                 np.maximum(x, 0.0, out=x)
         return x
+
+
+class NumpyMLPMean:
+    """The mean output of several `NumpyMLP`s of one shape, as one forward pass.
+
+    Every net reads the same input, so their first layers run as one (in, n * hidden)
+    product; their hidden layers as one batched product; and the mean of their outputs is
+    one (n * hidden, out) product with the last layers stacked and divided by n. At batch
+    size 1 the cost is in numpy's calls, so this is about a fifth cheaper than running
+    the nets one by one or as a plain stack, and it needs no mean afterwards."""
+
+    def __init__(self, nets: list[NumpyMLP]):
+        if len(nets) < 2:
+            raise ValueError(f"NumpyMLPMean needs at least 2 nets, got {len(nets)} (use the net itself)")
+        n = len(nets)
+        self.n_nets = n
+        self.hidden = nets[0].weights[0].shape[1]
+        self.first = (
+            np.concatenate([m.weights[0] for m in nets], axis=1),
+            np.concatenate([m.biases[0] for m in nets]),
+        )
+        self.middle = [
+            (np.stack([m.weights[i] for m in nets]), np.stack([m.biases[i] for m in nets])[:, None, :])
+            for i in range(1, len(nets[0].weights) - 1)
+        ]
+        self.last = (
+            np.ascontiguousarray(np.concatenate([m.weights[-1] for m in nets]) / np.float32(n)),
+            np.mean([m.biases[-1] for m in nets], axis=0, dtype=np.float32),
+        )
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Inputs (batch, in) -> the nets' mean output (batch, out)."""
+        x = np.asarray(x, dtype=np.float32)
+        batch = len(x)
+        h = x @ self.first[0] + self.first[1]
+        np.maximum(h, 0.0, out=h)
+        h = h.reshape(batch, self.n_nets, self.hidden).transpose(1, 0, 2)  # (nets, batch, hidden)
+        for w, b in self.middle:
+            h = h @ w + b
+            np.maximum(h, 0.0, out=h)
+        return h.transpose(1, 0, 2).reshape(batch, -1) @ self.last[0] + self.last[1]
 
 
 #: Batches up to this size run through `NumpyMLP` rather than torch.

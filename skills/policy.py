@@ -22,7 +22,7 @@ import torch
 from torch import nn
 from tqdm.auto import trange
 
-from skills.nets import SMALL_BATCH, NumpyMLP, descend, minibatches, mlp, numpy_copy
+from skills.nets import SMALL_BATCH, NumpyMLP, NumpyMLPMean, descend, minibatches, mlp, numpy_copy
 from skills.saving import config_from
 
 
@@ -310,15 +310,12 @@ class ConditionedPolicy:
             weights, biases = list(conditioned.weights), list(conditioned.biases)  # the outputs change
             # C order, as the full net's (a column pick is not, and BLAS would round differently)
             weights[-1], biases[-1] = np.ascontiguousarray(weights[-1][:, means]), biases[-1][means]
-            folded.append((weights, biases))
+            folded.append(NumpyMLP.from_arrays(weights, biases))
         if len(folded) == 1:
-            one = NumpyMLP.from_arrays(*folded[0])
+            one = folded[0]
             return lambda state: one(np.reshape(state, -1)).reshape(chunk, n_action)
-        # the members as one stack of (members, in, out) layers: a third cheaper than one by one
-        weights = [np.stack(layer) for layer in zip(*(w for w, _ in folded), strict=True)]
-        biases = [np.stack(layer)[:, None, :] for layer in zip(*(b for _, b in folded), strict=True)]
-        stacked = NumpyMLP.from_arrays(weights, biases)
-        return lambda state: stacked(np.reshape(state, (1, 1, -1))).mean(axis=0).reshape(chunk, n_action)
+        mean = NumpyMLPMean(folded)
+        return lambda state: mean(np.reshape(state, (1, -1))).reshape(chunk, n_action)
 
     def member(self, i: int) -> ConditionedPolicy:
         """Member `i` alone, as a fitted policy of one network (sharing its weights)."""

@@ -21,6 +21,7 @@ from skills.hierarchy import (
 )
 from skills.library import SkillLibrary
 from skills.naming import name_skills
+from skills.nets import NumpyMLP, NumpyMLPMean, mlp
 from skills.parallel import fit_all
 from skills.policy import BCConfig, ChunkedActor, ConditionedPolicy, _future
 from skills.primitives import FixedHorizonPrimitives, SkillDynamicsPrimitives
@@ -227,6 +228,17 @@ def test_chunk_for_a_fixed_condition_matches_act_chunk():
             expected = policy.act_chunk(probe, np.tile(np.eye(3)[[k]], (5, 1)))
             got = np.stack([forward(p) for p in probe])
             np.testing.assert_allclose(got, expected.reshape(5, chunk, -1), rtol=1e-5, atol=1e-6)
+
+
+def test_numpy_mlp_mean_is_the_mean_of_its_nets():
+    torch.manual_seed(0)
+    for layers in (1, 3):
+        nets = [NumpyMLP(mlp(5, 4, hidden=8, layers=layers)) for _ in range(3)]
+        x = np.random.default_rng(0).normal(size=(6, 5)).astype(np.float32)
+        expected = np.mean([net(x) for net in nets], axis=0)
+        np.testing.assert_allclose(NumpyMLPMean(nets)(x), expected, rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="at least 2 nets, got 1"):
+        NumpyMLPMean(nets[:1])
 
 
 def test_members_train_apart_and_the_policy_acts_on_their_mean():
