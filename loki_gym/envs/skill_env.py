@@ -122,9 +122,9 @@ class SkillEnv(gym.Env):
         self.max_skill_steps = int(max_skill_steps)
         self.perturb_start = int(perturb_start)
         self.render_mode = render_mode
-        # The kitchen tracks all seven subtasks and never ends an episode itself: the task
-        # can change at every reset, so reward and termination are counted here.
-        self.kitchen = make_kitchen(int(max_kitchen_steps), render_mode=render_mode)
+        # The task can change at every reset, so reward and termination are counted here and
+        # the kitchen tracks no subtask (checking them each step would cost it a few percent).
+        self.kitchen = make_kitchen(int(max_kitchen_steps), render_mode=render_mode, tasks_to_complete=[])
         self.action_space = spaces.Discrete(self.library.n_skills)
         inner = self.kitchen.observation_space["observation"]
         low = np.concatenate([inner.low, np.zeros(len(SUBTASKS))]).astype(np.float64)

@@ -42,7 +42,7 @@ class KitchenTaskEnv(gym.Env):
         self.tasks_to_complete = parse_task(tasks_to_complete)
         self._default_task = self.tasks_to_complete
         self.perturb_start = int(perturb_start)
-        self.kitchen = make_kitchen(int(max_kitchen_steps))
+        self.kitchen = make_kitchen(int(max_kitchen_steps), tasks_to_complete=[])  # counted here
         self.action_space = self.kitchen.action_space
         inner = self.kitchen.observation_space["observation"]
         low = np.concatenate([inner.low, np.zeros(len(SUBTASKS))])
