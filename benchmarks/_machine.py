@@ -37,13 +37,17 @@ def machine() -> str:
 
 
 def commit() -> str:
-    """The checked-out commit, with "+changes" when the work tree differs from it."""
+    """The checked-out commit, with "+changes" when the work tree differs from it outside
+    the docs (records written there by a benchmark run earlier do not change the code)."""
     try:
         head = subprocess.run(
             ["git", "rev-parse", "--short=12", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True, text=True
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", ".", ":!docs"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
         ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
