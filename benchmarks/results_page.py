@@ -136,7 +136,7 @@ def random_orders(record: dict) -> str:
         levels = ", ".join(f"p{k} {pct(np.mean(counts >= k))}" for k in range(1, 5))
         lines.append(f"Subtasks done per episode, all orders: {levels}.")
     for w in refs:
-        lines.append(f"{heads[w].capitalize()}: mean {100 * s[f'{w}_mean']:.1f}%.")
+        lines.append(f"{heads[w][:1].upper() + heads[w][1:]}: mean {100 * s[f'{w}_mean']:.1f}%.")
     return "\n".join(lines)
 
 
