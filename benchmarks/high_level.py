@@ -119,6 +119,11 @@ def main() -> None:
         f"{learned['seconds']:.0f} s; held-out all four {learned['final']['all']:.1%}, "
         f"subtasks {learned['final']['subtasks']:.2f}"
     )
+    split = learned["seconds_split"]
+    print(
+        f"training time: simulator {split['simulator']:.0f} s, learner {split['learner']:.0f} s, "
+        f"held-out evaluations {split['evaluation']:.0f} s"
+    )
     from loki_gym.envs.skill_env import DEFAULT_LIBRARY
     from loki_gym.high_level.tasks import split_tasks
 

@@ -128,6 +128,9 @@ def test_training_writes_a_policy_and_its_curve(tiny_library, tmp_path):
     assert [p["skill_steps"] for p in result["curve"]] == [0, 4, 8]
     assert result["low_level_steps"] == result["curve"][-1]["low_level_steps"] >= 8
     assert len(result["final"]["tasks"]) == 2 and 0.0 <= result["final"]["all"] <= 1.0
+    split = result["seconds_split"]
+    assert min(split.values()) >= 0 and split["simulator"] > 0 and split["evaluation"] > 0
+    assert sum(split.values()) == pytest.approx(result["seconds"])
     assert {p.name for p in (tmp_path / "hl").iterdir()} == {"policy", "curve.json", "curve.png", "curve.rrd"}
     policy = HighLevelPolicy.load(tmp_path / "hl" / "policy")
     assert policy.settings["config"]["skill_steps"] == 8

@@ -151,8 +151,17 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
         )
 
     low_level_steps = [0]
+    # Wall time in the envs' rollouts (the kitchen and the skills' policies) and in the held-out
+    # evaluations (not counted in the rollouts they interrupt); the rest is the learner's.
+    seconds_in = {"rollouts": 0.0, "evaluation": 0.0}
 
     class Evaluate(BaseCallback):
+        def _on_rollout_start(self) -> None:
+            self.rollout_started = time.perf_counter()
+
+        def _on_rollout_end(self) -> None:
+            seconds_in["rollouts"] += time.perf_counter() - self.rollout_started
+
         def _on_step(self) -> bool:
             low_level_steps[0] += sum(int(i.get("low_level_steps", 0)) for i in self.locals["infos"])
             if self.num_timesteps // config.eval_every > len(curve) - 1:
@@ -161,7 +170,11 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
                     "low_level_steps": low_level_steps[0],
                     "seconds": time.perf_counter() - started,
                 }
+                evaluation_started = time.perf_counter()
                 curve.append(point | score(config.eval_episodes))
+                took = time.perf_counter() - evaluation_started
+                seconds_in["evaluation"] += took
+                self.rollout_started += took  # not the rollout's
             return True
 
     try:
@@ -169,6 +182,7 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
             curve.append(
                 {"skill_steps": 0, "low_level_steps": 0, "seconds": 0.0} | score(config.eval_episodes)
             )
+            seconds_in["evaluation"] += time.perf_counter() - started
             model.learn(config.skill_steps, callback=Evaluate(), progress_bar=progress)
             envs.close()
             seconds = time.perf_counter() - started
@@ -182,6 +196,12 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
         "curve": curve,
         "final": final,
         "seconds": seconds,
+        # the simulator: the kitchen stepped by the skills' policies (and the learner's choices)
+        "seconds_split": {
+            "simulator": seconds_in["rollouts"],
+            "learner": seconds - seconds_in["rollouts"] - seconds_in["evaluation"],
+            "evaluation": seconds_in["evaluation"],
+        },
         "low_level_steps": low_level_steps[0],
     }
 
