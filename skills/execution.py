@@ -41,13 +41,13 @@ class Approach:
     Behaviour cloning knows only the states it was shown: a skill composed in a new order
     starts where no demonstration started it, and even a hand-over a few hundredths of a
     radian off the demonstrated starts can tip a grasp. Before every skill, the arm moves in
-    joint space straight to the nearest position the skill was demonstrated from, unless it
-    is already there."""
+    joint space straight to the nearest position the skill was demonstrated from: at least
+    one step, however near it already is."""
 
     speed: float = 0.5
     """Largest action (of the env's [-1, 1]) per joint and step while approaching."""
     tolerance: float = 0.03
-    """The approach ends (or is skipped) when every joint is this near the goal ..."""
+    """The approach ends when every joint is this near the goal after a step ..."""
     max_steps: int = 100
     """... or after this many low-level steps (the position servo's steady-state error under
     gravity can exceed `tolerance`; the arm then holds still at the goal until this)."""
@@ -78,7 +78,7 @@ class SkillRun:
         self.config = library.termination.config
         self.max_steps = max_steps
         self.approach = approach
-        self.goal = None if approach is None else library.approach_goal(self.start, skill, approach.tolerance)
+        self.goal = None if approach is None else library.approach_goal(self.start, skill)
         self.approach_steps = 0
         self.steps = 0
         """Policy steps run so far."""

@@ -139,15 +139,14 @@ class SkillLibrary:
 
         return control
 
-    def approach_goal(self, observation: np.ndarray, skill: int, tolerance: float) -> np.ndarray | None:
+    def approach_goal(self, observation: np.ndarray, skill: int) -> np.ndarray | None:
         """The usable demonstrated start of `skill` nearest to the robot (raw joint positions);
-        None when every joint is already within `tolerance` of it, or the library keeps no starts."""
+        None when the library keeps no starts."""
         self._check_skill(skill)
         if self.initiation is None or self.action_positions is None:
             return None
         position = np.asarray(observation, dtype=np.float64)[list(self.action_positions.dims)]
-        goal = self.initiation.nearest(position, skill)
-        return None if np.abs(goal - position).max() < tolerance else goal
+        return self.initiation.nearest(position, skill)
 
     def _per_skill(self, kind: str, skill: int, make: Callable[[int], object]):
         """What `make(skill)` returns, made once per library object (a library is not changed

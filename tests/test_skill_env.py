@@ -16,6 +16,7 @@ import loki_gym  # noqa: F401
 from loki_gym.envs import Approach, SkillEnv
 from loki_gym.envs.programs import canonical_program, compose_program, play, play_many
 from loki_gym.kitchen import SUBTASKS
+from skills.execution import SkillRun
 
 TASK = ["light switch", "slide cabinet"]
 
@@ -154,15 +155,23 @@ def test_a_skill_started_far_from_its_starts_approaches_them_first(tiny_library)
     plain.close()
 
 
-def test_a_skill_approaches_unless_every_joint_is_at_a_demonstrated_start(tiny_library):
+def test_a_skill_approaches_its_nearest_start_for_at_least_one_step(tiny_library):
     sets, dims = tiny_library.initiation, list(tiny_library.action_positions.dims)
-    start = sets.nearest(sets.positions[0], int(sets.skills[0]))
+    skill = int(sets.skills[0])
+    start = sets.nearest(sets.positions[0], skill)
     obs = np.zeros(59)
-    obs[dims] = start + 0.01
-    assert tiny_library.approach_goal(obs, int(sets.skills[0]), tolerance=0.03) is None
-    obs[dims[0]] += 0.05  # one joint a few hundredths off: approach that start
-    goal = tiny_library.approach_goal(obs, int(sets.skills[0]), tolerance=0.03)
-    np.testing.assert_allclose(goal, start)
+    obs[dims] = start + 0.01  # within tolerance of that start already: still approached
+    np.testing.assert_allclose(tiny_library.approach_goal(obs, skill), start)
+    run = SkillRun(tiny_library, skill, obs, Approach())
+    assert run.approaching
+    obs[dims] = start + 0.02  # a step that ends within tolerance ends the approach
+    assert not run.advance(obs) and not run.approaching and run.approach_steps == 1
+    run = SkillRun(tiny_library, skill, obs, Approach(max_steps=3))
+    obs[dims[0]] += 0.05  # one joint a few hundredths off: the approach goes on
+    run.advance(obs)
+    assert run.approaching
+    run.advance(obs), run.advance(obs)
+    assert not run.approaching and run.approach_steps == 3  # held at most max_steps
 
 
 def test_bad_settings_are_named(tiny_library):
