@@ -23,6 +23,11 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
 
+def durations(infos: list[dict[str, Any]]) -> np.ndarray:
+    """Each skill step's k from its `info["low_level_steps"]` (a step without it counts as one)."""
+    return np.array([max(1, int(info.get("low_level_steps", 1))) for info in infos], dtype=np.float32)
+
+
 class SemiMDPReplayBuffer(ReplayBuffer):
     """`ReplayBuffer` whose samples carry `discounts` = gamma ** k per transition, k from the
     transition's `info["low_level_steps"]` (a transition without it counts as one step)."""
@@ -35,7 +40,7 @@ class SemiMDPReplayBuffer(ReplayBuffer):
         self.durations = np.ones((self.buffer_size, self.n_envs), dtype=np.float32)
 
     def add(self, obs, next_obs, action, reward, done, infos: list[dict[str, Any]]) -> None:
-        self.durations[self.pos] = [max(1, int(info.get("low_level_steps", 1))) for info in infos]
+        self.durations[self.pos] = durations(infos)
         super().add(obs, next_obs, action, reward, done, infos)
 
     def _get_samples(self, batch_inds: np.ndarray, env=None) -> ReplayBufferSamples:
@@ -62,11 +67,7 @@ class SemiMDPRolloutBuffer(RolloutBuffer):
     its `durations` entry, which `RecordDurations` fills from the step's infos (SB3's
     on-policy loop hands the buffer no infos)."""
 
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
-        self.durations = np.ones((self.buffer_size, self.n_envs), dtype=np.float32)
-
-    def reset(self) -> None:
+    def reset(self) -> None:  # SB3's __init__ calls it too
         super().reset()
         self.durations = np.ones((self.buffer_size, self.n_envs), dtype=np.float32)
 
@@ -91,8 +92,8 @@ class RecordDurations(BaseCallback):
 
     def _on_step(self) -> bool:
         buffer, infos = self.model.rollout_buffer, self.locals["infos"]
-        durations = np.array([max(1, int(i.get("low_level_steps", 1))) for i in infos], dtype=np.float32)
-        buffer.durations[buffer.pos] = durations
+        k = durations(infos)
+        buffer.durations[buffer.pos] = k
         gamma = self.model.gamma
         for idx, done in enumerate(self.locals["dones"]):
             info = infos[idx]
@@ -100,5 +101,5 @@ class RecordDurations(BaseCallback):
                 terminal = self.model.policy.obs_to_tensor(info["terminal_observation"])[0]
                 with th.no_grad():
                     value = float(self.model.policy.predict_values(terminal)[0])
-                self.locals["rewards"][idx] += (gamma ** durations[idx] - gamma) * value
+                self.locals["rewards"][idx] += (gamma ** k[idx] - gamma) * value
         return True
