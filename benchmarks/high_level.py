@@ -8,13 +8,14 @@ subtasks drawn from 25 of the 35 sets) is judged on the 10 held-out sets, never 
 `--episodes` episodes each on seeds disjoint from training. In the same run, on the same
 tasks and seeds:
 - the skills' ceiling: every order of each task the experts can do, tried on selection
-  seeds (5 episodes each), the best one measured on the evaluation seeds;
+  seeds (2 episodes each), the best one measured on the evaluation seeds;
 - uniformly random skills, as many decisions (8) as the policy gets;
 - PPO on bare FrankaKitchen-v1's raw actions (`loki_gym.high_level.flat`): the same
   observation, start, reward and tasks, for as many low-level steps as the DQN's training
   used.
-Prints each and writes the record `high_level.json`, the learning curve (curve.png,
-curve.rrd) and the policy (`loki play TASK --policy OUT/policy`).
+Prints each and writes the record `high_level.json` and the learning curve
+`high_level_curve.png` to `--out`, and the training's output to `--training`: the policy
+(`loki play TASK --policy TRAINING/policy`) and the curve (curve.json, curve.png, curve.rrd).
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from _machine import machine, write_record  # noqa: E402
 SELECTION_SEEDS = 1_900_000
 
 
-def best_orders(pool, library_path, tasks, episodes: int, perturb: int, select_episodes: int = 5) -> dict:
+def best_orders(pool, library_path, tasks, episodes: int, perturb: int, select_episodes: int = 2) -> dict:
     """Per task, the order of its subtasks (of those the experts can do) whose skills do best
     on the selection seeds, then measured on the evaluation seeds."""
     from loki_gym.composition import _feasible
@@ -93,7 +94,9 @@ def flat_ppo(train_tasks, held_out, low_level_steps: int, episodes: int, perturb
 
 
 def main() -> None:
-    from loki_gym.high_level.train import TrainConfig, evaluate, train
+    from loki_gym.envs.skill_env import DEFAULT_LIBRARY
+    from loki_gym.high_level.tasks import split_tasks
+    from loki_gym.high_level.train import TrainConfig, evaluate, plot_curve, train
     from loki_gym.players import worker_pool
 
     parser = argparse.ArgumentParser(
@@ -101,32 +104,34 @@ def main() -> None:
     )
     parser.add_argument("--library", help="skill-library folder (default: the shipped one)")
     parser.add_argument(
-        "--skill-steps", type=int, default=TrainConfig.skill_steps, help="DQN training budget"
+        "--skill-steps", type=int, default=TrainConfig.skill_steps, help="training budget of each seed"
     )
     parser.add_argument("--episodes", type=int, default=20, help="episodes per held-out task (default 20)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default="out/high_level", help="folder for the policy, curve and record")
+    parser.add_argument(
+        "--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds (default 0 1 2)"
+    )
+    parser.add_argument("--out", default="out/high_level", help="folder for the record and the curves' PNG")
+    parser.add_argument("--training", help="folder for each seed's policy and curve (default: OUT/training)")
     args = parser.parse_args()
+    training = Path(args.training or Path(args.out) / "training")
     print(f"machine: {machine()}")
     started = time.perf_counter()
-    config = TrainConfig(
-        library=args.library, skill_steps=args.skill_steps, seed=args.seed, final_eval_episodes=args.episodes
-    )
-    learned = train(config, Path(args.out) / "training")
-    held_out = [tuple(t) for t in learned["held_out"]]
-    print(
-        f"DQN over the skills: {args.skill_steps} skill steps ({learned['low_level_steps']} low-level) in "
-        f"{learned['seconds']:.0f} s; held-out all four {learned['final']['all']:.1%}, "
-        f"subtasks {learned['final']['subtasks']:.2f}"
-    )
-    split = learned["seconds_split"]
-    print(
-        f"training time: simulator {split['simulator']:.0f} s, learner {split['learner']:.0f} s, "
-        f"held-out evaluations {split['evaluation']:.0f} s"
-    )
-    from loki_gym.envs.skill_env import DEFAULT_LIBRARY
-    from loki_gym.high_level.tasks import split_tasks
-
+    learned = []
+    for seed in args.seeds:
+        config = TrainConfig(
+            library=args.library, skill_steps=args.skill_steps, seed=seed, final_eval_episodes=args.episodes
+        )
+        run = train(config, training / f"seed{seed}")
+        split = run["seconds_split"]
+        print(
+            f"seed {seed}: DQN over the skills, {args.skill_steps} skill steps "
+            f"({run['low_level_steps']} low-level) in {run['seconds']:.0f} s (simulator "
+            f"{split['simulator']:.0f} s, learner {split['learner']:.0f} s, held-out evaluations "
+            f"{split['evaluation']:.0f} s); held-out all four {run['final']['all']:.1%}, "
+            f"subtasks {run['final']['subtasks']:.2f}"
+        )
+        learned.append(run)
+    held_out = [tuple(t) for t in learned[0]["held_out"]]
     library_path = args.library or str(DEFAULT_LIBRARY)
     with worker_pool() as pool:
         ceiling = best_orders(pool, library_path, held_out, args.episodes, config.perturb_start)
@@ -137,25 +142,35 @@ def main() -> None:
     print(f"random skills: all four {random_skills['all']:.1%}, subtasks {random_skills['subtasks']:.2f}")
     train_tasks, _ = split_tasks(config.held_out, config.split_seed)
     flat = flat_ppo(
-        train_tasks, held_out, learned["low_level_steps"], args.episodes, config.perturb_start, args.seed
+        train_tasks,
+        held_out,
+        learned[0]["low_level_steps"],
+        args.episodes,
+        config.perturb_start,
+        args.seeds[0],
     )
     print(
-        f"PPO on raw actions ({flat['low_level_steps']} steps, {flat['seconds']:.0f} s): "
-        f"all four {flat['all']:.1%}, subtasks {flat['subtasks']:.2f}"
+        f"PPO on raw actions ({flat['low_level_steps']} steps, seed {args.seeds[0]}, "
+        f"{flat['seconds']:.0f} s): all four {flat['all']:.1%}, subtasks {flat['subtasks']:.2f}"
     )
-    ratio = learned["final"]["all"] / ceiling["all"] if ceiling["all"] else None
-    print(f"learned / best fixed orders: {'-' if ratio is None else f'{ratio:.2f}'}")
+    ratios = [run["final"]["all"] / ceiling["all"] if ceiling["all"] else None for run in learned]
+    print(
+        "learned / best fixed orders, per seed: "
+        + ", ".join("-" if r is None else f"{r:.2f}" for r in ratios)
+    )
     results = {
+        "seeds": args.seeds,
         "learned": learned,
         "best_fixed_orders": ceiling,
         "random_skills": random_skills,
-        "flat_ppo": flat,
-        "ratio_to_best_orders": ratio,
+        "flat_ppo": flat | {"seed": args.seeds[0]},
+        "ratios_to_best_orders": ratios,
     }
-    path = write_record(
-        Path(args.out) / "high_level.json", "high_level", results, time.perf_counter() - started
-    )
-    print(f"wrote {path}")
+    out = Path(args.out)
+    path = write_record(out / "high_level.json", "high_level", results, time.perf_counter() - started)
+    image = out / "high_level_curve.png"
+    plot_curve({f"seed {seed}": run["curve"] for seed, run in zip(args.seeds, learned, strict=True)}, image)
+    print(f"wrote {path}, {image} and {training}")
 
 
 if __name__ == "__main__":

@@ -3,8 +3,9 @@
     python benchmarks/results_page.py [--records docs/results] [--page docs/results.md] [--check]
 
 Reads the records the benchmarks write (`--out docs/results`: skill_env_success.json,
-handovers.json with handovers.png, random_orders.json, skill_env_overhead.json,
-backends.json) and writes the page; a record that is missing leaves its section out.
+handovers.json with handovers.png, random_orders.json, high_level.json with
+high_level_curve.png, skill_env_overhead.json, backends.json) and writes the page; a record
+that is missing leaves its section out.
 `--check` writes nothing and exits 1 when the page differs from what the records make.
 """
 
@@ -187,6 +188,63 @@ def backends(record: dict) -> str:
     return "\n".join(lines)
 
 
+def high_level(record: dict, image: Path | None) -> str:
+    r = record["results"]
+    runs, ceiling, seeds = r["learned"], r["best_fixed_orders"], r["seeds"]
+    config = runs[0]["config"]
+    flat = r["flat_ppo"]
+    episodes = len(ceiling["tasks"][0]["subtasks_done"])
+    lines = [
+        "## One high-level policy for every task",
+        "",
+        f"DQN over the skills, {config['skill_steps']:,} skill steps per training "
+        f"seed, trained on {35 - len(runs[0]['held_out'])} of the 35 sets of four subtasks and judged on "
+        f"the {len(runs[0]['held_out'])} held out, {episodes} episodes each, all-four success; the "
+        f"references on the same tasks and seeds. {provenance(record)}",
+        "",
+        "| held-out task | "
+        + " | ".join(f"learned, seed {s}" for s in seeds)
+        + " | best fixed order | random skills | PPO on raw actions |",
+        "|" + " --- |" * (len(seeds) + 4),
+    ]
+    rows = zip(
+        *(run["final"]["tasks"] for run in runs),
+        ceiling["tasks"],
+        r["random_skills"]["tasks"],
+        flat["tasks"],
+        strict=True,
+    )
+    for *own, best, random_row, flat_row in rows:
+        cells = [pct(o["all"]) for o in own]
+        cells += [
+            f"{pct(best['all'])} ({', '.join(best['order'])})",
+            pct(random_row["all"]),
+            pct(flat_row["all"]),
+        ]
+        lines.append(f"| {', '.join(best['task'])} | " + " | ".join(cells) + " |")
+    ratios = ", ".join("-" if x is None else f"{x:.2f}" for x in r["ratios_to_best_orders"])
+    minutes = [run["seconds"] / 60 for run in runs]
+    share = np.mean([run["seconds_split"]["simulator"] / run["seconds"] for run in runs])
+    learner = np.mean([run["seconds_split"]["learner"] / run["seconds"] for run in runs])
+    lines += [
+        "",
+        "**Learned, per training seed: all four "
+        + ", ".join(pct(run["final"]["all"]) for run in runs)
+        + " (subtasks an episode "
+        + ", ".join(f"{run['final']['subtasks']:.2f}" for run in runs)
+        + f"); the best fixed orders {pct(ceiling['all'])} ({ceiling['subtasks']:.2f}): ratios {ratios}.**",
+        f"Random skills: {pct(r['random_skills']['all'])} ({r['random_skills']['subtasks']:.2f} subtasks). "
+        f"PPO on raw actions for {flat['low_level_steps']:,} kitchen steps, as many as seed {flat['seed']}'s "
+        f"training ({flat['seconds'] / 60:.0f} min): {pct(flat['all'])} ({flat['subtasks']:.2f} subtasks).",
+        f"Training took {min(minutes):.0f}-{max(minutes):.0f} min a seed on the machine above: "
+        f"{share:.0%} of it in the kitchen and the skills' policies, {learner:.1%} in the learner, the rest "
+        "in the held-out evaluations along the way.",
+    ]
+    if image is not None:
+        lines += ["", f"![learning curves on the held-out tasks](results/{image.name})"]
+    return "\n".join(lines)
+
+
 def page(records: Path) -> str:
     def load(name: str) -> dict | None:
         path = records / f"{name}.json"
@@ -200,6 +258,9 @@ def page(records: Path) -> str:
         sections.append(handovers(r, image if image.exists() else None))
     if (r := load("random_orders")) is not None:
         sections.append(random_orders(r))
+    if (r := load("high_level")) is not None:
+        image = records / "high_level_curve.png"
+        sections.append(high_level(r, image if image.exists() else None))
     if (r := load("skill_env_overhead")) is not None:
         sections.append(overhead(r))
     if (r := load("backends")) is not None:

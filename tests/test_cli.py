@@ -113,7 +113,7 @@ def test_play_with_a_high_level_policy(tiny_library, tmp_path, capsys):
     model = DQN(
         "MlpPolicy", SkillEnv(tiny_library, tasks_to_complete="random"), policy_kwargs={"net_arch": [8]}
     )
-    HighLevelPolicy.from_model(model, tiny_library, []).save(tmp_path / "policy")
+    HighLevelPolicy.from_dqn(model, tiny_library, []).save(tmp_path / "policy")
     play = ["play", "kettle,light switch", "--policy", str(tmp_path / "policy"), "--perturb-start", "0"]
     assert main([*play, "--library", str(tiny_library.path)]) == 0
     assert "high-level policy" in capsys.readouterr().out

@@ -1,4 +1,4 @@
-"""Learning over the skills: the semi-MDP discount that reaches stable-baselines3's DQN and PPO."""
+"""Learning over the skills: the semi-MDP discount that reaches stable-baselines3's DQN."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import torch
 from gymnasium import spaces
-from stable_baselines3 import DQN, PPO
+from stable_baselines3 import DQN
 
-from loki_gym.high_level.semi_mdp import RecordDurations, SemiMDPReplayBuffer, SemiMDPRolloutBuffer
+from loki_gym.high_level.semi_mdp import SemiMDPReplayBuffer
 
 
 def test_each_transition_is_discounted_by_its_duration():
@@ -36,10 +36,10 @@ class _Durations(gym.Env):
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
-        return np.ones(2, dtype=np.float32), {}
+        return np.zeros(2, dtype=np.float32), {}
 
     def step(self, action):
-        return np.ones(2, dtype=np.float32), 0.0, False, True, {"low_level_steps": 3 if action == 0 else 300}
+        return np.zeros(2, dtype=np.float32), 0.0, False, True, {"low_level_steps": 3 if action == 0 else 300}
 
 
 def test_dqn_reads_the_discount_from_the_buffer(monkeypatch):
@@ -64,66 +64,6 @@ def test_dqn_reads_the_discount_from_the_buffer(monkeypatch):
     torch.testing.assert_close(seen[0].discounts, 0.9**steps)
 
 
-class _TwoSteps(gym.Env):
-    """Episodes of two skill steps: the first takes 3 or 300 low-level steps (by the action)
-    and pays nothing, the second takes one and pays 1."""
-
-    observation_space = spaces.Box(-1, 1, (2,), dtype=np.float32)
-    action_space = spaces.Discrete(2)
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.t = 0
-        return np.ones(2, dtype=np.float32), {}
-
-    def step(self, action):
-        self.t += 1
-        if self.t == 1:
-            return (
-                np.ones(2, dtype=np.float32),
-                0.0,
-                False,
-                False,
-                {"low_level_steps": 3 if action == 0 else 300},
-            )
-        return np.ones(2, dtype=np.float32), 1.0, True, False, {"low_level_steps": 1}
-
-
-def _ppo(env, gamma: float) -> PPO:
-    """A PPO that does not learn (learning rate 0), so the values it bootstrapped stay readable."""
-    model = PPO(
-        "MlpPolicy",
-        env,
-        n_steps=32,
-        batch_size=32,
-        n_epochs=1,
-        gamma=gamma,
-        gae_lambda=1.0,
-        learning_rate=0.0,
-        rollout_buffer_class=SemiMDPRolloutBuffer,
-        seed=0,
-    )
-    return model.learn(32, callback=RecordDurations())
-
-
-def test_ppo_returns_are_discounted_by_each_steps_duration():
-    buffer = _ppo(_TwoSteps(), gamma=0.99).rollout_buffer
-    first = np.flatnonzero(buffer.episode_starts[:-1, 0])  # the last step's episode is cut off
-    k = np.where(buffer.actions[first, 0] == 0, 3.0, 300.0)
-    assert {3.0, 300.0} <= set(k.tolist())
-    np.testing.assert_allclose(buffer.returns[first, 0], 0.99**k, rtol=1e-5)  # 0 now, 1 after k
-
-
-def test_ppo_bootstraps_a_time_limit_by_the_steps_duration():
-    model = _ppo(_Durations(), gamma=0.99)  # one skill step an episode, cut by a time limit
-    buffer = model.rollout_buffer
-    with torch.no_grad():
-        value = float(model.policy.predict_values(model.policy.obs_to_tensor(np.ones(2, np.float32))[0])[0])
-    assert abs(value) > 1e-3  # a zero value would hide the discount
-    k = np.where(buffer.actions[:, 0] == 0, 3.0, 300.0)
-    np.testing.assert_allclose(buffer.returns[:, 0], 0.99**k * value, rtol=1e-4, atol=1e-6)
-
-
 def test_held_out_tasks_are_never_drawn_for_training(tiny_library):
     from loki_gym.envs import SkillEnv
     from loki_gym.high_level.tasks import TaskSampler, split_tasks
@@ -139,16 +79,15 @@ def test_held_out_tasks_are_never_drawn_for_training(tiny_library):
         split_tasks(35, seed=0)
 
 
-@pytest.mark.parametrize("algorithm", [DQN, PPO])
-def test_a_saved_policy_acts_as_the_trained_one(tiny_library, tmp_path, algorithm):
+def test_a_saved_policy_acts_as_the_trained_one(tiny_library, tmp_path):
     from loki_gym.envs import SkillEnv
     from loki_gym.high_level.policy import HighLevelPolicy
     from skills.saving import SavedFileError
 
     env = SkillEnv(tiny_library, tasks_to_complete="random")
-    model = algorithm("MlpPolicy", env, policy_kwargs={"net_arch": [16]}, seed=0)
+    model = DQN("MlpPolicy", env, policy_kwargs={"net_arch": [16]}, seed=0)
     trained_on = [("kettle", "microwave", "light switch", "top burner")]
-    HighLevelPolicy.from_model(model, tiny_library, trained_on).save(tmp_path / "policy")
+    HighLevelPolicy.from_dqn(model, tiny_library, trained_on).save(tmp_path / "policy")
     loaded = HighLevelPolicy.load(tmp_path / "policy")
     observations = [env.observation_space.sample() for _ in range(8)]
     assert [loaded.act(o) for o in observations] == [
@@ -158,24 +97,19 @@ def test_a_saved_policy_acts_as_the_trained_one(tiny_library, tmp_path, algorith
     assert loaded.settings["trained_on"] == [list(t) for t in trained_on]
     with pytest.raises(ValueError, match="observation must have 66 values"):
         loaded.act(np.zeros(3))
-    (tmp_path / "policy" / "net.pt").write_bytes(b"not torch")
+    (tmp_path / "policy" / "q_net.pt").write_bytes(b"not torch")
     with pytest.raises(SavedFileError, match="corrupted"):
         HighLevelPolicy.load(tmp_path / "policy")
 
 
-@pytest.mark.parametrize("algorithm", ["dqn", "ppo"])
-def test_training_writes_a_policy_and_its_curve(tiny_library, tmp_path, algorithm):
+def test_training_writes_a_policy_and_its_curve(tiny_library, tmp_path):
     """A few skill steps of the real loop: the outputs, and an output folder refused up front."""
     from loki_gym.high_level.policy import HighLevelPolicy
     from loki_gym.high_level.train import TrainConfig, train
     from skills.saving import SavedFileError
 
-    with pytest.raises(ValueError, match=r"algorithm must be one of \('dqn', 'ppo'\), got 'sac'"):
-        TrainConfig(algorithm="sac")
     config = TrainConfig(
         library=str(tiny_library.path),
-        algorithm=algorithm,
-        n_steps=2,
         skill_steps=8,
         learning_starts=4,
         batch_size=4,
@@ -200,7 +134,6 @@ def test_training_writes_a_policy_and_its_curve(tiny_library, tmp_path, algorith
     assert {p.name for p in (tmp_path / "hl").iterdir()} == {"policy", "curve.json", "curve.png", "curve.rrd"}
     policy = HighLevelPolicy.load(tmp_path / "hl" / "policy")
     assert policy.settings["config"]["skill_steps"] == 8
-    assert policy.settings["algorithm"] == algorithm.upper()
     assert not {tuple(t) for t in policy.settings["trained_on"]} & {tuple(t) for t in result["held_out"]}
 
 

@@ -1,12 +1,11 @@
 """A saved high-level policy: which skill to run next, from SkillEnv's observation.
 
 A folder holding `policy.json` (the settings: algorithm, network sizes, the library it was
-trained over, the tasks it trained on) and `net.pt` (the weights of the network that scores
-the skills: DQN's Q-network or PPO's actor, loaded with `weights_only=True`).
-stable-baselines3's own zip holds pickled objects; this folder holds none, so loading it
-never runs code from it.
+trained over, the tasks it trained on) and `q_net.pt` (the Q-network's weights, loaded with
+`weights_only=True`). stable-baselines3's own zip holds pickled objects; this folder holds
+none, so loading it never runs code from it.
 
-    HighLevelPolicy.from_model(model, library, trained_on).save("out/high_level/policy")
+    HighLevelPolicy.from_dqn(model, library, trained_on).save("out/high_level/policy")
     policy = HighLevelPolicy.load("out/high_level/policy")
     skill = policy.act(obs)
 """
@@ -23,54 +22,38 @@ from torch import nn
 
 from skills.saving import SavedFileError, read_json, read_tensors, sha256, write_folder, write_tensors
 
-FORMAT = 2
-FILES = {"policy.json", "net.pt"}
-#: The hidden layers' activation of SB3's default policy per algorithm.
-ACTIVATIONS = {"DQN": nn.ReLU, "PPO": nn.Tanh}
+FORMAT = 1
+FILES = {"policy.json", "q_net.pt"}
 
 
-def _mlp(n_inputs: int, net_arch: list[int], n_actions: int, algorithm: str) -> nn.Sequential:
-    """SB3's MLP layout with the algorithm's activation, so its weights load as they are."""
+def _mlp(n_inputs: int, net_arch: list[int], n_actions: int) -> nn.Sequential:
+    """SB3's `create_mlp` layout with ReLU (its DQN default), so its weights load as they are."""
     layers: list[nn.Module] = []
     for size in net_arch:
-        layers += [nn.Linear(n_inputs, size), ACTIVATIONS[algorithm]()]
+        layers += [nn.Linear(n_inputs, size), nn.ReLU()]
         n_inputs = size
     return nn.Sequential(*layers, nn.Linear(n_inputs, n_actions))
 
 
-def _scoring_net(model) -> tuple[str, list[nn.Linear]]:
-    """The algorithm and the linear layers, in order, of what scores the skills in `model`."""
-    name = type(model).__name__
-    if name == "DQN":
-        return name, [m for m in model.q_net.q_net if isinstance(m, nn.Linear)]
-    if name == "PPO":
-        hidden = [m for m in model.policy.mlp_extractor.policy_net if isinstance(m, nn.Linear)]
-        return name, [*hidden, model.policy.action_net]
-    raise ValueError(f"model must be a stable-baselines3 DQN or PPO, got {name}")
-
-
 @dataclass
 class HighLevelPolicy:
-    """Greedy over the skills of one library: the skill DQN's Q-network or PPO's actor scores
-    highest."""
+    """Greedy in a Q-network over the skills of one library."""
 
-    net: nn.Sequential
+    q_net: nn.Sequential
     settings: dict
     """algorithm, observation_dim, n_actions, net_arch, library (its manifest's SHA-256 and
     skill names), trained_on (the tasks), and whatever the trainer recorded."""
 
     @classmethod
-    def from_model(cls, model, library, trained_on, **recorded) -> HighLevelPolicy:
-        """The greedy policy of a trained stable-baselines3 `DQN` or `PPO` over `library`'s skills."""
-        algorithm, linears = _scoring_net(model)
-        net_arch = [m.out_features for m in linears[:-1]]
+    def from_dqn(cls, model, library, trained_on, **recorded) -> HighLevelPolicy:
+        """The greedy policy of a trained stable-baselines3 `DQN` over `library`'s skills."""
+        net_arch = [m.out_features for m in model.q_net.q_net if isinstance(m, nn.Linear)][:-1]
         n_in, n_out = model.observation_space.shape[0], int(model.action_space.n)
-        net = _mlp(n_in, net_arch, n_out, algorithm)
-        for mine, theirs in zip((m for m in net if isinstance(m, nn.Linear)), linears, strict=True):
-            mine.load_state_dict(theirs.state_dict())
+        q_net = _mlp(n_in, net_arch, n_out)
+        q_net.load_state_dict(model.q_net.q_net.state_dict())
         settings = {
             "format": FORMAT,
-            "algorithm": algorithm,
+            "algorithm": "DQN",
             "observation_dim": n_in,
             "n_actions": n_out,
             "net_arch": net_arch,
@@ -80,17 +63,17 @@ class HighLevelPolicy:
             },
             "trained_on": [list(t) for t in trained_on],
         } | recorded
-        return cls(net.eval(), settings)
+        return cls(q_net.eval(), settings)
 
     def act(self, observation: np.ndarray) -> int:
-        """The skill scored highest for one SkillEnv observation."""
+        """The skill with the highest Q-value for one SkillEnv observation."""
         obs = np.asarray(observation, dtype=np.float32).reshape(-1)
         if obs.shape != (self.settings["observation_dim"],):
             raise ValueError(
                 f"observation must have {self.settings['observation_dim']} values, got {obs.shape}"
             )
         with torch.no_grad():
-            return int(self.net(torch.from_numpy(obs)).argmax())
+            return int(self.q_net(torch.from_numpy(obs)).argmax())
 
     def check_library(self, library) -> None:
         """Refuse a library other than the one the policy chose skills of."""
@@ -104,8 +87,10 @@ class HighLevelPolicy:
 
     def save(self, out: str | Path, force: bool = False) -> Path:
         def build(staging: Path) -> None:
-            digest = write_tensors(staging / "net.pt", self.net.state_dict())
-            (staging / "policy.json").write_text(json.dumps(self.settings | {"net_sha256": digest}, indent=1))
+            digest = write_tensors(staging / "q_net.pt", self.q_net.state_dict())
+            (staging / "policy.json").write_text(
+                json.dumps(self.settings | {"q_net_sha256": digest}, indent=1)
+            )
 
         return write_folder(
             Path(out), build, "policy.json", "high-level policy", SavedFileError, FILES, force
@@ -115,21 +100,20 @@ class HighLevelPolicy:
     def load(cls, folder: str | Path) -> HighLevelPolicy:
         folder = Path(folder)
         settings = read_json(folder / "policy.json")
-        if settings.get("format") != FORMAT or settings.get("algorithm") not in ACTIVATIONS:
+        if settings.get("format") != FORMAT or settings.get("algorithm") != "DQN":
             raise SavedFileError(f"{folder / 'policy.json'}: not a high-level policy of format {FORMAT}")
         try:
             dims = (
                 int(settings["observation_dim"]),
                 [int(n) for n in settings["net_arch"]],
                 int(settings["n_actions"]),
-                settings["algorithm"],
             )
-            digest = str(settings.pop("net_sha256"))
+            digest = str(settings.pop("q_net_sha256"))
         except (KeyError, TypeError, ValueError) as problem:
             raise SavedFileError(f"{folder / 'policy.json'}: malformed ({problem})") from None
-        net = _mlp(*dims)
+        q_net = _mlp(*dims)
         try:
-            net.load_state_dict(read_tensors(folder / "net.pt", digest))
+            q_net.load_state_dict(read_tensors(folder / "q_net.pt", digest))
         except RuntimeError as problem:  # shapes that do not match the settings
-            raise SavedFileError(f"{folder / 'net.pt'}: does not match policy.json ({problem})") from None
-        return cls(net.eval(), settings)
+            raise SavedFileError(f"{folder / 'q_net.pt'}: does not match policy.json ({problem})") from None
+        return cls(q_net.eval(), settings)

@@ -1,12 +1,12 @@
-"""One high-level policy for every task: DQN or PPO over the skills, semi-MDP discounted.
+"""One high-level policy for every task: DQN over the skills, semi-MDP discounted.
 
-    python -m loki_gym.high_level.train [--skill-steps 20000] [--out out/high_level]
+    python -m loki_gym.high_level.train [--skill-steps 1500] [--out out/high_level]
 
 Training episodes draw their task (four subtasks) from the training tasks (`split_tasks`: a
 seeded draw of ten of the 35 is held out, never trained on); the observation's mask says
 what is left, the reward is the kitchen's sparse one, and each skill step is discounted by
-gamma^k for its k low-level steps (`loki_gym.high_level.semi_mdp`). Every `eval_every` skill
-steps the greedy policy plays the held-out tasks on evaluation seeds (disjoint from training);
+gamma^k for its k low-level steps (`SemiMDPReplayBuffer`). Every `eval_every` skill steps
+the greedy policy plays the held-out tasks on evaluation seeds (disjoint from training);
 writes the policy (`policy/`, loadable without unpickling), the learning curve
 (`curve.json`, `curve.png`) and its scalars in a rerun recording (`curve.rrd`).
 """
@@ -36,7 +36,6 @@ EVAL_SEEDS = EVAL_SEED_BASE + 700_000
 #: What the output folder holds; `curve.json` (the results) marks it as one.
 MARKER = "curve.json"
 OUTPUTS = {"policy", MARKER, "curve.png", "curve.rrd"}
-ALGORITHMS = ("dqn", "ppo")
 
 
 @dataclass(frozen=True)
@@ -45,9 +44,7 @@ class TrainConfig:
 
     library: str | None = None
     """Skill-library folder (default: the shipped one)."""
-    algorithm: str = "dqn"
-    """"dqn" or "ppo" (stable-baselines3's, with their settings below)."""
-    skill_steps: int = 20_000
+    skill_steps: int = 1_500
     """Training budget in skill steps (decisions), all envs together."""
     n_envs: int = 2
     seed: int = 0
@@ -58,27 +55,19 @@ class TrainConfig:
     gamma: float = 0.995
     """Discount of one low-level step; a skill step of k steps is discounted by gamma^k."""
     learning_rate: float = 5e-4
-    # DQN
     buffer_size: int = 50_000
-    learning_starts: int = 500
+    learning_starts: int = 200
+    gradient_steps: int = 2
+    """Gradient steps after every step of the envs (the kitchen, not the learner, is the cost)."""
     batch_size: int = 64
-    target_update_interval: int = 500
+    target_update_interval: int = 250
     exploration_fraction: float = 0.3
     exploration_final_eps: float = 0.05
-    # PPO (its learning rate is `learning_rate` too)
-    n_steps: int = 128
-    """Skill steps per env between updates."""
-    n_epochs: int = 10
-    ent_coef: float = 0.01
     net_arch: tuple[int, ...] = (256, 256)
-    eval_every: int = 2_000
+    eval_every: int = 250
     eval_episodes: int = 2
     """Episodes per held-out task at each evaluation (20 at the end)."""
     final_eval_episodes: int = 20
-
-    def __post_init__(self) -> None:
-        if self.algorithm not in ALGORITHMS:
-            raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}")
 
 
 def make_env(config: TrainConfig, tasks, rank: int = 0) -> gym.Env:
@@ -125,24 +114,42 @@ def train(config: TrainConfig, out: str | Path, progress: bool = True) -> dict:
 
 
 def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
-    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+    from stable_baselines3 import DQN
+    from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
     from loki_gym.high_level.policy import HighLevelPolicy
-    from loki_gym.high_level.semi_mdp import RecordDurations
+    from loki_gym.high_level.semi_mdp import SemiMDPReplayBuffer
     from skills.library import SkillLibrary
 
     library = SkillLibrary.load(config.library or DEFAULT_LIBRARY)
     train_tasks, held_out = split_tasks(config.held_out, config.split_seed)
     envs = SubprocVecEnv([partial(make_env, config, train_tasks, i) for i in range(config.n_envs)], "spawn")
     envs.seed(config.seed)
-    model = make_model(config, envs)
+    model = DQN(
+        "MlpPolicy",
+        envs,
+        learning_rate=config.learning_rate,
+        buffer_size=config.buffer_size,
+        learning_starts=config.learning_starts,
+        train_freq=1,
+        gradient_steps=config.gradient_steps,
+        batch_size=config.batch_size,
+        target_update_interval=config.target_update_interval,
+        exploration_fraction=config.exploration_fraction,
+        exploration_final_eps=config.exploration_final_eps,
+        replay_buffer_class=SemiMDPReplayBuffer,
+        replay_buffer_kwargs={"gamma": config.gamma},
+        policy_kwargs={"net_arch": list(config.net_arch)},
+        seed=config.seed,
+        verbose=0,
+    )
     curve: list[dict] = []
     started = time.perf_counter()
     scratch = Path(tempfile.mkdtemp(prefix="loki-policy-"))  # the policy the evaluations read
 
     def score(episodes: int) -> dict:
-        HighLevelPolicy.from_model(model, library, train_tasks).save(scratch / "policy")
+        HighLevelPolicy.from_dqn(model, library, train_tasks).save(scratch / "policy")
         return evaluate(
             pool, "high_level", library.path, held_out, episodes, config.perturb_start, scratch / "policy"
         )
@@ -180,14 +187,13 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
                 {"skill_steps": 0, "low_level_steps": 0, "seconds": 0.0} | score(config.eval_episodes)
             )
             seconds_in["evaluation"] += time.perf_counter() - started
-            callbacks = [Evaluate(), *([RecordDurations()] if config.algorithm == "ppo" else [])]
-            model.learn(config.skill_steps, callback=CallbackList(callbacks), progress_bar=progress)
+            model.learn(config.skill_steps, callback=Evaluate(), progress_bar=progress)
             envs.close()
             seconds = time.perf_counter() - started
             final = score(config.final_eval_episodes)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
-    policy = HighLevelPolicy.from_model(model, library, train_tasks, config=asdict(config))
+    policy = HighLevelPolicy.from_dqn(model, library, train_tasks, config=asdict(config))
     result = {
         "config": asdict(config),
         "held_out": held_out,
@@ -206,68 +212,37 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
     def build(staging: Path) -> None:
         policy.save(staging / "policy")
         (staging / MARKER).write_text(json.dumps(result, indent=1))
-        plot_curve(curve, staging / "curve.png")
+        plot_curve({f"seed {config.seed}": curve}, staging / "curve.png")
         log_curve(curve, staging / "curve.rrd")
 
     write_folder(out, build, MARKER, "high-level training output", SavedFileError, OUTPUTS)
     return result
 
 
-def make_model(config: TrainConfig, envs):
-    """The stable-baselines3 learner `config.algorithm` names, semi-MDP discounted."""
-    from stable_baselines3 import DQN, PPO
-
-    from loki_gym.high_level.semi_mdp import SemiMDPReplayBuffer, SemiMDPRolloutBuffer
-
-    common = {"learning_rate": config.learning_rate, "seed": config.seed, "verbose": 0}
-    if config.algorithm == "dqn":
-        return DQN(
-            "MlpPolicy",
-            envs,
-            buffer_size=config.buffer_size,
-            learning_starts=config.learning_starts,
-            batch_size=config.batch_size,
-            target_update_interval=config.target_update_interval,
-            exploration_fraction=config.exploration_fraction,
-            exploration_final_eps=config.exploration_final_eps,
-            replay_buffer_class=SemiMDPReplayBuffer,
-            replay_buffer_kwargs={"gamma": config.gamma},
-            policy_kwargs={"net_arch": list(config.net_arch)},
-            **common,
-        )
-    arch = list(config.net_arch)
-    return PPO(
-        "MlpPolicy",
-        envs,
-        n_steps=config.n_steps,
-        batch_size=config.batch_size,
-        n_epochs=config.n_epochs,
-        ent_coef=config.ent_coef,
-        gamma=config.gamma,
-        rollout_buffer_class=SemiMDPRolloutBuffer,
-        policy_kwargs={"net_arch": {"pi": arch, "vf": arch}},
-        **common,
-    )
-
-
-def plot_curve(curve: list[dict], path: Path) -> None:
-    """Held-out all-four success and subtasks done against training skill steps."""
+def plot_curve(curves: dict[str, list[dict]], path: Path) -> None:
+    """Held-out all-four success and subtasks done against training skill steps, one line per
+    labelled curve (written to a temporary file, then renamed)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    steps = [c["skill_steps"] for c in curve]
     fig, (left, right) = plt.subplots(1, 2, figsize=(9, 3.2))
-    left.plot(steps, [100 * c["all"] for c in curve], marker="o")
+    for label, curve in curves.items():
+        steps = [c["skill_steps"] for c in curve]
+        left.plot(steps, [100 * c["all"] for c in curve], marker="o", label=label)
+        right.plot(steps, [c["subtasks"] for c in curve], marker="o", label=label)
     left.set(
         xlabel="training skill steps", ylabel="all four done (%)", ylim=(-2, 102), title="held-out tasks"
     )
-    right.plot(steps, [c["subtasks"] for c in curve], marker="o", color="tab:green")
     right.set(xlabel="training skill steps", ylabel="subtasks done per episode", ylim=(-0.1, 4.1))
+    if len(curves) > 1:
+        right.legend(loc="lower right")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    partial_path = path.with_name(path.name + ".tmp")
+    fig.savefig(partial_path, dpi=110, format="png")
     plt.close(fig)
+    partial_path.replace(path)
 
 
 def log_curve(curve: list[dict], path: Path) -> None:
@@ -290,8 +265,8 @@ def main() -> None:
     )
     for f in fields(TrainConfig):
         flag = "--" + f.name.replace("_", "-")
-        if f.type in ("int", "float", "str", "str | None"):
-            kind = {"int": int, "float": float, "str": str, "str | None": str}[f.type]
+        if f.type in ("int", "float", "str | None"):
+            kind = {"int": int, "float": float, "str | None": str}[f.type]
             parser.add_argument(flag, type=kind, default=f.default)
     parser.add_argument("--out", default="out/high_level")
     args = vars(parser.parse_args())
