@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -135,6 +137,17 @@ def test_training_writes_a_policy_and_its_curve(tiny_library, tmp_path):
     policy = HighLevelPolicy.load(tmp_path / "hl" / "policy")
     assert policy.settings["config"]["skill_steps"] == 8
     assert not {tuple(t) for t in policy.settings["trained_on"]} & {tuple(t) for t in result["held_out"]}
+
+
+@pytest.mark.parametrize(
+    ("setting", "value", "valid"),
+    [("skill_steps", 0, "at least 1"), ("gamma", 1.5, "(0, 1]"), ("perturb_start", -1, "at least 0")],
+)
+def test_a_bad_setting_is_refused_by_name(setting, value, valid):
+    from loki_gym.high_level.train import TrainConfig
+
+    with pytest.raises(ValueError, match=rf"TrainConfig\.{setting}.*{re.escape(valid)}"):
+        TrainConfig(**{setting: value})
 
 
 def test_the_flat_reference_starts_where_skill_env_starts(tiny_library):

@@ -69,6 +69,20 @@ class TrainConfig:
     """Episodes per held-out task at each evaluation (20 at the end)."""
     final_eval_episodes: int = 20
 
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.type == "int" and f.name not in ("seed", "split_seed", "perturb_start") and value < 1:
+                raise ValueError(f"TrainConfig.{f.name} must be at least 1, got {value}")
+        if self.perturb_start < 0:
+            raise ValueError(f"TrainConfig.perturb_start must be at least 0, got {self.perturb_start}")
+        if not 0.0 < self.gamma <= 1.0:
+            raise ValueError(
+                f"TrainConfig.gamma (one low-level step's discount) must be in (0, 1], got {self.gamma}"
+            )
+        if not self.net_arch or min(self.net_arch) < 1:
+            raise ValueError(f"TrainConfig.net_arch must be positive layer sizes, got {self.net_arch}")
+
 
 def make_env(config: TrainConfig, tasks, rank: int = 0) -> gym.Env:
     """A SkillEnv whose every episode plays one of `tasks`, at most `MAX_SKILLS` decisions."""
@@ -261,7 +275,9 @@ def log_curve(curve: list[dict], path: Path) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog="python -m loki_gym.high_level.train",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     for f in fields(TrainConfig):
         flag = "--" + f.name.replace("_", "-")
@@ -271,8 +287,14 @@ def main() -> None:
     parser.add_argument("--out", default="out/high_level")
     args = vars(parser.parse_args())
     out = args.pop("out")
-    config = TrainConfig(**{k: v for k, v in args.items()})
-    result = train(config, out)
+    try:
+        config = TrainConfig(**args)
+    except ValueError as problem:
+        parser.error(str(problem))
+    try:
+        result = train(config, out)
+    except SavedFileError as problem:
+        raise SystemExit(f"error: {problem}") from None
     print(
         f"held-out tasks: all four {result['final']['all']:.0%}, subtasks {result['final']['subtasks']:.2f} "
         f"after {config.skill_steps} skill steps in {result['seconds']:.0f} s; wrote {out}"
