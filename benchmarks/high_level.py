@@ -1,21 +1,23 @@
 """One high-level policy for every task, against the skills' best fixed orders, random skills
 and PPO on raw actions.
 
-    python benchmarks/high_level.py [--skill-steps 20000] [--episodes 20] [--out out/high_level]
+    python benchmarks/high_level.py [--skill-steps 1500] [--seeds 0 1 2] [--episodes 20]
+                                    [--out out/high_level] [--training FOLDER]
 
 A DQN over SkillEnv's skills (`loki_gym.high_level.train`: semi-MDP discount, tasks of four
-subtasks drawn from 25 of the 35 sets) is judged on the 10 held-out sets, never trained on,
-`--episodes` episodes each on seeds disjoint from training. In the same run, on the same
-tasks and seeds:
+subtasks drawn from 25 of the 35 sets), one per training seed, is judged on the 10 held-out
+sets, never trained on, `--episodes` episodes each on seeds disjoint from training. In the
+same run, on the same tasks and seeds:
 - the skills' ceiling: every order of each task the experts can do, tried on selection
   seeds (2 episodes each), the best one measured on the evaluation seeds;
 - uniformly random skills, as many decisions (8) as the policy gets;
 - PPO on bare FrankaKitchen-v1's raw actions (`loki_gym.high_level.flat`): the same
-  observation, start, reward and tasks, for as many low-level steps as the DQN's training
-  used.
-Prints each and writes the record `high_level.json` and the learning curve
-`high_level_curve.png` to `--out`, and the training's output to `--training`: the policy
-(`loki play TASK --policy TRAINING/policy`) and the curve (curve.json, curve.png, curve.rrd).
+  observation, start, reward and tasks, for as many low-level steps as the first seed's
+  training used.
+Prints each and writes the record `high_level.json` and the learning curves
+`high_level_curve.png` to `--out`, and each seed's training output to `--training`/seedN:
+the policy (`loki play TASK --policy TRAINING/seed0/policy`) and its curve (curve.json,
+curve.png, curve.rrd).
 """
 
 from __future__ import annotations

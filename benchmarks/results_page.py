@@ -233,6 +233,8 @@ def high_level(record: dict, image: Path | None) -> str:
         + " (subtasks an episode "
         + ", ".join(f"{run['final']['subtasks']:.2f}" for run in runs)
         + f"); the best fixed orders {pct(ceiling['all'])} ({ceiling['subtasks']:.2f}): ratios {ratios}.**",
+        "(The best fixed order of a task: every order of it the experts can do tried on two selection "
+        "episodes on other seeds, ties to the first tried, then measured on the evaluation seeds.)",
         f"Random skills: {pct(r['random_skills']['all'])} ({r['random_skills']['subtasks']:.2f} subtasks). "
         f"PPO on raw actions for {flat['low_level_steps']:,} kitchen steps, as many as seed {flat['seed']}'s "
         f"training ({flat['seconds'] / 60:.0f} min): {pct(flat['all'])} ({flat['subtasks']:.2f} subtasks).",
