@@ -23,6 +23,7 @@ curve.png, curve.rrd).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import sys
 import time
@@ -98,8 +99,10 @@ def flat_ppo(train_tasks, held_out, low_level_steps: int, episodes: int, perturb
 def main() -> None:
     from loki_gym.envs.skill_env import DEFAULT_LIBRARY
     from loki_gym.high_level.tasks import split_tasks
-    from loki_gym.high_level.train import TrainConfig, evaluate, plot_curve, train
+    from loki_gym.high_level.train import TrainConfig, evaluate, train
     from loki_gym.players import worker_pool
+    from loki_gym.viz.figures import learning_curves
+    from skills.saving import staged_file
 
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -118,12 +121,12 @@ def main() -> None:
     training = Path(args.training or Path(args.out) / "training")
     print(f"machine: {machine()}")
     started = time.perf_counter()
+    config = TrainConfig(
+        library=args.library, skill_steps=args.skill_steps, final_eval_episodes=args.episodes
+    )
     learned = []
     for seed in args.seeds:
-        config = TrainConfig(
-            library=args.library, skill_steps=args.skill_steps, seed=seed, final_eval_episodes=args.episodes
-        )
-        run = train(config, training / f"seed{seed}")
+        run = train(dataclasses.replace(config, seed=seed), training / f"seed{seed}")
         split = run["seconds_split"]
         print(
             f"seed {seed}: DQN over the skills, {args.skill_steps} skill steps "
@@ -171,7 +174,10 @@ def main() -> None:
     out = Path(args.out)
     path = write_record(out / "high_level.json", "high_level", results, time.perf_counter() - started)
     image = out / "high_level_curve.png"
-    plot_curve({f"seed {seed}": run["curve"] for seed, run in zip(args.seeds, learned, strict=True)}, image)
+    with staged_file(image) as staging:
+        learning_curves(
+            {f"seed {seed}": run["curve"] for seed, run in zip(args.seeds, learned, strict=True)}, staging
+        )
     print(f"wrote {path}, {image} and {training}")
 
 

@@ -223,40 +223,16 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
         "low_level_steps": low_level_steps[0],
     }
 
+    from loki_gym.viz.figures import learning_curves
+
     def build(staging: Path) -> None:
         policy.save(staging / "policy")
         (staging / MARKER).write_text(json.dumps(result, indent=1))
-        plot_curve({f"seed {config.seed}": curve}, staging / "curve.png")
+        learning_curves({f"seed {config.seed}": curve}, staging / "curve.png")
         log_curve(curve, staging / "curve.rrd")
 
     write_folder(out, build, MARKER, "high-level training output", SavedFileError, OUTPUTS)
     return result
-
-
-def plot_curve(curves: dict[str, list[dict]], path: Path) -> None:
-    """Held-out all-four success and subtasks done against training skill steps, one line per
-    labelled curve (written to a temporary file, then renamed)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (left, right) = plt.subplots(1, 2, figsize=(9, 3.2))
-    for label, curve in curves.items():
-        steps = [c["skill_steps"] for c in curve]
-        left.plot(steps, [100 * c["all"] for c in curve], marker="o", label=label)
-        right.plot(steps, [c["subtasks"] for c in curve], marker="o", label=label)
-    left.set(
-        xlabel="training skill steps", ylabel="all four done (%)", ylim=(-2, 102), title="held-out tasks"
-    )
-    right.set(xlabel="training skill steps", ylabel="subtasks done per episode", ylim=(-0.1, 4.1))
-    if len(curves) > 1:
-        right.legend(loc="lower right")
-    fig.tight_layout()
-    partial_path = path.with_name(path.name + ".tmp")
-    fig.savefig(partial_path, dpi=110, format="png")
-    plt.close(fig)
-    partial_path.replace(path)
 
 
 def log_curve(curve: list[dict], path: Path) -> None:

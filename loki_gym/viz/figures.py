@@ -3,7 +3,8 @@
 The same data as the rerun views (`loki view`), drawn for reports and the docs:
 Fig. 3 (code entropy, per-code log probabilities, macro change points), Fig. 4
 (reconstruction error with candidate, refined and final splits), Fig. 5 (2-D PCA of the
-segment embeddings by true subtask, with skill centres), and success bars.
+segment embeddings by true subtask, with skill centres), success bars, hand-over heat
+maps and the high-level policy's learning curves.
 """
 
 from __future__ import annotations
@@ -179,3 +180,23 @@ def handover_heat_maps(matrix: dict, path: str | Path) -> Path:
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
+
+
+def learning_curves(curves: dict[str, list[dict]], path: str | Path) -> Path:
+    """Held-out all-four success and subtasks done against training skill steps, one line per
+    labelled curve (`loki_gym.high_level.train`'s `curve`)."""
+    fig, (left, right) = plt.subplots(1, 2, figsize=(9, 3.2))
+    for label, curve in curves.items():
+        steps = [c["skill_steps"] for c in curve]
+        left.plot(steps, [100 * c["all"] for c in curve], marker="o", label=label)
+        right.plot(steps, [c["subtasks"] for c in curve], marker="o", label=label)
+    left.set(
+        xlabel="training skill steps", ylabel="all four done (%)", ylim=(-2, 102), title="held-out tasks"
+    )
+    right.set(xlabel="training skill steps", ylabel="subtasks done per episode", ylim=(-0.1, 4.1))
+    if len(curves) > 1:
+        right.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, format="png")
+    plt.close(fig)
+    return Path(path)
