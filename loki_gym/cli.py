@@ -215,27 +215,26 @@ def _play_or_compose(args: argparse.Namespace) -> None:
         program = compose_program(u, u.tasks_to_complete)
     if policy is None:
         print(f"program: {' -> '.join(u.skill_names[k] for k in program)}")
-    wins = 0
+    wins = kitchen_wins = 0
     for episode in range(args.episodes):
         if policy is None:
             result = play(env, program, seed=args.seed + episode)
         else:
             result = play_policy(env, policy.act, seed=args.seed + episode, max_skills=max_skills)
         wins += result.success
+        kitchen_wins += result.kitchen_success
         for s in result.skills:
-            done = ", ".join(s["completed"]) or "nothing"
+            own = "its subtask done" if s["name"] in s["within"] else "its subtask not done"
             approach = f" ({s['approach_steps']} approaching)" if s.get("approach_steps") else ""
-            print(
-                f"  {s['name']:18s} {s['steps']:4d} steps{approach}, ended by {s['ended_by']:11s} "
-                f"completed {done}"
-            )
+            print(f"  {s['name']:18s} {s['steps']:4d} steps{approach}, ended by {s['ended_by']:11s} {own}")
+        n = len(u.tasks_to_complete)
         print(
-            f"episode seed {args.seed + episode}: completed {len(result.completed)} of "
-            f"{len(u.tasks_to_complete)} ({', '.join(result.completed) or 'none'}) "
-            f"in {result.low_level_steps} low-level steps{' - success' if result.success else ''}"
+            f"episode seed {args.seed + episode}: done {len(result.completed)} of {n} "
+            f"({', '.join(result.completed) or 'none'}), the kitchen counts {len(result.kitchen_completed)}; "
+            f"{result.low_level_steps} low-level steps{' - success' if result.success else ''}"
         )
     if args.episodes > 1:
-        print(f"success {wins}/{args.episodes}")
+        print(f"success {wins}/{args.episodes} (the kitchen counts {kitchen_wins}/{args.episodes})")
     env.close()
     if args.save:
         print(f"rerun recording: {args.save} (open it with: rerun {args.save})")

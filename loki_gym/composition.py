@@ -99,7 +99,12 @@ def handover_matrix(
     result = {"cells": [list(c) for c in cells], "seeds": [seeds[0], seeds[-1]], "perturb_start": perturb}
     for who, runs in (("skills", skills), ("experts", experts)):
         result[who] = [_handover_rate(a, b, r) for (a, b), r in zip(cells, runs, strict=True)]
-    result["summary"] = {who: handover_summary(result[who]) for who in ("skills", "experts")}
+    result["skills_kitchen"] = [
+        _kitchen_handover_rate(a, b, r) for (a, b), r in zip(cells, skills, strict=True)
+    ]
+    result["summary"] = {
+        who: handover_summary(result[who]) for who in ("skills", "experts", "skills_kitchen")
+    }
     return result
 
 
@@ -140,6 +145,7 @@ def random_orders(
     rows = []
     for i, order in enumerate(picked):
         counts = {who: [len(r["completed"]) for r in played[i]] for who, played in runs.items()}
+        counts |= {f"{who}_kitchen": [len(r["kitchen"]) for r in played[i]] for who, played in runs.items()}
         rows.append(
             {"order": list(order)} | counts | {f"{who}_all": _all_done(order, c) for who, c in counts.items()}
         )
@@ -167,6 +173,8 @@ def orders_summary(rows: Sequence[dict]) -> dict:
         "experts_mean": float(experts.mean()),
         "ratio": float(skills.mean() / experts.mean()) if experts.mean() else None,
     }
+    if "skills_kitchen" in rows[0]:
+        out["kitchen_mean"] = float(np.mean([_all_done(r["order"], r["skills_kitchen"]) for r in rows]))
     for who in REFERENCE_PLAYERS:
         if who in rows[0]:
             out[f"{who}_mean"] = float(np.mean([_all_done(r["order"], r[who]) for r in rows]))
@@ -179,8 +187,16 @@ def _all_done(order: Sequence[str], counts: Sequence[int]) -> float:
 
 
 def _handover_rate(a: str, b: str, runs: Sequence[dict]) -> list:
-    """[B's success over the episodes where A succeeded (None: never), how many those were]."""
+    """[B's success over the episodes where A succeeded (None: never), how many those were],
+    strictly: A within the threshold when its skill ended; B within it when its own ended
+    and A still at the end."""
     given = [b in r["completed"] for r in runs if a == START or r["first"]]
+    return [float(np.mean(given)) if given else None, len(given)]
+
+
+def _kitchen_handover_rate(a: str, b: str, runs: Sequence[dict]) -> list:
+    """`_handover_rate` by the kitchen's own count (a subtask done once it passed the threshold)."""
+    given = [b in r["kitchen"] for r in runs if a == START or a in r["kitchen"]]
     return [float(np.mean(given)) if given else None, len(given)]
 
 

@@ -258,7 +258,9 @@ def closed_loop(
         composed = play(pool, "skills", orders=list(composable.values()), approach=approach)
 
     def levels(runs: list[dict], order) -> dict:
-        return _p_levels([len(r["completed"]) for r in runs], len(parse_task(order)))
+        n = len(parse_task(order))
+        kitchen = float(np.mean([len(r["kitchen"]) == n for r in runs]))
+        return _p_levels([len(r["completed"]) for r in runs], n) | {"kitchen_all": kitchen}
 
     rows = {
         f"{task} canonical": levels(runs, task) for task, runs in zip(library.tasks, canonical, strict=True)

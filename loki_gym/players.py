@@ -34,7 +34,8 @@ from loki_gym.backends import Backend, pool_workers
 from loki_gym.envs.programs import play, play_policy
 from loki_gym.envs.skill_env import DEFAULT_APPROACH, Approach
 from loki_gym.experts.task import DemoConfig, run_episode
-from loki_gym.kitchen import completed, make_kitchen, parse_task, perturbed_start
+from loki_gym.kitchen import make_kitchen, parse_task, perturbed_start, qpos_from_observation
+from loki_gym.success import strictly_done, within
 
 PLAYERS = ("skills", "canonical", "paper", "flat_bc", "experts", "high_level", "random_skills")
 #: Decisions a high-level player gets per episode (a task of four needs four).
@@ -46,16 +47,36 @@ FLAT_BC_STEPS = 800
 
 
 def expert_runs(order: Sequence[str], seeds: Sequence[int], perturb: int) -> list[dict]:
-    """The experts on `order` from each seed's start: which subtasks were done at the end
-    and whether the first was completed at all."""
+    """The experts on `order` from each seed's start: the subtasks done strictly (each within
+    the threshold when its expert handed over, in order, still at the end), the kitchen's
+    count, and whether the first expert left its subtask done."""
     env = make_kitchen()
     out = []
     for seed in seeds:
         episode = run_episode(env, order, seed, CLEAN, start_actions=perturbed_start(seed, perturb))
-        done = [n for n in order if completed(env.unwrapped.data.qpos, n)]
-        out.append({"completed": done, "first": order[0] in episode.completion_steps})
+        ends = expert_ends(episode)
+        at_end = within(env.unwrapped.data.qpos, order)
+        out.append(
+            {
+                "completed": strictly_done(order, ends, at_end),
+                "kitchen": [n for n in order if n in episode.completion_steps],
+                "first": bool(ends) and order[0] in ends[0][1],
+            }
+        )
     env.close()
     return out
+
+
+def expert_ends(episode) -> list[tuple[str, list[str]]]:
+    """(subtask, subtasks within the threshold) at the last step of each expert that acted."""
+    index = np.asarray(episode.subtask_index)
+    ends = []
+    for i, name in enumerate(episode.subtasks):
+        steps = np.flatnonzero(index == i)
+        if len(steps):
+            qpos = qpos_from_observation(episode.observations[steps[-1]]["observation"])[0]
+            ends.append((name, within(qpos, episode.subtasks)))
+    return ends
 
 
 def skill_runs(
@@ -80,9 +101,16 @@ def skill_runs(
     out = []
     for seed in seeds:
         result = play(env, program, seed=seed)
-        first = bool(result.skills) and order[0] in result.skills[0]["completed"]
-        skills = [[s["name"], s["name"] in s["completed"]] for s in result.skills]
-        out.append({"completed": list(result.completed), "first": first, "skills": skills})
+        first = bool(result.skills) and order[0] in result.skills[0]["within"]
+        skills = [[s["name"], s["name"] in s["within"]] for s in result.skills]
+        out.append(
+            {
+                "completed": result.completed,
+                "kitchen": result.kitchen_completed,
+                "first": first,
+                "skills": skills,
+            }
+        )
     env.close()
     return out
 
@@ -99,7 +127,13 @@ def chooser_runs(
     for seed in seeds:
         rng = np.random.default_rng(seed)
         result = play_policy(env, lambda obs, rng=rng: choose(obs, rng), seed=seed, max_skills=max_skills)
-        out.append({"completed": list(result.completed), "skills": [s["name"] for s in result.skills]})
+        out.append(
+            {
+                "completed": result.completed,
+                "kitchen": result.kitchen_completed,
+                "skills": [s["name"] for s in result.skills],
+            }
+        )
     env.close()
     return out
 
@@ -119,29 +153,32 @@ def nearest_task(tasks: Sequence[str], order: Sequence[str]) -> str:
 
 def flat_bc_episode(
     library, references, env: gym.Env, task: str, seed: int, perturb: int, order: Sequence[str]
-) -> list[str]:
-    """The subtasks of `order` that flat BC conditioned on `task` (from `references`)
-    completes in `env` (a kitchen) from SkillEnv's perturbed start for `seed`."""
+) -> dict:
+    """What flat BC conditioned on `task` (from `references`) does of `order` in `env` (a
+    kitchen) from SkillEnv's perturbed start for `seed`: with no skills to end, a subtask is
+    done strictly when it was first completed after the previous one and is still done at
+    the end; "kitchen" is the kitchen's count."""
     obs, _ = env.reset(seed=seed)
     for action in perturbed_start(seed, perturb):
         obs, *_ = env.step(action)
     control = references.flat_bc_actor(library, task)  # chunked and ensembled, as the skills run
-    done: set[str] = set()
-    for _ in range(env.spec.max_episode_steps - perturb):
-        obs, _, terminated, truncated, _ = env.step(control(obs["observation"]))
-        done |= {n for n in order if completed(env.unwrapped.data.qpos, n)}
-        if terminated or truncated:
+    first: list[str] = []  # in the order they were first completed
+    for _ in range(FLAT_BC_STEPS - perturb):
+        obs, _, _, truncated, _ = env.step(control(obs["observation"]))
+        now = within(env.unwrapped.data.qpos, order)
+        first += [n for n in now if n not in first]
+        if len(now) == len(order) or truncated:
             break
-    return [n for n in order if n in done]
+    at_end = within(env.unwrapped.data.qpos, order)
+    ends = [(n, [n]) for n in first]
+    return {"completed": strictly_done(order, ends, at_end), "kitchen": [n for n in order if n in first]}
 
 
 def flat_bc_runs(library, references, order: Sequence[str], seeds: Sequence[int], perturb: int) -> list[dict]:
     """Flat BC conditioned on `nearest_task`, from each seed's start, for `order`."""
-    env = make_kitchen(FLAT_BC_STEPS, tasks_to_complete=list(order), terminate_on_tasks_completed=True)
+    env = make_kitchen(FLAT_BC_STEPS, tasks_to_complete=[])
     task = nearest_task(library.tasks, order)
-    out = [
-        {"completed": flat_bc_episode(library, references, env, task, seed, perturb, order)} for seed in seeds
-    ]
+    out = [flat_bc_episode(library, references, env, task, seed, perturb, order) for seed in seeds]
     env.close()
     return out
 

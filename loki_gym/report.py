@@ -57,6 +57,15 @@ def write_report(results: dict, out: Path, discovery_dir: Path, dataset_id: str,
     return write_folder(folder, build, "report.md", "loki run report", SavedFileError, REPORT_FILES)
 
 
+#: How the report judges success.
+STRICT_RULE = (
+    "Success is judged strictly: every subtask within the kitchen's threshold when the skill "
+    "that carries it out ends, in the named order, and still within it when the episode ends. "
+    "The kitchen's own count (a subtask done the moment it first passes the threshold) is "
+    "given beside it."
+)
+
+
 def markdown(r: dict) -> str:
     ev, loop, paper = r["evaluation"], r["closed_loop"], r["paper"]
     lines = [
@@ -132,8 +141,10 @@ def markdown(r: dict) -> str:
         f"## Closed loop ({loop['episodes']} episodes per row, perturbed starts of {loop['perturb_start']} "
         f"random actions, seeds from {loop['seeds_from']})",
         "",
-        "| program | all | p1 | p2 | p3 | p4 |",
-        "| --- | --- | --- | --- | --- | --- |",
+        STRICT_RULE,
+        "",
+        "| program | all | p1 | p2 | p3 | p4 | all, the kitchen's count |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, row in loop["rows"].items():
         if "error" in row:
@@ -142,9 +153,9 @@ def markdown(r: dict) -> str:
         lines.append(
             f"| {name} | {_pct(row['all'])} | "
             + " | ".join(_pct(row.get(f"p{k}")) for k in range(1, 5))
-            + " |"
+            + f" | {_pct(row.get('kitchen_all'))} |"
         )
-    lines += ["", "Each skill's own success (its named subtask completed while it ran):", ""]
+    lines += ["", "Each skill's own success (its named subtask within the threshold when it ended):", ""]
     for name, s in loop["skills"].items():
         lines.append(f"- {name}: {_pct(s['success'])} of {s['executions']} executions")
     hand, orders = loop["handovers"], loop["random_orders"]
@@ -157,10 +168,13 @@ def markdown(r: dict) -> str:
         "| | cells at or above 90% | median | lowest |",
         "| --- | --- | --- | --- |",
     ]
-    for who in ("skills", "experts"):
-        h = hand["summary"][who]
+    for who in ("skills", "experts", "skills_kitchen"):
+        h = hand["summary"].get(who)
+        if h is None:
+            continue
+        label = "skills, the kitchen's count" if who == "skills_kitchen" else who
         lines.append(
-            f"| {who} | {h['at_least_90']} of {h['measurable']} measurable ({h['cells']}) | "
+            f"| {label} | {h['at_least_90']} of {h['measurable']} measurable ({h['cells']}) | "
             f"{_pct(h['median'])} | {_pct(h['lowest'])} |"
         )
     m = orders["summary"]
@@ -171,14 +185,16 @@ def markdown(r: dict) -> str:
         f"{m['orders']} random orders of four subtasks that no demonstration had (of {orders['pool']}, "
         f"drawn with seed {orders['draw_seed']}; {per_order} episodes each): all four done in "
         f"{_pct(m['mean'])} of episodes on average (the experts {_pct(m['experts_mean'])}; ratio "
-        f"{ratio}), {m['at_least_80']} orders at or above 80%.",
+        f"{ratio}), {m['at_least_80']} orders at or above 80%; by the kitchen's own count "
+        f"{_pct(m.get('kitchen_mean'))}.",
         "",
-        "| order | skills, all four | experts, all four |",
-        "| --- | --- | --- |",
+        "| order | skills, all four | experts, all four | skills, the kitchen's count |",
+        "| --- | --- | --- | --- |",
     ]
     for row in orders["orders"]:
         lines.append(
-            f"| {', '.join(row['order'])} | {_pct(row['skills_all'])} | {_pct(row['experts_all'])} |"
+            f"| {', '.join(row['order'])} | {_pct(row['skills_all'])} | {_pct(row['experts_all'])} | "
+            f"{_pct(row.get('skills_kitchen_all'))} |"
         )
     lines += [
         "",

@@ -90,7 +90,7 @@ def test_play_compose_and_view(tiny_discovery, discovery_dataset, tmp_path, caps
     library = str(tiny_discovery / "library")
     task = json.loads((tiny_discovery / "library" / "manifest.json").read_text())["tasks"][0]
     assert main(["play", task, "--library", library, "--perturb-start", "0"]) == 0
-    assert "episode seed 0: completed" in capsys.readouterr().out
+    assert "episode seed 0: done" in capsys.readouterr().out
     assert main(["play", "MKSH", "--library", library]) == 1
     assert "`loki compose` plays any order" in capsys.readouterr().err
     recording = tmp_path / "compose.rrd"

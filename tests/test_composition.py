@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from loki_gym import composition, players
+from loki_gym import composition, players, success
 from loki_gym.kitchen import SUBTASKS, TASK_CODES, parse_task
 
 
@@ -65,7 +65,7 @@ def test_skills_and_experts_play_the_same_starts(tiny_library):
     order = ["light switch"]
     experts = players.expert_runs(order, [1_000_000, 1_000_001], perturb=4)
     skills = players.skill_runs(tiny_library, order, [1_000_000, 1_000_001], perturb=4)
-    assert [set(r) for r in experts] == [{"completed", "first"}] * 2
+    assert [set(r) for r in experts] == [{"completed", "kitchen", "first"}] * 2
     assert all(r["completed"] == ["light switch"] for r in experts)  # the expert's ceiling
     assert len(skills) == 2 and all(set(r["completed"]) <= {"light switch"} for r in skills)
 
@@ -106,3 +106,33 @@ def test_one_pool_plays_every_player_in_the_seeds_order(tiny_discovery, tiny_lib
     assert all(set(name for name, _ in r["skills"]) <= set(tiny_library.skill_names) for r in canonical[0])
     with pytest.raises(ValueError, match="player must be one of"):
         players.fan_out(pool, "nobody", library, [task], seeds)
+
+
+def test_success_is_judged_strictly_by_each_subtasks_own_skill():
+    order = ["kettle", "light switch"]
+    # The kettle passed the threshold on the way but its skill set it down short; the light
+    # switch skill then shoved it in: the kitchen would count both, the strict rule neither.
+    shoved = [("kettle", []), ("light switch", ["kettle", "light switch"])]
+    assert success.strictly_done(order, shoved, at_end=order) == []
+    done = [("kettle", ["kettle"]), ("light switch", ["kettle", "light switch"])]
+    assert success.strictly_done(order, done, at_end=order) == order
+    # Done by its skill but undone later: not done at the end.
+    assert success.strictly_done(order, done, at_end=["light switch"]) == []
+    # Out of order: done, but before the subtask named first.
+    reversed_runs = [("light switch", ["light switch"]), ("kettle", ["kettle", "light switch"])]
+    assert success.strictly_done(order, reversed_runs, at_end=order) == ["kettle"]
+    # A high-level policy picks its own order.
+    assert success.strictly_done(order, reversed_runs, at_end=order, ordered=False) == order
+
+
+def test_the_kitchens_own_count_is_kept_beside_the_strict_one():
+    runs = [
+        {"completed": [], "kitchen": ["kettle", "microwave"], "first": False},
+        {"completed": ["kettle", "microwave"], "kitchen": ["kettle", "microwave"], "first": True},
+    ]
+    assert composition._handover_rate("kettle", "microwave", runs) == [1.0, 1]
+    assert composition._kitchen_handover_rate("kettle", "microwave", runs) == [1.0, 2]
+    order = ["kettle", "microwave", "light switch", "hinge cabinet"]
+    rows = [{"order": order, "skills": [0, 4], "experts": [4, 4], "skills_kitchen": [4, 4]}]
+    summary = composition.orders_summary(rows)
+    assert summary["mean"] == 0.5 and summary["kitchen_mean"] == 1.0

@@ -18,6 +18,7 @@ from gymnasium.vector import AsyncVectorEnv, AutoresetMode
 
 from loki_gym.envs.skill_env import SkillEnv
 from loki_gym.kitchen import parse_task
+from loki_gym.success import strictly_done
 from loki_gym.worker import QuietFactory
 
 
@@ -45,58 +46,81 @@ def compose_program(env: SkillEnv, subtasks: Sequence[str] | str) -> list[int]:
 
 @dataclass
 class Playback:
-    """What one played program did."""
+    """What one played program did, judged strictly (`loki_gym.success`) and by the kitchen."""
 
     completed: list[str]
+    """The subtasks done strictly: each within the threshold when its own skill ended (in the
+    named order, for a program), and still within it at the end."""
     success: bool
+    """Every subtask of the task in `completed`."""
+    kitchen_completed: list[str] = field(default_factory=list)
+    """The kitchen's own count: every subtask that passed the threshold at some moment."""
+    kitchen_success: bool = False
+    """Every subtask of the task in `kitchen_completed`."""
     skills: list[dict] = field(default_factory=list)
     """Per executed skill: id, name, low-level steps (approach included), approach steps, why
-    it ended, subtasks it completed."""
+    it ended, subtasks it completed (the kitchen's count), subtasks within the threshold when
+    it ended."""
     low_level_steps: int = 0
     reward: float = 0.0
 
 
 def play(env: gym.Env, program: Sequence[int], seed: int | None = None) -> Playback:
-    """Reset `env` and run the skills of `program` in order until the episode ends."""
-    return _play(env, lambda _, i: int(program[i]) if i < len(program) else None, seed)
+    """Reset `env` and run the skills of `program` in order until the episode ends; the
+    task's subtasks must be done in its order."""
+    return _play(env, lambda _, i: int(program[i]) if i < len(program) else None, seed, ordered=True)
 
 
 def play_policy(
     env: gym.Env, policy: Callable[[np.ndarray], int], seed: int | None = None, max_skills: int = 8
 ) -> Playback:
     """Reset `env` and run the skills `policy(observation)` picks, at most `max_skills` of
-    them, until the episode ends."""
-    return _play(env, lambda obs, i: int(policy(obs)) if i < max_skills else None, seed)
+    them, until the episode ends; the policy picks the order of the task's subtasks."""
+    return _play(env, lambda obs, i: int(policy(obs)) if i < max_skills else None, seed, ordered=False)
 
 
-def _play(env: gym.Env, next_skill: Callable[[np.ndarray, int], int | None], seed: int | None) -> Playback:
+def _skill_record(info: dict) -> dict:
+    return {
+        "skill": int(info["skill"]),
+        "name": str(info["skill_name"]),
+        "steps": int(info["low_level_steps"]),
+        "approach_steps": int(info["approach_steps"]),
+        "ended_by": str(info["ended_by"]),
+        "completed": list(info["completed_during_skill"]),
+        "within": list(info["within_threshold"]),
+    }
+
+
+def _playback(record: list[dict], info: dict, reward: float, ordered: bool) -> Playback:
+    """The judged result of an episode whose last step returned `info`."""
+    goal = list(info["tasks_to_complete"])
+    ends = [(s["name"], s["within"]) for s in record]
+    done = strictly_done(goal, ends, list(info["within_threshold"]), ordered)
+    kitchen = [n for n in goal if n in info["completed"]]
+    return Playback(
+        completed=done,
+        success=len(done) == len(goal),
+        kitchen_completed=kitchen,
+        kitchen_success=len(kitchen) == len(goal),
+        skills=record,
+        low_level_steps=int(info.get("episode_low_level_steps", 0)),
+        reward=reward,
+    )
+
+
+def _play(
+    env: gym.Env, next_skill: Callable[[np.ndarray, int], int | None], seed: int | None, ordered: bool
+) -> Playback:
     """Run the skills `next_skill(observation, i)` names (None: stop) from a reset."""
     obs, info = env.reset(seed=seed)
     record, reward = [], 0.0
     while (skill := next_skill(obs, len(record))) is not None:
         obs, r, terminated, truncated, info = env.step(skill)
         reward += float(r)
-        record.append(
-            {
-                "skill": info["skill"],
-                "name": info["skill_name"],
-                "steps": info["low_level_steps"],
-                "approach_steps": info["approach_steps"],
-                "ended_by": info["ended_by"],
-                "completed": info["completed_during_skill"],
-            }
-        )
+        record.append(_skill_record(info))
         if terminated or truncated:
             break
-    goal = info["tasks_to_complete"]
-    completed = list(info["completed"])
-    return Playback(
-        completed=completed,
-        success=all(n in completed for n in goal),
-        skills=record,
-        low_level_steps=int(info.get("episode_low_level_steps", 0)),
-        reward=reward,
-    )
+    return _playback(record, info, reward, ordered)
 
 
 def play_many(
@@ -140,26 +164,11 @@ def play_many(
                     done[i] = over
                     continue
                 rewards[i] += float(reward[i])
-                records[i].append(
-                    {
-                        "skill": int(info["skill"][i]),
-                        "name": str(info["skill_name"][i]),
-                        "steps": int(info["low_level_steps"][i]),
-                        "approach_steps": int(info["approach_steps"][i]),
-                        "ended_by": str(info["ended_by"][i]),
-                        "completed": list(info["completed_during_skill"][i]),
-                    }
-                )
+                mine = {key: value[i] for key, value in info.items() if not key.startswith("_")}
+                records[i].append(_skill_record(mine))
                 step[i] += 1
                 if over or step[i] >= len(program):
-                    completed = list(info["completed"][i])
-                    playback = Playback(
-                        completed=completed,
-                        success=all(g in completed for g in info["tasks_to_complete"][i]),
-                        skills=records[i],
-                        low_level_steps=int(info["episode_low_level_steps"][i]),
-                        reward=rewards[i],
-                    )
+                    playback = _playback(records[i], mine, rewards[i], ordered=True)
                     results[current[i]] = playback
                     if on_episode:
                         on_episode(playback)

@@ -12,8 +12,11 @@ in FrankaKitchen-v1 until beta ends the skill (once the objects k moves have mov
 kitchen episode ends, or `max_skill_steps` policy steps pass. The
 observation is the kitchen's 59-D `observation` followed by a 7-D mask of the subtasks still
 to do (in `SUBTASKS` order), so a high-level policy knows its goal. The reward is the number
-of the episode's subtasks completed during the step (the kitchen's own sparse reward), and
-the episode terminates when all of them are done.
+of the episode's subtasks completed during the step (the kitchen's own sparse reward: a
+subtask counts the first moment its object passes the threshold). The episode terminates
+when a skill ends with every subtask of the task within the threshold (a skill is never cut
+short because its object passed the threshold on the way); `info["within_threshold"]` says
+which are, what `loki_gym.success` judges success by.
 
 The task can change per episode: `tasks_to_complete="random"` draws four distinct subtasks
 at every reset (from the reset seed: the same seed, the same task and the same start), and
@@ -44,6 +47,7 @@ from loki_gym.kitchen import (
     random_start_action,
     with_task_mask,
 )
+from loki_gym.success import within
 from skills.execution import Approach, SkillRun
 from skills.library import SkillLibrary
 
@@ -193,6 +197,7 @@ class SkillEnv(gym.Env):
         info = {
             "tasks_to_complete": list(self.tasks_to_complete),
             "completed": list(self._done),
+            "within_threshold": self._within(),
             "low_level_steps": self._steps,
         }
         return self._observation(), info
@@ -226,15 +231,16 @@ class SkillEnv(gym.Env):
         run = SkillRun(self.library, skill, self._kitchen_obs, self.approach, self.max_skill_steps)
         while not run.ended:
             approaching = run.approaching
-            terminated, truncated, new = self._advance(run.action(self._kitchen_obs))
-            if terminated or truncated:
+            truncated, new = self._advance(run.action(self._kitchen_obs))
+            if truncated:
                 run.interrupt()
             else:
                 run.advance(self._kitchen_obs, compute_beta=recorder is not None)
             self._record(skill, float("nan") if approaching else run.beta, new)
         if recorder is not None:
             recorder.flush()
-        terminated = all(n in self._done for n in self.tasks_to_complete)
+        now = self._within()
+        terminated = len(now) == len(self.tasks_to_complete)
         self._episode_over = terminated or truncated
         info = {
             "tasks_to_complete": list(self.tasks_to_complete),
@@ -246,13 +252,18 @@ class SkillEnv(gym.Env):
             "beta": run.beta,
             "completed_during_skill": list(self._during),
             "completed": list(self._done),
+            "within_threshold": now,
             "episode_low_level_steps": self._steps,
         }
         return self._observation(), self._reward, terminated, truncated, info
 
-    def _advance(self, action: np.ndarray) -> tuple[bool, bool, list[str]]:
-        """One low-level kitchen step; (terminated: the task is done, truncated, subtasks it
-        completed). The reward is the kitchen's: one for each of the task's subtasks done."""
+    def _within(self) -> list[str]:
+        """The task's subtasks within the kitchen's threshold now."""
+        return within(self.kitchen.unwrapped.data.qpos, self.tasks_to_complete)
+
+    def _advance(self, action: np.ndarray) -> tuple[bool, list[str]]:
+        """One low-level kitchen step; (truncated, subtasks it completed by the kitchen's count).
+        The reward is the kitchen's: one for each of the task's subtasks done."""
         obs, _, _, truncated, _ = self.kitchen.step(action)
         self._kitchen_obs = np.array(obs["observation"], dtype=np.float64)
         self._steps += 1
@@ -260,7 +271,7 @@ class SkillEnv(gym.Env):
         self._reward += float(len(new))
         self._during += new
         self._done += new
-        return all(n in self._done for n in self.tasks_to_complete), bool(truncated), new
+        return bool(truncated), new
 
     def _record(self, skill: int, beta: float, new: list[str]) -> None:
         if self._recorder is not None:
