@@ -5,7 +5,9 @@
 
 A cell (A, B) plays skill A, then skill B, in SkillEnv from a perturbed start (random actions
 drawn from the reset seed); the column "start" plays B alone. B's success is counted over
-the episodes in which A completed its subtask. The experts play the same pairs from the very
+the episodes in which A left its subtask done, judged strictly (`loki_gym.success`: B's
+subtask within the threshold when B ends, A's still at the end); the kitchen's own count is
+printed beside it. The experts play the same pairs from the very
 same starts, as the ceiling (`loki_gym.composition`). Seeds from 1,000,000 up, disjoint
 from the demonstration seeds. Prints both tables and a summary, and writes `handovers.png`
 (heat maps) and the record `handovers.json` to `--out`.
@@ -91,6 +93,7 @@ def main() -> None:
     print()
     print(table(matrix, "experts", "scripted experts, same starts: success of B (%) where A succeeded (n)"))
     print(f"\nlearned skills: {summary(matrix, 'skills')}")
+    print(f"learned skills by the kitchen's own count: {summary(matrix, 'skills_kitchen')}")
     print(f"scripted experts: {summary(matrix, 'experts')}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -7,7 +7,9 @@ Every order of four distinct subtasks the scripted experts can do and that is no
 library's own tasks is equally likely; `--orders` of them are drawn with `--draw-seed`,
 never picked. Each is composed from the library's named skills in SkillEnv from perturbed
 starts (seeds from 1,000,000 up, disjoint from the demonstration seeds), and the experts play
-it from the very same starts, as the ceiling (`loki_gym.composition`). With `--references`
+it from the very same starts, as the ceiling (`loki_gym.composition`). Success is judged
+strictly (`loki_gym.success`: each subtask within the threshold when its own skill ends, in
+order, still at the end); the kitchen's own count is printed beside it. With `--references`
 (the `references/` folder of the library's discovery output) the paper's execution (the
 library's skills with the paper's one-step policy, no approach) and flat BC (told the
 library's task that begins most like the order) play the same orders and starts. Prints
@@ -75,19 +77,24 @@ def main() -> None:
     )
     refs = [who for who in REFERENCE_PLAYERS if result["orders"] and who in result["orders"][0]]
     heads = "".join(f"{COLUMNS[who]:>8s}" for who in refs)
-    print(f"\n{'order':60s} {'skills':>7s} {'experts':>8s} {'ratio':>6s}{heads}  skills p1..p4")
+    print(
+        f"\n{'order':60s} {'skills':>7s} {'experts':>8s} {'ratio':>6s}{heads} {'kitchen':>8s}  skills p1..p4"
+    )
     for row in result["orders"]:
         s_all, e_all = row["skills_all"], row["experts_all"]
         ratio = "-" if not e_all else f"{s_all / e_all:.2f}"
         others = "".join(f"{100 * row[f'{who}_all']:7.0f}%" for who in refs)
         levels = " ".join(f"{100 * np.mean(np.array(row['skills']) >= k):.0f}" for k in range(1, 5))
         name = ", ".join(row["order"])
-        print(f"{name:60s} {100 * s_all:6.0f}% {100 * e_all:7.0f}% {ratio:>6s}{others}  {levels}")
+        kitchen = 100 * row["skills_kitchen_all"]
+        shares = f"{100 * s_all:6.0f}% {100 * e_all:7.0f}% {ratio:>6s}{others} {kitchen:7.0f}%"
+        print(f"{name:60s} {shares}  {levels}")
     m = result["summary"]
     ratio = "-" if m["ratio"] is None else f"{m['ratio']:.2f}"
     print(
         f"\nlearned skills: {m['at_least_80']} of {m['orders']} orders at or above 80%, mean "
-        f"{100 * m['mean']:.1f}%; experts mean {100 * m['experts_mean']:.1f}%; ratio of the means {ratio}"
+        f"{100 * m['mean']:.1f}% (the kitchen's own count {100 * m['kitchen_mean']:.1f}%); experts mean "
+        f"{100 * m['experts_mean']:.1f}%; ratio of the means {ratio}"
     )
     for who in refs:
         print(f"{NAMES[who]}: mean {100 * m[f'{who}_mean']:.1f}%")

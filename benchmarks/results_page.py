@@ -27,9 +27,19 @@ benchmarks write (`--out docs/results`), by `python benchmarks/results_page.py`.
 gives the command that made it, the machine it ran on, the commit and the date. Closed-loop
 episodes start from SkillEnv's perturbed start (random actions drawn from the reset seed) on
 seeds from 1,000,000 up, disjoint from every demonstration seed; the scripted experts play
-the very same starts, as the ceiling. The main job's own figures are in its report
-(`out/run/report/report.md`, see [quickstart.md](quickstart.md)).
+the very same starts, as the ceiling. Success is judged strictly: each subtask within the
+kitchen's threshold when the skill that carries it out ends, in the named order, and still
+within it when the episode ends; the kitchen's own count (a subtask done the moment it first
+passes the threshold) is given beside it. A section whose record predates that rule says so.
+The main job's own figures are in its report (`out/run/report/report.md`, see
+[quickstart.md](quickstart.md)).
 """
+
+#: Said of a section whose record counted success as the kitchen does.
+KITCHEN_COUNT_ONLY = (
+    "*Measured by the kitchen's own count (a subtask done the moment it first passed the "
+    "threshold), before the strict rule.*"
+)
 
 
 def pct(x) -> str:
@@ -48,17 +58,23 @@ def canonical(record: dict) -> str:
     r = record["results"]
     rows = {k: v for k, v in r["rows"].items() if "all" in v}
     levels = sorted({k for v in rows.values() for k in v if k.startswith("p")})
+    strict = all("kitchen_all" in v for v in rows.values())
     lines = [
         "## Canonical playback",
         "",
         f"Library `{r['library']}`, {r['episodes']} episodes per row. {provenance(record)}",
+        *([] if strict else ["", KITCHEN_COUNT_ONLY]),
         "",
-        "| row | all subtasks | " + " | ".join(levels) + " |",
-        "| --- | --- | " + " | ".join("---" for _ in levels) + " |",
+        "| row | all subtasks | " + " | ".join(levels) + " |" + (" the kitchen's count |" if strict else ""),
+        "| --- | --- | " + " | ".join("---" for _ in levels) + " |" + (" --- |" if strict else ""),
     ]
     for name, row in rows.items():
-        lines.append(f"| {name} | {pct(row['all'])} | " + " | ".join(pct(row.get(k)) for k in levels) + " |")
-    lines += ["", "Each skill's own success (its named subtask completed while it ran):", ""]
+        kitchen = f" {pct(row['kitchen_all'])} |" if strict else ""
+        lines.append(
+            f"| {name} | {pct(row['all'])} | " + " | ".join(pct(row.get(k)) for k in levels) + " |" + kitchen
+        )
+    own = "within the threshold when it ended" if strict else "completed while it ran"
+    lines += ["", f"Each skill's own success (its named subtask {own}):", ""]
     lines += ["| skill | success | executions |", "| --- | --- | --- |"]
     for name, s in r["skills"].items():
         lines.append(f"| {name} | {pct(s['success'])} | {s['executions']} |")
@@ -73,9 +89,14 @@ def handovers(record: dict, image: Path | None) -> str:
         f"Library `{r['library']}`: skill B right after skill A (column `start`: B alone), {n} "
         f"episodes per cell, B's success counted where A succeeded. {provenance(record)}"
     )
+    if "skills_kitchen" not in r["summary"]:
+        lines += ["", KITCHEN_COUNT_ONLY]
     lines.append("")
-    for who, label in (("skills", "Learned skills"), ("experts", "Scripted experts")):
-        s = r["summary"][who]
+    kinds = (("skills", "Learned skills"), ("skills_kitchen", "Learned skills, the kitchen's count"))
+    for who, label in (*kinds, ("experts", "Scripted experts")):
+        s = r["summary"].get(who)
+        if s is None:
+            continue
         if not s["measurable"]:
             lines.append(f"- {label}: no cell measurable.")
             continue
@@ -109,19 +130,23 @@ def random_orders(record: dict) -> str:
     n = r["seeds"][1] - r["seeds"][0] + 1
     heads = {"paper": "the paper's execution", "flat_bc": "flat BC"}
     refs = [w for w in heads if r["orders"] and w in r["orders"][0]]
+    strict = "kitchen_mean" in r["summary"]
     columns = ["order", "skills", "experts", *(heads[w] for w in refs)]
+    columns += ["skills, the kitchen's count"] if strict else []
     lines = [
         "## Random unseen orders",
         "",
         f"Library `{r['library']}`: {len(r['orders'])} of the {r['pool']} orders of four subtasks "
         f"that the experts can do and no demonstration had, drawn with seed {r['draw_seed']}, "
         f"{n} episodes each, all-four success. {provenance(record)}",
+        *([] if strict else ["", KITCHEN_COUNT_ONLY]),
         "",
         "| " + " | ".join(columns) + " |",
         "|" + " --- |" * len(columns),
     ]
     for row in r["orders"]:
         others = "".join(f" {pct(row[f'{w}_all'])} |" for w in refs)
+        others += f" {pct(row['skills_kitchen_all'])} |" if strict else ""
         lines.append(
             f"| {', '.join(row['order'])} | {pct(row['skills_all'])} | {pct(row['experts_all'])} |{others}"
         )
@@ -130,7 +155,8 @@ def random_orders(record: dict) -> str:
     lines += [
         "",
         f"**{s['at_least_80']} of {s['orders']} orders at or above 80%; mean all-four success "
-        f"{100 * s['mean']:.1f}% against the experts' {100 * s['experts_mean']:.1f}%, a ratio of {ratio}.**",
+        f"{100 * s['mean']:.1f}% against the experts' {100 * s['experts_mean']:.1f}%, a ratio of {ratio}.**"
+        + (f" The kitchen's own count: {100 * s['kitchen_mean']:.1f}%." if strict else ""),
     ]
     counts = np.concatenate([row["skills"] for row in r["orders"]]) if r["orders"] else np.array([])
     if counts.size:

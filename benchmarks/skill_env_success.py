@@ -8,10 +8,12 @@ seeds from 1,000,000 up, disjoint from the demonstration seeds. For each of the 
 tasks, canonical playback in SkillEnv and, with `--references`, flat BC on the same starts
 (pi(a | s, task) for the same number of low-level steps); for each order given with
 `--orders`, the composition of named skills (`loki_gym.evaluate.closed_loop`; random unseen
-orders are `random_orders.py`'s). Prints all-four success,
-p1..p4 (share of episodes completing at least 1..4 subtasks) and each skill's own success
-(the share of its executions in which the subtask it is named after was completed), and
-writes the record `skill_env_success.json` to `--out`.
+orders are `random_orders.py`'s). Success is judged strictly (`loki_gym.success`: each
+subtask within the threshold when its own skill ends, in order, still at the end). Prints
+all-four success, p1..p4 (share of episodes completing at least the first 1..4 subtasks so),
+the kitchen's own all-four count beside, and each skill's own success (the share of its
+executions that ended with the subtask it is named after within the threshold), and writes
+the record `skill_env_success.json` to `--out`.
 """
 
 from __future__ import annotations
@@ -80,8 +82,10 @@ def main() -> None:
             print(f"{name}: cannot compose ({row['error']})")
             continue
         levels = " ".join(f"{k} {v:4.0%}" for k, v in row.items() if k.startswith("p"))
-        print(f"{name:60s} all {row['all']:5.1%}  {levels}")
-    print("\neach skill's own success (its named subtask completed while it ran):")
+        print(
+            f"{name:60s} all {row['all']:5.1%}  {levels}  (the kitchen's own count {row['kitchen_all']:5.1%})"
+        )
+    print("\neach skill's own success (its named subtask within the threshold when it ended):")
     for name, s in result["skills"].items():
         print(f"  {name:18s} {s['success']:5.1%} of {s['executions']} executions")
     seconds = time.perf_counter() - start

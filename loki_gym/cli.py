@@ -23,6 +23,7 @@ from loki_gym.defaults import (
     EXPERT_ACTION_NOISE,
     PERTURB_ACTIONS,
     PERTURB_START,
+    RUN_COMPOSITION_EPISODES,
     TASK_CODES,
 )
 
@@ -390,8 +391,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--composition-episodes",
         type=_at_least(1),
-        default=3,
-        help="episodes per hand-over cell and per random unseen order (default 3)",
+        default=RUN_COMPOSITION_EPISODES,
+        help=f"episodes per hand-over cell and per random unseen order (default {RUN_COMPOSITION_EPISODES})",
     )
     run.add_argument(
         "--orders", type=_at_least(1), default=20, help="random unseen orders drawn (default 20)"

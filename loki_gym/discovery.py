@@ -55,8 +55,9 @@ class DiscoverConfig:
 
     dataset_id: str = DEFAULT_DATASET_ID
     seed: int = 0
-    test_fraction: float = 1 / 3
-    """Share of each task's episodes held out from fitting (for evaluation)."""
+    test_fraction: float = 0.1
+    """Share of each task's episodes held out from fitting (for evaluation): enough to score
+    segmentation and Table I, while the skills learn from the rest."""
 
     def __post_init__(self) -> None:
         check_dataset_id(self.dataset_id)
@@ -65,7 +66,8 @@ class DiscoverConfig:
 
 
 def split_episodes(trajectories: Sequence[Trajectory], test_fraction: float, seed: int):
-    """Per task, a seeded random `test_fraction` of episodes held out; returns (train, test)."""
+    """Per task, a seeded random `test_fraction` of episodes held out (at least one, if the
+    task has two or more and the fraction is not 0); returns (train, test)."""
     if not 0.0 <= test_fraction < 1.0:
         raise ValueError(f"test_fraction must be in [0, 1), got {test_fraction}")
     rng = np.random.default_rng(seed)
@@ -74,6 +76,8 @@ def split_episodes(trajectories: Sequence[Trajectory], test_fraction: float, see
         members = [t for t in trajectories if t.task == task]
         order = rng.permutation(len(members))
         n_test = int(round(test_fraction * len(members)))
+        if test_fraction > 0 and len(members) > 1:
+            n_test = max(n_test, 1)  # every task keeps one episode to evaluate on
         held = set(order[:n_test].tolist())
         for i, t in enumerate(members):
             (test if i in held else train).append(t)

@@ -160,8 +160,9 @@ def policy_table(
     scaler = library.scaler
     states = [scaler.states(t.observations) for t in train]
     acts = [scaler.actions(t.actions) for t in train]
-    # The baselines' behaviour cloning has the settings of the policy they are compared with.
-    config = library.policy.config if epochs is None else replace(library.policy.config, epochs=epochs)
+    # Every row is one network with the settings of the library's policy (LOKI-O: its first
+    # member; the library acts on the mean of its members, a row of its own).
+    config = replace(library.policy.config, members=1, **({} if epochs is None else {"epochs": epochs}))
     baselines = fit_all(
         {
             "DADS-style": partial(
@@ -179,8 +180,10 @@ def policy_table(
         full = scaler.states(t.observations)
         s, a_n = full[:-1], scaler.actions(t.actions)
         ids = step_skills(seg.boundaries, seg.skills, len(t.actions))
+        condition = library.skill_condition(ids)
         predictions = {
-            "LOKI-O": library.policy.act(s, library.skill_condition(ids)),
+            "LOKI-O": library.policy.member(0).act(s, condition),
+            f"LOKI-O, mean of {library.policy.config.members} members": library.policy.act(s, condition),
             "LOKI-E": references.embedding_actions(library, s, ids),
             "flat BC": references.flat_bc.act(s, references.flat_bc_condition(t.task, len(ids))),
             "OPAL-style": opal.act(s, opal.conditions(full, a_n)),

@@ -43,7 +43,7 @@ class Stage1:
 class Stage2:
     """The sequential VAE (`skills.micro.SequenceVAESegmenter`)."""
 
-    epochs: int = 20
+    epochs: int = 10
     hidden: int = 64
     window: int = 15
 

@@ -33,7 +33,7 @@ from loki_gym.backends import Backend
 from loki_gym.checks import check_counts
 from loki_gym.data.generate import GenerateConfig, generate
 from loki_gym.data.load import DatasetError, check_dataset_id, load_trajectories, load_truth, open_dataset
-from loki_gym.defaults import DEFAULT_DATASET_ID, DEFAULT_TASKS, QUICK_DATASET_ID
+from loki_gym.defaults import DEFAULT_DATASET_ID, DEFAULT_TASKS, QUICK_DATASET_ID, RUN_COMPOSITION_EPISODES
 from loki_gym.kitchen import SUBTASKS
 from skills.library import package_version
 from skills.saving import SavedFileError, check_writable, exclusive, read_json, sha256, staged_file
@@ -53,7 +53,7 @@ class RunConfig:
     quick: bool = False
     episodes: int = 10
     """Closed-loop episodes per task (canonical playback and flat BC)."""
-    composition_episodes: int = 3
+    composition_episodes: int = RUN_COMPOSITION_EPISODES
     """Episodes per hand-over cell and per random unseen order."""
     orders: int = 20
     """Random unseen orders drawn (`loki_gym.composition.DRAW_SEED`)."""

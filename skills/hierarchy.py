@@ -29,12 +29,18 @@ class HierarchyConfig:
     termination: TerminationConfig = field(default_factory=TerminationConfig)
     policy: BCConfig = field(default_factory=BCConfig)
     embedding_policy: bool = True
-    """Also train LOKI-E."""
+    """Also train LOKI-E (one network of `policy`'s settings, as every reference)."""
     flat_bc: bool = True
     """Also train the flat BC reference."""
     paper_policy: bool = True
     """Also train LOKI-O as the paper does (`BCConfig`'s defaults: one action a step, no
     context swap; `policy`'s epochs), the reference for the paper's execution."""
+
+    @property
+    def reference_policy(self) -> BCConfig:
+        """The references' settings: `policy`'s, with one network (the paper's comparison is
+        of one network each; the members are the library's own)."""
+        return replace(self.policy, members=1)
 
 
 #: A world dimension belongs to a skill when the skill moves it by at least this share of the
@@ -192,7 +198,7 @@ def fit_hierarchy(
     fits = {"policy": policy(config.policy, onehot_ids, "LOKI-O policy", context)}
     if config.embedding_policy:
         fits["embedding_policy"] = policy(
-            config.policy, [embeddings[i] for i in ids], "LOKI-E policy", context
+            config.reference_policy, [embeddings[i] for i in ids], "LOKI-E policy", context
         )
     task_list = sorted(set(tasks), key=str)
     if config.flat_bc:
@@ -201,7 +207,7 @@ def fit_hierarchy(
             np.repeat(task_onehot[[task_list.index(t)]], len(a), axis=0)
             for t, a in zip(tasks, acts, strict=True)
         ]
-        fits["flat_bc"] = policy(config.policy, conds, "flat BC")
+        fits["flat_bc"] = policy(config.reference_policy, conds, "flat BC")
     if config.paper_policy:
         paper_config = replace(BCConfig(), epochs=config.policy.epochs)
         fits["paper_policy"] = policy(paper_config, onehot_ids, "LOKI-O, the paper's policy")
