@@ -81,12 +81,17 @@ class Recipe:
     usual move (a kettle set down short of its usual place, still on its burner, has moved
     about a third of it)."""
     policy: BCConfig = field(
-        default_factory=lambda: BCConfig(chunk=10, cosine=True, context_swap=0.7, members=3)
+        default_factory=lambda: BCConfig(
+            chunk=10, ensemble_decay=0.3, cosine=True, mask_context=True, members=3
+        )
     )
-    """Chunks of 10 actions ensembled over time, a cosine learning-rate decay, the objects
-    other skills move swapped in from random steps in 70% of training steps, and three
-    networks whose chunks are averaged (which unseen orders one network composes moves with
-    its training run)."""
+    """Chunks of 10 actions ensembled over time (an older prediction weighs exp(-0.3) times
+    less a step: with the toolkit's 0.1 the predictions made before a kettle's release still
+    pull the hand up as it lets go, and it hooks the kettle back), a cosine learning-rate
+    decay, each skill's
+    policy blind to the objects other skills move (a kettle skill trained with the microwave
+    always open then sees the same input with it closed), and three networks whose chunks are
+    averaged (which unseen orders one network composes moves with its training run)."""
 
     def discovery(
         self, seed: int = 0, progress: bool = False, refiner: Refiner | None = None

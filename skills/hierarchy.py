@@ -167,7 +167,8 @@ def fit_hierarchy(
     sees the robot and only the objects it moves (`skill_inputs`): with "after" positives
     every state from k's end on is "done", so a beta that reads everything also learns what
     happens to follow k in the demonstrations. The policies read everything, with the
-    objects other skills move swapped in from random steps (`BCConfig.context_swap`).
+    objects other skills move swapped in from random steps (`BCConfig.context_swap`), or
+    LOKI-O's skills not reading them at all (`BCConfig.mask_context`).
     The trainings are independent: `n_jobs` runs them side by side (`skills.parallel`)."""
     config = config or HierarchyConfig()
     states = [scaler.states(o) for o in observations]
@@ -191,11 +192,17 @@ def fit_hierarchy(
         others = context_masks(effects)
         context = [others[i] for i in ids]
 
-    def policy(bc: BCConfig, conditions, desc: str, swap=None) -> Callable[[], ConditionedPolicy]:
-        unfit = ConditionedPolicy(bc, random_state=random_state, progress=inner)
-        return partial(unfit.fit, inputs, acts, conditions, positions, desc=desc, context=swap)
+    reads = None
+    if effects is not None and config.policy.mask_context:
+        reads = 1.0 - context_masks(effects)  # each skill: all but what other skills move
 
-    fits = {"policy": policy(config.policy, onehot_ids, "LOKI-O policy", context)}
+    def policy(bc: BCConfig, conditions, desc: str, swap=None, masks=None) -> Callable[[], ConditionedPolicy]:
+        unfit = ConditionedPolicy(bc, random_state=random_state, progress=inner)
+        return partial(
+            unfit.fit, inputs, acts, conditions, positions, desc=desc, context=swap, input_masks=masks
+        )
+
+    fits = {"policy": policy(config.policy, onehot_ids, "LOKI-O policy", context, reads)}
     if config.embedding_policy:
         fits["embedding_policy"] = policy(
             config.reference_policy, [embeddings[i] for i in ids], "LOKI-E policy", context

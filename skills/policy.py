@@ -23,7 +23,7 @@ from torch import nn
 from tqdm.auto import trange
 
 from skills.nets import SMALL_BATCH, NumpyMLP, NumpyMLPMean, descend, minibatches, mlp, numpy_copy
-from skills.saving import config_from
+from skills.saving import SavedFileError, config_from
 
 
 @dataclass(frozen=True)
@@ -60,6 +60,12 @@ class BCConfig:
     training step, so a skill's policy meets object states its demonstrations never showed
     it (the kettle with the microwave closed) and learns to rely on its own objects without
     losing the context entirely. Acts only where a context is given; 0: off."""
+
+    mask_context: bool = False
+    """Each condition's policy reads only its own state dimensions (`fit`'s `input_masks`:
+    in `fit_hierarchy` every dimension but the world dimensions other skills move), the
+    rest held at 0, the training mean: an object another skill left in a state no
+    demonstration of this skill showed cannot sway it. Acts only where masks are given."""
 
     def __post_init__(self) -> None:
         if self.members < 1:
@@ -218,12 +224,25 @@ class ConditionedPolicy:
         positions: Sequence[np.ndarray] | None = None,
         desc: str = "behaviour cloning",
         context: Sequence[np.ndarray] | None = None,
+        input_masks: np.ndarray | None = None,
     ) -> ConditionedPolicy:
         """Lists of (T_i, .) arrays; `positions` (T_i, A) are what each action increments, in
         the actions' units (`ActionPositions.normalised`), for relative chunks; `context`
-        (T_i, d) 0/1 marks the state dimensions `config.context_swap` may replace."""
+        (T_i, d) 0/1 marks the state dimensions `config.context_swap` may replace;
+        `input_masks` (n_condition, d) 0/1, for one-hot conditions, the state dimensions
+        each condition's policy reads (with `config.mask_context`)."""
         chunk = self.config.chunk
         s, c = (np.concatenate(x).astype(np.float32) for x in (states, conditions))
+        self.input_masks_ = None
+        if input_masks is not None and self.config.mask_context:
+            masks = np.asarray(input_masks, dtype=np.float32)
+            if masks.shape != (c.shape[1], s.shape[1]) or not np.isin(masks, (0.0, 1.0)).all():
+                raise ValueError(
+                    f"input_masks must be 0/1, one row per condition dimension and one column per state "
+                    f"dimension, {(c.shape[1], s.shape[1])}; got shape {masks.shape}"
+                )
+            self.input_masks_ = masks
+            s = s * (c @ masks)  # one-hot conditions: each step keeps its own condition's row
         self.relative_ = positions is not None
         if positions is None:
             positions = [None] * len(actions)
@@ -289,6 +308,8 @@ class ConditionedPolicy:
         """Mean actions (n, chunk, A) for states (n, d) with matching condition rows."""
         s = np.atleast_2d(np.asarray(state, dtype=np.float32))
         c = np.atleast_2d(np.asarray(condition, dtype=np.float32))
+        if getattr(self, "input_masks_", None) is not None:
+            s = s * (c @ self.input_masks_)
         chunk, n_action = self.net_.chunk, self.net_.n_action
         if len(s) <= SMALL_BATCH:  # one env step: numpy beats torch's per-call overhead
             x = np.hstack([s, c])
@@ -304,9 +325,11 @@ class ConditionedPolicy:
         an env step needs, at about half the cost of `act_chunk`."""
         chunk, n_action = self.net_.chunk, self.net_.n_action
         means = (np.arange(chunk)[:, None] * 2 * n_action + np.arange(n_action)).reshape(-1)
+        masks = getattr(self, "input_masks_", None)
+        reads = None if masks is None else np.asarray(condition, dtype=np.float32).reshape(-1) @ masks
         folded = []
         for net in self.net_.members:
-            conditioned = numpy_copy(self, net.body).with_condition(condition)
+            conditioned = numpy_copy(self, net.body).with_condition(condition, reads)
             weights, biases = list(conditioned.weights), list(conditioned.biases)  # the outputs change
             # C order, as the full net's (a column pick is not, and BLAS would round differently)
             weights[-1], biases[-1] = np.ascontiguousarray(weights[-1][:, means]), biases[-1][means]
@@ -322,6 +345,7 @@ class ConditionedPolicy:
         seed = member_seed(self.random_state, i)
         alone = ConditionedPolicy(replace(self.config, members=1), random_state=seed)
         alone.n_state_, alone.relative_ = self.n_state_, self.relative_
+        alone.input_masks_ = getattr(self, "input_masks_", None)
         alone.net_ = PolicyMembers([self.net_.members[i]], self.net_.n_input)
         return alone
 
@@ -340,6 +364,8 @@ class ConditionedPolicy:
             "n_action": self.net_.n_action,
             "relative": bool(self.relative_),
         }
+        if getattr(self, "input_masks_", None) is not None:
+            entry["input_masks"] = self.input_masks_.astype(int).tolist()
         return entry, self.net_.state_dict()
 
     @classmethod
@@ -350,6 +376,15 @@ class ConditionedPolicy:
         policy.n_state_ = int(entry["n_state"])
         policy.relative_ = bool(entry["relative"])
         n_condition, n_action = int(entry["n_condition"]), int(entry["n_action"])
+        policy.input_masks_ = None
+        if "input_masks" in entry:  # written only by a policy that masks its inputs
+            masks = np.asarray(entry["input_masks"], dtype=np.float32)
+            if masks.shape != (n_condition, policy.n_state_) or not np.isin(masks, (0.0, 1.0)).all():
+                raise SavedFileError(
+                    f"saved policy: input_masks must be 0/1 of shape {(n_condition, policy.n_state_)}, "
+                    f"got shape {masks.shape}"
+                )
+            policy.input_masks_ = masks
         policy.net_ = PolicyMembers.untrained(policy.n_state_, n_condition, n_action, config)
         policy.net_.load_state_dict(tensors)
         policy.net_.eval()

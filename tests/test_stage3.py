@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -411,6 +412,37 @@ def test_context_swap_teaches_the_policy_to_ignore_the_context():
         BCConfig(context_swap=1.5)
 
 
+def test_a_masked_condition_cannot_follow_what_it_does_not_read():
+    """Condition 0 reads dims 0 and 1, condition 1 only dim 0; the action equals dim 1 for
+    both: condition 0 follows it, condition 1 cannot, in torch, in the one-state numpy path
+    and after saving."""
+    rng = np.random.default_rng(0)
+    states = rng.normal(size=(800, 2)).astype(np.float32)
+    actions = states[:, 1:].copy()
+    cond = np.eye(2, dtype=np.float32)[np.repeat([0, 1], 400)]
+    masks = np.array([[1, 1], [1, 0]], dtype=np.float32)
+    config = BCConfig(epochs=40, hidden=32, chunk=1, cosine=False, mask_context=True)
+    policy = ConditionedPolicy(config).fit([states], [actions], [cond], input_masks=masks)
+    probe = np.array([[0.0, -1.0], [0.0, 1.0]], dtype=np.float32)
+
+    def slope(p: ConditionedPolicy, k: int) -> float:
+        out = p.act(probe, np.eye(2)[[k, k]])[:, 0]
+        one = [p.chunk_for(np.eye(2)[k])(x)[0, 0] for x in probe]
+        np.testing.assert_allclose(one, out, atol=1e-5)
+        return float(out[1] - out[0]) / 2
+
+    entry, tensors = policy.to_saved()
+    back = ConditionedPolicy.from_saved(json.loads(json.dumps(entry)), tensors)
+    for p in (policy, back, policy.member(0)):
+        assert slope(p, 0) > 0.8 and abs(slope(p, 1)) < 1e-6
+    with pytest.raises(ValueError, match="input_masks must be 0/1"):
+        ConditionedPolicy(config).fit([states], [actions], [cond], input_masks=masks[:1])
+    unmasked = ConditionedPolicy(replace(config, mask_context=False)).fit(
+        [states], [actions], [cond], input_masks=masks
+    )
+    assert slope(unmasked, 1) > 0.8  # masks act only with mask_context
+
+
 def test_fit_hierarchy_swaps_context_for_the_skill_policies_only():
     """Skill 0 moves dim 0 and skill 1 dim 1, so each is the other's context: the swap
     changes LOKI-O and LOKI-E, not flat BC (no skill), and not at all without a world."""
@@ -535,3 +567,19 @@ def test_stage_3_trained_side_by_side_matches_one_after_the_other():
 def test_fit_all_names_the_valid_n_jobs(n_jobs):
     with pytest.raises(ValueError, match="n_jobs must be None, -1"):
         fit_all({"a": lambda: 1, "b": lambda: 2}, n_jobs)
+
+
+def test_fit_hierarchy_masks_what_other_skills_move_for_loki_o_only():
+    """Skill 0 moves dim 0 and skill 1 dim 1: with `mask_context` LOKI-O's skill 0 does not
+    read dim 1 and skill 1 not dim 0; the references read everything."""
+    obs, act, tasks = synthetic(n=2)
+    scaler = TransitionScaler().fit(obs, act)
+    policy = BCConfig(epochs=2, hidden=16, mask_context=True)
+    config = HierarchyConfig(termination=FAST.termination, policy=policy)
+    parts = fit_hierarchy(
+        obs, act, tasks, [[30]] * 2, [[0, 1]] * 2, 2, np.eye(2), scaler, config, world_features=(0, 1)
+    )
+    np.testing.assert_array_equal(parts.policy.input_masks_, 1 - context_masks(parts.effects))
+    world = scaler.kept_index((0, 1))
+    assert parts.policy.input_masks_[0, world[1]] == 0 and parts.policy.input_masks_[1, world[0]] == 0
+    assert parts.embedding_policy.input_masks_ is None and parts.flat_bc.input_masks_ is None
