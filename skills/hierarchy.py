@@ -18,7 +18,7 @@ from skills.align import edges
 from skills.features import ActionPositions, TransitionScaler
 from skills.initiation import InitiationSets
 from skills.parallel import fit_all
-from skills.policy import BCConfig, ConditionedPolicy
+from skills.policy import BCConfig, ConditionedPolicy, member_seed
 from skills.termination import TerminationConfig, TerminationFunction
 
 
@@ -196,13 +196,25 @@ def fit_hierarchy(
     if effects is not None and config.policy.mask_context:
         reads = 1.0 - context_masks(effects)  # each skill: all but what other skills move
 
-    def policy(bc: BCConfig, conditions, desc: str, swap=None, masks=None) -> Callable[[], ConditionedPolicy]:
+    def policy(bc: BCConfig, conditions, desc: str, swap=None) -> Callable[[], ConditionedPolicy]:
         unfit = ConditionedPolicy(bc, random_state=random_state, progress=inner)
-        return partial(
-            unfit.fit, inputs, acts, conditions, positions, desc=desc, context=swap, input_masks=masks
-        )
+        return partial(unfit.fit, inputs, acts, conditions, positions, desc=desc, context=swap)
 
-    fits = {"policy": policy(config.policy, onehot_ids, "LOKI-O policy", context, reads)}
+    # LOKI-O's members train as fits of their own, so that they run side by side.
+    alone = replace(config.policy, members=1)
+    fits = {
+        f"policy {i}": partial(
+            ConditionedPolicy(alone, random_state=member_seed(random_state, i), progress=inner).fit,
+            inputs,
+            acts,
+            onehot_ids,
+            positions,
+            desc=f"LOKI-O policy, member {i + 1} of {config.policy.members}",
+            context=context,
+            input_masks=reads,
+        )
+        for i in range(config.policy.members)
+    }
     if config.embedding_policy:
         fits["embedding_policy"] = policy(
             config.reference_policy, [embeddings[i] for i in ids], "LOKI-E policy", context
@@ -221,6 +233,8 @@ def fit_hierarchy(
     termination = TerminationFunction(config.termination, random_state=random_state, progress=inner)
     fits["termination"] = partial(termination.fit, states, boundaries, skills, n_skills, masks)
     fitted = fit_all(fits, n_jobs, desc="stage 3", progress=progress)
+    members = [fitted.pop(f"policy {i}") for i in range(config.policy.members)]
+    fitted["policy"] = ConditionedPolicy.from_members(members, config.policy, random_state)
     initiation = None
     if action_positions is not None:
         initiation = InitiationSets.from_segments(

@@ -272,6 +272,29 @@ class ConditionedPolicy:
         self.net_ = PolicyMembers(nets, s.shape[1] + c.shape[1])
         return self
 
+    @classmethod
+    def from_members(cls, runs: Sequence[ConditionedPolicy], config: BCConfig, random_state: int = 0):
+        """One policy of `config.members` networks from single-network runs fitted apart (run
+        i with `member_seed(random_state, i)`, as `fit` would train member i): the same
+        policy `fit` makes, its members trained side by side (`skills.parallel`)."""
+        if len(runs) != config.members or any(r.config.members != 1 for r in runs):
+            raise ValueError(
+                f"from_members needs {config.members} fitted single-network runs, got {len(runs)}"
+            )
+        for i, run in enumerate(runs):
+            if run.random_state != member_seed(random_state, i):
+                raise ValueError(f"run {i} was trained with seed {run.random_state}, not member {i}'s seed")
+        first = runs[0]
+        policy = cls(config, random_state=random_state)
+        policy.n_state_, policy.relative_, policy.input_masks_ = (
+            first.n_state_,
+            first.relative_,
+            first.input_masks_,
+        )
+        policy.losses_ = [loss for run in runs for loss in run.losses_]
+        policy.net_ = PolicyMembers([run.net_.members[0] for run in runs], first.net_.n_input)
+        return policy
+
     def _fit_net(self, st, at, ct, mt, swap, seed: int, desc: str) -> tuple[GaussianPolicyNet, list[float]]:
         """One network trained by maximum likelihood from `seed`; its loss per epoch."""
         torch.manual_seed(seed)

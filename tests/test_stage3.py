@@ -24,7 +24,7 @@ from skills.library import SkillLibrary
 from skills.naming import name_skills
 from skills.nets import NumpyMLP, NumpyMLPMean, mlp
 from skills.parallel import fit_all
-from skills.policy import BCConfig, ChunkedActor, ConditionedPolicy, _future
+from skills.policy import BCConfig, ChunkedActor, ConditionedPolicy, _future, member_seed
 from skills.primitives import FixedHorizonPrimitives, SkillDynamicsPrimitives
 from skills.references import PolicyReferences
 from skills.termination import TerminationConfig, TerminationFunction
@@ -583,3 +583,20 @@ def test_fit_hierarchy_masks_what_other_skills_move_for_loki_o_only():
     world = scaler.kept_index((0, 1))
     assert parts.policy.input_masks_[0, world[1]] == 0 and parts.policy.input_masks_[1, world[0]] == 0
     assert parts.embedding_policy.input_masks_ is None and parts.flat_bc.input_masks_ is None
+
+
+def test_members_fitted_apart_make_the_policy_fit_makes():
+    obs, act, tasks = synthetic(n=2)
+    scaler = TransitionScaler().fit(obs, act)
+    states, acts = [scaler.states(o)[:-1] for o in obs], [scaler.actions(a) for a in act]
+    cond = [np.eye(2, dtype=np.float32)[np.repeat([0, 1], [30, len(a) - 30])] for a in act]
+    config = BCConfig(epochs=2, hidden=16, members=3)
+    together = ConditionedPolicy(config, random_state=5).fit(states, acts, cond)
+    runs = [
+        ConditionedPolicy(replace(config, members=1), random_state=member_seed(5, i)).fit(states, acts, cond)
+        for i in range(3)
+    ]
+    apart = ConditionedPolicy.from_members(runs, config, random_state=5)
+    np.testing.assert_array_equal(apart.act(states[0], cond[0]), together.act(states[0], cond[0]))
+    with pytest.raises(ValueError, match="not member 1's seed"):
+        ConditionedPolicy.from_members([runs[0], runs[0], runs[2]], config, random_state=5)
