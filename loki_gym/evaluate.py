@@ -152,29 +152,34 @@ def policy_table(
     test: Sequence[Trajectory],
     segs,
     seed: int,
-    epochs: int | None = None,
+    baselines: bool = True,
     n_jobs: int = -1,
 ) -> dict:
     """The paper's Table I: one-step action MSE per task on held-out trajectories (x 1e-3);
-    the two baselines train side by side (`n_jobs`, default one per core)."""
+    with `baselines`, the OPAL- and DADS-style primitives are trained (side by side,
+    `n_jobs`, default one per core) and scored too."""
     scaler = library.scaler
     states = [scaler.states(t.observations) for t in train]
     acts = [scaler.actions(t.actions) for t in train]
     # Every row is one network with the settings of the library's policy (LOKI-O: its first
     # member; the library acts on the mean of its members, a row of its own).
-    config = replace(library.policy.config, members=1, **({} if epochs is None else {"epochs": epochs}))
-    baselines = fit_all(
-        {
-            "DADS-style": partial(
-                SkillDynamicsPrimitives(n_skills=library.n_skills, config=config, random_state=seed).fit,
-                states,
-                acts,
-            ),
-            "OPAL-style": partial(FixedHorizonPrimitives(config=config, random_state=seed).fit, states, acts),
-        },
-        n_jobs,
-    )
-    opal, dads = baselines["OPAL-style"], baselines["DADS-style"]
+    config = replace(library.policy.config, members=1)
+    fitted = {}
+    if baselines:
+        fitted = fit_all(
+            {
+                "DADS-style": partial(
+                    SkillDynamicsPrimitives(n_skills=library.n_skills, config=config, random_state=seed).fit,
+                    states,
+                    acts,
+                ),
+                "OPAL-style": partial(
+                    FixedHorizonPrimitives(config=config, random_state=seed).fit, states, acts
+                ),
+            },
+            n_jobs,
+        )
+
     errors: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
     for t, seg in zip(test, segs, strict=True):
         full = scaler.states(t.observations)
@@ -186,9 +191,9 @@ def policy_table(
             f"LOKI-O, mean of {library.policy.config.members} members": library.policy.act(s, condition),
             "LOKI-E": references.embedding_actions(library, s, ids),
             "flat BC": references.flat_bc.act(s, references.flat_bc_condition(t.task, len(ids))),
-            "OPAL-style": opal.act(s, opal.conditions(full, a_n)),
-            "DADS-style": dads.act(s, dads.conditions(full, a_n)),
         }
+        for name, primitives in fitted.items():
+            predictions[name] = primitives.act(s, primitives.conditions(full, a_n))
         for method, pred in predictions.items():
             errors[method][t.task].append(((library.env_action(pred) - t.actions) ** 2).mean(axis=1) * 1e3)
     table = {}

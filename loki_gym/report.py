@@ -125,7 +125,14 @@ def markdown(r: dict) -> str:
     lines += [
         "",
         f"LOKI-O / flat BC = {ev['policies']['loki_o_over_flat_bc']:.2f} "
-        "(the paper's ratio 3.3; the paper's units differ from ours).",
+        "(the paper's ratio 3.3; the paper's units differ from ours)."
+        + (
+            ""
+            if "OPAL-style" in table
+            else " The OPAL- and DADS-style baselines (the paper: "
+            f"{paper['table_average']['OPAL']} and {paper['table_average']['DADS']}) train at the "
+            "policy's length: `python benchmarks/stage3_scores.py`."
+        ),
         "",
         "## Skill names",
         "",

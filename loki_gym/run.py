@@ -254,8 +254,10 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
                 library, stored, train, test, truth, config.seed, vq_epochs=5 if config.quick else None
             ),
             "termination": lambda: evaluate.termination_scores(library, test, segs, truth),
+            # The OPAL- and DADS-style baselines are `benchmarks/stage3_scores.py`'s: trained at
+            # the policy's length, they would double the evaluation's time.
             "policies": lambda: evaluate.policy_table(
-                library, references, train, test, segs, config.seed, epochs=5 if config.quick else None
+                library, references, train, test, segs, config.seed, baselines=False
             ),
             "names": lambda: evaluate.naming_agreement(library, stored, train, truth),
         }

@@ -25,6 +25,9 @@ GOAL = 1.45
 HINGE = np.array([-0.224, 0.71, 2.6])
 LEAD = 0.12
 TURN = 0.6
+#: Most steps of the pull: under the executed-action noise the hand lags the door, and 90
+#: steps left it short of the goal in about one episode in five.
+PULL_STEPS = 150
 
 
 def plan(scene: Scene, style: Style) -> Plan:
@@ -41,7 +44,7 @@ def plan(scene: Scene, style: Style) -> Plan:
     final = GOAL - 0.1
     start = float(scene.joint(JOINT)[0])
     progress = Progress()
-    for _ in range(90):
+    for _ in range(PULL_STEPS):
         angle = float(scene.joint(JOINT)[0])
         if angle >= final or progress.stalled(angle):
             break
