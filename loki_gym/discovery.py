@@ -58,11 +58,18 @@ class DiscoverConfig:
     test_fraction: float = 0.1
     """Share of each task's episodes held out from fitting (for evaluation): enough to score
     segmentation and Table I, while the skills learn from the rest."""
+    train_per_task: int | None = None
+    """Fit on at most this many of each task's training episodes (the first by episode id),
+    to see how much data the skills need; None: all of them."""
 
     def __post_init__(self) -> None:
         check_dataset_id(self.dataset_id)
         if not 0.0 <= self.test_fraction < 1.0:
             raise ValueError(f"test_fraction must be in [0, 1), got {self.test_fraction}")
+        if self.train_per_task is not None and (
+            not isinstance(self.train_per_task, int) or self.train_per_task < 1
+        ):
+            raise ValueError(f"train_per_task must be None or a positive int, got {self.train_per_task!r}")
 
 
 def split_episodes(trajectories: Sequence[Trajectory], test_fraction: float, seed: int):
@@ -82,6 +89,17 @@ def split_episodes(trajectories: Sequence[Trajectory], test_fraction: float, see
         for i, t in enumerate(members):
             (test if i in held else train).append(t)
     return train, test
+
+
+def at_most_per_task(trajectories: Sequence[Trajectory], n: int | None) -> list[Trajectory]:
+    """The first `n` trajectories (by episode id) of each task, in their order; all if None."""
+    if n is None:
+        return list(trajectories)
+    keep: dict[str, list[int]] = {}
+    for t in sorted(trajectories, key=lambda t: t.episode_id):
+        keep.setdefault(t.task, []).append(t.episode_id)
+    chosen = {e for ids in keep.values() for e in ids[:n]}
+    return [t for t in trajectories if t.episode_id in chosen]
 
 
 def discover(
@@ -108,6 +126,7 @@ def discover(
     with claim(out, OUTPUT_MANIFEST, "discovery output", DiscoveryError, OUTPUT_FILES, force) as out:
         trajectories = load_trajectories(config.dataset_id)
         train, test = split_episodes(trajectories, config.test_fraction, config.seed)
+        train = at_most_per_task(train, config.train_per_task)
         model = discovery or recipe.discovery(config.seed, progress)
         obs, act, tasks = [t.observations for t in train], [t.actions for t in train], [t.task for t in train]
         start = time.perf_counter()
@@ -143,6 +162,7 @@ def discover(
                 "dataset_id": config.dataset_id,
                 "seed": config.seed,
                 "test_fraction": config.test_fraction,
+                "train_per_task": config.train_per_task,
                 "train_episodes": [t.episode_id for t in train],
                 "test_episodes": [t.episode_id for t in test],
                 "seconds": seconds,

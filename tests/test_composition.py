@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from loki_gym import composition, players, success
@@ -136,3 +137,22 @@ def test_the_kitchens_own_count_is_kept_beside_the_strict_one():
     rows = [{"order": order, "skills": [0, 4], "experts": [4, 4], "skills_kitchen": [4, 4]}]
     summary = composition.orders_summary(rows)
     assert summary["mean"] == 0.5 and summary["kitchen_mean"] == 1.0
+
+
+def test_the_split_holds_out_a_tenth_and_a_budget_keeps_the_first_per_task():
+    from loki_gym.data.load import Trajectory
+    from loki_gym.discovery import DiscoverConfig, at_most_per_task, split_episodes
+
+    def trajectory(i: int, task: str) -> Trajectory:
+        return Trajectory(i, task, np.zeros((3, 59)), np.zeros((2, 9)))
+
+    data = [trajectory(i, "MKSH") for i in range(20)] + [trajectory(20 + i, "MBTH") for i in range(3)]
+    train, test = split_episodes(data, 0.1, seed=0)
+    assert sorted(t.task for t in test) == ["MBTH", "MKSH", "MKSH"]  # a tenth, at least one
+    kept = at_most_per_task(train, 2)
+    assert [t.task for t in kept].count("MKSH") == 2 and [t.task for t in kept].count("MBTH") == 2
+    mksh = sorted(t.episode_id for t in train if t.task == "MKSH")[:2]
+    assert sorted(t.episode_id for t in kept if t.task == "MKSH") == mksh
+    assert at_most_per_task(train, None) == train
+    with pytest.raises(ValueError, match="train_per_task must be None or a positive int"):
+        DiscoverConfig(train_per_task=0)

@@ -200,3 +200,28 @@ def learning_curves(curves: dict[str, list[dict]], path: str | Path) -> Path:
     fig.savefig(path, dpi=110, format="png")
     plt.close(fig)
     return Path(path)
+
+
+def data_curve(rows: list[dict], path: str | Path) -> Path:
+    """Random orders' mean and hand-over cells at or above 90% against demonstrations per task,
+    a point per training seed and the median through them."""
+    budgets = sorted({r["budget"] for r in rows})
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for ax, key, label, scale in (
+        (axes[0], "orders_mean", "random unseen orders, mean all-four success (%)", 100),
+        (axes[1], "cells_at_least_90", "hand-over cells at or above 90% (of 48)", 1),
+    ):
+        for r in rows:
+            ax.scatter(r["budget"], r[key] * scale, color="tab:blue", alpha=0.6, s=18)
+        medians = [np.median([r[key] * scale for r in rows if r["budget"] == b]) for b in budgets]
+        ax.plot(budgets, medians, color="tab:blue", label="median over training seeds")
+        ax.set_xlabel("demonstrations per task")
+        ax.set_ylabel(label)
+        ax.set_xticks(budgets)
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="lower right")
+    fig.suptitle("How much data the skills need (strict success)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, format="png")
+    plt.close(fig)
+    return Path(path)

@@ -1,0 +1,110 @@
+"""How much data the skills need: composition against demonstrations per task.
+
+    python benchmarks/data_curve.py [--budgets 24 33 45] [--seeds 0 1 2] [--episodes 5]
+        [--orders 20] [--dataset-id loki/kitchen-scripted-v2] [--out out/data_curve]
+        [--libraries out/data_curve/libraries]
+
+For every budget B and training seed, the kitchen recipe is fitted (`loki discover`'s
+pipeline: stages 1-3) on the first B training episodes of each task of the dataset (the
+main job's, generated if missing; a tenth of each task held out as in the main job), and
+the library is scored as `handovers.py` and `random_orders.py` do: hand-over cells at or
+above 90% and the random unseen orders' mean, judged strictly, `--episodes` episodes a
+cell and an order, on the evaluation seeds. Prints a row per fit and the spread over seeds
+per budget; writes `data_curve.json` and `data_curve.png` to `--out`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _machine import machine, write_record  # noqa: E402
+
+
+def main() -> None:
+    from loki_gym.composition import handover_matrix, random_orders
+    from loki_gym.data.generate import GenerateConfig, generate
+    from loki_gym.data.load import DatasetError, open_dataset
+    from loki_gym.defaults import DEFAULT_DATASET_ID
+    from loki_gym.discovery import DiscoverConfig, discover
+    from loki_gym.players import worker_pool
+    from loki_gym.viz.figures import data_curve
+    from skills.saving import staged_file
+
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--budgets", type=int, nargs="+", default=[24, 33, 45], help="demonstrations per task"
+    )
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds")
+    parser.add_argument("--episodes", type=int, default=5, help="episodes per hand-over cell and per order")
+    parser.add_argument("--orders", type=int, default=20, help="random unseen orders")
+    parser.add_argument("--dataset-id", default=DEFAULT_DATASET_ID)
+    parser.add_argument("--out", default="out/data_curve", help="folder for data_curve.json and .png")
+    parser.add_argument("--libraries", help="folder for the fitted libraries (default: OUT/libraries)")
+    args = parser.parse_args()
+    print(f"machine: {machine()}")
+    try:
+        open_dataset(args.dataset_id)
+    except DatasetError:
+        if args.dataset_id != DEFAULT_DATASET_ID:
+            raise
+        generate(GenerateConfig(dataset_id=args.dataset_id))
+    libraries = Path(args.libraries or Path(args.out) / "libraries")
+    start = time.perf_counter()
+    rows = []
+    with worker_pool() as pool:
+        for budget in args.budgets:
+            for seed in args.seeds:
+                config = DiscoverConfig(dataset_id=args.dataset_id, seed=seed, train_per_task=budget)
+                t = time.perf_counter()
+                _, _, library = discover(config, libraries / f"b{budget}_s{seed}", progress=False, force=True)
+                fit = time.perf_counter() - t
+                hand = handover_matrix(library, args.episodes, pool=pool)["summary"]["skills"]
+                orders = random_orders(library, args.orders, args.episodes, pool=pool)["summary"]
+                row = {
+                    "budget": budget,
+                    "seed": seed,
+                    "cells_at_least_90": hand["at_least_90"],
+                    "cells": hand["measurable"],
+                    "orders_mean": orders["mean"],
+                    "orders_at_least_80": orders["at_least_80"],
+                    "orders_kitchen_mean": orders["kitchen_mean"],
+                    "fit_seconds": round(fit, 1),
+                }
+                rows.append(row)
+                print(
+                    f"{budget:3d} per task, seed {seed}: hand-overs {hand['at_least_90']} of "
+                    f"{hand['measurable']} at or above 90%; random orders mean {orders['mean']:.1%} "
+                    f"({orders['at_least_80']} of {orders['orders']} at or above 80%; "
+                    f"the kitchen's count {orders['kitchen_mean']:.1%}); "
+                    f"fitted in {fit:.0f} s",
+                    flush=True,
+                )
+    print("\nper budget, over the seeds (median, lowest-highest):")
+    for budget in args.budgets:
+        mine = [r for r in rows if r["budget"] == budget]
+        means = [r["orders_mean"] for r in mine]
+        cells = [r["cells_at_least_90"] for r in mine]
+        print(
+            f"{budget:3d} per task: random orders mean {statistics.median(means):.1%} "
+            f"({min(means):.1%}-{max(means):.1%}); hand-over cells at or above 90% "
+            f"{statistics.median(cells):.0f} ({min(cells)}-{max(cells)}) of 48"
+        )
+    seconds = time.perf_counter() - start
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with staged_file(out / "data_curve.png") as staging:
+        data_curve(rows, staging)
+    record = {"dataset_id": args.dataset_id, "episodes": args.episodes, "orders": args.orders, "rows": rows}
+    path = write_record(out / "data_curve.json", "data_curve", record, seconds)
+    print(f"wrote {path} and {out / 'data_curve.png'} in {seconds:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
