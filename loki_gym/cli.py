@@ -25,6 +25,7 @@ from loki_gym.defaults import (
     PERTURB_START,
     RUN_COMPOSITION_EPISODES,
     TASK_CODES,
+    TEST_FRACTION,
 )
 
 
@@ -163,7 +164,12 @@ def _discover(args: argparse.Namespace) -> None:
     from loki_gym.discovery import DiscoverConfig, discover
 
     start = time.perf_counter()
-    config = DiscoverConfig(dataset_id=args.dataset_id, seed=args.seed, test_fraction=args.test_fraction)
+    config = DiscoverConfig(
+        dataset_id=args.dataset_id,
+        seed=args.seed,
+        test_fraction=args.test_fraction,
+        train_per_task=args.train_per_task,
+    )
     model, segments, library = discover(config, args.out, progress=not args.quiet, force=args.force)
     n_test = sum(v["split"] == "test" for v in segments.values())
     print(
@@ -474,8 +480,15 @@ def build_parser() -> argparse.ArgumentParser:
     dis.add_argument(
         "--test-fraction",
         type=_number(0, below=1),
-        default=1 / 3,
-        help="share of each task's episodes held out from fitting (default 1/3; 0 fits on all)",
+        default=TEST_FRACTION,
+        help=f"share of each task's episodes held out from fitting (default {TEST_FRACTION}; 0 fits on all)",
+    )
+    dis.add_argument(
+        "--train-per-task",
+        type=_at_least(1),
+        default=None,
+        metavar="N",
+        help="fit on at most N of each task's training episodes, the first by episode id (default: all)",
     )
     _quiet_option(dis)
     dis.set_defaults(func=_discover)

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from loki_gym.data.load import Trajectory, check_dataset_id, load_trajectories
-from loki_gym.defaults import DEFAULT_DATASET_ID
+from loki_gym.defaults import DEFAULT_DATASET_ID, TEST_FRACTION
 from loki_gym.kitchen import ENV_ID, KITCHEN_ACTIONS, OBJECT_POSITIONS
 from loki_gym.naming import kitchen_segment_name
 from loki_gym.recipe import KITCHEN, Recipe
@@ -55,7 +55,7 @@ class DiscoverConfig:
 
     dataset_id: str = DEFAULT_DATASET_ID
     seed: int = 0
-    test_fraction: float = 0.1
+    test_fraction: float = TEST_FRACTION
     """Share of each task's episodes held out from fitting (for evaluation): enough to score
     segmentation and Table I, while the skills learn from the rest."""
     train_per_task: int | None = None
