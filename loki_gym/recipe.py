@@ -1,4 +1,4 @@
-"""The kitchen recipe: every value tuned for the shipped library, in one frozen dataclass tree.
+"""The kitchen recipe: every value tuned for kitchen data, in one frozen dataclass tree.
 
 The toolkit's defaults (`skills/`) are the method's own form, as the paper describes it;
 everything the kitchen needs beyond that is set here and nowhere else. A recipe is written
@@ -130,7 +130,8 @@ class Recipe:
         return json.loads(json.dumps(asdict(self)))
 
 
-#: The recipe of the shipped library.
+#: The kitchen recipe (`loki run`, `loki discover`); each library's manifest keeps the recipe
+#: that made it.
 KITCHEN = Recipe()
 #: A small run in minutes (`loki run --quick`): the same recipe, fewer epochs.
 QUICK = dataclasses.replace(
