@@ -36,12 +36,6 @@ class HierarchyConfig:
     """Also train LOKI-O as the paper does (`BCConfig`'s defaults: one action a step, no
     context swap; `policy`'s epochs), the reference for the paper's execution."""
 
-    @property
-    def reference_policy(self) -> BCConfig:
-        """The references' settings: `policy`'s, with one network (the paper's comparison is
-        of one network each; the members are the library's own)."""
-        return replace(self.policy, members=1)
-
 
 #: A world dimension belongs to a skill when the skill moves it by at least this share of the
 #: most it moves any world dimension.
@@ -196,29 +190,31 @@ def fit_hierarchy(
     if effects is not None and config.policy.mask_context:
         reads = 1.0 - context_masks(effects)  # each skill: all but what other skills move
 
-    def policy(bc: BCConfig, conditions, desc: str, swap=None) -> Callable[[], ConditionedPolicy]:
-        unfit = ConditionedPolicy(bc, random_state=random_state, progress=inner)
-        return partial(unfit.fit, inputs, acts, conditions, positions, desc=desc, context=swap)
-
-    # LOKI-O's members train as fits of their own, so that they run side by side.
-    alone = replace(config.policy, members=1)
-    fits = {
-        f"policy {i}": partial(
-            ConditionedPolicy(alone, random_state=member_seed(random_state, i), progress=inner).fit,
-            inputs,
-            acts,
-            onehot_ids,
-            positions,
-            desc=f"LOKI-O policy, member {i + 1} of {config.policy.members}",
-            context=context,
-            input_masks=reads,
+    def policy(
+        bc: BCConfig, conditions, desc: str, swap=None, masks=None, seed: int = random_state
+    ) -> Callable[[], ConditionedPolicy]:
+        unfit = ConditionedPolicy(bc, random_state=seed, progress=inner)
+        return partial(
+            unfit.fit, inputs, acts, conditions, positions, desc=desc, context=swap, input_masks=masks
         )
-        for i in range(config.policy.members)
+
+    # One network each: LOKI-O's members train as fits of their own, side by side, and the
+    # references are one network of the same settings (the members are the library's own).
+    one = replace(config.policy, members=1)
+    n = config.policy.members
+    fits = {
+        f"policy {i}": policy(
+            one,
+            onehot_ids,
+            f"LOKI-O policy, member {i + 1} of {n}",
+            context,
+            reads,
+            member_seed(random_state, i),
+        )
+        for i in range(n)
     }
     if config.embedding_policy:
-        fits["embedding_policy"] = policy(
-            config.reference_policy, [embeddings[i] for i in ids], "LOKI-E policy", context
-        )
+        fits["embedding_policy"] = policy(one, [embeddings[i] for i in ids], "LOKI-E policy", context)
     task_list = sorted(set(tasks), key=str)
     if config.flat_bc:
         task_onehot = np.eye(len(task_list), dtype=np.float32)
@@ -226,14 +222,14 @@ def fit_hierarchy(
             np.repeat(task_onehot[[task_list.index(t)]], len(a), axis=0)
             for t, a in zip(tasks, acts, strict=True)
         ]
-        fits["flat_bc"] = policy(config.reference_policy, conds, "flat BC")
+        fits["flat_bc"] = policy(one, conds, "flat BC")
     if config.paper_policy:
         paper_config = replace(BCConfig(), epochs=config.policy.epochs)
         fits["paper_policy"] = policy(paper_config, onehot_ids, "LOKI-O, the paper's policy")
     termination = TerminationFunction(config.termination, random_state=random_state, progress=inner)
     fits["termination"] = partial(termination.fit, states, boundaries, skills, n_skills, masks)
     fitted = fit_all(fits, n_jobs, desc="stage 3", progress=progress)
-    members = [fitted.pop(f"policy {i}") for i in range(config.policy.members)]
+    members = [fitted.pop(f"policy {i}") for i in range(n)]
     fitted["policy"] = ConditionedPolicy.from_members(members, config.policy, random_state)
     initiation = None
     if action_positions is not None:

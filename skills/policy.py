@@ -121,6 +121,18 @@ def member_seed(random_state: int, member: int) -> int:
     return int(np.random.SeedSequence([random_state, member]).generate_state(1)[0])
 
 
+def _checked_masks(masks, shape: tuple[int, int], error: type[Exception]) -> np.ndarray:
+    """`masks` as float32, refused with `error` unless 0/1 of `shape` (one row per condition
+    dimension, one column per state dimension)."""
+    out = np.asarray(masks, dtype=np.float32)
+    if out.shape != shape or not np.isin(out, (0.0, 1.0)).all():
+        raise error(
+            f"input_masks must be 0/1, one row per condition dimension and one column per state "
+            f"dimension, {shape}; got shape {out.shape}"
+        )
+    return out
+
+
 def gaussian_nll(
     mean: torch.Tensor, log_std: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None
 ) -> torch.Tensor:
@@ -235,13 +247,7 @@ class ConditionedPolicy:
         s, c = (np.concatenate(x).astype(np.float32) for x in (states, conditions))
         self.input_masks_ = None
         if input_masks is not None and self.config.mask_context:
-            masks = np.asarray(input_masks, dtype=np.float32)
-            if masks.shape != (c.shape[1], s.shape[1]) or not np.isin(masks, (0.0, 1.0)).all():
-                raise ValueError(
-                    f"input_masks must be 0/1, one row per condition dimension and one column per state "
-                    f"dimension, {(c.shape[1], s.shape[1])}; got shape {masks.shape}"
-                )
-            self.input_masks_ = masks
+            self.input_masks_ = masks = _checked_masks(input_masks, (c.shape[1], s.shape[1]), ValueError)
             s = s * (c @ masks)  # one-hot conditions: each step keeps its own condition's row
         self.relative_ = positions is not None
         if positions is None:
@@ -331,7 +337,7 @@ class ConditionedPolicy:
         """Mean actions (n, chunk, A) for states (n, d) with matching condition rows."""
         s = np.atleast_2d(np.asarray(state, dtype=np.float32))
         c = np.atleast_2d(np.asarray(condition, dtype=np.float32))
-        if getattr(self, "input_masks_", None) is not None:
+        if self.input_masks_ is not None:
             s = s * (c @ self.input_masks_)
         chunk, n_action = self.net_.chunk, self.net_.n_action
         if len(s) <= SMALL_BATCH:  # one env step: numpy beats torch's per-call overhead
@@ -348,7 +354,7 @@ class ConditionedPolicy:
         an env step needs, at about half the cost of `act_chunk`."""
         chunk, n_action = self.net_.chunk, self.net_.n_action
         means = (np.arange(chunk)[:, None] * 2 * n_action + np.arange(n_action)).reshape(-1)
-        masks = getattr(self, "input_masks_", None)
+        masks = self.input_masks_
         reads = None if masks is None else np.asarray(condition, dtype=np.float32).reshape(-1) @ masks
         folded = []
         for net in self.net_.members:
@@ -368,7 +374,7 @@ class ConditionedPolicy:
         seed = member_seed(self.random_state, i)
         alone = ConditionedPolicy(replace(self.config, members=1), random_state=seed)
         alone.n_state_, alone.relative_ = self.n_state_, self.relative_
-        alone.input_masks_ = getattr(self, "input_masks_", None)
+        alone.input_masks_ = self.input_masks_
         alone.net_ = PolicyMembers([self.net_.members[i]], self.net_.n_input)
         return alone
 
@@ -387,7 +393,7 @@ class ConditionedPolicy:
             "n_action": self.net_.n_action,
             "relative": bool(self.relative_),
         }
-        if getattr(self, "input_masks_", None) is not None:
+        if self.input_masks_ is not None:
             entry["input_masks"] = self.input_masks_.astype(int).tolist()
         return entry, self.net_.state_dict()
 
@@ -401,13 +407,8 @@ class ConditionedPolicy:
         n_condition, n_action = int(entry["n_condition"]), int(entry["n_action"])
         policy.input_masks_ = None
         if "input_masks" in entry:  # written only by a policy that masks its inputs
-            masks = np.asarray(entry["input_masks"], dtype=np.float32)
-            if masks.shape != (n_condition, policy.n_state_) or not np.isin(masks, (0.0, 1.0)).all():
-                raise SavedFileError(
-                    f"saved policy: input_masks must be 0/1 of shape {(n_condition, policy.n_state_)}, "
-                    f"got shape {masks.shape}"
-                )
-            policy.input_masks_ = masks
+            shape = (n_condition, policy.n_state_)
+            policy.input_masks_ = _checked_masks(entry["input_masks"], shape, SavedFileError)
         policy.net_ = PolicyMembers.untrained(policy.n_state_, n_condition, n_action, config)
         policy.net_.load_state_dict(tensors)
         policy.net_.eval()
