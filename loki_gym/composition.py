@@ -2,7 +2,8 @@
 
 Both play the library's named skills in `SkillEnv` from perturbed starts (random actions
 drawn from the reset seed; seeds from `EVAL_SEED_BASE` up, disjoint from every
-demonstration) and the scripted experts from the very same starts, as the ceiling.
+demonstration) and, unless told not to (`experts=False`: `loki run` leaves the ceiling to
+the benchmarks), the scripted experts from the very same starts, as the ceiling.
 
 - Hand-over matrix: cell (A, B) plays skill A then skill B (row "start": B alone); B's
   success counts over the episodes in which A completed its subtask. Pairs the experts
@@ -82,9 +83,11 @@ def handover_matrix(
     on_episode: Callable[[], None] | None = None,
     n_cells: int | None = None,
     pool: Executor | None = None,
+    experts: bool = True,
 ) -> dict:
-    """Success of every skill B after every skill A (and from the start), skills and experts;
-    with `n_cells`, of that many cells drawn at random (`DRAW_SEED`), for a quick look.
+    """Success of every skill B after every skill A (and from the start), skills and (with
+    `experts`) experts; with `n_cells`, of that many cells drawn at random (`DRAW_SEED`), for
+    a quick look.
 
     Returns {"cells": [[A, B], ...], "skills"/"experts": [[rate or None, n], ...] in the
     cells' order, "seeds": [first, last], "summary": {"skills": ..., "experts": ...}}."""
@@ -94,17 +97,14 @@ def handover_matrix(
         cells = draw_orders(cells, n_cells)
     seeds = evaluation_seeds(episodes)
     orders = [[b] if a == START else [a, b] for a, b in cells]
-    runs = _play(library, orders, seeds, perturb, on_episode, pool=pool)
-    experts, skills = runs["experts"], runs["skills"]
+    runs = _play(library, orders, seeds, perturb, on_episode, pool=pool, experts=experts)
     result = {"cells": [list(c) for c in cells], "seeds": [seeds[0], seeds[-1]], "perturb_start": perturb}
-    for who, runs in (("skills", skills), ("experts", experts)):
-        result[who] = [_handover_rate(a, b, r) for (a, b), r in zip(cells, runs, strict=True)]
+    for who, played in runs.items():
+        result[who] = [_handover_rate(a, b, r) for (a, b), r in zip(cells, played, strict=True)]
     result["skills_kitchen"] = [
-        _kitchen_handover_rate(a, b, r) for (a, b), r in zip(cells, skills, strict=True)
+        _kitchen_handover_rate(a, b, r) for (a, b), r in zip(cells, runs["skills"], strict=True)
     ]
-    result["summary"] = {
-        who: handover_summary(result[who]) for who in ("skills", "experts", "skills_kitchen")
-    }
+    result["summary"] = {who: handover_summary(result[who]) for who in (*runs, "skills_kitchen")}
     return result
 
 
@@ -129,9 +129,11 @@ def random_orders(
     on_episode: Callable[[], None] | None = None,
     references: str | os.PathLike | None = None,
     pool: Executor | None = None,
+    experts: bool = True,
 ) -> dict:
-    """All-four success of `n_orders` random unseen orders, skills and experts on the same
-    starts (a library of fewer than four skills: orders of all of them, as many as there are),
+    """All-four success of `n_orders` random unseen orders, skills and (with `experts`)
+    experts on the same starts (a library of fewer than four skills: orders of all of them,
+    as many as there are),
     and with `references` (the discovery output's folder) the paper's execution and flat BC.
     Returns {"orders": [{"order", "skills", "experts", ... (subtasks done per episode),
     "skills_all", "experts_all", ... (share of episodes with all done)}], "pool": how many
@@ -141,7 +143,7 @@ def random_orders(
     picked = draw_orders(candidates, min(n_orders, len(candidates)), draw_seed) if candidates else []
     seeds = evaluation_seeds(episodes)
     orders = [list(o) for o in picked]
-    runs = _play(library, orders, seeds, perturb, on_episode, references, pool)
+    runs = _play(library, orders, seeds, perturb, on_episode, references, pool, experts)
     rows = []
     for i, order in enumerate(picked):
         counts = {who: [len(r["completed"]) for r in played[i]] for who, played in runs.items()}
@@ -161,18 +163,22 @@ def random_orders(
 
 def orders_summary(rows: Sequence[dict]) -> dict:
     """Orders at or above 80% all-four, the mean all-four success and its ratio to the
-    experts', and the references' means (`paper_mean`, `flat_bc_mean`) where they played."""
+    experts' (None where they did not play), and the references' means (`paper_mean`,
+    `flat_bc_mean`) where they played."""
     if not rows:
         return {"orders": 0, "at_least_80": 0, "mean": None, "experts_mean": None, "ratio": None}
     skills = np.array([_all_done(r["order"], r["skills"]) for r in rows])
-    experts = np.array([_all_done(r["order"], r["experts"]) for r in rows])
     out = {
         "orders": len(rows),
         "at_least_80": int((skills >= 0.8).sum()),
         "mean": float(skills.mean()),
-        "experts_mean": float(experts.mean()),
-        "ratio": float(skills.mean() / experts.mean()) if experts.mean() else None,
+        "experts_mean": None,
+        "ratio": None,
     }
+    if "experts" in rows[0]:
+        experts = np.array([_all_done(r["order"], r["experts"]) for r in rows])
+        out["experts_mean"] = float(experts.mean())
+        out["ratio"] = float(skills.mean() / experts.mean()) if experts.mean() else None
     if "skills_kitchen" in rows[0]:
         out["kitchen_mean"] = float(np.mean([_all_done(r["order"], r["skills_kitchen"]) for r in rows]))
     for who in REFERENCE_PLAYERS:
@@ -216,11 +222,13 @@ def _play(
     on_episode: Callable | None = None,
     references: str | os.PathLike | None = None,
     pool: Executor | None = None,
+    experts: bool = True,
 ) -> dict[str, list]:
-    """Per player ("skills", "experts" and with `references` `REFERENCE_PLAYERS`), the runs
-    of every order from every seed (`loki_gym.players.fan_out`), in `pool` or a pool of its
-    own; `on_episode` is called once per episode played."""
-    players = ("skills", "experts") + (REFERENCE_PLAYERS if references is not None else ())
+    """Per player ("skills", with `experts` "experts", with `references` `REFERENCE_PLAYERS`),
+    the runs of every order from every seed (`loki_gym.players.fan_out`), in `pool` or a pool
+    of its own; `on_episode` is called once per episode played."""
+    players = ("skills",) + (("experts",) if experts else ())
+    players += REFERENCE_PLAYERS if references is not None else ()
     with worker_pool(pool) as pool:
         return {
             who: fan_out(pool, who, library.path, orders, seeds, perturb, references, on_episode=on_episode)

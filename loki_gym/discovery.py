@@ -7,6 +7,7 @@ training split and writes (and reads back) the output folder.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -110,13 +111,15 @@ def discover(
     discovery: SkillDiscovery | None = None,
     n_jobs: int = -1,
     force: bool = False,
+    paper_policy: bool = True,
 ) -> tuple[SkillDiscovery, dict, SkillLibrary]:
     """Stages 1-3 on the training split with `recipe` (`discovery`, if given, replaces its
     stages 1 and 2, for ablations; stage 3's trainings run `n_jobs` at a time, default one
     per core); writes a discovery output folder to `out`:
 
     - `library/`: the skill library (what `SkillEnv` runs);
-    - `references/`: LOKI-E, flat BC and the paper's policy, what the library is compared with;
+    - `references/`: LOKI-E, flat BC and (with `paper_policy`) the paper's policy, what the
+      library is compared with;
     - `segments.json`, `signals.npz`: every episode's segments and discovery signals;
     - `discovery.json`: the dataset id, the split, timings and the files' SHA-256.
 
@@ -150,7 +153,9 @@ def discover(
             signals |= _signals(t.episode_id, seg.macro, seg.error, seg.candidates, None)
         segments = dict(sorted(segments.items(), key=lambda kv: int(kv[0])))
         start = time.perf_counter()
-        library, references = make_library(model, obs, act, tasks, config, recipe, progress, n_jobs)
+        library, references = make_library(
+            model, obs, act, tasks, config, recipe, progress, n_jobs, paper_policy
+        )
         seconds = {"stages_1_2": round(fit_seconds, 1), "stage_3": round(time.perf_counter() - start, 1)}
 
         def build(folder: Path) -> None:
@@ -186,9 +191,11 @@ def make_library(
     recipe: Recipe = KITCHEN,
     progress: bool = False,
     n_jobs: int = -1,
+    paper_policy: bool = True,
 ) -> tuple[SkillLibrary, PolicyReferences]:
     """Stage 3 on a fitted discovery: beta, LOKI-O and skill names (the library), LOKI-E,
-    flat BC and the paper's policy (its references); `n_jobs` trainings at a time."""
+    flat BC and (with `paper_policy`) the paper's policy (its references); `n_jobs`
+    trainings at a time."""
     latent = model.micro_.latent_dim
     embeddings = skill_embeddings(
         [e[:, :latent] for e in model.segment_embeddings_], model.skills_, model.n_skills_
@@ -202,7 +209,7 @@ def make_library(
         model.n_skills_,
         embeddings,
         model.scaler_,
-        recipe.hierarchy(),
+        dataclasses.replace(recipe.hierarchy(), paper_policy=paper_policy),
         random_state=config.seed,
         progress=progress,
         action_positions=KITCHEN_ACTIONS,

@@ -167,10 +167,14 @@ def markdown(r: dict) -> str:
         lines.append(f"- {name}: {_pct(s['success'])} of {s['executions']} executions")
     hand, orders = loop["handovers"], loop["random_orders"]
     lines += ["", "## Composition", ""]
+    ceiling = (
+        "with the scripted experts on the same starts"
+        if "experts" in hand
+        else "the scripted experts' ceiling on the same starts: `python benchmarks/handovers.py`"
+    )
     lines += [
         f"Hand-overs ({hand['seeds'][1] - hand['seeds'][0] + 1} episodes per cell; success of skill B "
-        "right after skill A, or from the start, where A succeeded), with the scripted experts on "
-        "the same starts:",
+        f"right after skill A, or from the start, where A succeeded; {ceiling}):",
         "",
         "| | cells at or above 90% | median | lowest |",
         "| --- | --- | --- | --- |",
@@ -185,22 +189,29 @@ def markdown(r: dict) -> str:
             f"{_pct(h['median'])} | {_pct(h['lowest'])} |"
         )
     m = orders["summary"]
-    ratio = "-" if m["ratio"] is None else f"{m['ratio']:.2f}"
     per_order = orders["seeds"][1] - orders["seeds"][0] + 1
+    played = bool(orders["orders"]) and "experts" in orders["orders"][0]
+    if played:
+        ratio = "-" if m["ratio"] is None else f"{m['ratio']:.2f}"
+        ceiling = f"the experts {_pct(m['experts_mean'])}; ratio {ratio}"
+    else:
+        ceiling = "the experts on the same starts: `python benchmarks/random_orders.py`"
     lines += [
         "",
         f"{m['orders']} random orders of four subtasks that no demonstration had (of {orders['pool']}, "
         f"drawn with seed {orders['draw_seed']}; {per_order} episodes each): all four done in "
-        f"{_pct(m['mean'])} of episodes on average (the experts {_pct(m['experts_mean'])}; ratio "
-        f"{ratio}), {m['at_least_80']} orders at or above 80%; by the kitchen's own count "
-        f"{_pct(m.get('kitchen_mean'))}.",
+        f"{_pct(m['mean'])} of episodes on average ({ceiling}), {m['at_least_80']} orders at or "
+        f"above 80%; by the kitchen's own count {_pct(m.get('kitchen_mean'))}.",
         "",
-        "| order | skills, all four | experts, all four | skills, the kitchen's count |",
-        "| --- | --- | --- | --- |",
+        "| order | skills, all four |"
+        + (" experts, all four |" if played else "")
+        + " skills, the kitchen's count |",
+        "| --- | --- | --- |" + (" --- |" if played else ""),
     ]
     for row in orders["orders"]:
+        expert = f" {_pct(row['experts_all'])} |" if played else ""
         lines.append(
-            f"| {', '.join(row['order'])} | {_pct(row['skills_all'])} | {_pct(row['experts_all'])} | "
+            f"| {', '.join(row['order'])} | {_pct(row['skills_all'])} |{expert} "
             f"{_pct(row.get('skills_kitchen_all'))} |"
         )
     lines += [

@@ -31,7 +31,7 @@ from tqdm.auto import tqdm
 
 from loki_gym.backends import Backend
 from loki_gym.checks import check_counts
-from loki_gym.data.generate import GenerateConfig, generate
+from loki_gym.data.generate import GenerateConfig, describe, generate
 from loki_gym.data.load import DatasetError, check_dataset_id, load_trajectories, load_truth, open_dataset
 from loki_gym.defaults import DEFAULT_DATASET_ID, DEFAULT_TASKS, QUICK_DATASET_ID, RUN_COMPOSITION_EPISODES
 from loki_gym.kitchen import SUBTASKS
@@ -214,7 +214,9 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
 
     def build_library() -> dict:
         t = time.perf_counter()
-        _, _, library = discover(discover_config, discovery_dir, progress, recipe)
+        # The report never plays the paper's execution (`benchmarks/random_orders.py
+        # --references` does, on a `loki discover` output): its policy is not trained here.
+        _, _, library = discover(discover_config, discovery_dir, progress, recipe, paper_policy=False)
         return {
             "seconds": time.perf_counter() - t,
             "skills": library.skill_names,
@@ -281,8 +283,9 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
 
     n_cells = len(composition.handover_cells([n for n in SUBTASKS if n in library.skill_names]))
     n_cells = min(n_cells, config.handover_cells or n_cells)
-    # Canonical playback and flat BC per task; skills and experts per cell and per order.
-    n_runs = config.episodes * 2 * len(library.tasks) + 2 * config.composition_episodes * (
+    # Canonical playback and flat BC per task; the skills per cell and per order (the experts'
+    # ceiling on the same starts is the composition benchmarks', not the main job's).
+    n_runs = config.episodes * 2 * len(library.tasks) + config.composition_episodes * (
         n_cells + config.orders
     )
     bar = tqdm(total=n_runs, desc="closed loop", unit="ep", disable=not progress)
@@ -305,6 +308,7 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
                     on_episode=bar.update,
                     n_cells=config.handover_cells,
                     pool=pool,
+                    experts=False,
                 ),
                 "random_orders": composition.random_orders(
                     library,
@@ -313,6 +317,7 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
                     config.perturb_start,
                     on_episode=bar.update,
                     pool=pool,
+                    experts=False,
                 ),
             }
 
@@ -333,8 +338,8 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
     hand, orders = loop["handovers"]["summary"]["skills"], loop["random_orders"]["summary"]
     print(
         f"[closed loop] hand-overs: {hand['at_least_90']} of {hand['measurable']} cells at or above 90%; "
-        f"{orders['orders']} random unseen orders: mean all-four {_share(orders['mean'])} "
-        f"(experts {_share(orders['experts_mean'])}), {orders['at_least_80']} at or above 80%"
+        f"{orders['orders']} random unseen orders: mean all-four {_share(orders['mean'])}, "
+        f"{orders['at_least_80']} at or above 80% (the kitchen's count {_share(orders.get('kitchen_mean'))})"
     )
 
     # 5. report -----------------------------------------------------------------------------
@@ -371,10 +376,13 @@ def _fingerprint(dataset_id: str) -> str | None:
 
 
 def _dataset_matches(dataset_id: str, gen: GenerateConfig) -> bool:
-    """An existing dataset of ours is reused if it has the episodes this config would write."""
+    """An existing dataset of ours is reused if this config would write it: its description
+    names the tasks, episodes, seed and noise (`describe`), and it holds those episodes."""
     try:
         dataset = open_dataset(dataset_id)
     except DatasetError:
+        return False
+    if dataset.storage.metadata.get("description") != describe(gen):
         return False
     tasks = {t.task for t in load_trajectories(dataset_id)}
     return dataset.total_episodes == gen.episodes * len(gen.tasks) and tasks == set(gen.tasks)

@@ -71,7 +71,9 @@ class PolicyReferences:
     def paper_library(self, library):
         """`library` with the paper's policy in place of its own (same skills, beta, starts)."""
         if self.paper_policy is None:
-            raise SavedFileError("these references hold no paper's policy (made before it was trained)")
+            raise SavedFileError(
+                "these references hold no paper's policy (`loki run` does not train it; `loki discover` does)"
+            )
         return dataclasses.replace(library, policy=self.paper_policy)
 
     def save(self, path: str | os.PathLike) -> Path:

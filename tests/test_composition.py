@@ -61,6 +61,12 @@ def test_orders_summary_scores_all_four_against_the_experts():
     assert s["experts_mean"] == pytest.approx(0.875) and s["ratio"] == pytest.approx(0.75 / 0.875)
 
 
+def test_without_the_experts_there_is_no_ceiling_to_compare_with():
+    order = ["kettle", "microwave", "light switch", "hinge cabinet"]
+    s = composition.orders_summary([{"order": order, "skills": [4, 3]}])
+    assert s["mean"] == 0.5 and s["experts_mean"] is None and s["ratio"] is None
+
+
 def test_skills_and_experts_play_the_same_starts(tiny_library):
     """One order from two seeds: the experts from SkillEnv's start, the skills in SkillEnv."""
     order = ["light switch"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -32,6 +33,10 @@ def test_quick_run_report_agrees_and_resumes(discovery_dataset, tmp_path, capsys
     assert (report_dir / "figures" / "fig5_pca.png").is_file()
     assert sorted(p.name for p in out.iterdir()) == ["discovery", "report", "stages"]  # nothing left over
     assert (out / "discovery" / "library" / "manifest.json").is_file()
+    from skills.references import PolicyReferences
+
+    references = PolicyReferences.load(out / "discovery" / "references")
+    assert references.flat_bc is not None and references.paper_policy is None  # not the report's
     capsys.readouterr()
 
     again = run(config, progress=False)
@@ -96,3 +101,18 @@ def test_a_run_refuses_a_folder_it_did_not_write(tmp_path):
     with pytest.raises(SavedFileError, match="holds todo.txt but no stages"):
         run(RunConfig(dataset_id="loki/none-v0", out=str(notes)), progress=False)
     assert sorted(p.name for p in notes.iterdir()) == ["todo.txt"]
+
+
+def test_a_dataset_is_reused_only_for_the_config_that_wrote_it(discovery_dataset):
+    from loki_gym.data.generate import GenerateConfig
+    from loki_gym.run import _dataset_matches
+
+    wrote = GenerateConfig(
+        tasks=("light switch,slide cabinet", "light switch,bottom burner"),
+        episodes=3,
+        seed=3,
+        dataset_id=discovery_dataset,
+    )
+    assert _dataset_matches(discovery_dataset, wrote)
+    for other in ({"seed": 4}, {"episodes": 4}, {"tasks": ("light switch,slide cabinet",)}):
+        assert not _dataset_matches(discovery_dataset, dataclasses.replace(wrote, **other))

@@ -307,7 +307,7 @@ def _write_atomically(
                 algorithm_name="loki-gym scripted experts",
                 author="loki-gym",
                 code_permalink="https://github.com/loki-gym/loki-gym",
-                description=_description(config),
+                description=describe(config),
                 requirements=["gymnasium-robotics==1.4.2", "mujoco>=3.3,<3.12"],
             )
             dataset.storage.update_episode_metadata(
@@ -330,7 +330,9 @@ def _write_atomically(
         shutil.rmtree(staging, ignore_errors=True)
 
 
-def _description(config: GenerateConfig) -> str:
+def describe(config: GenerateConfig) -> str:
+    """The dataset's description: what it holds and how it was made (`loki run` reuses a
+    dataset only if its description is what its config would write)."""
     tasks = ", ".join(task_label(parse_task(t)) for t in config.tasks)
     demo = config.demo
     return (

@@ -156,13 +156,17 @@ def success_bars(
 
 
 def handover_heat_maps(matrix: dict, path: str | Path) -> Path:
-    """The hand-over matrix (`loki_gym.composition.handover_matrix`) as two heat maps, the
-    learned skills beside the experts: success of skill B (rows) after skill A (columns)."""
+    """The hand-over matrix (`loki_gym.composition.handover_matrix`) as heat maps, the
+    learned skills beside the experts where they played: success of skill B (rows) after
+    skill A (columns)."""
     cells = [tuple(c) for c in matrix["cells"]]
     names = list(dict.fromkeys(b for _, b in cells))
     cols = ["start", *names]
-    fig, axes = plt.subplots(1, 2, figsize=(13, 5.2), constrained_layout=True)
-    for ax, who, title in ((axes[0], "skills", "learned skills"), (axes[1], "experts", "scripted experts")):
+    panels = [(who, title) for who, title in (("skills", "learned skills"), ("experts", "scripted experts"))]
+    panels = [(who, title) for who, title in panels if who in matrix]
+    fig, axes = plt.subplots(1, len(panels), figsize=(6.5 * len(panels), 5.2), constrained_layout=True)
+    axes = np.atleast_1d(axes)
+    for ax, (who, title) in zip(axes, panels, strict=True):
         grid = np.full((len(names), len(cols)), np.nan)
         for (a, b), (rate, _) in zip(cells, matrix[who], strict=True):
             if rate is not None:
@@ -175,7 +179,7 @@ def handover_heat_maps(matrix: dict, path: str | Path) -> Path:
         ax.set_xlabel("after skill A")
         ax.set_ylabel("skill B")
         ax.set_title(f"{title}: success of B (%)")
-    fig.colorbar(image, ax=axes, shrink=0.8)
+    fig.colorbar(image, ax=list(axes), shrink=0.8)
     path = Path(path)
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
