@@ -61,6 +61,12 @@ class BCConfig:
     it (the kettle with the microwave closed) and learns to rely on its own objects without
     losing the context entirely. Acts only where a context is given; 0: off."""
 
+    event_weight: float = 0.0
+    """Extra weight, in the likelihood, of the steps where the demonstrated action jumps
+    (`event_weights`): a release or a grasp is one step among hundreds, and a likelihood
+    averaged over steps smooths it into "keep doing what you did". 0: every step weighs
+    the same, as the paper."""
+
     mask_context: bool = False
     """Each condition's policy reads only its own state dimensions (`fit`'s `input_masks`:
     in `fit_hierarchy` every dimension but the world dimensions other skills move), the
@@ -70,6 +76,8 @@ class BCConfig:
     def __post_init__(self) -> None:
         if self.members < 1:
             raise ValueError(f"members is a number of networks, at least 1; got {self.members}")
+        if not (np.isfinite(self.event_weight) and self.event_weight >= 0):
+            raise ValueError(f"event_weight is an extra weight, finite and >= 0; got {self.event_weight}")
         if not 0.0 <= self.context_swap <= 1.0:
             raise ValueError(f"context_swap is a share of training steps, in [0, 1]; got {self.context_swap}")
 
@@ -134,15 +142,41 @@ def _checked_masks(masks, shape: tuple[int, int], error: type[Exception]) -> np.
 
 
 def gaussian_nll(
-    mean: torch.Tensor, log_std: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None
+    mean: torch.Tensor,
+    log_std: torch.Tensor,
+    target: torch.Tensor,
+    mask: torch.Tensor | None = None,
+    weight: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """-log N(target | mean, exp(log_std)^2), summed over action dims (and chunk steps, weighted
-    by `mask`), averaged over the batch."""
+    by `mask`), averaged over the batch (each sample weighted by `weight`)."""
     z = (target - mean) * torch.exp(-log_std)
     nll = (0.5 * z**2 + log_std + 0.5 * np.log(2 * np.pi)).sum(dim=-1)
     if mask is not None:
         nll = (nll * mask).sum(dim=-1)
+    if weight is not None:
+        nll = nll * weight
     return nll.mean()
+
+
+#: A step is an event when some action dimension (normalised) moves by more than this many
+#: standard deviations from the step before ...
+EVENT_JUMP = 2.0
+#: ... and the event weighs on it and the steps after, this many in all.
+EVENT_SPAN = 3
+
+
+def event_weights(actions: np.ndarray, weight: float) -> np.ndarray:
+    """(T,) 1 + `weight` at the steps of one trajectory's normalised actions (T, A) where an
+    action dimension jumps by more than `EVENT_JUMP` from the step before, and the
+    `EVENT_SPAN` - 1 steps after; 1 elsewhere."""
+    actions = np.asarray(actions, dtype=np.float32)
+    jump = np.zeros(len(actions), dtype=bool)
+    jump[1:] = np.abs(np.diff(actions, axis=0)).max(axis=1) > EVENT_JUMP
+    near = jump.copy()
+    for k in range(1, EVENT_SPAN):
+        near[k:] |= jump[:-k]
+    return (1.0 + weight * near).astype(np.float32)
 
 
 def _future(actions: np.ndarray, chunk: int, positions: np.ndarray | None = None) -> np.ndarray:
@@ -269,10 +303,15 @@ class ConditionedPolicy:
                 raise ValueError(f"context must be shaped like the states {s.shape}, got {tuple(swap.shape)}")
         self.n_state_ = s.shape[1]
         st, at, ct, mt = (torch.from_numpy(x) for x in (s, a, c, m))
+        wt = None
+        if self.config.event_weight > 0:
+            weights = [event_weights(x, self.config.event_weight) for x in actions]
+            wt = torch.from_numpy(np.concatenate(weights))
         nets, self.losses_ = [], []
         for i in range(self.config.members):  # each member a training run of its own
             name = desc if self.config.members == 1 else f"{desc}, member {i + 1} of {self.config.members}"
-            net, losses = self._fit_net(st, at, ct, mt, swap, member_seed(self.random_state, i), name)
+            seed = member_seed(self.random_state, i)
+            net, losses = self._fit_net(st, at, ct, mt, wt, swap, seed, name)
             nets.append(net)
             self.losses_.append(losses)
         self.net_ = PolicyMembers(nets, s.shape[1] + c.shape[1])
@@ -301,7 +340,9 @@ class ConditionedPolicy:
         policy.net_ = PolicyMembers([run.net_.members[0] for run in runs], first.net_.n_input)
         return policy
 
-    def _fit_net(self, st, at, ct, mt, swap, seed: int, desc: str) -> tuple[GaussianPolicyNet, list[float]]:
+    def _fit_net(
+        self, st, at, ct, mt, wt, swap, seed: int, desc: str
+    ) -> tuple[GaussianPolicyNet, list[float]]:
         """One network trained by maximum likelihood from `seed`; its loss per epoch."""
         torch.manual_seed(seed)
         rng = np.random.default_rng(seed)
@@ -316,7 +357,8 @@ class ConditionedPolicy:
             total = 0.0
             for idx in minibatches(len(st), self.config.batch_size, rng):
                 x = st[idx] if swap is None else self._swapped(st, swap, idx, rng)
-                loss = gaussian_nll(*net(x, ct[idx]), at[idx], mt[idx] if chunked else None)
+                mask, weight = mt[idx] if chunked else None, None if wt is None else wt[idx]
+                loss = gaussian_nll(*net(x, ct[idx]), at[idx], mask, weight)
                 descend(opt, loss)
                 total += loss.item() * len(idx)
             losses.append(total / len(st))

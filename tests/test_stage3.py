@@ -600,3 +600,32 @@ def test_members_fitted_apart_make_the_policy_fit_makes():
     np.testing.assert_array_equal(apart.act(states[0], cond[0]), together.act(states[0], cond[0]))
     with pytest.raises(ValueError, match="not member 1's seed"):
         ConditionedPolicy.from_members([runs[0], runs[0], runs[2]], config, random_state=5)
+
+
+def test_event_weights_mark_the_jumps_and_the_steps_after():
+    from skills.policy import EVENT_SPAN, event_weights
+
+    actions = np.zeros((10, 2), dtype=np.float32)
+    actions[5:, 1] = 3.0  # one dimension jumps by 3 standard deviations at step 5
+    weights = event_weights(actions, 10.0)
+    assert np.flatnonzero(weights > 1).tolist() == list(range(5, 5 + EVENT_SPAN))
+    assert np.all(weights[weights > 1] == 11.0) and np.all(weights[weights == 1] == 1.0)
+    assert np.all(event_weights(actions * 0.5, 10.0) == 1.0)  # a move of 1.5 is no event
+
+
+def test_weighted_events_are_learnt_where_the_plain_likelihood_smooths_them_away():
+    """One step in fifty asks for +2, every other for -1: the plain fit predicts the run's
+    average there, the event-weighted one what the demonstrations did."""
+    t = np.linspace(0.0, 1.0, 50, dtype=np.float32)
+    states = [np.stack([t, t**2], axis=1) for _ in range(8)]
+    actions = [np.where(np.arange(50) == 30, 2.0, -1.0).astype(np.float32)[:, None] for _ in range(8)]
+    conditions = [np.ones((50, 1), dtype=np.float32) for _ in range(8)]
+    config = BCConfig(hidden=64, layers=2, epochs=150, batch_size=64, lr=3e-3)
+    predicted = {}
+    for weight in (0.0, 30.0):
+        policy = ConditionedPolicy(replace(config, event_weight=weight), random_state=0)
+        policy.fit(states, actions, conditions)
+        predicted[weight] = float(policy.act(states[0][30:31], conditions[0][30:31])[0, 0])
+    assert predicted[30.0] > predicted[0.0] + 0.3, predicted
+    with pytest.raises(ValueError, match="event_weight"):
+        BCConfig(event_weight=-1.0)
