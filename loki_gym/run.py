@@ -377,15 +377,13 @@ def _fingerprint(dataset_id: str) -> str | None:
 
 def _dataset_matches(dataset_id: str, gen: GenerateConfig) -> bool:
     """An existing dataset of ours is reused if this config would write it: its description
-    names the tasks, episodes, seed and noise (`describe`), and it holds those episodes."""
+    names the tasks, episodes, seed and noise (`describe`), and it holds that many episodes."""
     try:
         dataset = open_dataset(dataset_id)
     except DatasetError:
         return False
-    if dataset.storage.metadata.get("description") != describe(gen):
-        return False
-    tasks = {t.task for t in load_trajectories(dataset_id)}
-    return dataset.total_episodes == gen.episodes * len(gen.tasks) and tasks == set(gen.tasks)
+    described = dataset.storage.metadata.get("description") == describe(gen)
+    return described and dataset.total_episodes == gen.episodes * len(gen.tasks)
 
 
 def _command() -> str:

@@ -162,8 +162,7 @@ def handover_heat_maps(matrix: dict, path: str | Path) -> Path:
     cells = [tuple(c) for c in matrix["cells"]]
     names = list(dict.fromkeys(b for _, b in cells))
     cols = ["start", *names]
-    panels = [(who, title) for who, title in (("skills", "learned skills"), ("experts", "scripted experts"))]
-    panels = [(who, title) for who, title in panels if who in matrix]
+    panels = [p for p in (("skills", "learned skills"), ("experts", "scripted experts")) if p[0] in matrix]
     fig, axes = plt.subplots(1, len(panels), figsize=(6.5 * len(panels), 5.2), constrained_layout=True)
     axes = np.atleast_1d(axes)
     for ax, (who, title) in zip(axes, panels, strict=True):
