@@ -10,9 +10,9 @@ started it from; `approach_action` first brings the robot to the nearest demonst
     goal = starts.nearest(obs[dims], k)
     action = approach_action(obs, goal, action_positions, speed=0.5)
 
-A start unlike the others of its skill (a local outlier, `OUTLIER_NEIGHBOURS`: a segment
-that began where the demonstrations seldom began it) stays in the set but is no approach
-goal: heading for it brings the robot somewhere the skill was hardly ever shown.
+Only the denser half of a skill's starts are approach goals (`GOAL_NEIGHBOURS`): the rest
+stay in the set, but a start few demonstrations began near is one the policy was hardly
+shown, and heading for it can leave the skill a few centimetres off its object.
 """
 
 from __future__ import annotations
@@ -21,14 +21,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from sklearn.neighbors import LocalOutlierFactor
+from sklearn.neighbors import NearestNeighbors
 
 from skills.align import edges
 from skills.features import ActionPositions
 
-#: Neighbours of the local-outlier test of each skill's starts (skills with fewer starts
-#: keep them all as approach goals).
-OUTLIER_NEIGHBOURS = 20
+#: A start's density is its mean distance to this many other starts of its skill; the half
+#: with the shorter distances are approach goals (a skill with fewer starts keeps them all).
+GOAL_NEIGHBOURS = 10
 
 
 @dataclass
@@ -41,9 +41,9 @@ class InitiationSets:
     """(n,) the skill of each row."""
     n_skills: int
     usable: np.ndarray | None = None
-    """(n,) whether an approach may head for the row (None: every row). Rows that are local
-    outliers, or that a skill was found not to work from (`loki_gym.verify`), stay in the set
-    for `distance`."""
+    """(n,) whether an approach may head for the row (None: every row). Rows in the sparser
+    half of their skill's starts (`dense_starts`), or that a skill was found not to work
+    from (`loki_gym.verify`), stay in the set for `distance`."""
 
     def __post_init__(self) -> None:
         self.positions = np.asarray(self.positions, dtype=np.float64)
@@ -94,9 +94,7 @@ class InitiationSets:
         usable = np.ones(len(ids), dtype=bool)
         for k in range(n_skills):
             mine = np.flatnonzero(ids == k)
-            if len(mine) > OUTLIER_NEIGHBOURS:
-                lof = LocalOutlierFactor(n_neighbors=OUTLIER_NEIGHBOURS)
-                usable[mine] = lof.fit_predict(positions[mine]) == 1
+            usable[mine] = dense_starts(positions[mine])
         return cls(positions, ids, n_skills, usable)
 
     def _check(self, skill: int) -> np.ndarray:
@@ -127,6 +125,17 @@ class InitiationSets:
     def from_arrays(cls, arrays, n_skills: int) -> InitiationSets:
         usable = np.asarray(arrays["usable"]) if "usable" in arrays else None
         return cls(np.asarray(arrays["positions"]), np.asarray(arrays["skills"]), n_skills, usable)
+
+
+def dense_starts(positions: np.ndarray, neighbours: int = GOAL_NEIGHBOURS) -> np.ndarray:
+    """(n,) True for the denser half of one skill's starts (n, P): those whose mean distance
+    to their `neighbours` nearest other starts is at most the median. With at most
+    `neighbours` starts, every one."""
+    if len(positions) <= neighbours:
+        return np.ones(len(positions), dtype=bool)
+    distances, _ = NearestNeighbors(n_neighbors=neighbours + 1).fit(positions).kneighbors(positions)
+    spread = distances[:, 1:].mean(axis=1)  # column 0 is the start itself
+    return spread <= np.median(spread)
 
 
 def approach_action(

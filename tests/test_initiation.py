@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from skills.features import ActionPositions
-from skills.initiation import InitiationSets, approach_action
+from skills.initiation import InitiationSets, approach_action, dense_starts
 from skills.library import LibraryError, SkillLibrary
 
 
@@ -43,6 +43,20 @@ def test_a_start_unlike_the_others_is_no_approach_goal():
     assert sets.usable.sum() < len(sets.usable) and not sets.usable[-1]
     assert sets.distance(np.array([4.9, 5.0]), 1) == pytest.approx(0.1)  # still in the set ...
     assert np.abs(sets.nearest(np.array([4.9, 5.0]), 1) - 1.0).max() < 0.3  # ... but not a goal
+
+
+def test_the_approach_heads_for_where_starts_are_dense():
+    """Thirty starts packed at the origin, ten spread on a ring of radius 0.5 around it: from
+    just beside a ring start, the goal is a packed one."""
+    rng = np.random.default_rng(1)
+    angles = np.linspace(0, 2 * np.pi, 10, endpoint=False)
+    ring = 0.5 * np.c_[np.cos(angles), np.sin(angles)]
+    positions = np.r_[rng.normal(0, 0.02, (30, 2)), ring]
+    dense = dense_starts(positions)
+    assert dense[:30].sum() >= 19 and not dense[30:].any()
+    sets = InitiationSets(positions, np.zeros(40, dtype=int), 1, usable=dense)
+    assert np.linalg.norm(sets.nearest(ring[0] * 1.1, 0)) < 0.1
+    assert dense_starts(positions[:10]).all()  # too few starts to tell: every one is a goal
 
 
 def test_bad_initiation_input_is_named():
