@@ -11,7 +11,7 @@ import dataclasses
 import json
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -42,6 +42,9 @@ from skills.saving import (
 
 #: The files of a discovery output folder.
 OUTPUT_MANIFEST, LIBRARY, REFERENCES = "discovery.json", "library", "references"
+#: The policies the library is compared with (`HierarchyConfig`'s switches): LOKI-E, flat BC
+#: and LOKI-O as the paper trains it.
+REFERENCE_POLICIES = ("embedding_policy", "flat_bc", "paper_policy")
 SEGMENTS, SIGNALS = "segments.json", "signals.npz"
 LIBRARY_MANIFEST = f"{LIBRARY}/{library_format.MANIFEST}"
 REFERENCES_MANIFEST = f"{REFERENCES}/{references_format.MANIFEST}"
@@ -111,21 +114,22 @@ def discover(
     discovery: SkillDiscovery | None = None,
     n_jobs: int = -1,
     force: bool = False,
-    paper_policy: bool = True,
+    references: Collection[str] = REFERENCE_POLICIES,
 ) -> tuple[SkillDiscovery, dict, SkillLibrary]:
     """Stages 1-3 on the training split with `recipe` (`discovery`, if given, replaces its
     stages 1 and 2, for ablations; stage 3's trainings run `n_jobs` at a time, default one
     per core); writes a discovery output folder to `out`:
 
     - `library/`: the skill library (what `SkillEnv` runs);
-    - `references/`: LOKI-E, flat BC and (with `paper_policy`) the paper's policy, what the
-      library is compared with;
+    - `references/`: the `references` (of `REFERENCE_POLICIES`: LOKI-E, flat BC, the
+      paper's policy), what the library is compared with;
     - `segments.json`, `signals.npz`: every episode's segments and discovery signals;
     - `discovery.json`: the dataset id, the split, timings and the files' SHA-256.
 
     The folder is written whole or not at all; `out` must be new, empty or an earlier
     discovery output (anything else only with `force`), which is checked, with the free
     space and `out`'s lock, before any training."""
+    _reference_switches(references)  # a wrong name is refused before the training, too
     with claim(out, OUTPUT_MANIFEST, "discovery output", DiscoveryError, OUTPUT_FILES, force) as out:
         trajectories = load_trajectories(config.dataset_id)
         train, test = split_episodes(trajectories, config.test_fraction, config.seed)
@@ -154,7 +158,7 @@ def discover(
         segments = dict(sorted(segments.items(), key=lambda kv: int(kv[0])))
         start = time.perf_counter()
         library, references = make_library(
-            model, obs, act, tasks, config, recipe, progress, n_jobs, paper_policy
+            model, obs, act, tasks, config, recipe, progress, n_jobs, references
         )
         seconds = {"stages_1_2": round(fit_seconds, 1), "stage_3": round(time.perf_counter() - start, 1)}
 
@@ -191,11 +195,11 @@ def make_library(
     recipe: Recipe = KITCHEN,
     progress: bool = False,
     n_jobs: int = -1,
-    paper_policy: bool = True,
+    references: Collection[str] = REFERENCE_POLICIES,
 ) -> tuple[SkillLibrary, PolicyReferences]:
-    """Stage 3 on a fitted discovery: beta, LOKI-O and skill names (the library), LOKI-E,
-    flat BC and (with `paper_policy`) the paper's policy (its references); `n_jobs`
-    trainings at a time."""
+    """Stage 3 on a fitted discovery: beta, LOKI-O and skill names (the library) and the
+    `references` among `REFERENCE_POLICIES`; `n_jobs` trainings at a time."""
+    switches = _reference_switches(references)
     latent = model.micro_.latent_dim
     embeddings = skill_embeddings(
         [e[:, :latent] for e in model.segment_embeddings_], model.skills_, model.n_skills_
@@ -209,7 +213,7 @@ def make_library(
         model.n_skills_,
         embeddings,
         model.scaler_,
-        dataclasses.replace(recipe.hierarchy(), paper_policy=paper_policy),
+        dataclasses.replace(recipe.hierarchy(), **switches),
         random_state=config.seed,
         progress=progress,
         action_positions=KITCHEN_ACTIONS,
@@ -244,6 +248,16 @@ def make_library(
         metadata={"dataset_id": config.dataset_id, "seed": config.seed},
     )
     return library, references
+
+
+def _reference_switches(references: Collection[str]) -> dict[str, bool]:
+    """`HierarchyConfig`'s switch of every reference policy: on for those in `references`."""
+    unknown = sorted(set(references) - set(REFERENCE_POLICIES))
+    if unknown:
+        raise ValueError(
+            f"references {unknown} are not reference policies; valid: {list(REFERENCE_POLICIES)}"
+        )
+    return {name: name in references for name in REFERENCE_POLICIES}
 
 
 class DiscoveryError(SavedFileError):

@@ -155,9 +155,10 @@ def policy_table(
     baselines: bool = True,
     n_jobs: int = -1,
 ) -> dict:
-    """The paper's Table I: one-step action MSE per task on held-out trajectories (x 1e-3);
-    with `baselines`, the OPAL- and DADS-style primitives are trained (side by side,
-    `n_jobs`, default one per core) and scored too."""
+    """The paper's Table I: one-step action MSE per task on held-out trajectories (x 1e-3)
+    of LOKI-O, LOKI-E (if `references` hold it) and flat BC; with `baselines`, the OPAL- and
+    DADS-style primitives are trained (side by side, `n_jobs`, default one per core) and
+    scored too."""
     scaler = library.scaler
     states = [scaler.states(t.observations) for t in train]
     acts = [scaler.actions(t.actions) for t in train]
@@ -189,9 +190,10 @@ def policy_table(
         predictions = {
             "LOKI-O": library.policy.member(0).act(s, condition),
             f"LOKI-O, mean of {library.policy.config.members} members": library.policy.act(s, condition),
-            "LOKI-E": references.embedding_actions(library, s, ids),
-            "flat BC": references.flat_bc.act(s, references.flat_bc_condition(t.task, len(ids))),
         }
+        if references.embedding_policy is not None:  # `loki run` trains no LOKI-E
+            predictions["LOKI-E"] = references.embedding_actions(library, s, ids)
+        predictions["flat BC"] = references.flat_bc.act(s, references.flat_bc_condition(t.task, len(ids)))
         for name, primitives in fitted.items():
             predictions[name] = primitives.act(s, primitives.conditions(full, a_n))
         for method, pred in predictions.items():

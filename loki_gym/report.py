@@ -128,10 +128,11 @@ def markdown(r: dict) -> str:
         "(the paper's ratio 3.3; the paper's units differ from ours)."
         + (
             ""
-            if "OPAL-style" in table
-            else " The OPAL- and DADS-style baselines (the paper: "
-            f"{paper['table_average']['OPAL']} and {paper['table_average']['DADS']}) train at the "
-            "policy's length: `python benchmarks/stage3_scores.py`."
+            if "OPAL-style" in table and "LOKI-E" in table
+            else " LOKI-E and the OPAL- and DADS-style baselines (the paper: "
+            f"{paper['table_average']['LOKI-E']}, {paper['table_average']['OPAL']} and "
+            f"{paper['table_average']['DADS']}) train at the policy's length: "
+            "`python benchmarks/stage3_scores.py`."
         ),
         "",
         "## Skill names",

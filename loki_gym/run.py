@@ -214,9 +214,10 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
 
     def build_library() -> dict:
         t = time.perf_counter()
-        # The report never plays the paper's execution (`benchmarks/random_orders.py
-        # --references` does, on a `loki discover` output): its policy is not trained here.
-        _, _, library = discover(discover_config, discovery_dir, progress, recipe, paper_policy=False)
+        # The report compares the library with flat BC only: LOKI-E is Table I's
+        # (`benchmarks/stage3_scores.py`), the paper's execution `benchmarks/random_orders.py
+        # --references`'s, each on a `loki discover` output.
+        _, _, library = discover(discover_config, discovery_dir, progress, recipe, references=("flat_bc",))
         return {
             "seconds": time.perf_counter() - t,
             "skills": library.skill_names,

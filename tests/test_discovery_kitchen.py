@@ -113,3 +113,11 @@ class _Fits:
 
 class _Library:
     canonical_sequences: dict = {}
+
+
+def test_discover_names_the_valid_reference_policies_before_training(discovery_dataset, tmp_path):
+    import pytest
+
+    with pytest.raises(ValueError, match=r"\['LOKI-E'\] are not.*'embedding_policy', 'flat_bc'"):
+        discover(DiscoverConfig(dataset_id=discovery_dataset), tmp_path / "x", False, references=["LOKI-E"])
+    assert not (tmp_path / "x").exists()

@@ -36,7 +36,8 @@ def test_quick_run_report_agrees_and_resumes(discovery_dataset, tmp_path, capsys
     from skills.references import PolicyReferences
 
     references = PolicyReferences.load(out / "discovery" / "references")
-    assert references.flat_bc is not None and references.paper_policy is None  # not the report's
+    assert references.flat_bc is not None  # what the report plays beside the skills
+    assert references.embedding_policy is None and references.paper_policy is None
     capsys.readouterr()
 
     again = run(config, progress=False)
