@@ -1,7 +1,7 @@
 """Hand-over matrix: how each skill does right after every other skill, and from the start.
 
     python benchmarks/handovers.py [--library PATH] [--episodes 20] [--perturb-start 8]
-        [--out out/handovers]
+        [--no-experts] [--out out/handovers]
 
 A cell (A, B) plays skill A, then skill B, in SkillEnv from a perturbed start (random actions
 drawn from the reset seed); the column "start" plays B alone. B's success is counted over
@@ -76,13 +76,20 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=20, help="episodes per cell (default 20)")
     parser.add_argument("--perturb-start", type=int, default=8)
     parser.add_argument("--out", default="out/handovers", help="folder for handovers.png and .json")
+    parser.add_argument(
+        "--no-experts",
+        action="store_true",
+        help="skills only: the experts' ceiling depends on the starts, not the library",
+    )
     add_backend_options(parser)
     args = parser.parse_args()
     print(f"machine: {machine()}")
     library = SkillLibrary.load(args.library)
     start = time.perf_counter()
     with worker_pool(backend=backend_from_options(args)) as pool:
-        matrix = handover_matrix(library, args.episodes, args.perturb_start, pool=pool)
+        matrix = handover_matrix(
+            library, args.episodes, args.perturb_start, pool=pool, experts=not args.no_experts
+        )
     seconds = time.perf_counter() - start
     first, last = matrix["seeds"]
     print(
@@ -90,11 +97,15 @@ def main() -> None:
         f"seeds {first}-{last}\n"
     )
     print(table(matrix, "skills", "learned skills: success of B (%) where A succeeded (n)"))
-    print()
-    print(table(matrix, "experts", "scripted experts, same starts: success of B (%) where A succeeded (n)"))
+    if "experts" in matrix:
+        print()
+        print(
+            table(matrix, "experts", "scripted experts, same starts: success of B (%) where A succeeded (n)")
+        )
     print(f"\nlearned skills: {summary(matrix, 'skills')}")
     print(f"learned skills by the kitchen's own count: {summary(matrix, 'skills_kitchen')}")
-    print(f"scripted experts: {summary(matrix, 'experts')}")
+    if "experts" in matrix:
+        print(f"scripted experts: {summary(matrix, 'experts')}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     handover_heat_maps(matrix, out / "handovers.png")

@@ -1,6 +1,6 @@
 """Compositions a user will try: random orders of four subtasks that no demonstration had.
 
-    python benchmarks/random_orders.py [--library PATH] [--references PATH] [--orders 20]
+    python benchmarks/random_orders.py [--library PATH] [--references PATH] [--orders 20] [--no-experts]
         [--episodes 20] [--perturb-start 8] [--draw-seed 2026] [--out out/random_orders]
 
 Every order of four distinct subtasks the scripted experts can do and that is not one of the
@@ -54,6 +54,11 @@ def main() -> None:
     parser.add_argument("--perturb-start", type=int, default=8)
     parser.add_argument("--draw-seed", type=int, default=DRAW_SEED, help="seed of the draw of orders")
     parser.add_argument("--out", default="out/random_orders", help="folder for the record random_orders.json")
+    parser.add_argument(
+        "--no-experts",
+        action="store_true",
+        help="skills only: the experts' ceiling depends on the starts, not the library",
+    )
     add_backend_options(parser)
     args = parser.parse_args()
     print(f"machine: {machine()}")
@@ -68,6 +73,7 @@ def main() -> None:
             args.draw_seed,
             references=args.references,
             pool=pool,
+            experts=not args.no_experts,
         )
     seconds = time.perf_counter() - start
     first, last = result["seeds"]
@@ -81,20 +87,24 @@ def main() -> None:
         f"\n{'order':60s} {'skills':>7s} {'experts':>8s} {'ratio':>6s}{heads} {'kitchen':>8s}  skills p1..p4"
     )
     for row in result["orders"]:
-        s_all, e_all = row["skills_all"], row["experts_all"]
+        s_all, e_all = row["skills_all"], row.get("experts_all")
         ratio = "-" if not e_all else f"{s_all / e_all:.2f}"
         others = "".join(f"{100 * row[f'{who}_all']:7.0f}%" for who in refs)
         levels = " ".join(f"{100 * np.mean(np.array(row['skills']) >= k):.0f}" for k in range(1, 5))
         name = ", ".join(row["order"])
         kitchen = 100 * row["skills_kitchen_all"]
-        shares = f"{100 * s_all:6.0f}% {100 * e_all:7.0f}% {ratio:>6s}{others} {kitchen:7.0f}%"
+        experts = "-" if e_all is None else f"{100 * e_all:.0f}%"
+        shares = f"{100 * s_all:6.0f}% {experts:>8s} {ratio:>6s}{others} {kitchen:7.0f}%"
         print(f"{name:60s} {shares}  {levels}")
     m = result["summary"]
-    ratio = "-" if m["ratio"] is None else f"{m['ratio']:.2f}"
+    ceiling = (
+        "experts not played"
+        if m["experts_mean"] is None
+        else f"experts mean {100 * m['experts_mean']:.1f}%; ratio of the means {m['ratio']:.2f}"
+    )
     print(
         f"\nlearned skills: {m['at_least_80']} of {m['orders']} orders at or above 80%, mean "
-        f"{100 * m['mean']:.1f}% (the kitchen's own count {100 * m['kitchen_mean']:.1f}%); experts mean "
-        f"{100 * m['experts_mean']:.1f}%; ratio of the means {ratio}"
+        f"{100 * m['mean']:.1f}% (the kitchen's own count {100 * m['kitchen_mean']:.1f}%); {ceiling}"
     )
     for who in refs:
         print(f"{NAMES[who]}: mean {100 * m[f'{who}_mean']:.1f}%")

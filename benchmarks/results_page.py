@@ -117,9 +117,9 @@ def handovers(record: dict, image: Path | None) -> str:
             "| skill | after | success | experts |",
             "| --- | --- | --- | --- |",
         ]
-        experts = {tuple(c): e for c, e in zip(r["cells"], r["experts"], strict=True)}
+        experts = {tuple(c): e[0] for c, e in zip(r["cells"], r.get("experts", []), strict=False)}
         for rate, a, b in failing:
-            lines.append(f"| {b} | {a} | {pct(rate)} | {pct(experts[a, b][0])} |")
+            lines.append(f"| {b} | {a} | {pct(rate)} | {pct(experts.get((a, b)))} |")
     if image is not None:
         lines += ["", f"![hand-over heat maps](results/{image.name})"]
     return "\n".join(lines)
@@ -147,15 +147,19 @@ def random_orders(record: dict) -> str:
     for row in r["orders"]:
         others = "".join(f" {pct(row[f'{w}_all'])} |" for w in refs)
         others += f" {pct(row['skills_kitchen_all'])} |" if strict else ""
-        lines.append(
-            f"| {', '.join(row['order'])} | {pct(row['skills_all'])} | {pct(row['experts_all'])} |{others}"
-        )
+        shares = f"{pct(row['skills_all'])} | {pct(row.get('experts_all'))}"
+        lines.append(f"| {', '.join(row['order'])} | {shares} |{others}")
     s = r["summary"]
     ratio = "-" if s["ratio"] is None else f"{s['ratio']:.2f}"
+    ceiling = (
+        " (the experts not played)"
+        if s["experts_mean"] is None
+        else f" against the experts' {100 * s['experts_mean']:.1f}%, a ratio of {ratio}"
+    )
     lines += [
         "",
         f"**{s['at_least_80']} of {s['orders']} orders at or above 80%; mean all-four success "
-        f"{100 * s['mean']:.1f}% against the experts' {100 * s['experts_mean']:.1f}%, a ratio of {ratio}.**"
+        f"{100 * s['mean']:.1f}%{ceiling}.**"
         + (f" The kitchen's own count: {100 * s['kitchen_mean']:.1f}%." if strict else ""),
     ]
     counts = np.concatenate([row["skills"] for row in r["orders"]]) if r["orders"] else np.array([])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -50,3 +51,19 @@ def test_the_results_page_is_what_the_records_make(tmp_path):
         text=True,
     )
     assert result.returncode == 1 and "is not what" in result.stderr
+
+
+def test_the_results_page_reads_records_made_without_the_experts(monkeypatch):
+    monkeypatch.syspath_prepend(str(BENCHMARKS))
+    import results_page
+
+    handovers = json.loads((ROOT / "docs" / "results" / "handovers.json").read_text())
+    orders = json.loads((ROOT / "docs" / "results" / "random_orders.json").read_text())
+    handovers["results"].pop("experts")
+    handovers["results"]["summary"].pop("experts")
+    handovers["results"]["skills"][0] = [0.5, 2]  # one cell below 90%: its experts column is "-"
+    for row in orders["results"]["orders"]:
+        row.pop("experts"), row.pop("experts_all")
+    orders["results"]["summary"] |= {"experts_mean": None, "ratio": None}
+    assert "| - |" in results_page.handovers(handovers, None)
+    assert "(the experts not played)" in results_page.random_orders(orders)
