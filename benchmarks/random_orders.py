@@ -97,10 +97,11 @@ def main() -> None:
         shares = f"{100 * s_all:6.0f}% {experts:>8s} {ratio:>6s}{others} {kitchen:7.0f}%"
         print(f"{name:60s} {shares}  {levels}")
     m = result["summary"]
+    ratio = "-" if m["ratio"] is None else f"{m['ratio']:.2f}"
     ceiling = (
         "experts not played"
         if m["experts_mean"] is None
-        else f"experts mean {100 * m['experts_mean']:.1f}%; ratio of the means {m['ratio']:.2f}"
+        else f"experts mean {100 * m['experts_mean']:.1f}%; ratio of the means {ratio}"
     )
     print(
         f"\nlearned skills: {m['at_least_80']} of {m['orders']} orders at or above 80%, mean "

@@ -117,7 +117,8 @@ def handovers(record: dict, image: Path | None) -> str:
             "| skill | after | success | experts |",
             "| --- | --- | --- | --- |",
         ]
-        experts = {tuple(c): e[0] for c, e in zip(r["cells"], r.get("experts", []), strict=False)}
+        played = zip(r["cells"], r["experts"], strict=True) if "experts" in r else ()
+        experts = {tuple(c): e[0] for c, e in played}
         for rate, a, b in failing:
             lines.append(f"| {b} | {a} | {pct(rate)} | {pct(experts.get((a, b)))} |")
     if image is not None:
