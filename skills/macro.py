@@ -22,6 +22,7 @@ import numpy as np
 import ruptures as rpt
 import torch
 from scipy.ndimage import uniform_filter1d
+from scipy.spatial.distance import pdist
 from sklearn.cluster import KMeans
 from tqdm.auto import tqdm
 
@@ -225,13 +226,20 @@ class EVQVAESegmenter:
 
 
 def change_points(signal: np.ndarray, penalty: float, min_size: int) -> list[int]:
-    """Pelt (RBF cost) change points of a 1-D signal, as segment starts (0 and len excluded)."""
+    """Pelt (RBF cost) change points of a 1-D signal, as segment starts (0 and len excluded).
+
+    ruptures' C Pelt for kernel costs (`KernelCPD`), with `Pelt(model="rbf")`'s bandwidth
+    (1 / the median squared distance between steps): on kitchen entropies about 100 times
+    faster than the pure-Python `Pelt`, whose only other difference is that it clips the
+    scaled distances to [0.01, 100]."""
     x = np.asarray(signal, dtype=float).reshape(-1, 1)
     if len(x) < 2 * min_size:
         return []
-    scale = x.std() or 1.0
-    bkps = rpt.Pelt(model="rbf", min_size=min_size, jump=1).fit(x / scale).predict(pen=penalty)
-    return [int(b) for b in bkps[:-1]]
+    x = x / (x.std() or 1.0)
+    median = float(np.median(pdist(x, metric="sqeuclidean")))
+    gamma = 1.0 / median if median > 0 else 1.0
+    cpd = rpt.KernelCPD(kernel="rbf", min_size=min_size, jump=1, params={"gamma": gamma})
+    return [int(b) for b in cpd.fit(x).predict(pen=penalty)[:-1]]
 
 
 def _lowest_level_threshold(

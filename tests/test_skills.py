@@ -9,11 +9,22 @@ from skills.ablations import WithoutMacro, WithoutMicro
 from skills.align import canonical_sequence, collapse, edit_distance, force_align, merge_short
 from skills.discovery import SkillDiscovery
 from skills.effects import allowed_splits, displacement, effect_groups, noise_threshold
-from skills.macro import EVQVAESegmenter
+from skills.macro import EVQVAESegmenter, change_points
 from skills.metrics import boundary_scores, canonical_correct, hungarian_accuracy, step_labels
 from skills.micro import SequenceVAESegmenter
 from skills.refiners import EffectRefiner, KMeansRefiner
 from tests.helpers import synthetic
+
+
+def test_change_points_find_the_levels_of_an_entropy_like_signal():
+    rng = np.random.default_rng(0)
+    levels = np.repeat([0.1, 1.1, 0.1, 0.7], [60, 40, 80, 50])
+    signal = levels + rng.normal(0.0, 0.05, len(levels))
+    found = change_points(signal, penalty=3.0, min_size=10)
+    assert len(found) == 3
+    assert np.abs(np.array(found) - [60, 100, 180]).max() <= 2
+    assert change_points(signal[:15], penalty=3.0, min_size=10) == []  # shorter than two segments
+    assert change_points(np.zeros(50), penalty=3.0, min_size=10) == []  # constant: no change
 
 
 def tiny_discovery(refiner=None, **kwargs) -> SkillDiscovery:
