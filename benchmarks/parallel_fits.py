@@ -1,17 +1,18 @@
-"""Stage 3's trainings one after the other (all torch threads) against side by side
-(`skills.parallel.fit_all`, one worker process per core).
+"""Stage 3's trainings one after the other (all torch threads), one per core, and all at
+once sharing the cores (`skills.parallel.fit_all`, worker processes of one torch thread).
 
     python benchmarks/parallel_fits.py --fits 4 --epochs 10 --repeats 2
 
-Each fit is a kitchen-sized LOKI-O (the recipe's network and chunking on 88,000 steps of the
+Each fit is a kitchen-sized LOKI-O member (the recipe's network and chunking on 88,000 steps of the
 kitchen's state and action widths; random numbers: the cost depends only on the shapes).
-The figure is the median over repeats of (one after the other / side by side), both timed in
-the same process, alternately.
+The figures are the medians over repeats of (one after the other / side by side) and
+(one per core / all at once), all timed in the same process, in turn.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -44,25 +45,27 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=88_000)
     parser.add_argument("--repeats", type=int, default=2)
     args = parser.parse_args()
-    config = replace(KITCHEN.policy, epochs=args.epochs)
+    config = replace(KITCHEN.policy, epochs=args.epochs, members=1)  # stage 3 fits one member each
     data = kitchen_sized(args.steps, np.random.default_rng(0))
     fits = {
         f"fit {i}": partial(ConditionedPolicy(config, random_state=i).fit, *data) for i in range(args.fits)
     }
     print(machine())
-    ratios = []
+    cores = os.cpu_count() or 1
+    side_by_side, all_at_once = [], []
     for r in range(args.repeats):
-        t = time.perf_counter()
-        fit_all(fits, n_jobs=None)
-        sequential = time.perf_counter() - t
-        t = time.perf_counter()
-        fit_all(fits, n_jobs=-1)
-        parallel = time.perf_counter() - t
-        ratios.append(sequential / parallel)
-        print(f"round {r + 1}: one after the other {sequential:.1f} s, side by side {parallel:.1f} s")
+        times = {}
+        for name, n_jobs in (("one after the other", None), ("one per core", cores), ("all at once", -1)):
+            t = time.perf_counter()
+            fit_all(fits, n_jobs=n_jobs)
+            times[name] = time.perf_counter() - t
+        side_by_side.append(times["one after the other"] / times["all at once"])
+        all_at_once.append(times["one per core"] / times["all at once"])
+        print(f"round {r + 1}: " + ", ".join(f"{name} {t:.1f} s" for name, t in times.items()))
     print(
-        f"{args.fits} fits of {args.epochs} epochs on {args.steps} steps: side by side is "
-        f"{statistics.median(ratios):.2f}x faster (median of {args.repeats})"
+        f"{args.fits} fits of {args.epochs} epochs on {args.steps} steps, {cores} cores: all at once is "
+        f"{statistics.median(side_by_side):.2f}x faster than one after the other and "
+        f"{statistics.median(all_at_once):.2f}x faster than one per core (medians of {args.repeats})"
     )
 
 

@@ -156,7 +156,7 @@ def policy_table(
     n_jobs: int = -1,
 ) -> dict:
     """The paper's Table I: one-step action MSE per task on held-out trajectories (x 1e-3)
-    of LOKI-O, LOKI-E (if `references` hold it) and flat BC; with `baselines`, the OPAL- and
+    of LOKI-O, and of LOKI-E and flat BC where `references` hold them; with `baselines`, the OPAL- and
     DADS-style primitives are trained (side by side, `n_jobs`, default one per core) and
     scored too."""
     scaler = library.scaler
@@ -191,9 +191,10 @@ def policy_table(
             "LOKI-O": library.policy.member(0).act(s, condition),
             f"LOKI-O, mean of {library.policy.config.members} members": library.policy.act(s, condition),
         }
-        if references.embedding_policy is not None:  # `loki run` trains no LOKI-E
+        if references.embedding_policy is not None:  # `loki run` trains no references
             predictions["LOKI-E"] = references.embedding_actions(library, s, ids)
-        predictions["flat BC"] = references.flat_bc.act(s, references.flat_bc_condition(t.task, len(ids)))
+        if references.flat_bc is not None:
+            predictions["flat BC"] = references.flat_bc.act(s, references.flat_bc_condition(t.task, len(ids)))
         for name, primitives in fitted.items():
             predictions[name] = primitives.act(s, primitives.conditions(full, a_n))
         for method, pred in predictions.items():
@@ -205,7 +206,7 @@ def policy_table(
         table[method] = {task: [float(e.mean()), float(e.std())] for task, e in cells.items()} | {
             "average": [float(everything.mean()), float(everything.std())]
         }
-    ratio = table["LOKI-O"]["average"][0] / table["flat BC"]["average"][0]
+    ratio = table["LOKI-O"]["average"][0] / table["flat BC"]["average"][0] if "flat BC" in table else None
     return {"unit": "x 1e-3", "table": table, "loki_o_over_flat_bc": ratio}
 
 

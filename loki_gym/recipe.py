@@ -43,7 +43,9 @@ class Stage1:
 class Stage2:
     """The sequential VAE (`skills.micro.SequenceVAESegmenter`)."""
 
-    epochs: int = 10
+    epochs: int = 5
+    """Its error spikes are candidates the effect refinement checks: on the main job's data
+    2, 5 and 10 epochs give the same boundaries but in one trajectory of 135."""
     hidden: int = 64
     window: int = 15
 

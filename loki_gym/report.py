@@ -122,18 +122,23 @@ def markdown(r: dict) -> str:
             + " | ".join(f"{cells[c][0]:.2f} +- {cells[c][1]:.2f}" for c in [*tasks, "average"])
             + f" | {p if p is not None else '-'} |"
         )
+    ratio = ev["policies"]["loki_o_over_flat_bc"]
+    compared = (
+        []
+        if ratio is None
+        else [f"LOKI-O / flat BC = {ratio:.2f} (the paper's ratio 3.3; the paper's units differ from ours)."]
+    )
+    missing = [m for m in ("flat BC", "LOKI-E", "OPAL-style", "DADS-style") if m not in table]
+    if missing:
+        compared.append(
+            f"{', '.join(missing)} (the paper's averages: "
+            + ", ".join(str(paper["table_average"][paper_names.get(m, m)]) for m in missing)
+            + ") train at the policy's length, as long as the library's own training: "
+            "`python benchmarks/stage3_scores.py` measures them beside LOKI-O."
+        )
     lines += [
         "",
-        f"LOKI-O / flat BC = {ev['policies']['loki_o_over_flat_bc']:.2f} "
-        "(the paper's ratio 3.3; the paper's units differ from ours)."
-        + (
-            ""
-            if "OPAL-style" in table and "LOKI-E" in table
-            else " LOKI-E and the OPAL- and DADS-style baselines (the paper: "
-            f"{paper['table_average']['LOKI-E']}, {paper['table_average']['OPAL']} and "
-            f"{paper['table_average']['DADS']}) train at the policy's length: "
-            "`python benchmarks/stage3_scores.py`."
-        ),
+        " ".join(compared),
         "",
         "## Skill names",
         "",

@@ -6,8 +6,8 @@ Stages, each written atomically and reused when its inputs and settings are unch
 1. demonstrations (generated, or any existing Minari kitchen dataset);
 2. skill library: discovery (stages 1-2) and stage 3 on the training split;
 3. evaluation on the held-out split: segmentation against the ground truth with the
-   baselines, termination, the paper's Table I, skill names;
-4. closed loop: canonical playback, the flat BC reference and unseen compositions;
+   baselines, termination, the library's one-step action error, skill names;
+4. closed loop: canonical playback, every hand-over and random unseen orders;
 5. report: `report/`, with `report.md`, `results.json`, PNG figures and a rerun recording,
    written whole or not at all.
 """
@@ -52,7 +52,7 @@ class RunConfig:
     seed: int = 0
     quick: bool = False
     episodes: int = 10
-    """Closed-loop episodes per task (canonical playback and flat BC)."""
+    """Closed-loop episodes per task (canonical playback)."""
     composition_episodes: int = RUN_COMPOSITION_EPISODES
     """Episodes per hand-over cell and per random unseen order."""
     orders: int = 20
@@ -200,7 +200,6 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
     # 2. skill library ----------------------------------------------------------------------
     from loki_gym.discovery import (
         CHECKED_FILES,
-        REFERENCES,
         DiscoverConfig,
         DiscoveryOutput,
         discover,
@@ -214,10 +213,10 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
 
     def build_library() -> dict:
         t = time.perf_counter()
-        # The report compares the library with flat BC only: LOKI-E is Table I's
-        # (`benchmarks/stage3_scores.py`), the paper's execution `benchmarks/random_orders.py
-        # --references`'s, each on a `loki discover` output.
-        _, _, library = discover(discover_config, discovery_dir, progress, recipe, references=("flat_bc",))
+        # The report is the library's own: the policies it is compared with (flat BC, LOKI-E,
+        # Table I's baselines) are `benchmarks/stage3_scores.py`'s, the paper's execution
+        # `benchmarks/random_orders.py --references`'s, each on a `loki discover` output.
+        _, _, library = discover(discover_config, discovery_dir, progress, recipe, references=())
         return {
             "seconds": time.perf_counter() - t,
             "skills": library.skill_names,
@@ -274,7 +273,7 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
     print(
         f"[evaluation] boundary F1@10 {loki['f1_10']:.3f}, accuracy {loki['accuracy']:.3f}, "
         f"termination {results['termination']['discovered_ends']:.1%}, "
-        f"LOKI-O/flat BC MSE {results['policies']['loki_o_over_flat_bc']:.2f}, "
+        f"LOKI-O action MSE {results['policies']['table']['LOKI-O']['average'][0]:.2f}e-3, "
         f"names {results['names']['agree']}/{results['names']['of']}"
     )
 
@@ -284,11 +283,9 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
 
     n_cells = len(composition.handover_cells([n for n in SUBTASKS if n in library.skill_names]))
     n_cells = min(n_cells, config.handover_cells or n_cells)
-    # Canonical playback and flat BC per task; the skills per cell and per order (the experts'
-    # ceiling on the same starts is the composition benchmarks', not the main job's).
-    n_runs = config.episodes * 2 * len(library.tasks) + config.composition_episodes * (
-        n_cells + config.orders
-    )
+    # Canonical playback per task; the skills per cell and per order (the experts' ceiling on
+    # the same starts is the composition benchmarks', not the main job's).
+    n_runs = config.episodes * len(library.tasks) + config.composition_episodes * (n_cells + config.orders)
     bar = tqdm(total=n_runs, desc="closed loop", unit="ep", disable=not progress)
 
     def closed_loop() -> dict:
@@ -297,7 +294,6 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
                 library,
                 config.episodes,
                 config.perturb_start,
-                references=output.root / REFERENCES,
                 on_episode=bar.update,
                 pool=pool,
             )

@@ -6,7 +6,10 @@ with two torch threads, 2.6 s with one): on a 2-core machine four such trainings
 side, one thread each, finish 1.45x sooner than one after the other
 (`benchmarks/parallel_fits.py`, worker start-up included). With `n_jobs` > 1 the fits run in joblib's worker
 processes, each with its share of the cores as torch threads; every fit seeds itself, so
-the result does not depend on where it ran.
+the result does not depend on where it ran. `n_jobs=-1` starts every fit at once, sharing
+the cores: three equal fits on two cores then end together, 1.25x sooner than two at a
+time, which leaves one core idle while the third runs (`benchmarks/parallel_fits.py
+--fits 3`).
 """
 
 from __future__ import annotations
@@ -28,9 +31,9 @@ def fit_all(
     progress: bool = False,
 ) -> dict[str, T]:
     """Call every (picklable, argument-free) fit, `n_jobs` at a time (None or 1: here, one
-    after the other; -1: one per core); returns each one's result under its name. Give the
-    longest first: joblib hands them out in order."""
-    n_jobs = _check_n_jobs(n_jobs)
+    after the other; -1: all at once, the cores shared among them); returns each one's
+    result under its name. Give the longest first: joblib hands them out in order."""
+    n_jobs = len(fits) if n_jobs == -1 else _check_n_jobs(n_jobs)
     bar = tqdm(total=len(fits), desc=desc, unit="fit", disable=not progress)
     out: dict[str, T] = {}
     if n_jobs == 1 or len(fits) < 2:
@@ -59,8 +62,6 @@ def _in_worker(name: str, fit: Callable[[], T], threads: int) -> tuple[str, T]:
 def _check_n_jobs(n_jobs: int | None) -> int:
     if n_jobs is None:
         return 1
-    if n_jobs == -1:
-        return os.cpu_count() or 1
     if not isinstance(n_jobs, int) or n_jobs < 1:
-        raise ValueError(f"n_jobs must be None, -1 (one per core) or a positive int, got {n_jobs!r}")
+        raise ValueError(f"n_jobs must be None, -1 (all at once) or a positive int, got {n_jobs!r}")
     return n_jobs

@@ -108,7 +108,7 @@ class TerminationFunction:
         rng = np.random.default_rng(self.random_state)
         self.net_ = mlp(inputs.shape[1], 1, self.config.hidden, self.config.layers)
         loss_fn = nn.BCEWithLogitsLoss(pos_weight=torch.tensor((len(target) - positives) / positives))
-        opt = torch.optim.Adam(self.net_.parameters(), lr=self.config.lr)
+        opt = torch.optim.Adam(self.net_.parameters(), lr=self.config.lr, fused=True)  # as the policy's
         batch = self.config.batch_size
         for _ in trange(self.config.epochs, desc="termination", disable=not self.progress, leave=False):
             for idx in minibatches(len(target), batch, rng):

@@ -21,8 +21,12 @@ def test_quick_run_report_agrees_and_resumes(discovery_dataset, tmp_path, capsys
     report = (report_dir / "report.md").read_text()
     loki = results["evaluation"]["segmentation"]["rows"]["LOKI (stages 1-2)"]
     assert f"| LOKI (stages 1-2) | {loki['f1_4']:.3f} |" in report
-    ratio = results["evaluation"]["policies"]["loki_o_over_flat_bc"]
-    assert f"LOKI-O / flat BC = {ratio:.2f}" in report
+    mse = results["evaluation"]["policies"]["table"]["LOKI-O"]["average"]
+    assert "| LOKI-O | " in report and f"{mse[0]:.2f} +- {mse[1]:.2f}" in report
+    # the library's own figures: what it is compared with is a benchmark's, and the report says so
+    assert results["evaluation"]["policies"]["loki_o_over_flat_bc"] is None
+    assert "flat BC, LOKI-E, OPAL-style, DADS-style" in report and "benchmarks/stage3_scores.py" in report
+    assert not any("flat BC" in name for name in results["closed_loop"]["rows"])
     assert (
         f"{results['evaluation']['names']['agree']} of {results['evaluation']['names']['of']} agree" in report
     )
@@ -36,8 +40,7 @@ def test_quick_run_report_agrees_and_resumes(discovery_dataset, tmp_path, capsys
     from skills.references import PolicyReferences
 
     references = PolicyReferences.load(out / "discovery" / "references")
-    assert references.flat_bc is not None  # what the report plays beside the skills
-    assert references.embedding_policy is None and references.paper_policy is None
+    assert (references.flat_bc, references.embedding_policy, references.paper_policy) == (None, None, None)
     capsys.readouterr()
 
     again = run(config, progress=False)

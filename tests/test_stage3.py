@@ -565,7 +565,7 @@ def test_stage_3_trained_side_by_side_matches_one_after_the_other():
 
 @pytest.mark.parametrize("n_jobs", [0, -2, 1.5])
 def test_fit_all_names_the_valid_n_jobs(n_jobs):
-    with pytest.raises(ValueError, match="n_jobs must be None, -1"):
+    with pytest.raises(ValueError, match="n_jobs must be None, -1 \\(all at once\\)"):
         fit_all({"a": lambda: 1, "b": lambda: 2}, n_jobs)
 
 
