@@ -5,7 +5,7 @@ once sharing the cores (`skills.parallel.fit_all`, worker processes of one torch
 
 Each fit is a kitchen-sized LOKI-O member (the recipe's network and chunking on 88,000 steps of the
 kitchen's state and action widths; random numbers: the cost depends only on the shapes).
-The figures are the medians over repeats of (one after the other / side by side) and
+The figures are the medians over repeats of (one after the other / all at once) and
 (one per core / all at once), all timed in the same process, in turn.
 """
 
@@ -52,20 +52,20 @@ def main() -> None:
     }
     print(machine())
     cores = os.cpu_count() or 1
-    side_by_side, all_at_once = [], []
+    over_sequential, over_per_core = [], []
     for r in range(args.repeats):
         times = {}
         for name, n_jobs in (("one after the other", None), ("one per core", cores), ("all at once", -1)):
             t = time.perf_counter()
             fit_all(fits, n_jobs=n_jobs)
             times[name] = time.perf_counter() - t
-        side_by_side.append(times["one after the other"] / times["all at once"])
-        all_at_once.append(times["one per core"] / times["all at once"])
+        over_sequential.append(times["one after the other"] / times["all at once"])
+        over_per_core.append(times["one per core"] / times["all at once"])
         print(f"round {r + 1}: " + ", ".join(f"{name} {t:.1f} s" for name, t in times.items()))
     print(
         f"{args.fits} fits of {args.epochs} epochs on {args.steps} steps, {cores} cores: all at once is "
-        f"{statistics.median(side_by_side):.2f}x faster than one after the other and "
-        f"{statistics.median(all_at_once):.2f}x faster than one per core (medians of {args.repeats})"
+        f"{statistics.median(over_sequential):.2f}x faster than one after the other and "
+        f"{statistics.median(over_per_core):.2f}x faster than one per core (medians of {args.repeats})"
     )
 
 

@@ -157,7 +157,7 @@ def policy_table(
 ) -> dict:
     """The paper's Table I: one-step action MSE per task on held-out trajectories (x 1e-3)
     of LOKI-O, and of LOKI-E and flat BC where `references` hold them; with `baselines`, the OPAL- and
-    DADS-style primitives are trained (side by side, `n_jobs`, default one per core) and
+    DADS-style primitives are trained (side by side, `n_jobs`, default all at once) and
     scored too."""
     scaler = library.scaler
     states = [scaler.states(t.observations) for t in train]

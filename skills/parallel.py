@@ -7,9 +7,9 @@ side, one thread each, finish 1.45x sooner than one after the other
 (`benchmarks/parallel_fits.py`, worker start-up included). With `n_jobs` > 1 the fits run in joblib's worker
 processes, each with its share of the cores as torch threads; every fit seeds itself, so
 the result does not depend on where it ran. `n_jobs=-1` starts every fit at once, sharing
-the cores: three equal fits on two cores then end together, 1.25x sooner than two at a
+the cores: three equal fits on two cores then end together, 1.22x sooner than two at a
 time, which leaves one core idle while the third runs (`benchmarks/parallel_fits.py
---fits 3`).
+--fits 3 --epochs 6`).
 """
 
 from __future__ import annotations
