@@ -10,12 +10,15 @@ main job's, generated if missing; a tenth of each task held out as in the main j
 the library is scored as `handovers.py` and `random_orders.py` do: hand-over cells at or
 above 90% and the random unseen orders' mean, judged strictly, `--episodes` episodes a
 cell and an order, on the evaluation seeds. Prints a row per fit and the spread over seeds
-per budget; writes `data_curve.json` and `data_curve.png` to `--out`.
+per budget; writes `data_curve.json` and `data_curve.png` to `--out`. Each fit's row is kept in
+`--out`/rows as it is measured, and a run started again with the same settings, recipe and
+dataset takes the rows already there (the whole curve is hours on a laptop).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import sys
 import time
@@ -32,6 +35,7 @@ def main() -> None:
     from loki_gym.defaults import DEFAULT_DATASET_ID
     from loki_gym.discovery import DiscoverConfig, discover
     from loki_gym.players import worker_pool
+    from loki_gym.recipe import KITCHEN
     from loki_gym.viz.figures import data_curve
     from skills.saving import staged_file
 
@@ -58,12 +62,30 @@ def main() -> None:
     libraries = Path(args.libraries or Path(args.out) / "libraries")
     start = time.perf_counter()
     rows = []
+    kept = Path(args.out) / "rows"
+    kept.mkdir(parents=True, exist_ok=True)
+    settings = {
+        "dataset_id": args.dataset_id,
+        "episodes": args.episodes,
+        "orders": args.orders,
+        "recipe": KITCHEN.to_dict(),
+    }
     with worker_pool() as pool:
         for budget in args.budgets:
             for seed in args.seeds:
+                row_file = kept / f"b{budget}_s{seed}.json"
+                if row_file.is_file():
+                    earlier = json.loads(row_file.read_text())
+                    if earlier.get("settings") == settings:
+                        rows.append(earlier["row"])
+                        print(f"{budget:3d} per task, seed {seed}: measured before ({row_file})")
+                        continue
                 config = DiscoverConfig(dataset_id=args.dataset_id, seed=seed, train_per_task=budget)
                 t = time.perf_counter()
-                _, _, library = discover(config, libraries / f"b{budget}_s{seed}", progress=False, force=True)
+                # the library alone: the reference policies are `stage3_scores.py`'s
+                _, _, library = discover(
+                    config, libraries / f"b{budget}_s{seed}", progress=False, force=True, references=()
+                )
                 fit = time.perf_counter() - t
                 hand = handover_matrix(library, args.episodes, pool=pool)["summary"]["skills"]
                 orders = random_orders(library, args.orders, args.episodes, pool=pool)["summary"]
@@ -78,6 +100,8 @@ def main() -> None:
                     "fit_seconds": round(fit, 1),
                 }
                 rows.append(row)
+                with staged_file(row_file) as staging:
+                    staging.write_text(json.dumps({"settings": settings, "row": row}, indent=1))
                 print(
                     f"{budget:3d} per task, seed {seed}: hand-overs {hand['at_least_90']} of "
                     f"{hand['measurable']} at or above 90%; random orders mean {orders['mean']:.1%} "
