@@ -10,9 +10,10 @@ main job's, generated if missing; a tenth of each task held out as in the main j
 the library is scored as `handovers.py` and `random_orders.py` do: hand-over cells at or
 above 90% and the random unseen orders' mean, judged strictly, `--episodes` episodes a
 cell and an order, on the evaluation seeds. Prints a row per fit and the spread over seeds
-per budget; writes `data_curve.json` and `data_curve.png` to `--out`. Each fit's row is kept in
-`--out`/rows as it is measured, and a run started again with the same settings, recipe and
-dataset takes the rows already there (the whole curve is hours on a laptop).
+per budget; writes `data_curve.json` and `data_curve.png` to `--out`. Each fit's row is kept
+beside its library as it is measured, and a run started again with the same settings, recipe
+and dataset takes the rows already there (the whole curve is hours on a laptop); the
+record's time is the rows' own (fit and evaluation), however many runs measured them.
 """
 
 from __future__ import annotations
@@ -60,10 +61,8 @@ def main() -> None:
             raise
         generate(GenerateConfig(dataset_id=args.dataset_id))
     libraries = Path(args.libraries or Path(args.out) / "libraries")
-    start = time.perf_counter()
+    libraries.mkdir(parents=True, exist_ok=True)
     rows = []
-    kept = Path(args.out) / "rows"
-    kept.mkdir(parents=True, exist_ok=True)
     settings = {
         "dataset_id": args.dataset_id,
         "episodes": args.episodes,
@@ -73,12 +72,12 @@ def main() -> None:
     with worker_pool() as pool:
         for budget in args.budgets:
             for seed in args.seeds:
-                row_file = kept / f"b{budget}_s{seed}.json"
+                row_file = libraries / f"b{budget}_s{seed}.json"
                 if row_file.is_file():
                     earlier = json.loads(row_file.read_text())
                     if earlier.get("settings") == settings:
                         rows.append(earlier["row"])
-                        print(f"{budget:3d} per task, seed {seed}: measured before ({row_file})")
+                        print(f"{budget:3d} per task, seed {seed}: measured before ({row_file})", flush=True)
                         continue
                 config = DiscoverConfig(dataset_id=args.dataset_id, seed=seed, train_per_task=budget)
                 t = time.perf_counter()
@@ -98,6 +97,7 @@ def main() -> None:
                     "orders_at_least_80": orders["at_least_80"],
                     "orders_kitchen_mean": orders["kitchen_mean"],
                     "fit_seconds": round(fit, 1),
+                    "seconds": round(time.perf_counter() - t, 1),
                 }
                 rows.append(row)
                 with staged_file(row_file) as staging:
@@ -120,7 +120,7 @@ def main() -> None:
             f"({min(means):.1%}-{max(means):.1%}); hand-over cells at or above 90% "
             f"{statistics.median(cells):.0f} ({min(cells)}-{max(cells)}) of 48"
         )
-    seconds = time.perf_counter() - start
+    seconds = sum(r["seconds"] for r in rows)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     with staged_file(out / "data_curve.png") as staging:
