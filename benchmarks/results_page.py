@@ -3,9 +3,9 @@
     python benchmarks/results_page.py [--records docs/results] [--page docs/results.md] [--check]
 
 Reads the records the benchmarks write (`--out docs/results`: skill_env_success.json,
-handovers.json with handovers.png, random_orders.json, high_level.json with
-high_level_curve.png, skill_env_overhead.json, backends.json) and writes the page; a record
-that is missing leaves its section out.
+handovers.json with handovers.png, random_orders.json, data_curve.json with data_curve.png,
+high_level.json with high_level_curve.png, skill_env_overhead.json, backends.json) and writes
+the page; a record that is missing leaves its section out.
 `--check` writes nothing and exits 1 when the page differs from what the records make.
 """
 
@@ -278,6 +278,45 @@ def high_level(record: dict, image: Path | None) -> str:
     return "\n".join(lines)
 
 
+def data_curve(record: dict, image: Path | None) -> str:
+    r = record["results"]
+    rows = sorted(r["rows"], key=lambda x: (x["budget"], x["seed"]))
+    budgets = sorted({x["budget"] for x in rows})
+    seeds = sorted({x["seed"] for x in rows})
+    lines = [
+        "## How much data the skills need",
+        "",
+        f"The kitchen recipe fitted on the first B training demonstrations of each task of "
+        f"`{r['dataset_id']}` (the main job's data, a tenth of each task held out), for training "
+        f"seeds {', '.join(map(str, seeds))}; each library judged strictly on every hand-over and on "
+        f"{r['orders']} random unseen orders, {r['episodes']} episodes a cell and an order. "
+        f"{provenance(record)}",
+        "",
+        "| demonstrations per task | training seed | hand-over cells at or above 90% | random orders, mean "
+        "| orders at or above 80% | random orders, the kitchen's count |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for x in rows:
+        lines.append(
+            f"| {x['budget']} | {x['seed']} | {x['cells_at_least_90']} of {x['cells']} | "
+            f"{pct(x['orders_mean'])} | {x['orders_at_least_80']} of {r['orders']} | "
+            f"{pct(x['orders_kitchen_mean'])} |"
+        )
+    lines += ["", "Per budget, over the training seeds (median, lowest-highest):", ""]
+    for b in budgets:
+        mine = [x for x in rows if x["budget"] == b]
+        means = [x["orders_mean"] for x in mine]
+        cells = [x["cells_at_least_90"] for x in mine]
+        lines.append(
+            f"- {b} per task: random orders {pct(float(np.median(means)))} ({pct(min(means))}-"
+            f"{pct(max(means))}); hand-over cells at or above 90% {np.median(cells):.0f} "
+            f"({min(cells)}-{max(cells)}) of {mine[0]['cells']}."
+        )
+    if image is not None:
+        lines += ["", f"![composition against demonstrations per task](results/{image.name})"]
+    return "\n".join(lines)
+
+
 def page(records: Path) -> str:
     def load(name: str) -> dict | None:
         path = records / f"{name}.json"
@@ -291,6 +330,9 @@ def page(records: Path) -> str:
         sections.append(handovers(r, image if image.exists() else None))
     if (r := load("random_orders")) is not None:
         sections.append(random_orders(r))
+    if (r := load("data_curve")) is not None:
+        image = records / "data_curve.png"
+        sections.append(data_curve(r, image if image.exists() else None))
     if (r := load("high_level")) is not None:
         image = records / "high_level_curve.png"
         sections.append(high_level(r, image if image.exists() else None))

@@ -67,3 +67,35 @@ def test_the_results_page_reads_records_made_without_the_experts(monkeypatch):
     orders["results"]["summary"] |= {"experts_mean": None, "ratio": None}
     assert "| - |" in results_page.handovers(handovers, None)
     assert "(the experts not played)" in results_page.random_orders(orders)
+
+
+def test_the_data_curve_section_gives_each_fit_and_the_spread_per_budget(monkeypatch):
+    monkeypatch.syspath_prepend(str(BENCHMARKS))
+    import results_page
+
+    def row(budget, seed, cells, mean):
+        return {
+            "budget": budget,
+            "seed": seed,
+            "cells_at_least_90": cells,
+            "cells": 48,
+            "orders_mean": mean,
+            "orders_at_least_80": 10,
+            "orders_kitchen_mean": mean,
+            "fit_seconds": 60.0,
+            "seconds": 300.0,
+        }
+
+    rows = [row(24, 0, 30, 0.5), row(24, 1, 40, 0.7), row(24, 2, 35, 0.6), row(45, 0, 48, 1.0)]
+    record = {
+        "command": "python benchmarks/data_curve.py",
+        "commit": "abc",
+        "date": "2026-12-22",
+        "seconds": 1200.0,
+        "machine": "vm | CPU | 2 cores",
+        "results": {"dataset_id": "loki/kitchen-scripted-v2", "episodes": 5, "orders": 20, "rows": rows},
+    }
+    text = results_page.data_curve(record, None)
+    assert "| 24 | 1 | 40 of 48 | 70% | 10 of 20 | 70% |" in text
+    spread = "- 24 per task: random orders 60% (50%-70%); hand-over cells at or above 90% 35 (30-40) of 48."
+    assert spread in text
