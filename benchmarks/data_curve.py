@@ -86,8 +86,11 @@ def main() -> None:
                     config, libraries / f"b{budget}_s{seed}", progress=False, force=True, references=()
                 )
                 fit = time.perf_counter() - t
-                hand = handover_matrix(library, args.episodes, pool=pool)["summary"]["skills"]
-                orders = random_orders(library, args.orders, args.episodes, pool=pool)["summary"]
+                # the skills alone (the experts' ceiling is handovers.py's and random_orders.py's)
+                hand = handover_matrix(library, args.episodes, pool=pool, experts=False)
+                hand = hand["summary"]["skills"]
+                orders = random_orders(library, args.orders, args.episodes, pool=pool, experts=False)
+                orders = orders["summary"]
                 row = {
                     "budget": budget,
                     "seed": seed,
