@@ -38,7 +38,7 @@ def main() -> None:
     from loki_gym.players import worker_pool
     from loki_gym.recipe import KITCHEN
     from loki_gym.viz.figures import data_curve
-    from skills.saving import staged_file
+    from skills.saving import read_json, staged_file
 
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -72,9 +72,10 @@ def main() -> None:
     with worker_pool() as pool:
         for budget in args.budgets:
             for seed in args.seeds:
-                row_file = libraries / f"b{budget}_s{seed}.json"
+                folder = libraries / f"b{budget}_s{seed}"
+                row_file = folder.with_name(f"{folder.name}.json")
                 if row_file.is_file():
-                    earlier = json.loads(row_file.read_text())
+                    earlier = read_json(row_file)
                     if earlier.get("settings") == settings:
                         rows.append(earlier["row"])
                         print(f"{budget:3d} per task, seed {seed}: measured before ({row_file})", flush=True)
@@ -82,9 +83,7 @@ def main() -> None:
                 config = DiscoverConfig(dataset_id=args.dataset_id, seed=seed, train_per_task=budget)
                 t = time.perf_counter()
                 # the library alone: the reference policies are `stage3_scores.py`'s
-                _, _, library = discover(
-                    config, libraries / f"b{budget}_s{seed}", progress=False, force=True, references=()
-                )
+                _, _, library = discover(config, folder, progress=False, force=True, references=())
                 fit = time.perf_counter() - t
                 # the skills alone (the experts' ceiling is handovers.py's and random_orders.py's)
                 hand = handover_matrix(library, args.episodes, pool=pool, experts=False)
@@ -114,14 +113,12 @@ def main() -> None:
                     flush=True,
                 )
     print("\nper budget, over the seeds (median, lowest-highest):")
-    for budget in args.budgets:
-        mine = [r for r in rows if r["budget"] == budget]
-        means = [r["orders_mean"] for r in mine]
-        cells = [r["cells_at_least_90"] for r in mine]
+    for b in spread(rows):
         print(
-            f"{budget:3d} per task: random orders mean {statistics.median(means):.1%} "
-            f"({min(means):.1%}-{max(means):.1%}); hand-over cells at or above 90% "
-            f"{statistics.median(cells):.0f} ({min(cells)}-{max(cells)}) of 48"
+            f"{b['budget']:3d} per task: random orders mean {b['orders_mean'][0]:.1%} "
+            f"({b['orders_mean'][1]:.1%}-{b['orders_mean'][2]:.1%}); hand-over cells at or above 90% "
+            f"{b['cells_at_least_90'][0]:.0f} ({b['cells_at_least_90'][1]}-{b['cells_at_least_90'][2]}) "
+            f"of {b['cells']}"
         )
     seconds = sum(r["seconds"] for r in rows)
     out = Path(args.out)
@@ -130,7 +127,22 @@ def main() -> None:
         data_curve(rows, staging)
     record = {"dataset_id": args.dataset_id, "episodes": args.episodes, "orders": args.orders, "rows": rows}
     path = write_record(out / "data_curve.json", "data_curve", record, seconds)
-    print(f"wrote {path} and {out / 'data_curve.png'} in {seconds:.0f} s")
+    print(f"wrote {path} and {out / 'data_curve.png'} (the rows took {seconds:.0f} s)")
+
+
+def spread(rows: list[dict]) -> list[dict]:
+    """Per budget, over its training seeds: (median, lowest, highest) of the random orders'
+    mean and of the hand-over cells at or above 90%, and the cells measurable."""
+    out = []
+    for budget in sorted({r["budget"] for r in rows}):
+        mine = [r for r in rows if r["budget"] == budget]
+        figures = {
+            key: (statistics.median(v), min(v), max(v))
+            for key in ("orders_mean", "cells_at_least_90")
+            for v in [[r[key] for r in mine]]
+        }
+        out.append({"budget": budget, "cells": mine[0]["cells"]} | figures)
+    return out
 
 
 if __name__ == "__main__":

@@ -279,9 +279,10 @@ def high_level(record: dict, image: Path | None) -> str:
 
 
 def data_curve(record: dict, image: Path | None) -> str:
+    from data_curve import spread  # beside this script
+
     r = record["results"]
     rows = sorted(r["rows"], key=lambda x: (x["budget"], x["seed"]))
-    budgets = sorted({x["budget"] for x in rows})
     seeds = sorted({x["seed"] for x in rows})
     lines = [
         "## How much data the skills need",
@@ -303,14 +304,11 @@ def data_curve(record: dict, image: Path | None) -> str:
             f"{pct(x['orders_kitchen_mean'])} |"
         )
     lines += ["", "Per budget, over the training seeds (median, lowest-highest):", ""]
-    for b in budgets:
-        mine = [x for x in rows if x["budget"] == b]
-        means = [x["orders_mean"] for x in mine]
-        cells = [x["cells_at_least_90"] for x in mine]
+    for b in spread(rows):
+        (mean, low, high), (cells, fewest, most) = b["orders_mean"], b["cells_at_least_90"]
         lines.append(
-            f"- {b} per task: random orders {pct(float(np.median(means)))} ({pct(min(means))}-"
-            f"{pct(max(means))}); hand-over cells at or above 90% {np.median(cells):.0f} "
-            f"({min(cells)}-{max(cells)}) of {mine[0]['cells']}."
+            f"- {b['budget']} per task: random orders {pct(mean)} ({pct(low)}-{pct(high)}); hand-over "
+            f"cells at or above 90% {cells:.0f} ({fewest}-{most}) of {b['cells']}."
         )
     if image is not None:
         lines += ["", f"![composition against demonstrations per task](results/{image.name})"]
