@@ -27,7 +27,7 @@ from sklearn.cluster import KMeans
 from tqdm.auto import tqdm
 
 from skills.features import TransitionScaler, check_trajectories
-from skills.nets import EVQVAE
+from skills.nets import EVQVAE, training_device
 
 
 @dataclass(frozen=True)
@@ -144,23 +144,30 @@ class EVQVAESegmenter:
         n_tasks = len(self.tasks_)
         n_codes = n_tasks * self.codes_per_task
         self.code_task_ = np.repeat(np.arange(n_tasks), self.codes_per_task)
-        allowed_by_task = torch.tensor(self.code_task_[None, :] == np.arange(n_tasks)[:, None])
+        # Without enforcement every task may use every code.
+        allowed_by_task = torch.tensor(
+            self.code_task_[None, :] == np.arange(n_tasks)[:, None]
+            if self.enforce
+            else np.ones((n_tasks, n_codes), dtype=bool)
+        )
         onehot = torch.eye(n_tasks)
+        device = training_device()
         self.model_ = EVQVAE(
             enc.shape[1], state.shape[1], target.shape[1], n_tasks, n_codes, self.latent_dim, self.hidden
+        ).to(device)
+        enc, state, target, task_idx, allowed_by_task, onehot = (
+            x.to(device) for x in (enc, state, target, task_idx, allowed_by_task, onehot)
         )
         optimiser = torch.optim.Adam(self.model_.parameters(), lr=self.lr)
         n = len(enc)
         self.history_ = []
         for _ in tqdm(range(self.epochs), desc="stage 1 EVQ-VAE", disable=not self.progress):
-            order = torch.tensor(rng.permutation(n))
+            order = torch.tensor(rng.permutation(n), device=device)
             totals = np.zeros(4)
             for start in range(0, n, self.batch_size):
                 b = order[start : start + self.batch_size]
                 z_e = self.model_.encoder(enc[b])
-                allowed = (
-                    allowed_by_task[task_idx[b]] if self.enforce else torch.ones(len(b), n_codes, dtype=bool)
-                )
+                allowed = allowed_by_task[task_idx[b]]
                 z_q, _ = self.model_.quantise(z_e, allowed)
                 z_st = z_e + (z_q - z_e).detach()  # straight-through gradient
                 recon = self.model_.decode(z_st, onehot[task_idx[b]], state[b])
@@ -184,9 +191,9 @@ class EVQVAESegmenter:
             )
         with torch.no_grad():
             z_e = self.model_.encoder(enc)
-            allowed = allowed_by_task[task_idx] if self.enforce else torch.ones(n, n_codes, dtype=bool)
-            _, idx = self.model_.quantise(z_e, allowed)
+            _, idx = self.model_.quantise(z_e, allowed_by_task[task_idx])
             d_assigned = self.model_.distances(z_e).gather(1, idx[:, None]).squeeze(1)
+        self.model_ = self.model_.cpu()
         # Distances scaled by their median to the assigned code: with the paper's temperature
         # of 1 the softmax is flat or saturated depending on the latent's scale.
         self.tau_ = float(max(d_assigned.median().item(), 1e-6))

@@ -19,7 +19,7 @@ from scipy.signal import find_peaks
 from tqdm.auto import tqdm
 
 from skills.features import TransitionScaler, check_trajectories
-from skills.nets import SequenceVAE, gaussian_kl
+from skills.nets import SequenceVAE, gaussian_kl, training_device
 
 
 class SequenceVAESegmenter:
@@ -113,27 +113,29 @@ class SequenceVAESegmenter:
         targets_t = torch.tensor(np.concatenate(targets), dtype=torch.float32)
         firsts_t = torch.tensor(np.concatenate(firsts), dtype=torch.float32)
         onehot = torch.eye(len(self.tasks_))[torch.tensor(np.concatenate(task_idx))]
-        self.model_ = SequenceVAE(
+        device = training_device()
+        steps_t, targets_t, firsts_t, onehot = (x.to(device) for x in (steps_t, targets_t, firsts_t, onehot))
+        model = SequenceVAE(
             steps_t.shape[2],
             firsts_t.shape[1],
             targets_t.shape[2],
             len(self.tasks_),
             self.latent_dim,
             self.hidden,
-        )
-        optimiser = torch.optim.Adam(self.model_.parameters(), lr=self.lr)
+        ).to(device)
+        optimiser = torch.optim.Adam(model.parameters(), lr=self.lr)
         n = len(steps_t)
         self.history_ = []
         for _ in tqdm(range(self.epochs), desc="stage 2 sequence VAE", disable=not self.progress):
-            order = torch.tensor(rng.permutation(n))
+            order = torch.tensor(rng.permutation(n), device=device)
             totals = np.zeros(2)
             for start in range(0, n, self.batch_size):
                 b = order[start : start + self.batch_size]
-                mu, logvar = self.model_.encode(steps_t[b])
+                mu, logvar = model.encode(steps_t[b])
                 z = mu + torch.randn_like(mu) * (0.5 * logvar).exp()
-                recon = self.model_.decode(z, self.window)
+                recon = model.decode(z, self.window)
                 l_rec = (recon - targets_t[b]).pow(2).sum(dim=(1, 2)).mean()
-                kl = gaussian_kl(mu, logvar, *self.model_.prior_params(firsts_t[b], onehot[b]))
+                kl = gaussian_kl(mu, logvar, *model.prior_params(firsts_t[b], onehot[b]))
                 l_kl = kl.clamp(min=self.free_bits).mean()
                 loss = l_rec + self.kl_weight * l_kl
                 optimiser.zero_grad()
@@ -141,6 +143,7 @@ class SequenceVAESegmenter:
                 optimiser.step()
                 totals += np.array([l_rec.item(), kl.mean().item()]) * len(b)
             self.history_.append(dict(zip(("loss/recon", "loss/kl"), (totals / n).tolist(), strict=True)))
+        self.model_ = model.cpu()
         return self
 
     # -- signals along a trajectory -------------------------------------------------------------

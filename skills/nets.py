@@ -1,4 +1,4 @@
-"""Torch modules of the toolkit, and the two small helpers every training loop shares."""
+"""Torch modules of the toolkit, and the small helpers every training loop shares."""
 
 from __future__ import annotations
 
@@ -205,9 +205,16 @@ def gaussian_kl(mu_q, logvar_q, mu_p, logvar_p) -> torch.Tensor:
     )
 
 
-def minibatches(n: int, batch_size: int, rng: np.random.Generator):
-    """Index tensors of one shuffled pass over n samples, `batch_size` at a time."""
-    order = torch.from_numpy(rng.permutation(n))
+def training_device() -> torch.device:
+    """Where every fit trains: the GPU where torch sees one, the CPU otherwise. A fit moves
+    its data and networks there and hands its networks back on the CPU, where the numpy
+    copies, the env steps and the saved files read them."""
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+def minibatches(n: int, batch_size: int, rng: np.random.Generator, device: torch.device | None = None):
+    """Index tensors (on `device`) of one shuffled pass over n samples, `batch_size` at a time."""
+    order = torch.from_numpy(rng.permutation(n)).to(device)
     for i in range(0, n, batch_size):
         yield order[i : i + batch_size]
 

@@ -22,7 +22,16 @@ import torch
 from torch import nn
 from tqdm.auto import trange
 
-from skills.nets import SMALL_BATCH, NumpyMLP, NumpyMLPMean, descend, minibatches, mlp, numpy_copy
+from skills.nets import (
+    SMALL_BATCH,
+    NumpyMLP,
+    NumpyMLPMean,
+    descend,
+    minibatches,
+    mlp,
+    numpy_copy,
+    training_device,
+)
 from skills.saving import SavedFileError, config_from
 
 
@@ -298,15 +307,17 @@ class ConditionedPolicy:
             raise ValueError(f"states, actions and conditions differ in length: {len(s)}, {len(a)}, {len(c)}")
         swap = None
         if context is not None and self.config.context_swap > 0:
-            swap = torch.from_numpy(np.concatenate(context).astype(np.float32))
+            swap = np.concatenate(context).astype(np.float32)
             if swap.shape != s.shape:
-                raise ValueError(f"context must be shaped like the states {s.shape}, got {tuple(swap.shape)}")
+                raise ValueError(f"context must be shaped like the states {s.shape}, got {swap.shape}")
         self.n_state_ = s.shape[1]
-        st, at, ct, mt = (torch.from_numpy(x) for x in (s, a, c, m))
         wt = None
         if self.config.event_weight > 0:
-            weights = [event_weights(x, self.config.event_weight) for x in actions]
-            wt = torch.from_numpy(np.concatenate(weights))
+            wt = np.concatenate([event_weights(x, self.config.event_weight) for x in actions])
+        device = training_device()
+        st, at, ct, mt, wt, swap = (
+            None if x is None else torch.from_numpy(x).to(device) for x in (s, a, c, m, wt, swap)
+        )
         nets, self.losses_ = [], []
         for i in range(self.config.members):  # each member a training run of its own
             name = desc if self.config.members == 1 else f"{desc}, member {i + 1} of {self.config.members}"
@@ -346,7 +357,7 @@ class ConditionedPolicy:
         """One network trained by maximum likelihood from `seed`; its loss per epoch."""
         torch.manual_seed(seed)
         rng = np.random.default_rng(seed)
-        net = GaussianPolicyNet(st.shape[1], ct.shape[1], at.shape[-1], self.config)
+        net = GaussianPolicyNet(st.shape[1], ct.shape[1], at.shape[-1], self.config).to(st.device)
         # fused: the update of every weight in one kernel (on the kitchen's policy a tenth
         # less time a minibatch than the default's per-tensor loop; the same update)
         opt = torch.optim.AdamW(
@@ -359,7 +370,7 @@ class ConditionedPolicy:
         losses = []
         for _ in trange(self.config.epochs, desc=desc, disable=not self.progress, leave=False):
             total = 0.0
-            for idx in minibatches(len(st), self.config.batch_size, rng):
+            for idx in minibatches(len(st), self.config.batch_size, rng, st.device):
                 x = st[idx] if swap is None else self._swapped(st, swap, idx, rng)
                 mask, weight = mt[idx] if chunked else None, None if wt is None else wt[idx]
                 loss = gaussian_nll(*net(x, ct[idx]), at[idx], mask, weight)
@@ -368,14 +379,14 @@ class ConditionedPolicy:
             losses.append(total / len(st))
             if schedule is not None:
                 schedule.step()
-        return net.eval(), losses
+        return net.cpu().eval(), losses
 
     def _swapped(
         self, states: torch.Tensor, context: torch.Tensor, idx: torch.Tensor, rng: np.random.Generator
     ) -> torch.Tensor:
         """States `idx` with the context of a `context_swap` share taken from random steps."""
-        chosen = torch.from_numpy(rng.random(len(idx)) < self.config.context_swap)
-        donors = torch.from_numpy(rng.integers(0, len(states), len(idx)))
+        chosen = torch.from_numpy(rng.random(len(idx)) < self.config.context_swap).to(states.device)
+        donors = torch.from_numpy(rng.integers(0, len(states), len(idx))).to(states.device)
         m = context[idx] * chosen[:, None]
         return states[idx] * (1 - m) + states[donors] * m
 

@@ -23,7 +23,7 @@ from sklearn.cluster import KMeans
 from torch import nn
 from tqdm.auto import trange
 
-from skills.nets import descend, gaussian_kl, minibatches, mlp
+from skills.nets import descend, gaussian_kl, minibatches, mlp, training_device
 from skills.policy import BCConfig, ConditionedPolicy, GaussianPolicyNet, gaussian_nll
 
 
@@ -87,21 +87,22 @@ class FixedHorizonPrimitives:
         s, a = _chunks(states, actions, self.horizon)
         torch.manual_seed(self.random_state)
         rng = np.random.default_rng(self.random_state)
-        self.net_ = _OPALNet(s.shape[2], a.shape[2], self.latent, self.hidden, self.config)
-        opt = torch.optim.Adam(self.net_.parameters(), lr=self.config.lr)
-        st, at = torch.from_numpy(s), torch.from_numpy(a)
+        device = training_device()
+        net = _OPALNet(s.shape[2], a.shape[2], self.latent, self.hidden, self.config).to(device)
+        opt = torch.optim.Adam(net.parameters(), lr=self.config.lr)
+        st, at = torch.from_numpy(s).to(device), torch.from_numpy(a).to(device)
         batch = max(1, self.config.batch_size // self.horizon)
         for _ in trange(self.config.epochs, desc="OPAL-style", disable=not self.progress, leave=False):
-            for idx in minibatches(len(s), batch, rng):
-                mu, log_var = self.net_.encode(st[idx], at[idx])
+            for idx in minibatches(len(s), batch, rng, device):
+                mu, log_var = net.encode(st[idx], at[idx])
                 z = mu + torch.randn_like(mu) * torch.exp(0.5 * log_var)
-                p_mu, p_log_var = self.net_.prior(st[idx, 0]).chunk(2, dim=-1)
+                p_mu, p_log_var = net.prior(st[idx, 0]).chunk(2, dim=-1)
                 zs = z[:, None, :].expand(-1, self.horizon, -1)
-                nll = gaussian_nll(*self.net_.policy(st[idx, :-1], zs), at[idx])
+                nll = gaussian_nll(*net.policy(st[idx, :-1], zs), at[idx])
                 kl = gaussian_kl(mu, log_var, p_mu, p_log_var).mean()
                 loss = nll + self.kl_weight * kl
                 descend(opt, loss)
-        self.net_.eval()
+        self.net_ = net.cpu().eval()
         return self
 
     @torch.no_grad()
@@ -143,13 +144,13 @@ class SkillDynamicsPrimitives:
         self.progress = progress
 
     def _train_dynamics(self, s: torch.Tensor, labels: np.ndarray, rng) -> None:
-        onehot = torch.from_numpy(np.eye(self.n_skills, dtype=np.float32)[labels])
+        onehot = torch.from_numpy(np.eye(self.n_skills, dtype=np.float32)[labels]).to(s.device)
         opt = torch.optim.Adam(self.dynamics_.parameters(), lr=self.config.lr)
         x, delta = s[:, :-1], s[:, 1:] - s[:, :-1]
         z = onehot[:, None, :].expand(-1, self.horizon, -1)
         batch = max(1, self.config.batch_size // self.horizon)
         for _ in range(self.dynamics_epochs):
-            for idx in minibatches(len(s), batch, rng):
+            for idx in minibatches(len(s), batch, rng, s.device):
                 loss = gaussian_nll(*self.dynamics_(x[idx], z[idx]), delta[idx])
                 descend(opt, loss)
 
@@ -159,28 +160,29 @@ class SkillDynamicsPrimitives:
         x, delta = s[:, :-1], s[:, 1:] - s[:, :-1]
         scores = []
         for k in range(self.n_skills):
-            z = torch.zeros(len(s), self.horizon, self.n_skills)
+            z = torch.zeros(len(s), self.horizon, self.n_skills, device=s.device)
             z[..., k] = 1.0
             mean, log_std = self.dynamics_(x, z)
             zsc = (delta - mean) * torch.exp(-log_std)
             scores.append(-(0.5 * zsc**2 + log_std).sum(dim=(1, 2)))
-        return torch.stack(scores, dim=1).argmax(dim=1).numpy()
+        return torch.stack(scores, dim=1).argmax(dim=1).cpu().numpy()
 
     def fit(self, states: Sequence[np.ndarray], actions: Sequence[np.ndarray]) -> SkillDynamicsPrimitives:
         s_np, _ = _chunks(states, actions, self.horizon)
         torch.manual_seed(self.random_state)
         rng = np.random.default_rng(self.random_state)
-        s = torch.from_numpy(s_np)
+        device = training_device()
+        s = torch.from_numpy(s_np).to(device)
         n_state = s.shape[2]
         # Start from K-means on each chunk's overall state change, then let the dynamics decide.
         labels = KMeans(self.n_skills, n_init=10, random_state=self.random_state).fit_predict(
             s_np[:, -1] - s_np[:, 0]
         )
-        self.dynamics_ = GaussianPolicyNet(n_state, self.n_skills, n_state, self.config)
+        self.dynamics_ = GaussianPolicyNet(n_state, self.n_skills, n_state, self.config).to(device)
         for _ in trange(self.em_rounds, desc="DADS-style", disable=not self.progress, leave=False):
             self._train_dynamics(s, labels, rng)
             labels = self._most_predictive(s)
-        self.dynamics_.eval()
+        self.dynamics_ = self.dynamics_.cpu().eval()
         onehots = [self.conditions(st, ac) for st, ac in zip(states, actions, strict=True)]
         self.policy_ = ConditionedPolicy(self.config, random_state=self.random_state).fit(
             [st[:-1] for st in states], actions, onehots, desc="DADS-style policy"

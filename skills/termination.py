@@ -23,7 +23,7 @@ from torch import nn
 from tqdm.auto import trange
 
 from skills.align import edges
-from skills.nets import SMALL_BATCH, descend, minibatches, mlp, numpy_copy
+from skills.nets import SMALL_BATCH, descend, minibatches, mlp, numpy_copy, training_device
 from skills.saving import config_from
 
 
@@ -106,15 +106,18 @@ class TerminationFunction:
             raise ValueError("no segment ends to learn from: every trajectory is empty")
         torch.manual_seed(self.random_state)
         rng = np.random.default_rng(self.random_state)
-        self.net_ = mlp(inputs.shape[1], 1, self.config.hidden, self.config.layers)
-        loss_fn = nn.BCEWithLogitsLoss(pos_weight=torch.tensor((len(target) - positives) / positives))
-        opt = torch.optim.Adam(self.net_.parameters(), lr=self.config.lr, fused=True)  # as the policy's
+        device = training_device()
+        inputs, target = inputs.to(device), target.to(device)
+        net = mlp(inputs.shape[1], 1, self.config.hidden, self.config.layers).to(device)
+        weight = torch.tensor((len(target) - positives) / positives, device=device)
+        loss_fn = nn.BCEWithLogitsLoss(pos_weight=weight)
+        opt = torch.optim.Adam(net.parameters(), lr=self.config.lr, fused=True)  # as the policy's
         batch = self.config.batch_size
         for _ in trange(self.config.epochs, desc="termination", disable=not self.progress, leave=False):
-            for idx in minibatches(len(target), batch, rng):
-                loss = loss_fn(self.net_(inputs[idx]).squeeze(-1), target[idx])
+            for idx in minibatches(len(target), batch, rng, device):
+                loss = loss_fn(net(inputs[idx]).squeeze(-1), target[idx])
                 descend(opt, loss)
-        self.net_.eval()
+        self.net_ = net.cpu().eval()
         return self
 
     def probability(self, states: np.ndarray, skills: np.ndarray | int) -> np.ndarray:

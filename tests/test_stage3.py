@@ -22,7 +22,7 @@ from skills.hierarchy import (
 )
 from skills.library import SkillLibrary
 from skills.naming import name_skills
-from skills.nets import NumpyMLP, NumpyMLPMean, mlp
+from skills.nets import NumpyMLP, NumpyMLPMean, mlp, training_device
 from skills.parallel import fit_all
 from skills.policy import BCConfig, ChunkedActor, ConditionedPolicy, _future, member_seed
 from skills.primitives import FixedHorizonPrimitives, SkillDynamicsPrimitives
@@ -196,6 +196,48 @@ def test_step_skills_and_baselines_fit():
     ).fit(states, act)
     onehot = dads.conditions(states[0], act[0])
     assert onehot.shape == (len(act[0]), 2) and set(onehot.sum(axis=1)) == {1.0}
+
+
+def test_the_training_device_is_the_gpu_torch_sees_else_the_cpu(monkeypatch):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert training_device() == torch.device("cpu")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    assert training_device() == torch.device("cuda")
+
+
+def test_every_fit_trains_on_the_training_device_and_hands_back_cpu_nets(monkeypatch):
+    """One code path: each estimator asks `training_device` where to train; what it hands
+    back lives on the CPU (the numpy copies and the saved files read it there)."""
+    import skills.macro
+    import skills.micro
+    import skills.policy
+    import skills.primitives
+    import skills.termination
+
+    asked = []
+    modules = (skills.macro, skills.micro, skills.policy, skills.primitives, skills.termination)
+    for module in modules:
+        monkeypatch.setattr(
+            module, "training_device", lambda m=module: asked.append(m) or torch.device("cpu")
+        )
+    obs, act, tasks = synthetic(n=4)
+    states = [o / 10 for o in obs]
+    conditions = [np.tile(np.eye(2, dtype=np.float32)[i % 2], (len(a), 1)) for i, a in enumerate(act)]
+    small = BCConfig(epochs=1, hidden=16, layers=1)
+    nets = [
+        skills.macro.EVQVAESegmenter(epochs=1, hidden=8, min_size=5).fit(obs, act, tasks).model_,
+        skills.micro.SequenceVAESegmenter(epochs=1, hidden=8, window=8).fit(obs, act, tasks).model_,
+        ConditionedPolicy(small).fit([s[:-1] for s in states], act, conditions).net_,
+        FixedHorizonPrimitives(latent=2, hidden=8, config=small).fit(states, act).net_,
+        SkillDynamicsPrimitives(n_skills=2, hidden=8, em_rounds=1, dynamics_epochs=1, config=small)
+        .fit(states, act)
+        .dynamics_,
+        TerminationFunction(TerminationConfig(epochs=1, hidden=8))
+        .fit(states, [[30]] * 4, [[0, 1]] * 4, 2)
+        .net_,
+    ]
+    assert set(asked) == set(modules)
+    assert all(p.device.type == "cpu" for net in nets for p in net.parameters())
 
 
 def test_numpy_forward_matches_torch_for_single_steps():
