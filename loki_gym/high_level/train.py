@@ -130,6 +130,7 @@ def train(config: TrainConfig, out: str | Path, progress: bool = True) -> dict:
 def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
     from stable_baselines3 import DQN
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
     from loki_gym.high_level.policy import HighLevelPolicy
@@ -158,6 +159,7 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
         seed=config.seed,
         verbose=0,
     )
+    model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default makes a folder in /tmp
     curve: list[dict] = []
     started = time.perf_counter()
     scratch = Path(tempfile.mkdtemp(prefix="loki-policy-"))  # the policy the evaluations read
