@@ -66,6 +66,7 @@ def flat_ppo(train_tasks, held_out, low_level_steps: int, episodes: int, perturb
     from functools import partial
 
     from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
     from loki_gym.high_level.flat import KitchenTaskEnv
@@ -78,7 +79,9 @@ def flat_ppo(train_tasks, held_out, low_level_steps: int, episodes: int, perturb
     started = time.perf_counter()
     envs = SubprocVecEnv([partial(make, train_tasks) for _ in range(2)], "spawn")
     envs.seed(seed)
-    model = PPO("MlpPolicy", envs, seed=seed, verbose=0).learn(low_level_steps, progress_bar=True)
+    model = PPO("MlpPolicy", envs, seed=seed, verbose=0)
+    model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default makes a folder in /tmp
+    model.learn(low_level_steps, progress_bar=True)
     envs.close()
     seconds = time.perf_counter() - started
     env = make(held_out)
