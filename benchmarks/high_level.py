@@ -66,12 +66,11 @@ def flat_ppo(train_tasks, held_out, low_level_steps: int, episodes: int, perturb
     from functools import partial
 
     from stable_baselines3 import PPO
-    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
     from loki_gym.high_level.flat import KitchenTaskEnv
     from loki_gym.high_level.tasks import TaskSampler
-    from loki_gym.high_level.train import EVAL_SEEDS, summarise
+    from loki_gym.high_level.train import EVAL_SEEDS, silent_logger, summarise
 
     def make(tasks):
         return TaskSampler(KitchenTaskEnv(tasks[0], perturb_start=perturb), tasks)
@@ -80,7 +79,7 @@ def flat_ppo(train_tasks, held_out, low_level_steps: int, episodes: int, perturb
     envs = SubprocVecEnv([partial(make, train_tasks) for _ in range(2)], "spawn")
     envs.seed(seed)
     model = PPO("MlpPolicy", envs, seed=seed, verbose=0)
-    model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default makes a folder in /tmp
+    model.set_logger(silent_logger())
     model.learn(low_level_steps, progress_bar=True)
     envs.close()
     seconds = time.perf_counter() - started

@@ -27,7 +27,7 @@ from sklearn.cluster import KMeans
 from tqdm.auto import tqdm
 
 from skills.features import TransitionScaler, check_trajectories
-from skills.nets import EVQVAE, training_device
+from skills.nets import EVQVAE, minibatches, training_device
 
 
 @dataclass(frozen=True)
@@ -162,10 +162,8 @@ class EVQVAESegmenter:
         n = len(enc)
         self.history_ = []
         for _ in tqdm(range(self.epochs), desc="stage 1 EVQ-VAE", disable=not self.progress):
-            order = torch.tensor(rng.permutation(n), device=device)
             totals = np.zeros(4)
-            for start in range(0, n, self.batch_size):
-                b = order[start : start + self.batch_size]
+            for b in minibatches(n, self.batch_size, rng, device):
                 z_e = self.model_.encoder(enc[b])
                 allowed = allowed_by_task[task_idx[b]]
                 z_q, _ = self.model_.quantise(z_e, allowed)

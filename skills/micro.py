@@ -19,7 +19,7 @@ from scipy.signal import find_peaks
 from tqdm.auto import tqdm
 
 from skills.features import TransitionScaler, check_trajectories
-from skills.nets import SequenceVAE, gaussian_kl, training_device
+from skills.nets import SequenceVAE, gaussian_kl, minibatches, training_device
 
 
 class SequenceVAESegmenter:
@@ -127,10 +127,8 @@ class SequenceVAESegmenter:
         n = len(steps_t)
         self.history_ = []
         for _ in tqdm(range(self.epochs), desc="stage 2 sequence VAE", disable=not self.progress):
-            order = torch.tensor(rng.permutation(n), device=device)
             totals = np.zeros(2)
-            for start in range(0, n, self.batch_size):
-                b = order[start : start + self.batch_size]
+            for b in minibatches(n, self.batch_size, rng, device):
                 mu, logvar = model.encode(steps_t[b])
                 z = mu + torch.randn_like(mu) * (0.5 * logvar).exp()
                 recon = model.decode(z, self.window)

@@ -10,9 +10,9 @@ import pytest
 import torch
 from gymnasium import spaces
 from stable_baselines3 import DQN
-from stable_baselines3.common.logger import Logger
 
 from loki_gym.high_level.semi_mdp import SemiMDPReplayBuffer
+from loki_gym.high_level.train import silent_logger
 
 
 def test_each_transition_is_discounted_by_its_duration():
@@ -56,7 +56,7 @@ def test_dqn_reads_the_discount_from_the_buffer(monkeypatch):
         replay_buffer_kwargs={"gamma": 0.9},
         seed=0,
     )
-    model.set_logger(Logger(folder=None, output_formats=[]))  # no log folder in /tmp
+    model.set_logger(silent_logger())
     model.learn(16)
     seen = []
     sample = model.replay_buffer.sample

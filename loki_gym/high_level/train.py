@@ -106,6 +106,14 @@ def evaluate(pool, player: str, library_path, tasks, episodes: int, perturb: int
     return summarise(tasks, [[len(r["completed"]) for r in played] for played in runs])
 
 
+def silent_logger():
+    """An SB3 logger that writes nothing: the one SB3 sets up by default makes a folder in
+    /tmp for every `learn`, even with verbose 0."""
+    from stable_baselines3.common.logger import Logger
+
+    return Logger(folder=None, output_formats=[])
+
+
 def summarise(tasks, subtasks_done) -> dict:
     """All-four success per task and overall, and subtasks done per episode, from the count
     of subtasks each episode of each task completed."""
@@ -130,7 +138,6 @@ def train(config: TrainConfig, out: str | Path, progress: bool = True) -> dict:
 def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
     from stable_baselines3 import DQN
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
     from loki_gym.high_level.policy import HighLevelPolicy
@@ -159,7 +166,7 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
         seed=config.seed,
         verbose=0,
     )
-    model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default makes a folder in /tmp
+    model.set_logger(silent_logger())
     curve: list[dict] = []
     started = time.perf_counter()
     scratch = Path(tempfile.mkdtemp(prefix="loki-policy-"))  # the policy the evaluations read
