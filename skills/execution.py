@@ -2,7 +2,7 @@
 
 Skill k of a library is an option: an initiation set (where the demonstrations started
 it), a policy pi(a | s, k), a termination beta(s, k) and an effect check. Started at
-observation s_0, `SkillRun` first brings the arm to the nearest start of the initiation
+observation s_0, `SkillRun` first brings the arm to the most typical start of the initiation
 set (`Approach`), then acts with pi until the skill ends, at the first step at which
 
 1. at least `min_steps` policy steps have run,
@@ -41,7 +41,7 @@ class Approach:
     Behaviour cloning knows only the states it was shown: a skill composed in a new order
     starts where no demonstration started it, and even a hand-over a few hundredths of a
     radian off the demonstrated starts can tip a grasp. Before every skill, the arm moves in
-    joint space straight to the nearest position the skill was demonstrated from: at least
+    joint space straight to the skill's most typical demonstrated start: at least
     one step, however near it already is."""
 
     speed: float = 0.5
@@ -60,7 +60,7 @@ class Approach:
 class SkillRun:
     """One execution of `skill` from the raw observation `start`.
 
-    `approach` (None: none) brings the arm to the skill's nearest demonstrated start first;
+    `approach` (None: none) brings the arm to the skill's most typical demonstrated start first;
     `max_steps` (None: no cap) ends the skill after that many policy steps."""
 
     def __init__(
@@ -78,7 +78,7 @@ class SkillRun:
         self.config = library.termination.config
         self.max_steps = max_steps
         self.approach = approach
-        self.goal = None if approach is None else library.approach_goal(self.start, skill)
+        self.goal = None if approach is None else library.approach_goal(skill)
         self.approach_steps = 0
         self.steps = 0
         """Policy steps run so far."""

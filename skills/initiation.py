@@ -4,15 +4,16 @@ An option is (I, pi, beta) (Sutton, Precup & Singh, 1999). Discovery and stage 3
 and beta; the initiation set I of skill k is kept here as the robot's positions at the
 starts of k's training segments. Behaviour cloning only knows the states it was shown, so a
 skill composed after a skill it never followed starts from a position no demonstration
-started it from; `approach_action` first brings the robot to the nearest demonstrated start.
+started it from; `approach_action` first brings the robot to the skill's approach goal.
 
     starts = InitiationSets.from_segments(observations, boundaries, skills, n_skills, dims)
-    goal = starts.nearest(obs[dims], k)
+    goal = starts.goal(k)
     action = approach_action(obs, goal, action_positions, speed=0.5)
 
-Only the denser half of a skill's starts are approach goals (`GOAL_NEIGHBOURS`): the rest
-stay in the set, but a start few demonstrations began near is one the policy was hardly
-shown, and heading for it can leave the skill a few centimetres off its object.
+The approach goal is the skill's most typical start (`typical_start`): the one with the
+most other starts near it (`GOAL_NEIGHBOURS`), where the policy was shown the most. Heading
+for the nearest start instead lets where the arm happens to be pick a start at the edge of
+the demonstrations, from which the policy can miss its object by a few centimetres.
 """
 
 from __future__ import annotations
@@ -26,8 +27,8 @@ from sklearn.neighbors import NearestNeighbors
 from skills.align import edges
 from skills.features import ActionPositions
 
-#: A start's density is its mean distance to this many other starts of its skill; the half
-#: with the shorter distances are approach goals (a skill with fewer starts keeps them all).
+#: How typical a start is: its mean distance to this many other starts of its skill (fewer
+#: when the skill has fewer).
 GOAL_NEIGHBOURS = 10
 
 
@@ -41,9 +42,9 @@ class InitiationSets:
     """(n,) the skill of each row."""
     n_skills: int
     usable: np.ndarray | None = None
-    """(n,) whether an approach may head for the row (None: every row). Rows in the sparser
-    half of their skill's starts (`dense_starts`), or that a skill was found not to work
-    from (`loki_gym.verify`), stay in the set for `distance`."""
+    """(n,) whether an approach may head for the row (None: every row). Rows a skill was
+    found not to work from (`loki_gym.verify`) stay in the set for `distance` and count
+    towards how typical the others are."""
 
     def __post_init__(self) -> None:
         self.positions = np.asarray(self.positions, dtype=np.float64)
@@ -69,9 +70,8 @@ class InitiationSets:
         self._goals = []
         for k in range(self.n_skills):
             mine = self.skills == k
-            self._goals.append(
-                self.positions[mine & self.usable] if (mine & self.usable).any() else self._rows[k]
-            )
+            allowed = self.usable[mine] if self.usable[mine].any() else np.ones(mine.sum(), dtype=bool)
+            self._goals.append(self._rows[k][typical_start(self._rows[k], allowed)].copy())
 
     @classmethod
     def from_segments(
@@ -90,12 +90,7 @@ class InitiationSets:
             for (t, _), k in zip(edges(bounds, len(obs)), ks, strict=True):
                 rows.append(np.asarray(obs[t])[list(dims)])
                 ids.append(int(k))
-        positions, ids = np.array(rows), np.array(ids)
-        usable = np.ones(len(ids), dtype=bool)
-        for k in range(n_skills):
-            mine = np.flatnonzero(ids == k)
-            usable[mine] = dense_starts(positions[mine])
-        return cls(positions, ids, n_skills, usable)
+        return cls(np.array(rows), np.array(ids), n_skills)
 
     def _check(self, skill: int) -> np.ndarray:
         if not 0 <= int(skill) < self.n_skills:
@@ -109,11 +104,11 @@ class InitiationSets:
         rows = self._check(skill)
         return float(np.sqrt(((rows - np.asarray(position)) ** 2).sum(axis=1).min()))
 
-    def nearest(self, position: np.ndarray, skill: int) -> np.ndarray:
-        """The usable demonstrated start of `skill` nearest to `position` (P,)."""
+    def goal(self, skill: int) -> np.ndarray:
+        """Where an approach brings the robot before `skill`: its most typical usable start
+        (P,) (every start when none is usable)."""
         self._check(skill)
-        rows = self._goals[int(skill)]
-        return rows[int(((rows - np.asarray(position)) ** 2).sum(axis=1).argmin())].copy()
+        return self._goals[int(skill)].copy()
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         arrays = {"positions": self.positions, "skills": self.skills}
@@ -127,15 +122,15 @@ class InitiationSets:
         return cls(np.asarray(arrays["positions"]), np.asarray(arrays["skills"]), n_skills, usable)
 
 
-def dense_starts(positions: np.ndarray, neighbours: int = GOAL_NEIGHBOURS) -> np.ndarray:
-    """(n,) True for the denser half of one skill's starts (n, P): those whose mean distance
-    to their `neighbours` nearest other starts is at most the median. With at most
-    `neighbours` starts, every one."""
-    if len(positions) <= neighbours:
-        return np.ones(len(positions), dtype=bool)
-    distances, _ = NearestNeighbors(n_neighbors=neighbours + 1).fit(positions).kneighbors(positions)
+def typical_start(positions: np.ndarray, allowed: np.ndarray, neighbours: int = GOAL_NEIGHBOURS) -> int:
+    """Row of one skill's starts (n, P) with the smallest mean distance to its `neighbours`
+    nearest other starts (all of them count), among the `allowed` rows (n,)."""
+    if len(positions) == 1:
+        return 0
+    k = min(neighbours, len(positions) - 1)
+    distances, _ = NearestNeighbors(n_neighbors=k + 1).fit(positions).kneighbors(positions)
     spread = distances[:, 1:].mean(axis=1)  # column 0 is the start itself
-    return spread <= np.median(spread)
+    return int(np.flatnonzero(allowed)[spread[allowed].argmin()])
 
 
 def approach_action(

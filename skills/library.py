@@ -139,14 +139,13 @@ class SkillLibrary:
 
         return control
 
-    def approach_goal(self, observation: np.ndarray, skill: int) -> np.ndarray | None:
-        """The usable demonstrated start of `skill` nearest to the robot (raw joint positions);
-        None when the library keeps no starts."""
+    def approach_goal(self, skill: int) -> np.ndarray | None:
+        """Where the robot goes before `skill` runs: its most typical demonstrated start (raw
+        joint positions, `InitiationSets.goal`); None when the library keeps no starts."""
         self._check_skill(skill)
         if self.initiation is None or self.action_positions is None:
             return None
-        position = np.asarray(observation, dtype=np.float64)[list(self.action_positions.dims)]
-        return self.initiation.nearest(position, skill)
+        return self.initiation.goal(skill)
 
     def _per_skill(self, kind: str, skill: int, make: Callable[[int], object]):
         """What `make(skill)` returns, made once per library object (a library is not changed

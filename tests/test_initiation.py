@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from skills.features import ActionPositions
-from skills.initiation import InitiationSets, approach_action, dense_starts
+from skills.initiation import InitiationSets, approach_action, typical_start
 from skills.library import LibraryError, SkillLibrary
 
 
@@ -25,8 +25,7 @@ def test_starts_are_the_positions_at_each_segment_start():
     np.testing.assert_array_equal(sets.positions, [[0, 0], [5, 50], [100, 1000], [112, 1120]])
     np.testing.assert_array_equal(sets.skills, [0, 1, 0, 1])
     assert sets.distance(np.array([3.0, 46.0]), 1) == pytest.approx(np.hypot(2, 4))
-    np.testing.assert_array_equal(sets.nearest(np.array([110.0, 1100.0]), 1), [112, 1120])
-    np.testing.assert_array_equal(sets.nearest(np.array([110.0, 1100.0]), 0), [100, 1000])
+    assert any(np.array_equal(sets.goal(1), row) for row in ([5, 50], [112, 1120]))
 
 
 def test_a_start_unlike_the_others_is_no_approach_goal():
@@ -40,23 +39,25 @@ def test_a_start_unlike_the_others_is_no_approach_goal():
         bounds.append([10])
         skills.append([0, 1])
     sets = InitiationSets.from_segments(obs, bounds, skills, n_skills=2, dims=(0, 1))
-    assert sets.usable.sum() < len(sets.usable) and not sets.usable[-1]
     assert sets.distance(np.array([4.9, 5.0]), 1) == pytest.approx(0.1)  # still in the set ...
-    assert np.abs(sets.nearest(np.array([4.9, 5.0]), 1) - 1.0).max() < 0.3  # ... but not a goal
+    assert np.abs(sets.goal(1) - 1.0).max() < 0.3  # ... but not a goal, however near the arm is
 
 
-def test_the_approach_heads_for_where_starts_are_dense():
-    """Thirty starts packed at the origin, ten spread on a ring of radius 0.5 around it: from
-    just beside a ring start, the goal is a packed one."""
+def test_the_approach_heads_for_the_most_typical_start():
+    """Thirty starts packed at the origin, ten spread on a ring of radius 0.5 around it: the
+    goal is a packed one, and among the starts an approach may use, the most packed of those."""
     rng = np.random.default_rng(1)
     angles = np.linspace(0, 2 * np.pi, 10, endpoint=False)
     ring = 0.5 * np.c_[np.cos(angles), np.sin(angles)]
     positions = np.r_[rng.normal(0, 0.02, (30, 2)), ring]
-    dense = dense_starts(positions)
-    assert dense[:30].sum() >= 19 and not dense[30:].any()
-    sets = InitiationSets(positions, np.zeros(40, dtype=int), 1, usable=dense)
-    assert np.linalg.norm(sets.nearest(ring[0] * 1.1, 0)) < 0.1
-    assert dense_starts(positions[:10]).all()  # too few starts to tell: every one is a goal
+    everyone = np.ones(40, dtype=bool)
+    best = typical_start(positions, everyone)
+    assert best < 30
+    sets = InitiationSets(positions, np.zeros(40, dtype=int), 1)
+    np.testing.assert_array_equal(sets.goal(0), positions[best])
+    ring_only = np.r_[np.zeros(30, dtype=bool), np.ones(10, dtype=bool)]
+    assert typical_start(positions, ring_only) >= 30
+    assert typical_start(positions[:1], everyone[:1]) == 0  # one start: that one
 
 
 def test_bad_initiation_input_is_named():
@@ -98,12 +99,12 @@ def test_unusable_starts_are_never_approached_but_still_count_as_near():
     positions = np.array([[0.0, 0.0], [1.0, 0.0], [5.0, 5.0]])
     sets = InitiationSets(positions, np.array([0, 0, 1]), 2, usable=np.array([False, True, True]))
     assert sets.distance(np.array([0.1, 0.0]), 0) == pytest.approx(0.1)  # near a demonstrated start
-    np.testing.assert_array_equal(sets.nearest(np.array([0.1, 0.0]), 0), [1.0, 0.0])  # the usable one
+    np.testing.assert_array_equal(sets.goal(0), [1.0, 0.0])  # the usable one
     back = InitiationSets.from_arrays(sets.to_arrays(), 2)
     np.testing.assert_array_equal(back.usable, sets.usable)
     assert "usable" not in InitiationSets(positions, np.array([0, 0, 1]), 2).to_arrays()  # all usable
     none_usable = InitiationSets(positions, np.array([0, 0, 1]), 2, usable=np.array([False, False, True]))
-    np.testing.assert_array_equal(none_usable.nearest(np.array([0.9, 0.0]), 0), [1.0, 0.0])  # falls back
+    assert none_usable.goal(0).tolist() in ([0.0, 0.0], [1.0, 0.0])  # falls back on every start
     with pytest.raises(ValueError, match="one flag per start"):
         InitiationSets(positions, np.array([0, 0, 1]), 2, usable=np.array([True]))
 

@@ -155,13 +155,13 @@ def test_a_skill_started_far_from_its_starts_approaches_them_first(tiny_library)
     plain.close()
 
 
-def test_a_skill_approaches_its_nearest_start_for_at_least_one_step(tiny_library):
+def test_a_skill_approaches_its_typical_start_for_at_least_one_step(tiny_library):
     sets, dims = tiny_library.initiation, list(tiny_library.action_positions.dims)
     skill = int(sets.skills[0])
-    start = sets.nearest(sets.positions[0], skill)
+    start = sets.goal(skill)
     obs = np.zeros(59)
     obs[dims] = start + 0.01  # within tolerance of that start already: still approached
-    np.testing.assert_allclose(tiny_library.approach_goal(obs, skill), start)
+    np.testing.assert_allclose(tiny_library.approach_goal(skill), start)
     run = SkillRun(tiny_library, skill, obs, Approach())
     assert run.approaching
     obs[dims] = start + 0.02  # a step that ends within tolerance ends the approach

@@ -48,7 +48,7 @@ from loki_gym.defaults import (
     PERTURB_ACTIONS,
     PERTURB_START,
 )
-from loki_gym.experts.task import DemoConfig, Episode, check_feasible, run_episode
+from loki_gym.experts.task import EXPERTS_REVISION, DemoConfig, Episode, check_feasible, run_episode
 from loki_gym.kitchen import SUBTASKS, completed, make_kitchen, parse_task, qpos_from_observation, task_label
 from skills.saving import check_space, exchange, exclusive, recover
 
@@ -336,7 +336,8 @@ def describe(config: GenerateConfig) -> str:
     tasks = ", ".join(task_label(parse_task(t)) for t in config.tasks)
     demo = config.demo
     return (
-        f"Scripted FrankaKitchen-v1 demonstrations by loki-gym: {config.episodes} per task of {tasks}; "
+        f"Scripted FrankaKitchen-v1 demonstrations by loki-gym's experts (revision {EXPERTS_REVISION}): "
+        f"{config.episodes} per task of {tasks}; "
         f"seed {config.seed}; perturb_start {demo.perturb_start}; action_noise {demo.action_noise}; "
         f"perturb_actions {demo.perturb_actions}. "
         "Weak task label in each episode's options; "

@@ -26,6 +26,7 @@ GOAL = np.array([-0.23, 0.75, 1.62])  # resting position of the kettle body the 
 POST = np.array([-0.092, 0.0, 0.0])  # left handle post, kettle frame (a vertical capsule)
 CARRY_STEP = 0.02  # metres per step; faster makes the kettle swing
 REST_Z = 1.625
+DROP = 0.03  # after letting go the hand sinks this far: the handle no longer rests on the open fingers
 RELEASE_Z = 1.64  # the kettle is let go once this low: a state it always reaches, not a step count
 
 
@@ -58,6 +59,9 @@ def plan(scene: Scene, style: Style) -> Plan:
             break
         yield Target(pos=carry_to + (down - carry_to) * i / 12, rot=SIDE_GRASP, grip=0.0, speed=style.speed)
     yield from hold(scene, 5, 1.0, SIDE_GRASP)
+    yield from reach(
+        scene, scene.hand + np.array([0.0, 0.0, -DROP]), SIDE_GRASP, 1.0, style, tol=0.008, max_steps=10
+    )
     yield from reach(
         scene, scene.hand + np.array([0.0, -0.12, 0.0]), SIDE_GRASP, 1.0, style, tol=0.015, max_steps=20
     )

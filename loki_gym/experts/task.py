@@ -32,6 +32,9 @@ EXPERTS: dict[str, ModuleType] = {
     m.NAME: m
     for m in (microwave, kettle, light_switch, hinge_cabinet, slide_cabinet, bottom_burner, top_burner)
 }
+#: Raised whenever an expert's behaviour changes: a dataset's description names the revision
+#: that recorded it, so `loki run` does not reuse demonstrations older experts made.
+EXPERTS_REVISION = 2
 #: Orders the experts cannot do, and why: (earlier subtask, later subtask) -> reason.
 BLOCKED_ORDERS: dict[tuple[str, str], str] = {
     (
