@@ -374,7 +374,8 @@ def _fingerprint(dataset_id: str) -> str | None:
 
 def _dataset_matches(dataset_id: str, gen: GenerateConfig) -> bool:
     """An existing dataset of ours is reused if this config would write it: its description
-    names the tasks, episodes, seed and noise (`describe`), and it holds that many episodes."""
+    names the tasks, episodes, seed, noise and experts' revision (`describe`), and it holds
+    that many episodes."""
     try:
         dataset = open_dataset(dataset_id)
     except DatasetError:
