@@ -2,8 +2,8 @@
 
 A skill's demonstrated starts fall into groups, one for each skill it followed in the
 demonstrations (its predecessors in the canonical sequences, or the episode's start). A
-composition that needs an approach brings the arm to the nearest start, whichever group it
-is in; from some groups the skill, reached by an approach, does not do its work. This step
+composition brings the arm to the skill's most typical start, whichever group it is in;
+from some groups the skill, reached by an approach, does not do its work. This step
 approaches each group from perturbed starts and runs the skill; a run counts as working
 when the skill ends by the run-time rule (its own objects moved by their usual share, then
 beta): the skill's own discovered effect, no ground truth. Groups that work in clearly fewer
