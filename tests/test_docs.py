@@ -69,6 +69,7 @@ def test_a_reference_page_s_examples_run_as_written(page, tmp_path, docs_minari)
     blocks = re.findall(r"```python\n(.*?)```", (ROOT / "docs" / page).read_text(), re.S)
     assert blocks, f"{page} has no Python example"
     command = [sys.executable, "-W", "ignore", "-c", "\n".join(blocks)]
-    env = os.environ | {"MINARI_DATASETS_PATH": docs_minari}
+    # SB3's default logger (the quickstart's PPO) writes its folder here, not in /tmp.
+    env = os.environ | {"MINARI_DATASETS_PATH": docs_minari, "SB3_LOGDIR": str(tmp_path / "sb3")}
     result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=900, env=env)
     assert result.returncode == 0, result.stderr[-2000:]
