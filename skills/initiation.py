@@ -71,7 +71,7 @@ class InitiationSets:
         for k in range(self.n_skills):
             mine = self.skills == k
             allowed = self.usable[mine] if self.usable[mine].any() else np.ones(mine.sum(), dtype=bool)
-            self._goals.append(self._rows[k][typical_start(self._rows[k], allowed)].copy())
+            self._goals.append(self._rows[k][typical_start(self._rows[k], allowed)])
 
     @classmethod
     def from_segments(

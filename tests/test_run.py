@@ -107,22 +107,7 @@ def test_a_run_refuses_a_folder_it_did_not_write(tmp_path):
     assert sorted(p.name for p in notes.iterdir()) == ["todo.txt"]
 
 
-def test_a_dataset_is_reused_only_for_the_config_that_wrote_it(discovery_dataset):
-    from loki_gym.data.generate import GenerateConfig
-    from loki_gym.run import _dataset_matches
-
-    wrote = GenerateConfig(
-        tasks=("light switch,slide cabinet", "light switch,bottom burner"),
-        episodes=3,
-        seed=3,
-        dataset_id=discovery_dataset,
-    )
-    assert _dataset_matches(discovery_dataset, wrote)
-    for other in ({"seed": 4}, {"episodes": 4}, {"tasks": ("light switch,slide cabinet",)}):
-        assert not _dataset_matches(discovery_dataset, dataclasses.replace(wrote, **other))
-
-
-def test_a_dataset_older_experts_recorded_is_not_reused(discovery_dataset, monkeypatch):
+def test_a_dataset_is_reused_only_for_the_config_that_wrote_it(discovery_dataset, monkeypatch):
     from loki_gym.data import generate
     from loki_gym.run import _dataset_matches
 
@@ -132,5 +117,9 @@ def test_a_dataset_older_experts_recorded_is_not_reused(discovery_dataset, monke
         seed=3,
         dataset_id=discovery_dataset,
     )
+    assert _dataset_matches(discovery_dataset, wrote)
+    for other in ({"seed": 4}, {"episodes": 4}, {"tasks": ("light switch,slide cabinet",)}):
+        assert not _dataset_matches(discovery_dataset, dataclasses.replace(wrote, **other))
+    # ... and only by the experts that recorded it
     monkeypatch.setattr(generate, "EXPERTS_REVISION", generate.EXPERTS_REVISION + 1)
     assert not _dataset_matches(discovery_dataset, wrote)
