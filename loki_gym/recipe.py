@@ -84,7 +84,7 @@ class Recipe:
     about a third of it)."""
     policy: BCConfig = field(
         default_factory=lambda: BCConfig(
-            chunk=10, ensemble_decay=0.3, cosine=True, mask_context=True, members=3, event_weight=10.0
+            chunk=10, ensemble_decay=0.3, cosine=True, mask_context=True, members=4, event_weight=10.0
         )
     )
     """Chunks of 10 actions ensembled over time (an older prediction weighs exp(-0.3) times
@@ -92,8 +92,9 @@ class Recipe:
     pull the hand up as it lets go, and it hooks the kettle back), a cosine learning-rate
     decay, each skill's
     policy blind to the objects other skills move (a kettle skill trained with the microwave
-    always open then sees the same input with it closed), three networks whose chunks are
-    averaged (which unseen orders one network composes moves with its training run), and the
+    always open then sees the same input with it closed), four networks whose chunks are
+    averaged (which unseen orders one network composes moves with its training run; with
+    three, one main-job seed in three still held its kettle in some orders), and the
     steps where the demonstrated action jumps weighing 11 times as much (on 45
     demonstrations a task, the kettle's release otherwise comes out as a wide Gaussian whose
     mean holds on)."""
