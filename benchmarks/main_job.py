@@ -7,8 +7,8 @@ MINARI_DATASETS_PATH pointing at a new empty folder, so the demonstrations are g
 on a fresh machine. Prints the wall time from the command to the report, the split per stage
 (from the run's own stage stamps), the share of the cores busy (the child's user and system
 CPU time over wall time times cores), peak memory, and the report's closed-loop figures;
-writes the record `main_job.json` to `--out`. The run's folder is kept in `--keep` (default:
-a temporary folder, removed).
+writes the record `main_job.json` to `--out`, with the run's own printout. The run's folder
+is kept in `--keep` (default: a temporary folder, removed).
 """
 
 from __future__ import annotations
@@ -48,9 +48,7 @@ def main() -> None:
     env = os.environ | {"MINARI_DATASETS_PATH": str(datasets)}
     print("running:", " ".join(["loki", *command[1:]]), f"(datasets in {datasets})", flush=True)
     start = time.perf_counter()
-    done = subprocess.run(
-        command, env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
-    )
+    done = subprocess.run(command, env=env, cwd=ROOT, capture_output=True, text=True)
     wall = time.perf_counter() - start
     usage = resource.getrusage(resource.RUSAGE_CHILDREN)
     if done.returncode != 0:
@@ -76,6 +74,7 @@ def main() -> None:
         "handovers": hand,
         "random_orders": orders,
         "f1_10": results["evaluation"]["segmentation"]["rows"]["LOKI (stages 1-2)"]["f1_10"],
+        "transcript": done.stdout.splitlines(),  # what the user's terminal shows, bars aside
     }
     print(f"\n`loki run{' --quick' if args.quick else ''} --seed {args.seed}` from an empty datasets folder:")
     print(f"wall {wall:.0f} s to the report; " + ", ".join(f"{k} {v:.0f} s" for k, v in stages.items()))
