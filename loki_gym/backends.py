@@ -24,6 +24,7 @@ from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from dataclasses import dataclass
 from functools import partial
 
+from loki_gym.checks import check_counts
 from loki_gym.worker import import_quietly
 
 BACKENDS = ("local", "ray")
@@ -135,8 +136,8 @@ class Backend:
     def __post_init__(self) -> None:
         if self.name not in BACKENDS:
             raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {self.name!r}")
-        if self.workers is not None and (isinstance(self.workers, bool) or self.workers < 1):
-            raise ValueError(f"workers must be at least 1, got {self.workers!r}")
+        if self.workers is not None:
+            check_counts("worker processes", workers=(self.workers, 1))
         if self.address is not None and self.name != "ray":
             raise ValueError(f"an address is for the ray back end, not the {self.name} one")
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from loki_gym.checks import check_counts
 from loki_gym.data.load import Trajectory, check_dataset_id, load_trajectories
 from loki_gym.defaults import DEFAULT_DATASET_ID, TEST_FRACTION
 from loki_gym.kitchen import ENV_ID, KITCHEN_ACTIONS, OBJECT_POSITIONS
@@ -68,6 +69,7 @@ class DiscoverConfig:
 
     def __post_init__(self) -> None:
         check_dataset_id(self.dataset_id)
+        check_counts(seed=(self.seed, 0))
         if not 0.0 <= self.test_fraction < 1.0:
             raise ValueError(f"test_fraction must be in [0, 1), got {self.test_fraction}")
         if self.train_per_task is not None and (

@@ -51,8 +51,11 @@ SUBTASKS: tuple[str, ...] = (
 )
 #: The paper's three tasks.
 
+#: Low-level steps of an episode (the kitchen's own limit is 280; four subtasks need more).
+EPISODE_STEPS = 800
 
-def make_kitchen(max_steps: int = 800, **kwargs) -> gym.Env:
+
+def make_kitchen(max_steps: int = EPISODE_STEPS, **kwargs) -> gym.Env:
     """FrankaKitchen-v1 tracking all seven subtasks, not stopping when they are done (keyword
     arguments override, e.g. `tasks_to_complete`)."""
     import gymnasium_robotics
@@ -124,8 +127,13 @@ def parse_task(task: str | Sequence[str]) -> tuple[str, ...]:
                 f"unknown task {task!r}: give a code ({', '.join(TASK_CODES)}) or a comma-separated "
                 f"order of subtasks from: {', '.join(SUBTASKS)}"
             )
+    elif isinstance(task, Sequence) and all(isinstance(n, str) for n in task):
+        names = [n.strip() for n in task]
     else:
-        names = [str(n).strip() for n in task]
+        raise ValueError(
+            f"a task is a code ({', '.join(TASK_CODES)}), a comma-separated order or a list of "
+            f"subtask names; got {task!r}"
+        )
     if not names:
         raise ValueError("a task needs at least one subtask; valid subtasks: " + ", ".join(SUBTASKS))
     for name in names:

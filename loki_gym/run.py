@@ -34,7 +34,7 @@ from loki_gym.checks import check_counts
 from loki_gym.data.generate import GenerateConfig, describe, generate
 from loki_gym.data.load import DatasetError, check_dataset_id, load_trajectories, load_truth, open_dataset
 from loki_gym.defaults import DEFAULT_DATASET_ID, DEFAULT_TASKS, QUICK_DATASET_ID, RUN_COMPOSITION_EPISODES
-from loki_gym.kitchen import SUBTASKS
+from loki_gym.kitchen import EPISODE_STEPS, SUBTASKS
 from skills.library import package_version
 from skills.saving import SavedFileError, check_writable, exclusive, read_json, sha256, staged_file
 
@@ -69,7 +69,8 @@ class RunConfig:
             episodes=(self.episodes, 1),
             composition_episodes=(self.composition_episodes, 1),
             orders=(self.orders, 1),
-            perturb_start=(self.perturb_start, 0),
+            perturb_start=(self.perturb_start, 0, EPISODE_STEPS - 1),
+            seed=(self.seed, 0),
         )
 
     def effective(self) -> RunConfig:

@@ -96,6 +96,14 @@ class GenerateConfig:
         for subtasks in map(parse_task, self.tasks):
             check_feasible(subtasks)
         check_counts(episodes=(self.episodes, 1), max_attempts=(self.max_attempts, 1))
+        span = SEED_STRIDE * (len(self.tasks) - 1) + self.episodes * self.max_attempts
+        try:
+            check_counts(seed=(self.seed, 0, EVAL_SEED_BASE - span))
+        except ValueError as error:
+            raise ValueError(
+                f"{error}: every reset seed the attempts may take (the seed to the seed + {span}) "
+                f"stays below the evaluation seeds, {EVAL_SEED_BASE} and up"
+            ) from None
 
 
 @dataclass

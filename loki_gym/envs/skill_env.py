@@ -39,6 +39,7 @@ from gymnasium.error import ResetNeeded
 from loki_gym.checks import check_counts
 from loki_gym.kitchen import (
     ENV_ID,
+    EPISODE_STEPS,
     OBS_DIM,
     SUBTASKS,
     make_kitchen,
@@ -92,7 +93,7 @@ class SkillEnv(gym.Env):
         self,
         library: str | os.PathLike | SkillLibrary | None = None,
         tasks_to_complete: Sequence[str] | str = "MKSH",
-        max_kitchen_steps: int = 800,
+        max_kitchen_steps: int = EPISODE_STEPS,
         max_skill_steps: int = 300,
         perturb_start: int = 0,
         approach: Approach | None = DEFAULT_APPROACH,
@@ -111,8 +112,9 @@ class SkillEnv(gym.Env):
             "low-level steps",
             max_kitchen_steps=(max_kitchen_steps, 1),
             max_skill_steps=(max_skill_steps, 1),
-            perturb_start=(perturb_start, 0),
         )
+        # the random actions count towards the episode's steps: at least one is left for skills
+        check_counts("low-level steps", perturb_start=(perturb_start, 0, max_kitchen_steps - 1))
         if self.library.env_id != ENV_ID or self.library.scaler.keep_.max() >= OBS_DIM:
             raise ValueError(
                 f"library {self.library.path} was made for {self.library.env_id!r} with observation indices "

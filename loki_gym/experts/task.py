@@ -15,6 +15,7 @@ from types import ModuleType
 import gymnasium as gym
 import numpy as np
 
+from loki_gym.checks import check_amounts, check_counts
 from loki_gym.defaults import EXPERT_ACTION_NOISE
 from loki_gym.experts import (
     bottom_burner,
@@ -65,6 +66,11 @@ class DemoConfig:
     """Std of extra noise on the *executed* action only; the recorded action stays clean."""
     max_steps: int = 800
     """Hard cap on an episode's length."""
+
+    def __post_init__(self) -> None:
+        check_counts("steps", max_steps=(self.max_steps, 1))
+        check_counts("random actions", perturb_start=(self.perturb_start, 0, self.max_steps - 1))
+        check_amounts(action_noise=(self.action_noise, 0.0), perturb_actions=(self.perturb_actions, 0.0))
 
 
 @dataclass
