@@ -184,12 +184,16 @@ def _beside(out: Path, role: str) -> Path:
 
 
 @contextmanager
-def exclusive(out: Path, error: type[ValueError] = SavedFileError) -> Iterator[None]:
+def exclusive(out: Path, error: type[ValueError] = SavedFileError, reentrant: bool = True) -> Iterator[None]:
     """Hold the lock of `out` (a hidden file beside it, removed on release): a second writer of
     the same path, in any process, gets `error` at once instead of silently discarding the
-    first one's work. Re-entrant within a process; a killed holder's lock is free again."""
+    first one's work. Re-entrant within a process (a write inside a write of the same path),
+    unless `reentrant` is False (two open recordings of one file in one process); a killed
+    holder's lock is free again."""
     out = Path(out).resolve()
     if out in _held_locks:
+        if not reentrant:
+            raise error(f"{out}: this process is writing it already; write elsewhere")
         yield
         return
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -57,6 +57,22 @@ def test_skill_env_recording(tiny_library, tmp_path):
     assert sum(1 for e, a in rows if e.startswith("/world/ee_path/")) == 2  # one path per skill
 
 
+def test_a_second_recording_of_one_file_is_refused_and_the_first_stays_whole(tiny_library, tmp_path):
+    rrd = tmp_path / "same.rrd"
+    first = SkillEnv(tiny_library, tasks_to_complete=TASK, max_skill_steps=6, rerun=str(rrd))
+    first.reset(seed=0)
+    with pytest.raises(ValueError, match="this process is writing it already"):
+        SkillEnv(tiny_library, tasks_to_complete=TASK, rerun=str(rrd))
+    other = f"from loki_gym.viz.recorder import KitchenRecorder; KitchenRecorder.open({str(rrd)!r})"
+    done = subprocess.run([sys.executable, "-c", other], capture_output=True, text=True)
+    assert done.returncode != 0 and "another process is writing it now" in done.stderr
+    first.step(0)
+    first.close()  # still has its staging file to move into place
+    assert rows_by_entity(rrd)[("/log", "TextLog")] >= 2
+    again = SkillEnv(tiny_library, tasks_to_complete=TASK, rerun=str(rrd))  # free once closed
+    again.close()
+
+
 def test_dataset_episode_view(discovery_dataset, tiny_discovery, tmp_path):
     rrd = tmp_path / "view.rrd"
     counts = record_episode(discovery_dataset, 0, rrd, tiny_discovery)

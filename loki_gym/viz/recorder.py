@@ -13,6 +13,7 @@ the poses of all moving bodies every step stays cheap.
 from __future__ import annotations
 
 import colorsys
+import contextlib
 import os
 from pathlib import Path
 
@@ -22,7 +23,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from loki_gym.viz.scene import PoseBuffer, log_model
-from skills.saving import recover, staging_path
+from skills.saving import exclusive, recover, staging_path
 
 APP_ID = "loki-gym"
 EE_SITE = "end_effector"
@@ -61,6 +62,7 @@ class KitchenRecorder:
     ):
         self.rec = recording
         self._files = files  # (staging, target): the file is moved into place on close
+        self._lock: contextlib.ExitStack | None = None  # held on the target while recording
         self.skill_names = list(skill_names or [])
         self.threshold = threshold
         self._poses: PoseBuffer | None = None
@@ -76,17 +78,25 @@ class KitchenRecorder:
             target.send_blueprint(episode_blueprint())
             return cls(target, **kwargs)
         rec = rr.RecordingStream(APP_ID)
-        files = None
         if str(target) == "viewer":
             rec.spawn()
-        else:
-            path = check_recording_path(target)
-            path.parent.mkdir(parents=True, exist_ok=True)
+            rec.send_blueprint(episode_blueprint())
+            return cls(rec, **kwargs)
+        path = check_recording_path(target)
+        lock = contextlib.ExitStack()
+        # one recording of a file at a time: a second would remove the first's staging file
+        lock.enter_context(exclusive(path, ValueError, reentrant=False))
+        try:
             recover(path)
             files = (staging_path(path), path)
             rec.save(str(files[0]))
-        rec.send_blueprint(episode_blueprint())
-        return cls(rec, files=files, **kwargs)
+            rec.send_blueprint(episode_blueprint())
+        except BaseException:
+            lock.close()
+            raise
+        recorder = cls(rec, files=files, **kwargs)
+        recorder._lock = lock
+        return recorder
 
     def _reset_buffers(self) -> None:
         self._steps: list[int] = []
@@ -197,12 +207,17 @@ class KitchenRecorder:
         return n
 
     def close(self) -> None:
-        self.flush()
-        self.rec.flush()
-        self.rec.disconnect()
-        if self._files is not None:
-            os.replace(*self._files)
-            self._files = None
+        try:
+            self.flush()
+            self.rec.flush()
+            self.rec.disconnect()
+            if self._files is not None:
+                os.replace(*self._files)
+                self._files = None
+        finally:
+            if self._lock is not None:
+                self._lock.close()
+                self._lock = None
 
 
 def check_recording_path(target: str | os.PathLike) -> Path:
