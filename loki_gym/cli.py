@@ -11,6 +11,7 @@ import argparse
 import contextlib
 import io
 import os
+import socket
 import sys
 import time
 from importlib.metadata import PackageNotFoundError, version
@@ -335,9 +336,36 @@ def _recording(args: argparse.Namespace):
 
         from loki_gym.viz.recorder import APP_ID
 
+        if args.connect:
+            _check_viewer(args.url or VIEWER_URL)
+
         args.headless = True  # `rr.script_setup` spawns a viewer only without an output
         return rr.script_setup(args, APP_ID)
     return args.save
+
+
+#: Where rerun's viewer listens by default (`rr.connect_grpc`'s default).
+VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
+
+
+def _check_viewer(url: str) -> None:
+    """Refuse `--connect` to a viewer that does not listen: rerun would wait for it forever."""
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(url.removeprefix("rerun+"))
+    try:
+        host, port = parts.hostname, parts.port or 9876
+    except ValueError:
+        host = port = None
+    if parts.scheme not in ("http", "https") or not host:
+        raise ValueError(f"--url {url!r} is not a rerun viewer address, such as {VIEWER_URL}")
+    try:
+        socket.create_connection((host, port), timeout=3).close()
+    except OSError as error:
+        raise ValueError(
+            f"no rerun viewer listens at {url} ({error.strerror or error}): start one with `rerun`, "
+            "or use --save FILE.rrd or --serve"
+        ) from None
 
 
 def _rerun_teardown(args: argparse.Namespace) -> None:

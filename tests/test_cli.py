@@ -104,6 +104,20 @@ def test_play_compose_and_view(tiny_discovery, discovery_dataset, tmp_path, caps
     assert "episode 99 is not in" in capsys.readouterr().err
 
 
+def test_connect_to_no_viewer_is_refused_before_playing(tiny_library, capsys):
+    import socket
+
+    with socket.socket() as free:  # a port nobody listens on once it is closed
+        free.bind(("127.0.0.1", 0))
+        port = free.getsockname()[1]
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    play = ["compose", "light switch", "--library", str(tiny_library.path), "--connect", "--url", url]
+    assert main(play) == 1
+    assert f"no rerun viewer listens at {url}" in capsys.readouterr().err
+    assert main([*play[:-1], "ftp://nowhere"]) == 1
+    assert "is not a rerun viewer address" in capsys.readouterr().err
+
+
 def test_play_with_a_high_level_policy(tiny_library, tmp_path, capsys):
     from stable_baselines3 import DQN
 
