@@ -100,6 +100,8 @@ def read_json(path: Path, error: type[ValueError] = SavedFileError) -> dict:
         content = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as problem:
         raise error(f"{path}: not valid JSON ({problem})") from None
+    except RecursionError:
+        raise error(f"{path}: nested too deeply to be a settings file") from None
     if not isinstance(content, dict):
         raise error(f"{path}: holds a JSON {type(content).__name__}, not an object")
     return content

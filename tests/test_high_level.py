@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 
 import gymnasium as gym
@@ -104,6 +105,48 @@ def test_a_saved_policy_acts_as_the_trained_one(tiny_library, tmp_path):
     (tmp_path / "policy" / "q_net.pt").write_bytes(b"not torch")
     with pytest.raises(SavedFileError, match="corrupted"):
         HighLevelPolicy.load(tmp_path / "policy")
+
+
+@pytest.mark.parametrize(
+    ("change", "refusal"),
+    [
+        ({"net_arch": [20000, 20000]}, "net_arch must be a list of at most 8 integers in"),
+        ({"net_arch": [-5]}, "net_arch must be a list"),
+        ({"observation_dim": 1e400}, "observation_dim must be an integer in"),
+        ({"config": []}, "config must be an object"),
+        ({"config": {"max_skills": -3}}, "config.max_skills must be an integer in"),
+        ({"library": None}, "library must name the manifest_sha256"),
+        ({"net_arch": [8]}, "does not match policy.json"),
+        ({"nested": "DEEP"}, "nested too deeply"),
+    ],
+)
+def test_a_saved_policy_is_checked_before_anything_is_made_from_it(tiny_library, tmp_path, change, refusal):
+    from loki_gym.envs import SkillEnv
+    from loki_gym.high_level.policy import HighLevelPolicy
+    from skills.saving import SavedFileError
+
+    model = DQN(
+        "MlpPolicy", SkillEnv(tiny_library, tasks_to_complete="random"), policy_kwargs={"net_arch": [16]}
+    )
+    HighLevelPolicy.from_dqn(model, tiny_library, []).save(tmp_path / "policy")
+    path = tmp_path / "policy" / "policy.json"
+    text = json.dumps(json.loads(path.read_text()) | change)
+    path.write_text(text.replace('"DEEP"', "[" * 100_000 + "]" * 100_000))
+    with pytest.raises(SavedFileError, match=refusal):
+        HighLevelPolicy.load(tmp_path / "policy")
+
+
+def test_a_policy_that_does_not_fit_the_library_is_refused_before_playing(tiny_library, tmp_path):
+    from loki_gym.envs import SkillEnv
+    from loki_gym.high_level.policy import HighLevelPolicy
+
+    model = DQN(
+        "MlpPolicy", SkillEnv(tiny_library, tasks_to_complete="random"), policy_kwargs={"net_arch": [8]}
+    )
+    policy = HighLevelPolicy.from_dqn(model, tiny_library, [])
+    policy.settings["n_actions"] = tiny_library.n_skills + 1
+    with pytest.raises(ValueError, match=f"chooses among {tiny_library.n_skills + 1} skills"):
+        policy.check_library(tiny_library)
 
 
 def test_training_writes_a_policy_and_its_curve(tiny_library, tmp_path):

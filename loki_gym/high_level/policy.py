@@ -20,10 +20,16 @@ import numpy as np
 import torch
 from torch import nn
 
+from loki_gym.kitchen import OBS_DIM, SUBTASKS
 from skills.saving import SavedFileError, read_json, read_tensors, sha256, write_folder, write_tensors
 
 FORMAT = 1
 FILES = {"policy.json", "q_net.pt"}
+#: Bounds on what `policy.json` may ask for (a layer's units, the layers), checked before
+#: anything is allocated.
+MAX_UNITS, MAX_LAYERS = 4096, 8
+#: What SkillEnv's observation holds: the kitchen's, then which subtasks are still to do.
+SKILL_ENV_OBSERVATION = OBS_DIM + len(SUBTASKS)
 
 
 def _mlp(n_inputs: int, net_arch: list[int], n_actions: int) -> nn.Sequential:
@@ -76,13 +82,24 @@ class HighLevelPolicy:
             return int(self.q_net(torch.from_numpy(obs)).argmax())
 
     def check_library(self, library) -> None:
-        """Refuse a library other than the one the policy chose skills of."""
+        """Refuse a library other than the one the policy chose skills of, or a policy that
+        does not fit it or SkillEnv's observation."""
         mine = self.settings["library"]
         theirs = sha256(Path(library.path) / "manifest.json")
         if theirs != mine["manifest_sha256"]:
             raise ValueError(
                 f"this high-level policy was trained over another skill library (skills "
                 f"{mine['skill_names']}); {library.path} has {library.skill_names}"
+            )
+        if self.settings["n_actions"] != library.n_skills:
+            raise ValueError(
+                f"this high-level policy chooses among {self.settings['n_actions']} skills; "
+                f"{library.path} has {library.n_skills}"
+            )
+        if self.settings["observation_dim"] != SKILL_ENV_OBSERVATION:
+            raise ValueError(
+                f"this high-level policy reads {self.settings['observation_dim']} values; SkillEnv's "
+                f"observation has {SKILL_ENV_OBSERVATION} (the kitchen's {OBS_DIM} and one per subtask)"
             )
 
     def save(self, out: str | Path, force: bool = False) -> Path:
@@ -98,22 +115,57 @@ class HighLevelPolicy:
 
     @classmethod
     def load(cls, folder: str | Path) -> HighLevelPolicy:
+        """The policy saved in `folder`. Every setting is checked, and the weights' file against
+        its hash, before a network is made from them: its sizes are the weights' own."""
         folder = Path(folder)
         settings = read_json(folder / "policy.json")
         if settings.get("format") != FORMAT or settings.get("algorithm") != "DQN":
             raise SavedFileError(f"{folder / 'policy.json'}: not a high-level policy of format {FORMAT}")
-        try:
-            dims = (
-                int(settings["observation_dim"]),
-                [int(n) for n in settings["net_arch"]],
-                int(settings["n_actions"]),
+        _check_settings(settings, folder / "policy.json")
+        digest = settings.pop("q_net_sha256")
+        tensors = read_tensors(folder / "q_net.pt", digest)
+        sizes = [settings["observation_dim"], *settings["net_arch"], settings["n_actions"]]
+        expected = {}
+        for i, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+            expected[f"{2 * i}.weight"], expected[f"{2 * i}.bias"] = (n_out, n_in), (n_out,)
+        found = {name: tuple(t.shape) for name, t in tensors.items()}
+        if found != expected:
+            raise SavedFileError(
+                f"{folder / 'q_net.pt'}: does not match policy.json (layers {sizes}: tensors "
+                f"{expected}; the file holds {found})"
             )
-            digest = str(settings.pop("q_net_sha256"))
-        except (KeyError, TypeError, ValueError) as problem:
-            raise SavedFileError(f"{folder / 'policy.json'}: malformed ({problem})") from None
-        q_net = _mlp(*dims)
-        try:
-            q_net.load_state_dict(read_tensors(folder / "q_net.pt", digest))
-        except RuntimeError as problem:  # shapes that do not match the settings
-            raise SavedFileError(f"{folder / 'q_net.pt'}: does not match policy.json ({problem})") from None
+        q_net = _mlp(sizes[0], sizes[1:-1], sizes[-1])
+        q_net.load_state_dict(tensors)
         return cls(q_net.eval(), settings)
+
+
+def _check_settings(settings: dict, where: Path) -> None:
+    """Refuse `policy.json` settings of the wrong type or out of range, naming the key."""
+
+    def count(value) -> bool:
+        return isinstance(value, int) and not isinstance(value, bool) and 1 <= value <= MAX_UNITS
+
+    problems = []
+    if not count(settings.get("observation_dim")):
+        problems.append(f"observation_dim must be an integer in [1, {MAX_UNITS}]")
+    if not count(settings.get("n_actions")):
+        problems.append(f"n_actions must be an integer in [1, {MAX_UNITS}]")
+    arch = settings.get("net_arch")
+    if not (isinstance(arch, list) and len(arch) <= MAX_LAYERS and all(count(n) for n in arch)):
+        problems.append(f"net_arch must be a list of at most {MAX_LAYERS} integers in [1, {MAX_UNITS}]")
+    library = settings.get("library")
+    if not (
+        isinstance(library, dict)
+        and isinstance(library.get("manifest_sha256"), str)
+        and isinstance(library.get("skill_names"), list)
+        and all(isinstance(n, str) for n in library["skill_names"])
+    ):
+        problems.append("library must name the manifest_sha256 and the skill_names of its library")
+    if not isinstance(settings.get("q_net_sha256"), str):
+        problems.append("q_net_sha256 must be the weights' SHA-256")
+    if not isinstance(settings.get("config", {}), dict):
+        problems.append("config must be an object of the trainer's settings")
+    elif not count(settings.get("config", {}).get("max_skills", 1)):
+        problems.append(f"config.max_skills must be an integer in [1, {MAX_UNITS}]")
+    if problems:
+        raise SavedFileError(f"{where}: " + "; ".join(problems))
