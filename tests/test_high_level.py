@@ -186,7 +186,17 @@ def test_training_writes_a_policy_and_its_curve(tiny_library, tmp_path):
 
 @pytest.mark.parametrize(
     ("setting", "value", "valid"),
-    [("skill_steps", 0, "at least 1"), ("gamma", 1.5, "(0, 1]"), ("perturb_start", -1, "at least 0")],
+    [
+        ("skill_steps", 0, ">= 1, got 0"),
+        ("gamma", 1.5, "(0.0, 1.0], got 1.5"),
+        ("perturb_start", -1, "in [0, 799], got -1"),
+        ("learning_rate", float("inf"), "(0.0, 1.0], got inf"),
+        ("learning_rate", float("nan"), "(0.0, 1.0], got nan"),
+        ("learning_rate", -1.0, "(0.0, 1.0], got -1.0"),
+        ("held_out", 35, "tasks in [1, 34], got 35"),
+        ("net_arch", (100_000,), "integers in [1, 4096]"),
+        ("seed", 0.5, ">= 0, got 0.5"),
+    ],
 )
 def test_a_bad_setting_is_refused_by_name(setting, value, valid):
     from loki_gym.high_level.train import TrainConfig

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shutil
 import tempfile
 import time
@@ -25,9 +26,12 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
+from loki_gym.checks import check_counts
 from loki_gym.data.generate import EVAL_SEED_BASE
 from loki_gym.envs.skill_env import DEFAULT_LIBRARY
-from loki_gym.high_level.tasks import TaskSampler, split_tasks
+from loki_gym.high_level.policy import MAX_LAYERS, MAX_UNITS
+from loki_gym.high_level.tasks import TaskSampler, split_tasks, task_sets
+from loki_gym.kitchen import EPISODE_STEPS
 from loki_gym.players import MAX_SKILLS, fan_out, worker_pool
 from skills.saving import SavedFileError, claim, write_folder
 
@@ -70,18 +74,41 @@ class TrainConfig:
     final_eval_episodes: int = 20
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.type == "int" and f.name not in ("seed", "split_seed", "perturb_start") and value < 1:
-                raise ValueError(f"TrainConfig.{f.name} must be at least 1, got {value}")
-        if self.perturb_start < 0:
-            raise ValueError(f"TrainConfig.perturb_start must be at least 0, got {self.perturb_start}")
-        if not 0.0 < self.gamma <= 1.0:
-            raise ValueError(
-                f"TrainConfig.gamma (one low-level step's discount) must be in (0, 1], got {self.gamma}"
+        zero_or_more, bounded = ("seed", "split_seed"), ("held_out", "perturb_start")
+        check_counts(
+            **{
+                f"TrainConfig.{f.name}": (getattr(self, f.name), 0 if f.name in zero_or_more else 1)
+                for f in fields(self)
+                if f.type == "int" and f.name not in bounded
+            }
+        )
+        n_tasks = len(task_sets())
+        check_counts("tasks", **{"TrainConfig.held_out": (self.held_out, 1, n_tasks - 1)})
+        check_counts(
+            "random actions", **{"TrainConfig.perturb_start": (self.perturb_start, 0, EPISODE_STEPS - 1)}
+        )
+        for name, low, high, closed_low in (
+            ("gamma", 0.0, 1.0, False),
+            ("learning_rate", 0.0, 1.0, False),
+            ("exploration_fraction", 0.0, 1.0, False),
+            ("exploration_final_eps", 0.0, 1.0, True),
+        ):
+            value = getattr(self, name)
+            real = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+            if not real or not (low <= value <= high if closed_low else low < value <= high):
+                bounds = f"[{low}, {high}]" if closed_low else f"({low}, {high}]"
+                raise ValueError(f"TrainConfig.{name} must be a number in {bounds}, got {value!r}")
+        if (
+            not self.net_arch
+            or not all(
+                isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= MAX_UNITS for n in self.net_arch
             )
-        if not self.net_arch or min(self.net_arch) < 1:
-            raise ValueError(f"TrainConfig.net_arch must be positive layer sizes, got {self.net_arch}")
+            or len(self.net_arch) > MAX_LAYERS
+        ):
+            raise ValueError(
+                f"TrainConfig.net_arch must be 1 to {MAX_LAYERS} layer sizes, integers in [1, {MAX_UNITS}], "
+                f"got {self.net_arch!r}"
+            )
 
 
 def make_env(config: TrainConfig, tasks, rank: int = 0) -> gym.Env:
