@@ -253,6 +253,9 @@ class SkillLibrary:
         n_skills, n_state = len(names), len(scaler.keep_)
         if sorted(s["id"] for s in m["skills"]) != list(range(n_skills)):
             raise ValueError(f"skill ids must be 0..{n_skills - 1}, each once")
+        repeated = sorted({n for n in names if names.count(n) > 1})
+        if repeated or not all(isinstance(n, str) and n for n in names):
+            raise ValueError(f"skill names must be distinct, non-empty strings; {repeated or names} are not")
         sequences = {t: [int(s) for s in seq] for t, seq in m["canonical_sequences"].items()}
         bad = sorted({s for seq in sequences.values() for s in seq if not 0 <= s < n_skills})
         if bad:

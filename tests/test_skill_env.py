@@ -197,6 +197,19 @@ def test_bad_settings_are_named(tiny_library):
         SkillEnv(tiny_library, tasks_to_complete=["fridge"])
 
 
+def test_a_library_reading_past_the_kitchen_s_observation_is_refused_at_once(tiny_library):
+    import dataclasses
+
+    positions = dataclasses.replace(
+        tiny_library.action_positions, dims=(99,) * len(tiny_library.action_positions.dims)
+    )
+    wide = dataclasses.replace(tiny_library, action_positions=positions)
+    with pytest.raises(
+        ValueError, match=r"observation indices up to 99; SkillEnv runs FrankaKitchen-v1 \(59-D"
+    ):
+        SkillEnv(wide, tasks_to_complete=TASK)
+
+
 def test_default_env_loads_the_shipped_library():
     from loki_gym.envs.skill_env import DEFAULT_LIBRARY
 

@@ -155,6 +155,11 @@ def test_library_errors_name_the_file(tmp_path):
     broken(lambda m: m["skills"][1].update(id=0), r"skill ids must be 0..1, each once")
     broken(lambda m: m["canonical_sequences"].update(A=[0, 5]), r"name skills \[5\]; the library has 0..1")
     broken(lambda m: m["components"]["policy"].update(n_state=3), "cannot|size|malformed")
+    broken(lambda m: m["skills"][1].update(name=m["skills"][0]["name"]), r"skill names must be distinct")
+    broken(lambda m: m["skills"][1].update(name=""), r"skill names must be distinct, non-empty strings")
+    (lib / "manifest.json").write_text('{"format_version": ' + "[" * 100_000 + "]" * 100_000 + "}")
+    with pytest.raises(ValueError, match="nested too deeply"):
+        SkillLibrary.load(lib)
     (lib / "manifest.json").write_text("[1, 2]")
     with pytest.raises(ValueError, match="holds a JSON list, not an object"):
         SkillLibrary.load(lib)

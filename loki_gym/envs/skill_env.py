@@ -115,10 +115,12 @@ class SkillEnv(gym.Env):
         )
         # the random actions count towards the episode's steps: at least one is left for skills
         check_counts("low-level steps", perturb_start=(perturb_start, 0, max_kitchen_steps - 1))
-        if self.library.env_id != ENV_ID or self.library.scaler.keep_.max() >= OBS_DIM:
+        positions = self.library.action_positions
+        read = max(self.library.scaler.keep_.max(), max(positions.dims) if positions is not None else 0)
+        if self.library.env_id != ENV_ID or read >= OBS_DIM:
             raise ValueError(
                 f"library {self.library.path} was made for {self.library.env_id!r} with observation indices "
-                f"up to {self.library.scaler.keep_.max()}; SkillEnv runs {ENV_ID} ({OBS_DIM}-D observations)"
+                f"up to {read}; SkillEnv runs {ENV_ID} ({OBS_DIM}-D observations)"
             )
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}")
