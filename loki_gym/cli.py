@@ -28,6 +28,7 @@ from loki_gym.defaults import (
     TASK_CODES,
     TEST_FRACTION,
 )
+from loki_gym.stopping import clean_stop
 
 
 class CommandError(Exception):
@@ -598,7 +599,8 @@ def main(argv: list[str] | None = None) -> int:
     from loki_gym.data.generate import GenerationError
 
     try:
-        args.func(args)
+        with clean_stop(f"loki {args.command}"):
+            args.func(args)
     except (CommandError, ValueError, OSError, GenerationError, GymnasiumError, BackendError) as error:
         if debug:
             raise

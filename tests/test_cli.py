@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -116,6 +119,26 @@ def test_connect_to_no_viewer_is_refused_before_playing(tiny_library, capsys):
     assert f"no rerun viewer listens at {url}" in capsys.readouterr().err
     assert main([*play[:-1], "ftp://nowhere"]) == 1
     assert "is not a rerun viewer address" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("signum", "name", "code"), [(signal.SIGINT, "Ctrl-C", 130), (signal.SIGTERM, "SIGTERM", 143)]
+)
+def test_a_stopped_command_says_so_in_one_line(tiny_library, signum, name, code):
+    loki = Path(sys.executable).parent / "loki"
+    play = [str(loki), "compose", "light switch", "--library", str(tiny_library.path), "--episodes", "100000"]
+    env = os.environ | {"PYTHONUNBUFFERED": "1"}
+    child = subprocess.Popen(play, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    while "program:" not in child.stdout.readline():  # playing now
+        assert child.poll() is None
+    child.send_signal(signum)
+    _, err = child.communicate(timeout=120)
+    assert child.returncode == code
+    assert (
+        err.strip().splitlines()[-1]
+        == f"loki compose: stopped by {name}; finished outputs are kept, unfinished ones are not"
+    )
+    assert "Traceback" not in err
 
 
 def test_play_with_a_high_level_policy(tiny_library, tmp_path, capsys):

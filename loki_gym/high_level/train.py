@@ -33,6 +33,7 @@ from loki_gym.high_level.policy import MAX_LAYERS, MAX_UNITS
 from loki_gym.high_level.tasks import TaskSampler, split_tasks, task_sets
 from loki_gym.kitchen import EPISODE_STEPS
 from loki_gym.players import MAX_SKILLS, fan_out, worker_pool
+from loki_gym.stopping import clean_stop
 from skills.saving import SavedFileError, claim, write_folder
 
 #: Evaluation seeds of the held-out tasks: past those the closed-loop benchmarks use.
@@ -304,7 +305,8 @@ def main() -> None:
     except ValueError as problem:
         parser.error(str(problem))
     try:
-        result = train(config, out)
+        with clean_stop(parser.prog):
+            result = train(config, out)
     except SavedFileError as problem:
         raise SystemExit(f"error: {problem}") from None
     print(
