@@ -134,7 +134,7 @@ def termination_scores(library, test: Sequence[Trajectory], segs, truth) -> dict
     found, true_hits = [], []
     for t, seg in zip(test, segs, strict=True):
         found += hits(t.observations, seg.boundaries, seg.skills)
-        true_bounds = truth[t.episode_id].boundaries()
+        true_bounds = truth[t.episode_id].switches()
         if len(true_bounds) + 1 == len(seg.skills):
             true_hits += hits(t.observations, true_bounds, seg.skills)
     return {

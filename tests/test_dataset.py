@@ -77,6 +77,7 @@ def test_truth_boundaries_follow_the_expert_switches(small_dataset):
     assert steps == sorted(steps)
     for done, start_next in zip(steps[:-1], bounds[1:], strict=True):
         assert done <= start_next  # each subtask is done before the next expert starts
+    assert truth.switches() == bounds[1:]  # where one skill should end: not the start's end
 
 
 def test_d4rl_style_data_derives_labels_and_completions(small_dataset):

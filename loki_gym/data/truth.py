@@ -60,6 +60,15 @@ class EpisodeTruth:
         steps = [self.completion_steps[n] for n in self.subtasks if n in self.completion_steps]
         return sorted(steps)[:-1]
 
+    def switches(self) -> list[int]:
+        """Steps at which one subtask hands over to the next: `boundaries` without the start
+        of the first subtask (the end of a perturbed start is no skill's end)."""
+        bounds = self.boundaries()
+        if self.subtask_index is None:
+            return bounds
+        idx = np.asarray(self.subtask_index)
+        return [b for b in bounds if idx[b - 1] >= 0]
+
     def labels(self, n_steps: int) -> np.ndarray:
         """(n_steps,) position of the true subtask at each step (-1 before the first)."""
         if self.subtask_index is not None:
