@@ -21,6 +21,7 @@ import os
 import socket
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from functools import partial
 
@@ -34,12 +35,33 @@ class BackendError(RuntimeError):
     """A back end that cannot start; the message says what to do."""
 
 
+class WorkerDied(BackendError):
+    """A worker process was lost mid-run (killed, out of memory); its results with it."""
+
+
+#: What a lost worker means for the command that used it.
+LOST = "the results of the run were not written; run the command again"
+
+
 class LocalPool(ProcessPoolExecutor):
     """`workers` fresh (spawned) processes on this machine."""
 
     def __init__(self, workers: int):
         super().__init__(workers, mp_context=multiprocessing.get_context("spawn"), initializer=import_quietly)
         self.workers = workers
+
+    def map(self, fn: Callable, *iterables, timeout=None, chunksize: int = 1):
+        results = super().map(fn, *iterables, timeout=timeout, chunksize=chunksize)
+
+        def checked():
+            try:
+                yield from results
+            except BrokenProcessPool:
+                raise WorkerDied(
+                    f"a worker process of the local back end died (killed, or out of memory); {LOST}"
+                ) from None
+
+        return checked()
 
 
 class RayPool(Executor):
@@ -87,7 +109,20 @@ class RayPool(Executor):
         return future
 
     def map(self, fn: Callable, *iterables, timeout=None, chunksize: int = 1):
-        return self._pool.imap(partial(_star, fn), zip(*iterables, strict=True), chunksize=chunksize)
+        from ray.exceptions import RayError
+
+        results = self._pool.imap(partial(_star, fn), zip(*iterables, strict=True), chunksize=chunksize)
+
+        def checked():
+            try:
+                for result in results:
+                    if isinstance(result, RayError):  # Ray's pool hands a lost actor back as a result
+                        raise result
+                    yield result
+            except RayError as problem:
+                raise WorkerDied(f"a Ray worker died ({type(problem).__name__}); {LOST}") from None
+
+        return checked()
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
         if wait:

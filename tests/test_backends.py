@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import os
 import sys
 
 import minari
 import numpy as np
 import pytest
 
-from loki_gym.backends import Backend, BackendError
+from loki_gym.backends import Backend, BackendError, WorkerDied
 from loki_gym.cli import main
 from loki_gym.data.generate import GenerateConfig, generate
 from loki_gym.envs.skill_env import DEFAULT_LIBRARY
@@ -77,3 +78,9 @@ def test_an_unreachable_ray_cluster_is_named(minari_root):
     with pytest.raises(BackendError, match="no Ray cluster answers at 127.0.0.1:9: Connection refused"):
         generate(config, progress=False, backend=Backend("ray", address="127.0.0.1:9"))
     assert not minari.storage.get_dataset_path(config.dataset_id).exists()
+
+
+@pytest.mark.parametrize("backend", [Backend(workers=2), Backend("ray", workers=2)], ids=["local", "ray"])
+def test_a_worker_that_dies_is_named_and_its_results_are_not_used(backend):
+    with backend.pool() as pool, pytest.raises(WorkerDied, match="worker .*died.*were not written"):
+        list(pool.map(os._exit, [1, 1]))  # each worker ends itself mid-task
