@@ -73,6 +73,23 @@ def test_a_second_recording_of_one_file_is_refused_and_the_first_stays_whole(tin
     again.close()
 
 
+def test_a_recording_the_disk_could_not_take_is_named_and_not_kept(tiny_library, tmp_path, monkeypatch):
+    import rerun as rr
+
+    def file_writer_stopped(self, **kwargs):
+        raise RuntimeError("File-writer thread shut down prematurely")  # what rerun says on a full disk
+
+    rrd = tmp_path / "full.rrd"
+    env = SkillEnv(tiny_library, tasks_to_complete=TASK, max_skill_steps=6, rerun=str(rrd))
+    env.reset(seed=0)
+    monkeypatch.setattr(rr.RecordingStream, "flush", file_writer_stopped)
+    with pytest.raises(
+        OSError, match=r"full.rrd: the recording could not be written whole .* is the disk full"
+    ):
+        env.close()
+    assert list(tmp_path.iterdir()) == []  # no staging file left to keep the disk full
+
+
 def test_dataset_episode_view(discovery_dataset, tiny_discovery, tmp_path):
     rrd = tmp_path / "view.rrd"
     counts = record_episode(discovery_dataset, 0, rrd, tiny_discovery)

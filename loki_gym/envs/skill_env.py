@@ -300,8 +300,10 @@ class SkillEnv(gym.Env):
         return self.kitchen.render()
 
     def close(self):
-        if self._recorder is not None:
-            self._recorder.close()
-            self._recorder = None
-        self.kitchen.close()
-        super().close()
+        try:
+            if self._recorder is not None:
+                recorder, self._recorder = self._recorder, None
+                recorder.close()
+        finally:
+            self.kitchen.close()
+            super().close()

@@ -89,7 +89,10 @@ class KitchenRecorder:
         try:
             recover(path)
             files = (staging_path(path), path)
-            rec.save(str(files[0]))
+            try:
+                rec.save(str(files[0]))
+            except RuntimeError as problem:  # rerun's file sink: a folder it cannot write in
+                raise OSError(f"{path}: cannot write a recording there ({problem})") from None
             rec.send_blueprint(episode_blueprint())
         except BaseException:
             lock.close()
@@ -207,9 +210,23 @@ class KitchenRecorder:
         return n
 
     def close(self) -> None:
+        """Send what is buffered and, for a file, move it into place (or, if it could not be
+        written whole, remove it and raise OSError naming the file)."""
         try:
             self.flush()
-            self.rec.flush()
+            try:
+                self.rec.flush()
+            except RuntimeError as problem:  # the file-writer stopped: a full or vanished disk
+                self.rec.disconnect()
+                if self._files is None:
+                    raise
+                staging, target = self._files
+                self._files = None
+                staging.unlink(missing_ok=True)
+                raise OSError(
+                    f"{target}: the recording could not be written whole ({problem}); nothing was "
+                    "kept: is the disk full?"
+                ) from None
             self.rec.disconnect()
             if self._files is not None:
                 os.replace(*self._files)
