@@ -28,7 +28,7 @@ SEEDS = [1_000_000 + i for i in range(3)]
 def test_settings_are_checked_and_say_what_is_valid():
     with pytest.raises(ValueError, match="backend must be one of local, ray, got 'dask'"):
         Backend("dask")
-    with pytest.raises(ValueError, match="workers must be at least 1, got 0"):
+    with pytest.raises(ValueError, match="workers must be an integer number of worker processes >= 1, got 0"):
         Backend(workers=0)
     with pytest.raises(ValueError, match="an address is for the ray back end, not the local one"):
         Backend(address="10.0.0.1:6379")
