@@ -14,16 +14,19 @@ def check_counts(unit: str = "", **settings: tuple) -> None:
     for name, (value, least, *most) in settings.items():
         what = f"an integer number of {unit}" if unit else "an integer"
         bounds = f">= {least}" if not most else f"in [{least}, {most[0]}]"
-        if not isinstance(value, int | np.integer) or isinstance(value, bool):
-            raise ValueError(f"{name} must be {what} {bounds}, got {value!r}")
-        if value < least or (most and value > most[0]):
+        whole = isinstance(value, int | np.integer) and not isinstance(value, bool)
+        if not whole or value < least or (most and value > most[0]):
             raise ValueError(f"{name} must be {what} {bounds}, got {value!r}")
 
 
-def check_amounts(**settings: tuple) -> None:
-    """Each `name=(value, least)` must be a finite real number (not a bool) >= least; else a
-    ValueError naming the setting, the bound and the value."""
-    for name, (value, least) in settings.items():
+def check_amounts(above: bool = False, **settings: tuple) -> None:
+    """Each `name=(value, least)` or `name=(value, least, most)` must be a finite real number
+    (not a bool) >= least (> least with `above`) and <= most; else a ValueError naming the
+    setting, the bounds and the value."""
+    for name, (value, least, *most) in settings.items():
+        low = f"({least}" if above else f"[{least}"
+        bounds = (f"> {least}" if above else f">= {least}") if not most else f"in {low}, {most[0]}]"
         real = isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
-        if not real or not math.isfinite(value) or value < least:
-            raise ValueError(f"{name} must be a finite number >= {least}, got {value!r}")
+        inside = real and math.isfinite(value) and (value > least if above else value >= least)
+        if not inside or (most and value > most[0]):
+            raise ValueError(f"{name} must be a finite number {bounds}, got {value!r}")

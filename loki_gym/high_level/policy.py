@@ -139,19 +139,25 @@ class HighLevelPolicy:
         return cls(q_net.eval(), settings)
 
 
+def _units(value) -> bool:
+    """A width a policy file may ask for: an integer in [1, MAX_UNITS]."""
+    return isinstance(value, int) and not isinstance(value, bool) and 1 <= value <= MAX_UNITS
+
+
+def valid_net_arch(arch) -> bool:
+    """Hidden layer sizes a policy may have: at most MAX_LAYERS widths in [1, MAX_UNITS]."""
+    return isinstance(arch, list | tuple) and len(arch) <= MAX_LAYERS and all(map(_units, arch))
+
+
 def _check_settings(settings: dict, where: Path) -> None:
     """Refuse `policy.json` settings of the wrong type or out of range, naming the key."""
-
-    def count(value) -> bool:
-        return isinstance(value, int) and not isinstance(value, bool) and 1 <= value <= MAX_UNITS
-
+    count = _units
     problems = []
     if not count(settings.get("observation_dim")):
         problems.append(f"observation_dim must be an integer in [1, {MAX_UNITS}]")
     if not count(settings.get("n_actions")):
         problems.append(f"n_actions must be an integer in [1, {MAX_UNITS}]")
-    arch = settings.get("net_arch")
-    if not (isinstance(arch, list) and len(arch) <= MAX_LAYERS and all(count(n) for n in arch)):
+    if not (isinstance(settings.get("net_arch"), list) and valid_net_arch(settings["net_arch"])):
         problems.append(f"net_arch must be a list of at most {MAX_LAYERS} integers in [1, {MAX_UNITS}]")
     library = settings.get("library")
     if not (

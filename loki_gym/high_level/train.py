@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import shutil
 import tempfile
 import time
@@ -26,10 +25,10 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from loki_gym.checks import check_counts
+from loki_gym.checks import check_amounts, check_counts
 from loki_gym.data.generate import EVAL_SEED_BASE
 from loki_gym.envs.skill_env import DEFAULT_LIBRARY
-from loki_gym.high_level.policy import MAX_LAYERS, MAX_UNITS
+from loki_gym.high_level.policy import MAX_LAYERS, MAX_UNITS, valid_net_arch
 from loki_gym.high_level.tasks import TaskSampler, split_tasks, task_sets
 from loki_gym.kitchen import EPISODE_STEPS
 from loki_gym.players import MAX_SKILLS, fan_out, worker_pool
@@ -88,24 +87,10 @@ class TrainConfig:
         check_counts(
             "random actions", **{"TrainConfig.perturb_start": (self.perturb_start, 0, EPISODE_STEPS - 1)}
         )
-        for name, low, high, closed_low in (
-            ("gamma", 0.0, 1.0, False),
-            ("learning_rate", 0.0, 1.0, False),
-            ("exploration_fraction", 0.0, 1.0, False),
-            ("exploration_final_eps", 0.0, 1.0, True),
-        ):
-            value = getattr(self, name)
-            real = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-            if not real or not (low <= value <= high if closed_low else low < value <= high):
-                bounds = f"[{low}, {high}]" if closed_low else f"({low}, {high}]"
-                raise ValueError(f"TrainConfig.{name} must be a number in {bounds}, got {value!r}")
-        if (
-            not self.net_arch
-            or not all(
-                isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= MAX_UNITS for n in self.net_arch
-            )
-            or len(self.net_arch) > MAX_LAYERS
-        ):
+        positive = ("gamma", "learning_rate", "exploration_fraction")
+        check_amounts(above=True, **{f"TrainConfig.{n}": (getattr(self, n), 0.0, 1.0) for n in positive})
+        check_amounts(**{"TrainConfig.exploration_final_eps": (self.exploration_final_eps, 0.0, 1.0)})
+        if not self.net_arch or not valid_net_arch(self.net_arch):
             raise ValueError(
                 f"TrainConfig.net_arch must be 1 to {MAX_LAYERS} layer sizes, integers in [1, {MAX_UNITS}], "
                 f"got {self.net_arch!r}"

@@ -216,21 +216,23 @@ class KitchenRecorder:
             self.flush()
             try:
                 self.rec.flush()
+                stopped = None
             except RuntimeError as problem:  # the file-writer stopped: a full or vanished disk
-                self.rec.disconnect()
-                if self._files is None:
-                    raise
-                staging, target = self._files
-                self._files = None
+                stopped = problem
+            self.rec.disconnect()
+            if self._files is None:
+                if stopped is not None:
+                    raise stopped
+                return
+            staging, target = self._files
+            self._files = None
+            if stopped is not None:
                 staging.unlink(missing_ok=True)
                 raise OSError(
-                    f"{target}: the recording could not be written whole ({problem}); nothing was "
+                    f"{target}: the recording could not be written whole ({stopped}); nothing was "
                     "kept: is the disk full?"
                 ) from None
-            self.rec.disconnect()
-            if self._files is not None:
-                os.replace(*self._files)
-                self._files = None
+            os.replace(staging, target)
         finally:
             if self._lock is not None:
                 self._lock.close()
