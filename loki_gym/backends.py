@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from functools import partial
 
 from loki_gym.checks import check_counts
-from loki_gym.worker import import_quietly
+from loki_gym.worker import start_worker
 
 BACKENDS = ("local", "ray")
 
@@ -47,7 +47,7 @@ class LocalPool(ProcessPoolExecutor):
     """`workers` fresh (spawned) processes on this machine."""
 
     def __init__(self, workers: int):
-        super().__init__(workers, mp_context=multiprocessing.get_context("spawn"), initializer=import_quietly)
+        super().__init__(workers, mp_context=multiprocessing.get_context("spawn"), initializer=start_worker)
         self.workers = workers
 
     def map(self, fn: Callable, *iterables, timeout=None, chunksize: int = 1):
@@ -91,7 +91,7 @@ class RayPool(Executor):
                     log_to_driver=False,
                 )
             self.workers = workers or int(ray.cluster_resources().get("CPU", 1))
-            self._pool = Pool(processes=self.workers, initializer=import_quietly)
+            self._pool = Pool(processes=self.workers, initializer=start_worker)
         except (ConnectionError, TimeoutError, ValueError, RuntimeError) as problem:
             if self._started_here and ray.is_initialized():
                 ray.shutdown()

@@ -15,10 +15,12 @@ time, which leaves one core idle while the third runs (`benchmarks/parallel_fits
 from __future__ import annotations
 
 import os
+import threading
+import time
 from collections.abc import Callable, Mapping
 from typing import TypeVar
 
-from joblib import Parallel, delayed
+from joblib import Parallel, delayed, parallel_config
 from tqdm.auto import tqdm
 
 T = TypeVar("T")
@@ -44,10 +46,11 @@ def fit_all(
     else:
         threads = max(1, (os.cpu_count() or 1) // n_jobs)
         calls = (delayed(_in_worker)(name, fit, threads) for name, fit in fits.items())
-        for name, result in Parallel(n_jobs=n_jobs, return_as="generator_unordered")(calls):
-            out[name] = result
-            bar.set_postfix_str(name)
-            bar.update()
+        with parallel_config(backend="loky", initializer=exit_with_parent):
+            for name, result in Parallel(n_jobs=n_jobs, return_as="generator_unordered")(calls):
+                out[name] = result
+                bar.set_postfix_str(name)
+                bar.update()
     bar.close()
     return {name: out[name] for name in fits}
 
@@ -57,6 +60,28 @@ def _in_worker(name: str, fit: Callable[[], T], threads: int) -> tuple[str, T]:
 
     torch.set_num_threads(threads)  # a worker process of its own: nothing outside it changes
     return name, fit()
+
+
+_watched: set[int] = set()
+
+
+def exit_with_parent(every: float = 1.0) -> None:
+    """In a worker process: end it within `every` seconds of its parent's death.
+
+    A parent killed by SIGKILL runs no clean-up, and its workers (blocked on a queue, or
+    mid-training) would otherwise run on for minutes, holding cores and memory. A daemon
+    thread polls the parent's pid; once per process, whatever calls it again."""
+    if os.getpid() in _watched:
+        return
+    _watched.add(os.getpid())
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(every)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 def _check_n_jobs(n_jobs: int | None) -> int:

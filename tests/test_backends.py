@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
 import sys
+import time
 
 import minari
 import numpy as np
@@ -84,3 +87,69 @@ def test_an_unreachable_ray_cluster_is_named(minari_root):
 def test_a_worker_that_dies_is_named_and_its_results_are_not_used(backend):
     with backend.pool() as pool, pytest.raises(WorkerDied, match="worker .*died.*were not written"):
         list(pool.map(os._exit, [1, 1]))  # each worker ends itself mid-task
+
+
+_KILLED_PARENT = """
+import sys, time
+from functools import partial
+from loki_gym.backends import Backend
+from skills.parallel import fit_all
+
+with Backend(workers=2).pool() as pool:
+    pool.submit(time.sleep, 600)
+    pool.submit(time.sleep, 600)
+    if sys.argv[1] == "fits":
+        fit_all({"a": partial(time.sleep, 600), "b": partial(time.sleep, 600)}, n_jobs=2)
+    time.sleep(600)
+"""
+
+
+def _children(pid: int) -> set[int]:
+    """Every live process whose parent is `pid`, read from /proc."""
+    found = set()
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as stat:
+                    fields = stat.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid and fields[0] != "Z":
+                found.add(int(entry))
+    return found
+
+
+def _alive(pids: set[int]) -> set[int]:
+    return {pid for pid in pids if os.path.exists(f"/proc/{pid}") and _state(pid) != "Z"}
+
+
+def _state(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return "Z"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("work", ["episodes", "fits"])
+def test_workers_end_soon_after_their_command_is_killed(work):
+    parent = subprocess.Popen([sys.executable, "-c", _KILLED_PARENT, work])
+    try:
+        wanted = 3 if work == "episodes" else 6  # workers and their resource trackers
+        deadline = time.monotonic() + 120
+        while len(children := _children(parent.pid)) < wanted and time.monotonic() < deadline:
+            time.sleep(0.5)
+        time.sleep(5)  # every worker started and at work
+        children = _children(parent.pid)
+        assert len(children) >= wanted, children
+    finally:
+        parent.kill()  # SIGKILL: the parent runs no clean-up of its own
+        parent.wait()
+    deadline = time.monotonic() + 15
+    while _alive(children) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    left = _alive(children)
+    for pid in left:
+        os.kill(pid, signal.SIGKILL)
+    assert not left, f"{len(left)} of {len(children)} child processes outlived their killed parent"
