@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Callable
+
 import numpy as np
 import torch
 from torch import nn
@@ -16,6 +19,32 @@ def mlp(n_in: int, n_out: int, hidden: int = 128, layers: int = 2) -> nn.Sequent
         width = hidden
     mods.append(nn.Linear(width, n_out))
     return nn.Sequential(*mods)
+
+
+def mlp_tensors(layers: int) -> int:
+    """How many tensors an `mlp` of `layers` hidden layers has (a weight and a bias a layer)."""
+    return 2 * (layers + 1)
+
+
+def from_tensors(build: Callable[[], nn.Module], tensors: dict[str, torch.Tensor]) -> nn.Module:
+    """`build()`'s module holding the saved `tensors` as its weights, in eval mode.
+
+    The module is built on torch's meta device (no memory) and the tensors are assigned to
+    it, so a saved description whose sizes disagree with its weights (a manifest edited to
+    ask for 100,000 units) is refused before anything is allocated from what it says. The
+    caller bounds how many modules `build` makes. ValueError names the tensors that differ."""
+    with torch.device("meta"):
+        module = build()
+    try:
+        module.load_state_dict(tensors, strict=True, assign=True)
+    except RuntimeError as problem:  # torch lists every difference, a line each
+        lines = [line.strip() for line in str(problem).splitlines()[1:] if line.strip()]
+        more = f" (and {len(lines) - 2} more)" if len(lines) > 2 else ""
+        raise ValueError(f"the weights do not fit their description: {'; '.join(lines[:2])}{more}") from None
+    missing = [n for n, t in itertools.chain(module.named_parameters(), module.named_buffers()) if t.is_meta]
+    if missing:
+        raise ValueError(f"the weights hold no {', '.join(missing)}")
+    return module.eval()
 
 
 class NumpyMLP:

@@ -27,8 +27,10 @@ from skills.nets import (
     NumpyMLP,
     NumpyMLPMean,
     descend,
+    from_tensors,
     minibatches,
     mlp,
+    mlp_tensors,
     numpy_copy,
     training_device,
 )
@@ -466,7 +468,13 @@ class ConditionedPolicy:
         if "input_masks" in entry:  # written only by a policy that masks its inputs
             shape = (n_condition, policy.n_state_)
             policy.input_masks_ = _checked_masks(entry["input_masks"], shape, SavedFileError)
-        policy.net_ = PolicyMembers.untrained(policy.n_state_, n_condition, n_action, config)
-        policy.net_.load_state_dict(tensors)
-        policy.net_.eval()
+        expected = config.members * mlp_tensors(config.layers)
+        if len(tensors) != expected:
+            raise ValueError(
+                f"{config.members} members of {config.layers} hidden layers need {expected} tensors, "
+                f"not {len(tensors)}"
+            )
+        policy.net_ = from_tensors(
+            lambda: PolicyMembers.untrained(policy.n_state_, n_condition, n_action, config), tensors
+        )
         return policy

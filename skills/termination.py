@@ -23,7 +23,16 @@ from torch import nn
 from tqdm.auto import trange
 
 from skills.align import edges
-from skills.nets import SMALL_BATCH, descend, minibatches, mlp, numpy_copy, training_device
+from skills.nets import (
+    SMALL_BATCH,
+    descend,
+    from_tensors,
+    minibatches,
+    mlp,
+    mlp_tensors,
+    numpy_copy,
+    training_device,
+)
 from skills.saving import config_from
 
 
@@ -163,7 +172,10 @@ class TerminationFunction:
             int(entry["n_state"]),
         ):
             raise ValueError(f"input_masks are {beta.input_masks_.shape}, not (n_skills, n_state)")
-        beta.net_ = mlp(int(entry["n_state"]) + beta.n_skills_, 1, config.hidden, config.layers)
-        beta.net_.load_state_dict(tensors)
-        beta.net_.eval()
+        if len(tensors) != mlp_tensors(config.layers):
+            raise ValueError(
+                f"{config.layers} hidden layers need {mlp_tensors(config.layers)} tensors, not {len(tensors)}"
+            )
+        n_input = int(entry["n_state"]) + beta.n_skills_
+        beta.net_ = from_tensors(lambda: mlp(n_input, 1, config.hidden, config.layers), tensors)
         return beta

@@ -169,3 +169,30 @@ def test_a_library_with_nan_in_its_manifest_is_refused_by_loki_play(tiny_discove
         SkillLibrary.load(library)
     assert main(["play", manifest["tasks"][0], "--library", str(library)]) == 1
     assert "obs_mean_ must be a list of finite numbers" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "component, key, value, message",
+    [
+        ("policy", "hidden", 100_000, "the weights do not fit their description: .*size mismatch"),
+        ("termination", "hidden", 100_000, "the weights do not fit their description: .*size mismatch"),
+        ("policy", "members", 10**9, r"1000000000 members of \d+ hidden layers need"),
+        ("termination", "layers", 10**9, "1000000000 hidden layers need"),
+    ],
+)
+def test_sizes_edited_in_a_manifest_are_refused_before_anything_is_allocated(
+    tiny_discovery, tmp_path, component, key, value, message
+):
+    import resource
+
+    from skills.library import LibraryError, SkillLibrary
+
+    library = _copy(tiny_discovery, tmp_path) / "library"
+    manifest = json.loads((library / "manifest.json").read_text())
+    manifest["components"][component]["config"][key] = value
+    (library / "manifest.json").write_text(json.dumps(manifest))
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    with pytest.raises(LibraryError, match=message):
+        SkillLibrary.load(library)
+    grown_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
+    assert grown_mb < 200, f"{grown_mb:.0f} MB allocated from the edited manifest"
