@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import signal
 import socket
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
@@ -54,14 +55,34 @@ class LocalPool(ProcessPoolExecutor):
         results = super().map(fn, *iterables, timeout=timeout, chunksize=chunksize)
 
         def checked():
+            done = 0
             try:
-                yield from results
+                for result in results:
+                    yield result
+                    done += 1
             except BrokenProcessPool:
                 raise WorkerDied(
-                    f"a worker process of the local back end died (killed, or out of memory); {LOST}"
+                    f"{self._lost_worker()} of the local back end died after {done} jobs had finished "
+                    f"(killed, or out of memory); {LOST}"
                 ) from None
 
         return checked()
+
+    def _lost_worker(self) -> str:
+        """The worker that was lost, as "worker process PID (SIGNAL)": the one that did not
+        end by the SIGTERM the pool sends the others once one is lost."""
+        processes = dict(self._processes or {})
+        for process in processes.values():  # the pool ends the others as it breaks
+            process.join(timeout=2)
+        ended = {pid: p.exitcode for pid, p in processes.items() if p.exitcode}
+        lost = [pid for pid, code in ended.items() if code != -signal.SIGTERM] or list(ended)
+        if not lost:
+            return "a worker process"
+        code = ended[lost[0]]
+        how = f"exit status {code}"
+        if code < 0:
+            how = signal.Signals(-code).name if -code in signal.valid_signals() else f"signal {-code}"
+        return f"worker process {lost[0]} ({how})"
 
 
 class RayPool(Executor):

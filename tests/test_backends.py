@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -87,6 +88,13 @@ def test_an_unreachable_ray_cluster_is_named(minari_root):
 def test_a_worker_that_dies_is_named_and_its_results_are_not_used(backend):
     with backend.pool() as pool, pytest.raises(WorkerDied, match="worker .*died.*were not written"):
         list(pool.map(os._exit, [1, 1]))  # each worker ends itself mid-task
+
+
+def test_a_killed_local_worker_is_named_by_its_pid_and_signal():
+    with Backend(workers=2).pool() as pool, pytest.raises(WorkerDied) as died:
+        list(pool.map(signal.raise_signal, [signal.SIGKILL]))
+    named = r"worker process \d+ \(SIGKILL\) of the local back end died after 0 jobs had finished"
+    assert re.search(named, str(died.value))
 
 
 _KILLED_PARENT = """
