@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import re
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -30,3 +32,13 @@ def check_amounts(above: bool = False, **settings: tuple) -> None:
         inside = real and math.isfinite(value) and (value > least if above else value >= least)
         if not inside or (most and value > most[0]):
             raise ValueError(f"{name} must be a finite number {bounds}, got {value!r}")
+
+
+def as_option(message: str, options: Iterable[str]) -> str:
+    """A settings error ("seed must be ...", "TrainConfig.seed must be ...") named by the
+    command-line option that gave the setting ("argument --seed: must be ..."), when the
+    setting is one of `options` (the parser's dests); other messages are kept as they are."""
+    found = re.match(r"(?:\w+\.)?(\w+) (must .*)", message, flags=re.DOTALL)
+    if found is None or found[1] not in set(options):
+        return message
+    return f"argument --{found[1].replace('_', '-')}: {found[2]}"

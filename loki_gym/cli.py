@@ -9,17 +9,20 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import io
 import os
 import socket
 import sys
 import time
+from collections.abc import Iterator
 from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
 
 from loki_gym.backends import BACKENDS, Backend, BackendError
+from loki_gym.checks import as_option
 from loki_gym.defaults import (
     DEFAULT_DATASET_ID,
     DEFAULT_TASKS,
+    EPISODE_STEPS,
     EPISODES_PER_TASK,
     EXPERT_ACTION_NOISE,
     PERTURB_ACTIONS,
@@ -29,21 +32,41 @@ from loki_gym.defaults import (
     TEST_FRACTION,
 )
 from loki_gym.stopping import clean_stop
+from loki_gym.worker import import_robotics_quietly
+from skills.saving import remove_empty
 
 
 class CommandError(Exception):
     """A command that cannot do what was asked; its message says what to do instead."""
 
 
+class UsageError(Exception):
+    """Settings the command cannot take together, found before any work (exit 2)."""
+
+
+@contextlib.contextmanager
+def _settings(args: argparse.Namespace) -> Iterator[None]:
+    """Configs built in the block are the command's settings: a refusal is a usage error,
+    named by the option that gave the setting."""
+    try:
+        yield
+    except ValueError as error:
+        raise UsageError(as_option(str(error), vars(args))) from None
+
+
 # -- argument types: checked by argparse, so a bad value is a usage error before any work ---------
 
 
-def _at_least(least: int):
+def _count(least: int, most: int | None = None):
+    """An integer >= `least` (and <= `most`, if given)."""
+
     def parse(text: str) -> int:
         try:
             value = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if most is not None and not least <= value <= most:
+            raise argparse.ArgumentTypeError(f"must be an integer in [{least}, {most}], got {value}")
         if value < least:
             raise argparse.ArgumentTypeError(f"must be at least {least}, got {value}")
         return value
@@ -71,7 +94,7 @@ def _number(least: float, below: float | None = None):
 
 
 def _dataset_id(text: str) -> str:
-    _import_robotics_quietly()
+    import_robotics_quietly()
     from loki_gym.data.load import DatasetError, check_dataset_id
 
     try:
@@ -81,7 +104,7 @@ def _dataset_id(text: str) -> str:
 
 
 def _task(text: str) -> str:
-    _import_robotics_quietly()
+    import_robotics_quietly()
     from loki_gym.kitchen import parse_task
 
     try:
@@ -89,13 +112,6 @@ def _task(text: str) -> str:
     except ValueError as error:
         raise argparse.ArgumentTypeError(str(error)) from None
     return text
-
-
-def _import_robotics_quietly() -> None:
-    """gymnasium-robotics prints a notice about its Adroit envs when first imported; it has
-    nothing to do with the kitchen, so the command keeps it out of its output."""
-    with contextlib.redirect_stderr(io.StringIO()):
-        import gymnasium_robotics  # noqa: F401
 
 
 def add_backend_options(parser: argparse.ArgumentParser) -> None:
@@ -109,7 +125,7 @@ def add_backend_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--workers",
-        type=_at_least(1),
+        type=_count(1),
         default=None,
         help="worker processes (default: one per core here; with ray, every CPU of the cluster)",
     )
@@ -130,24 +146,24 @@ def backend_from_options(args: argparse.Namespace) -> Backend:
 
 
 def _generate(args: argparse.Namespace) -> None:
-    import minari
-
     from loki_gym.data.generate import GenerateConfig, generate
+    from loki_gym.data.load import dataset_path
     from loki_gym.experts.task import DemoConfig
 
-    config = GenerateConfig(
-        tasks=tuple(args.task) if args.task else DEFAULT_TASKS,
-        episodes=args.episodes,
-        seed=args.seed,
-        dataset_id=args.dataset_id,
-        keep_failures=args.keep_failures,
-        demo=DemoConfig(
-            perturb_start=args.perturb_start,
-            perturb_actions=args.perturb_actions,
-            action_noise=args.action_noise,
-        ),
-    )
-    existing = minari.storage.get_dataset_path(args.dataset_id)
+    with _settings(args):
+        config = GenerateConfig(
+            tasks=tuple(args.task) if args.task else DEFAULT_TASKS,
+            episodes=args.episodes,
+            seed=args.seed,
+            dataset_id=args.dataset_id,
+            keep_failures=args.keep_failures,
+            demo=DemoConfig(
+                perturb_start=args.perturb_start,
+                perturb_actions=args.perturb_actions,
+                action_noise=args.action_noise,
+            ),
+        )
+    existing = dataset_path(args.dataset_id)
     if (existing / "data").exists() and not args.force:
         raise CommandError(
             f"dataset {args.dataset_id!r} exists at {existing}; give another --dataset-id, or --force "
@@ -166,12 +182,13 @@ def _discover(args: argparse.Namespace) -> None:
     from loki_gym.discovery import DiscoverConfig, discover
 
     start = time.perf_counter()
-    config = DiscoverConfig(
-        dataset_id=args.dataset_id,
-        seed=args.seed,
-        test_fraction=args.test_fraction,
-        train_per_task=args.train_per_task,
-    )
+    with _settings(args):
+        config = DiscoverConfig(
+            dataset_id=args.dataset_id,
+            seed=args.seed,
+            test_fraction=args.test_fraction,
+            train_per_task=args.train_per_task,
+        )
     model, segments, library = discover(config, args.out, progress=not args.quiet, force=args.force)
     n_test = sum(v["split"] == "test" for v in segments.values())
     print(
@@ -267,16 +284,17 @@ def _run(args: argparse.Namespace) -> None:
     start = time.perf_counter()
     from loki_gym.run import RunConfig, run
 
-    config = RunConfig(
-        dataset_id=args.dataset_id,
-        out=args.out,
-        seed=args.seed,
-        quick=args.quick,
-        episodes=args.episodes,
-        composition_episodes=args.composition_episodes,
-        orders=args.orders,
-        backend=args.backend,
-    )
+    with _settings(args):
+        config = RunConfig(
+            dataset_id=args.dataset_id,
+            out=args.out,
+            seed=args.seed,
+            quick=args.quick,
+            episodes=args.episodes,
+            composition_episodes=args.composition_episodes,
+            orders=args.orders,
+            backend=args.backend,
+        )
     results = run(config, progress=not args.quiet)
     print(
         f"done in {time.perf_counter() - start:.0f} s: report {results['outputs']['report']}, "
@@ -342,6 +360,10 @@ def _recording(args: argparse.Namespace):
 
         args.headless = True  # `rr.script_setup` spawns a viewer only without an output
         return rr.script_setup(args, APP_ID)
+    if args.save and Path(args.save).suffix == ".rrd":  # made as every command's --out is
+        folder = Path(args.save).resolve().parent
+        args.made_folders = [p for p in (folder, *folder.parents) if not p.exists()]
+        folder.mkdir(parents=True, exist_ok=True)
     return args.save
 
 
@@ -349,8 +371,8 @@ def _recording(args: argparse.Namespace):
 VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
 
 
-def _check_viewer(url: str) -> None:
-    """Refuse `--connect` to a viewer that does not listen: rerun would wait for it forever."""
+def _viewer_address(url: str) -> tuple[str, int]:
+    """The host and port of a rerun viewer's address (a UsageError if it is not one)."""
     from urllib.parse import urlsplit
 
     parts = urlsplit(url.removeprefix("rerun+"))
@@ -359,7 +381,13 @@ def _check_viewer(url: str) -> None:
     except ValueError:
         host = port = None
     if parts.scheme not in ("http", "https") or not host:
-        raise ValueError(f"--url {url!r} is not a rerun viewer address, such as {VIEWER_URL}")
+        raise UsageError(f"argument --url: {url!r} is not a rerun viewer address, such as {VIEWER_URL}")
+    return host, port
+
+
+def _check_viewer(url: str) -> None:
+    """Refuse `--connect` to a viewer that does not listen: rerun would wait for it forever."""
+    host, port = _viewer_address(url)
     try:
         socket.create_connection((host, port), timeout=3).close()
     except OSError as error:
@@ -375,6 +403,10 @@ def _rerun_teardown(args: argparse.Namespace) -> None:
 
         print("serving the recording to the web viewer; Ctrl-C to stop")
         rr.script_teardown(args)
+
+
+def _seed_option(parser: argparse.ArgumentParser, helptext: str) -> None:
+    parser.add_argument("--seed", type=_count(0), default=0, help=helptext)
 
 
 def _quiet_option(parser: argparse.ArgumentParser) -> None:
@@ -412,26 +444,22 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--out", default="out/run", help="output folder: new, empty or an earlier run's (default out/run)"
     )
-    run.add_argument(
-        "--seed", type=int, default=0, help="seeds the split, every model and the evaluation (default 0)"
-    )
+    _seed_option(run, "seeds the split, every model and the evaluation (default 0)")
     run.add_argument(
         "--quick",
         action="store_true",
         help="a small run (6 episodes per task, short training): about 3 minutes",
     )
     run.add_argument(
-        "--episodes", type=_at_least(1), default=10, help="closed-loop episodes per task (default 10)"
+        "--episodes", type=_count(1), default=10, help="closed-loop episodes per task (default 10)"
     )
     run.add_argument(
         "--composition-episodes",
-        type=_at_least(1),
+        type=_count(1),
         default=RUN_COMPOSITION_EPISODES,
         help=f"episodes per hand-over cell and per random unseen order (default {RUN_COMPOSITION_EPISODES})",
     )
-    run.add_argument(
-        "--orders", type=_at_least(1), default=20, help="random unseen orders drawn (default 20)"
-    )
+    run.add_argument("--orders", type=_count(1), default=20, help="random unseen orders drawn (default 20)")
     add_backend_options(run)
     _quiet_option(run)
     run.set_defaults(func=_run)
@@ -452,16 +480,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     gen.add_argument(
         "--episodes",
-        type=_at_least(1),
+        type=_count(1),
         default=EPISODES_PER_TASK,
         help=f"episodes per task (default {EPISODES_PER_TASK})",
     )
-    gen.add_argument("--seed", type=int, default=0, help="base seed of the episodes' resets (default 0)")
+    _seed_option(gen, "base seed of the episodes' resets (default 0)")
     _dataset_option(gen)
     gen.add_argument("--force", action="store_true", help="replace the dataset if it exists")
     gen.add_argument(
         "--perturb-start",
-        type=_at_least(0),
+        type=_count(0, EPISODE_STEPS - 1),
         default=PERTURB_START,
         metavar="N",
         help=f"N random actions before the expert starts (default {PERTURB_START})",
@@ -505,7 +533,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="replace --out even if it is not a discovery output (never the working directory)",
     )
-    dis.add_argument("--seed", type=int, default=0, help="seeds the split and every model (default 0)")
+    _seed_option(dis, "seeds the split and every model (default 0)")
     dis.add_argument(
         "--test-fraction",
         type=_number(0, below=1),
@@ -514,7 +542,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     dis.add_argument(
         "--train-per-task",
-        type=_at_least(1),
+        type=_count(1),
         default=None,
         metavar="N",
         help="fit on at most N of each task's training episodes, the first by episode id (default: all)",
@@ -543,11 +571,11 @@ def build_parser() -> argparse.ArgumentParser:
                 "subtasks", type=_task, help='comma-separated subtask names, e.g. "kettle,microwave"'
             )
         cmd.add_argument("--library", help="skill-library folder (default: the one shipped with loki-gym)")
-        cmd.add_argument("--episodes", type=_at_least(1), default=1, help="episodes to play (default 1)")
-        cmd.add_argument("--seed", type=int, default=0, help="reset seed of the first episode (default 0)")
+        cmd.add_argument("--episodes", type=_count(1), default=1, help="episodes to play (default 1)")
+        _seed_option(cmd, "reset seed of the first episode (default 0)")
         cmd.add_argument(
             "--perturb-start",
-            type=_at_least(0),
+            type=_count(0, EPISODE_STEPS - 1),
             default=8,
             metavar="N",
             help="random actions first (default 8)",
@@ -571,7 +599,7 @@ def build_parser() -> argparse.ArgumentParser:
         "discovery signals (entropy, log-probs, change points, reconstruction error, PCA).",
     )
     _dataset_option(view)
-    view.add_argument("--episode", type=_at_least(0), default=0, help="the episode id (default 0)")
+    view.add_argument("--episode", type=_count(0), default=0, help="the episode id (default 0)")
     view.add_argument(
         "--discovery",
         metavar="DIR",
@@ -580,20 +608,33 @@ def build_parser() -> argparse.ArgumentParser:
     _rerun_options(view, "the recording to write (default out/view.rrd, unless streamed elsewhere)")
     view.add_argument("--out", dest="save", action=_DeprecatedAlias, new="--save", help=argparse.SUPPRESS)
     view.set_defaults(func=_view)
+    for command in sub.choices.values():  # a usage error found later prints the usage too
+        command.set_defaults(usage=command.format_usage)
     return parser
+
+
+def _usage_error(args: argparse.Namespace, error: UsageError) -> int:
+    """Report a usage error as argparse does (the usage, then one line) and return 2."""
+    sys.stderr.write(args.usage())
+    print(f"loki {args.command}: error: {error}", file=sys.stderr)
+    return 2
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     debug = args.debug or os.environ.get("LOKI_DEBUG", "") not in ("", "0")
-    if hasattr(args, "backend"):
-        try:
-            args.backend = backend_from_options(args)
-        except ValueError as problem:  # a usage error, found before any work
-            print(f"loki {args.command}: error: {problem}", file=sys.stderr)
-            return 2
-    _import_robotics_quietly()
+    try:
+        if getattr(args, "url", None):
+            if not args.connect:
+                raise UsageError("--url is the viewer to --connect to; give --connect too")
+            _viewer_address(args.url)
+        if hasattr(args, "backend"):
+            with _settings(args):
+                args.backend = backend_from_options(args)
+    except UsageError as error:
+        return _usage_error(args, error)
+    import_robotics_quietly()
     from gymnasium.error import Error as GymnasiumError
 
     from loki_gym.data.generate import GenerationError
@@ -601,11 +642,17 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with clean_stop(f"loki {args.command}"):
             args.func(args)
+    except UsageError as error:
+        if debug:
+            raise
+        return _usage_error(args, error)
     except (CommandError, ValueError, OSError, GenerationError, GymnasiumError, BackendError) as error:
         if debug:
             raise
         print(f"loki {args.command}: error: {error}", file=sys.stderr)
         return 1
+    finally:
+        remove_empty(getattr(args, "made_folders", []))  # a recording that was not written
     return 0
 
 

@@ -22,5 +22,7 @@ EXPERT_ACTION_NOISE = 0.02
 #: Episodes per hand-over cell and per random unseen order in `loki run`'s report (the
 #: benchmarks measure more).
 RUN_COMPOSITION_EPISODES = 2
+#: Low-level steps of an episode (the kitchen's own limit is 280; four subtasks need more).
+EPISODE_STEPS = 800
 #: Share of each task's episodes `loki discover` and `loki run` hold out for evaluation.
 TEST_FRACTION = 0.1

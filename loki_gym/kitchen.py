@@ -20,7 +20,7 @@ from gymnasium_robotics.envs.franka_kitchen.kitchen_env import (
     OBS_ELEMENT_INDICES,
 )
 
-from loki_gym.defaults import TASK_CODES
+from loki_gym.defaults import EPISODE_STEPS, TASK_CODES
 from skills.features import ActionPositions
 
 ENV_ID = "FrankaKitchen-v1"
@@ -49,10 +49,6 @@ SUBTASKS: tuple[str, ...] = (
     "microwave",
     "kettle",
 )
-#: The paper's three tasks.
-
-#: Low-level steps of an episode (the kitchen's own limit is 280; four subtasks need more).
-EPISODE_STEPS = 800
 
 
 def make_kitchen(max_steps: int = EPISODE_STEPS, **kwargs) -> gym.Env:
@@ -157,6 +153,7 @@ def task_label(subtasks: Sequence[str]) -> str:
 __all__ = [
     "BONUS_THRESH",
     "ENV_ID",
+    "EPISODE_STEPS",
     "KITCHEN_ACTIONS",
     "OBJECT_POSITIONS",
     "OBS_DIM",

@@ -34,7 +34,7 @@ from loki_gym.backends import Backend, pool_workers
 from loki_gym.envs.programs import play, play_policy
 from loki_gym.envs.skill_env import DEFAULT_APPROACH, Approach
 from loki_gym.experts.task import DemoConfig, run_episode
-from loki_gym.kitchen import make_kitchen, parse_task, perturbed_start, qpos_from_observation
+from loki_gym.kitchen import EPISODE_STEPS, make_kitchen, parse_task, perturbed_start, qpos_from_observation
 from loki_gym.success import strictly_done, within
 
 PLAYERS = ("skills", "canonical", "paper", "flat_bc", "experts", "high_level", "random_skills")
@@ -42,8 +42,6 @@ PLAYERS = ("skills", "canonical", "paper", "flat_bc", "experts", "high_level", "
 MAX_SKILLS = 8
 #: The experts as the ceiling: SkillEnv's perturbed start, then no noise of their own.
 CLEAN = DemoConfig(perturb_start=0, perturb_actions=0.0)
-#: Low-level steps of one flat-BC episode (SkillEnv's default `max_kitchen_steps`).
-FLAT_BC_STEPS = 800
 
 
 def expert_runs(order: Sequence[str], seeds: Sequence[int], perturb: int) -> list[dict]:
@@ -163,7 +161,7 @@ def flat_bc_episode(
         obs, *_ = env.step(action)
     control = references.flat_bc_actor(library, task)  # chunked and ensembled, as the skills run
     first: list[str] = []  # in the order they were first completed
-    for _ in range(FLAT_BC_STEPS - perturb):
+    for _ in range(EPISODE_STEPS - perturb):
         obs, _, _, truncated, _ = env.step(control(obs["observation"]))
         now = within(env.unwrapped.data.qpos, order)
         first += [n for n in now if n not in first]
@@ -176,7 +174,7 @@ def flat_bc_episode(
 
 def flat_bc_runs(library, references, order: Sequence[str], seeds: Sequence[int], perturb: int) -> list[dict]:
     """Flat BC conditioned on `nearest_task`, from each seed's start, for `order`."""
-    env = make_kitchen(FLAT_BC_STEPS, tasks_to_complete=[])
+    env = make_kitchen(EPISODE_STEPS, tasks_to_complete=[])
     task = nearest_task(library.tasks, order)
     out = [flat_bc_episode(library, references, env, task, seed, perturb, order) for seed in seeds]
     env.close()

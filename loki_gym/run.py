@@ -26,13 +26,19 @@ from dataclasses import asdict, dataclass, field
 from importlib.metadata import version
 from pathlib import Path
 
-import minari
 from tqdm.auto import tqdm
 
 from loki_gym.backends import Backend
 from loki_gym.checks import check_counts
 from loki_gym.data.generate import GenerateConfig, describe, generate
-from loki_gym.data.load import DatasetError, check_dataset_id, load_trajectories, load_truth, open_dataset
+from loki_gym.data.load import (
+    DatasetError,
+    check_dataset_id,
+    dataset_path,
+    load_trajectories,
+    load_truth,
+    open_dataset,
+)
 from loki_gym.defaults import DEFAULT_DATASET_ID, DEFAULT_TASKS, QUICK_DATASET_ID, RUN_COMPOSITION_EPISODES
 from loki_gym.kitchen import EPISODE_STEPS, SUBTASKS
 from skills.library import package_version
@@ -71,6 +77,17 @@ class RunConfig:
             orders=(self.orders, 1),
             perturb_start=(self.perturb_start, 0, EPISODE_STEPS - 1),
             seed=(self.seed, 0),
+        )
+        if self.dataset_id in (DEFAULT_DATASET_ID, QUICK_DATASET_ID):
+            self.generation()  # checks the seed of the demonstrations it would make
+
+    def generation(self) -> GenerateConfig:
+        """The demonstrations the run makes when its dataset is one of ours and missing."""
+        return GenerateConfig(
+            tasks=DEFAULT_TASKS,
+            episodes=6 if self.quick else GenerateConfig.episodes,
+            seed=self.seed,
+            dataset_id=self.dataset_id,
         )
 
     def effective(self) -> RunConfig:
@@ -165,12 +182,7 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
 
     # 1. demonstrations -------------------------------------------------------------------
     ours = config.dataset_id in (DEFAULT_DATASET_ID, QUICK_DATASET_ID)  # made here when missing
-    gen = GenerateConfig(
-        tasks=DEFAULT_TASKS,
-        episodes=6 if config.quick else GenerateConfig.episodes,
-        seed=config.seed,
-        dataset_id=config.dataset_id,
-    )
+    gen = config.generation()
 
     def demonstrations() -> dict:
         generated = ours and not _dataset_matches(config.dataset_id, gen)
@@ -366,7 +378,7 @@ def _share(x: float | None) -> str:
 
 def _fingerprint(dataset_id: str) -> str | None:
     """A cheap digest of a dataset as stored (its metadata and the size of its data file)."""
-    data = minari.storage.get_dataset_path(dataset_id) / "data"
+    data = dataset_path(dataset_id) / "data"
     try:
         return _digest([(data / "metadata.json").read_text(), (data / "main_data.hdf5").stat().st_size])
     except OSError:

@@ -16,14 +16,19 @@ import contextlib
 import io
 from collections.abc import Callable
 
-from skills.parallel import exit_with_parent
+
+def import_robotics_quietly() -> None:
+    """Import gymnasium-robotics with its notice kept out of stderr."""
+    with contextlib.redirect_stderr(io.StringIO()):
+        import gymnasium_robotics  # noqa: F401
 
 
 def start_worker() -> None:
     """A worker's initializer: end with the parent, import gymnasium-robotics quietly."""
+    from skills.parallel import exit_with_parent
+
     exit_with_parent()
-    with contextlib.redirect_stderr(io.StringIO()):
-        import gymnasium_robotics  # noqa: F401
+    import_robotics_quietly()
 
 
 class QuietFactory:

@@ -23,7 +23,7 @@ import shutil
 import uuid
 import zipfile
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import fields
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -145,20 +145,20 @@ def check_writable(
     if force:
         return
     if not out.is_dir() or out.is_symlink():
-        raise error(f"{out}: exists and is not a folder; give a new path, or --force to replace it")
+        raise error(f"{out}: exists and is not a folder; give a new path, or remove it")
     entries = sorted(p.name for p in out.iterdir() if not _WRITE_IN_PROGRESS.fullmatch(p.name))
     if not entries:
         return
     if marker not in entries:
         raise error(
             f"{out}: holds {_listing(entries)} but no {marker}, so it is not a {kind} and will not be "
-            f"replaced; give a new path, an empty folder or an existing {kind} folder (or --force)"
+            f"replaced; give a new path, an empty folder or an existing {kind} folder"
         )
     foreign = sorted(set(entries) - contents) if contents is not None else []
     if foreign:
         raise error(
             f"{out}: a {kind}, but it also holds {_listing(foreign)}, which a {kind} never has; "
-            "move them out, or give another path (or --force)"
+            "move them out, or give another path"
         )
 
 
@@ -191,17 +191,23 @@ def exclusive(out: Path, error: type[ValueError] = SavedFileError, reentrant: bo
     the same path, in any process, gets `error` at once instead of silently discarding the
     first one's work. Re-entrant within a process (a write inside a write of the same path),
     unless `reentrant` is False (two open recordings of one file in one process); a killed
-    holder's lock is free again."""
+    holder's lock is free again. Missing folders above `out` are made, and removed again if
+    the write left them empty."""
     out = Path(out).resolve()
     if out in _held_locks:
         if not reentrant:
             raise error(f"{out}: this process is writing it already; write elsewhere")
         yield
         return
-    out.parent.mkdir(parents=True, exist_ok=True)
     lock = _beside(out, "lock")
+    made = [p for p in (out.parent, *out.parent.parents) if not p.exists()]  # removed if left empty
     while True:
-        handle = open(lock, "a")  # noqa: SIM115 - held open for the whole write
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            handle = open(lock, "a")  # noqa: SIM115 - held open for the whole write
+        except OSError as problem:
+            remove_empty(made)
+            raise OSError(f"{out}: cannot write there ({problem.strerror or problem})") from None
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -220,6 +226,14 @@ def exclusive(out: Path, error: type[ValueError] = SavedFileError, reentrant: bo
         _held_locks.discard(out)
         lock.unlink(missing_ok=True)
         handle.close()
+        remove_empty(made)
+
+
+def remove_empty(folders: list[Path]) -> None:
+    """Remove those of `folders` (deepest first) that are empty: made for a write that wrote nothing."""
+    for folder in folders:
+        with suppress(OSError):
+            folder.rmdir()
 
 
 def recover(out: Path) -> None:

@@ -46,6 +46,38 @@ def test_usage_errors_exit_2_before_any_work(argv, message, capsys):
     assert exit_.value.code == 2 and message in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["generate", "--seed", "-1"], "argument --seed: must be at least 0, got -1"),
+        (["generate", "--seed", "4000000000"], "argument --seed: must be an integer in [0, 997800]"),
+        (["generate", "--episodes", "100000000000"], "--episodes: must be an integer in [1, 249500]"),
+        (["generate", "--action-noise", "nan"], "argument --action-noise: must be a finite number >= 0.0"),
+        (["generate", "--perturb-start", "100000"], "--perturb-start: must be an integer in [0, 799]"),
+        (["run", "--seed", "18446744073709551616"], "argument --seed: must be an integer in [0, 997800]"),
+        (["run", "--address", "host:6379"], "an address is for the ray back end, not the local one"),
+        (["discover", "--seed", "-3"], "argument --seed: must be at least 0"),
+        (["play", "MKSH", "--perturb-start", "800"], "--perturb-start: must be an integer in [0, 799]"),
+        (["play", "MKSH", "--seed", "-1"], "argument --seed: must be at least 0"),
+        (["play", "MKSH", "--url", "rerun+http://127.0.0.1:9/proxy"], "--url is the viewer to --connect to"),
+        (["compose", "kettle", "--connect", "--url", "ftp://x"], "argument --url: 'ftp://x' is not a rerun"),
+    ],
+)
+def test_settings_a_config_refuses_are_usage_errors_named_by_their_option(
+    argv, message, tmp_path, monkeypatch, capsys
+):
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "datasets"))
+    monkeypatch.chdir(tmp_path)
+    try:
+        code = main(argv)
+    except SystemExit as exit_:
+        code = exit_.code
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err
+    assert err.splitlines()[-1].startswith(f"loki {argv[0]}: error: ") and message in err.splitlines()[-1]
+    assert not list(tmp_path.iterdir()), "a usage error wrote something"
+
+
 def test_a_failing_command_exits_1_with_one_line_and_a_traceback_on_request(minari_root, capsys, monkeypatch):
     assert main(["discover", "--dataset-id", "loki/none-v0", "--quiet"]) == 1
     err = capsys.readouterr().err
@@ -57,6 +89,17 @@ def test_a_failing_command_exits_1_with_one_line_and_a_traceback_on_request(mina
     monkeypatch.setenv("LOKI_DEBUG", "1")
     with pytest.raises(DatasetError):
         main(["discover", "--dataset-id", "loki/none-v0", "--quiet"])
+
+
+@pytest.mark.parametrize("command", [["generate", "--task", "kettle"], ["discover"], ["view"]])
+def test_a_datasets_folder_that_is_a_file_is_named(command, tmp_path, monkeypatch, capsys):
+    (tmp_path / "datasets").write_text("not a folder")
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "datasets"))
+    monkeypatch.chdir(tmp_path)
+    assert main([*command, "--quiet"] if command[0] != "view" else command) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "datasets folder" in err and "(MINARI_DATASETS_PATH)" in err
+    assert "it is a file" in err and sorted(p.name for p in tmp_path.iterdir()) == ["datasets"]
 
 
 def test_generate_writes_a_dataset_and_replaces_it_only_with_force(minari_root, capsys):
@@ -96,7 +139,7 @@ def test_play_compose_and_view(tiny_discovery, discovery_dataset, tmp_path, caps
     assert "episode seed 0: done" in capsys.readouterr().out
     assert main(["play", "MKSH", "--library", library]) == 1
     assert "`loki compose` plays any order" in capsys.readouterr().err
-    recording = tmp_path / "compose.rrd"
+    recording = tmp_path / "new" / "compose.rrd"  # --save makes its folder, as --out does
     assert main(["compose", task, "--library", library, "--save", str(recording)]) == 0
     assert recording.stat().st_size > 0 and f"rerun {recording}" in capsys.readouterr().out
     out = tmp_path / "view.rrd"
@@ -117,7 +160,7 @@ def test_connect_to_no_viewer_is_refused_before_playing(tiny_library, capsys):
     play = ["compose", "light switch", "--library", str(tiny_library.path), "--connect", "--url", url]
     assert main(play) == 1
     assert f"no rerun viewer listens at {url}" in capsys.readouterr().err
-    assert main([*play[:-1], "ftp://nowhere"]) == 1
+    assert main([*play[:-1], "ftp://nowhere"]) == 2  # a usage error
     assert "is not a rerun viewer address" in capsys.readouterr().err
 
 

@@ -73,6 +73,15 @@ def test_a_second_recording_of_one_file_is_refused_and_the_first_stays_whole(tin
     again.close()
 
 
+def test_a_recording_needs_its_folder_to_exist_and_a_place_it_can_write(tiny_library, tmp_path):
+    missing = tmp_path / "no" / "such" / "x.rrd"
+    with pytest.raises(ValueError, match=r"x.rrd: the folder .*/no/such does not exist; make it first"):
+        SkillEnv(tiny_library, tasks_to_complete=TASK, rerun=str(missing))
+    assert not (tmp_path / "no").exists()
+    with pytest.raises(OSError, match=r"/proc/x.rrd: cannot write there"):
+        SkillEnv(tiny_library, tasks_to_complete=TASK, rerun="/proc/x.rrd")
+
+
 def test_a_recording_the_disk_could_not_take_is_named_and_not_kept(tiny_library, tmp_path, monkeypatch):
     import rerun as rr
 

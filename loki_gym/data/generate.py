@@ -39,7 +39,7 @@ from tqdm.auto import tqdm
 
 from loki_gym.backends import Backend
 from loki_gym.checks import check_counts
-from loki_gym.data.load import DatasetError, check_dataset_id
+from loki_gym.data.load import DatasetError, check_dataset_id, dataset_path
 from loki_gym.data.truth import completion_matrix
 from loki_gym.defaults import (
     DEFAULT_DATASET_ID,
@@ -95,14 +95,17 @@ class GenerateConfig:
         check_dataset_id(self.dataset_id)
         for subtasks in map(parse_task, self.tasks):
             check_feasible(subtasks)
-        check_counts(episodes=(self.episodes, 1), max_attempts=(self.max_attempts, 1))
-        span = SEED_STRIDE * (len(self.tasks) - 1) + self.episodes * self.max_attempts
+        check_counts(episodes=(self.episodes, 1), max_attempts=(self.max_attempts, 1, EVAL_SEED_BASE))
+        room = EVAL_SEED_BASE - SEED_STRIDE * (len(self.tasks) - 1)  # reset seeds the last task may take
         try:
+            check_counts(episodes=(self.episodes, 1, max(1, room // self.max_attempts)))
+            span = SEED_STRIDE * (len(self.tasks) - 1) + self.episodes * self.max_attempts
             check_counts(seed=(self.seed, 0, EVAL_SEED_BASE - span))
         except ValueError as error:
             raise ValueError(
-                f"{error}: every reset seed the attempts may take (the seed to the seed + {span}) "
-                f"stays below the evaluation seeds, {EVAL_SEED_BASE} and up"
+                f"{error}: every reset seed the attempts may take stays below the evaluation seeds, "
+                f"{EVAL_SEED_BASE} and up ({self.max_attempts} attempts an episode, tasks "
+                f"{SEED_STRIDE} seeds apart)"
             ) from None
 
 
@@ -181,7 +184,7 @@ def generate(
     is built in a hidden folder beside the datasets and moved into place at the end.
     """
     config = config or GenerateConfig()
-    final = minari.storage.get_dataset_path() / config.dataset_id
+    final = dataset_path(config.dataset_id)
     with exclusive(final, DatasetError):  # a second writer of this id is refused at once
         recover(final)
         check_space(final, DatasetError, need=config.episodes * len(config.tasks) * 2**20)

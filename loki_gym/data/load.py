@@ -7,11 +7,13 @@ returned here: ask `load_truth` for it explicitly.
 
 from __future__ import annotations
 
+import os
 import re
 from collections import Counter
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 
 import minari
 import numpy as np
@@ -39,6 +41,20 @@ def check_dataset_id(dataset_id: str) -> str:
     return dataset_id
 
 
+def dataset_path(dataset_id: str = "") -> Path:
+    """Where Minari keeps `dataset_id` (the datasets folder for ""): Minari's own answer,
+    with a DatasetError naming MINARI_DATASETS_PATH when that folder cannot be made."""
+    try:
+        return minari.storage.get_dataset_path(dataset_id)
+    except OSError as problem:
+        root = os.environ.get("MINARI_DATASETS_PATH", "~/.minari/datasets")
+        why = "it is a file" if Path(root).expanduser().is_file() else (problem.strerror or str(problem))
+        raise DatasetError(
+            f"the datasets folder {root} (MINARI_DATASETS_PATH) cannot be used: {why}; "
+            "point MINARI_DATASETS_PATH at a folder"
+        ) from None
+
+
 @contextmanager
 def _reading(dataset_id: str) -> Iterator[None]:
     """Turn h5py's and Minari's errors on an unreadable dataset into one naming its files."""
@@ -47,7 +63,7 @@ def _reading(dataset_id: str) -> Iterator[None]:
     except DatasetError:
         raise
     except (OSError, KeyError, ValueError, RuntimeError, TypeError) as problem:
-        path = minari.storage.get_dataset_path(dataset_id)
+        path = dataset_path(dataset_id)
         raise DatasetError(
             f"dataset {dataset_id!r} at {path} cannot be read ({type(problem).__name__}: {problem}); "
             "it may be truncated or written by another tool: make it again with `loki generate` "
@@ -95,11 +111,11 @@ class Trajectory:
 
 def open_dataset(dataset_id: str) -> minari.MinariDataset:
     """Load a Minari dataset and check it is a FrankaKitchen one, with errors that name it."""
-    path = minari.storage.get_dataset_path(check_dataset_id(dataset_id))
+    path = dataset_path(check_dataset_id(dataset_id))
     if not (path / "data").exists():
         local = ", ".join(sorted(minari.list_local_datasets())) or "none"
         raise DatasetError(
-            f"no Minari dataset {dataset_id!r} under {minari.storage.get_dataset_path()} "
+            f"no Minari dataset {dataset_id!r} under {dataset_path()} "
             f"(MINARI_DATASETS_PATH); local datasets: {local}. Make one with `loki generate`, "
             f"or `minari download D4RL/kitchen/mixed-v2` for the human demonstrations."
         )

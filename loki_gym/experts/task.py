@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from loki_gym.checks import check_amounts, check_counts
-from loki_gym.defaults import EXPERT_ACTION_NOISE
+from loki_gym.defaults import EPISODE_STEPS, EXPERT_ACTION_NOISE
 from loki_gym.experts import (
     bottom_burner,
     hinge_cabinet,
@@ -64,7 +64,7 @@ class DemoConfig:
     """Std of Gaussian noise on the arm part of every recorded and executed action."""
     perturb_actions: float = 0.0
     """Std of extra noise on the *executed* action only; the recorded action stays clean."""
-    max_steps: int = 800
+    max_steps: int = EPISODE_STEPS
     """Hard cap on an episode's length."""
 
     def __post_init__(self) -> None:

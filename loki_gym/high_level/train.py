@@ -25,7 +25,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from loki_gym.checks import check_amounts, check_counts
+from loki_gym.checks import as_option, check_amounts, check_counts
 from loki_gym.data.generate import EVAL_SEED_BASE
 from loki_gym.envs.skill_env import DEFAULT_LIBRARY
 from loki_gym.high_level.policy import MAX_LAYERS, MAX_UNITS, valid_net_arch
@@ -288,12 +288,12 @@ def main() -> None:
     try:
         config = TrainConfig(**args)
     except ValueError as problem:
-        parser.error(str(problem))
+        parser.error(as_option(str(problem), args))
     try:
         with clean_stop(parser.prog):
             result = train(config, out)
-    except SavedFileError as problem:
-        raise SystemExit(f"error: {problem}") from None
+    except (SavedFileError, OSError) as problem:
+        raise SystemExit(f"{parser.prog}: error: {problem}") from None
     print(
         f"held-out tasks: all four {result['final']['all']:.0%}, subtasks {result['final']['subtasks']:.2f} "
         f"after {config.skill_steps} skill steps in {result['seconds']:.0f} s; wrote {out}"

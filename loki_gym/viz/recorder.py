@@ -246,4 +246,6 @@ def check_recording_path(target: str | os.PathLike) -> Path:
         raise ValueError(f"rerun target must be a path ending in .rrd or 'viewer', got {str(target)!r}")
     if path.is_dir():
         raise ValueError(f"{path}: is a folder; give a file path ending in .rrd")
+    if not path.resolve().parent.is_dir():
+        raise ValueError(f"{path}: the folder {path.resolve().parent} does not exist; make it first")
     return path.resolve()
