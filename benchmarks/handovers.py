@@ -62,7 +62,7 @@ def summary(matrix: dict, who: str) -> str:
 
 
 def main() -> None:
-    from loki_gym.cli import add_backend_options, backend_from_options
+    from loki_gym.commands.options import add_backend, backend_from_options
     from loki_gym.composition import handover_matrix
     from loki_gym.envs.skill_env import DEFAULT_LIBRARY
     from loki_gym.players import worker_pool
@@ -81,7 +81,7 @@ def main() -> None:
         action="store_true",
         help="skills only: the experts' ceiling depends on the starts, not the library",
     )
-    add_backend_options(parser)
+    add_backend(parser)
     args = parser.parse_args()
     print(f"machine: {machine()}")
     library = SkillLibrary.load(args.library)

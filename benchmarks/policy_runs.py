@@ -26,7 +26,7 @@ from _machine import machine, shown_path, write_record  # noqa: E402
 
 
 def main() -> None:
-    from loki_gym.cli import add_backend_options, backend_from_options
+    from loki_gym.commands.options import add_backend, backend_from_options
     from loki_gym.composition import DRAW_SEED, draw_orders, unseen_orders
     from loki_gym.data.generate import evaluation_seeds
     from loki_gym.envs.skill_env import DEFAULT_LIBRARY
@@ -41,7 +41,7 @@ def main() -> None:
     parser.add_argument("--orders", type=int, default=20, help="random unseen orders (default 20)")
     parser.add_argument("--episodes", type=int, default=3, help="episodes per order (default 3)")
     parser.add_argument("--out", default="out/policy_runs", help="folder for the record policy_runs.json")
-    add_backend_options(parser)
+    add_backend(parser)
     args = parser.parse_args()
     print(f"machine: {machine()}")
     started = time.perf_counter()

@@ -35,7 +35,7 @@ NAMES = {"paper": "the paper's execution (one-step policy, no approach)", "flat_
 
 
 def main() -> None:
-    from loki_gym.cli import add_backend_options, backend_from_options
+    from loki_gym.commands.options import add_backend, backend_from_options
     from loki_gym.composition import DRAW_SEED, REFERENCE_PLAYERS, random_orders
     from loki_gym.envs.skill_env import DEFAULT_LIBRARY
     from loki_gym.players import worker_pool
@@ -59,7 +59,7 @@ def main() -> None:
         action="store_true",
         help="skills only: the experts' ceiling depends on the starts, not the library",
     )
-    add_backend_options(parser)
+    add_backend(parser)
     args = parser.parse_args()
     print(f"machine: {machine()}")
     library = SkillLibrary.load(args.library)

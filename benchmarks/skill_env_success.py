@@ -30,7 +30,7 @@ from _machine import machine, shown_path, write_record  # noqa: E402
 def main() -> None:
     # Imported here, not at the top: the worker processes re-import this script.
     from loki_gym import evaluate
-    from loki_gym.cli import add_backend_options, backend_from_options
+    from loki_gym.commands.options import add_backend, backend_from_options
     from loki_gym.envs.skill_env import DEFAULT_LIBRARY, Approach
     from loki_gym.players import worker_pool
     from skills.library import SkillLibrary
@@ -56,7 +56,7 @@ def main() -> None:
         "--orders", nargs="*", default=[], help="orders to compose as well (random_orders.py draws them)"
     )
     parser.add_argument("--out", default="out/skill_env_success", help="folder for the record")
-    add_backend_options(parser)
+    add_backend(parser)
     args = parser.parse_args()
     print(f"machine: {machine()}")
     library = SkillLibrary.load(args.library)

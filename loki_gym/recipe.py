@@ -8,7 +8,7 @@ never silently reuses a stale stage.
     from loki_gym.recipe import KITCHEN
     model = KITCHEN.discovery(seed=0)        # a SkillDiscovery with the kitchen's settings
     KITCHEN.hierarchy()                      # stage 3's HierarchyConfig
-    python -m loki_gym.recipe                # the recipe's departures from the toolkit's defaults
+    loki recipe                              # the recipe's departures from the toolkit's defaults
 """
 
 from __future__ import annotations
@@ -196,7 +196,3 @@ def _show(value) -> str:
     if isinstance(value, list) and len(value) > 3 and value == list(range(value[0], value[-1] + 1)):
         return f"dims {value[0]}-{value[-1]}"
     return f"`{value!r}`"
-
-
-if __name__ == "__main__":
-    print(deviations_table())

@@ -13,12 +13,11 @@ runs than the skill's best group (`MARGIN`) are marked unusable as approach goal
 It runs the learned skills in the simulator, so it is an interactive step: figures of a
 library verified this way are reported apart from those of the offline pipeline.
 
-    python -m loki_gym.verify LIBRARY OUT [--episodes 6]
+    loki verify LIBRARY OUT [--episodes 6]
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 
 import numpy as np
@@ -108,20 +107,3 @@ def verify_initiation(library: SkillLibrary, episodes: int = 6, perturb: int = 8
         }
     }
     return dataclasses.replace(library, initiation=verified, metadata=metadata, path=None)
-
-
-def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("library", help="skill-library folder to verify")
-    parser.add_argument("out", help="folder for the verified copy (new, empty or a library)")
-    parser.add_argument("--episodes", type=int, default=6, help="runs per group of starts (default 6)")
-    args = parser.parse_args()
-    library = SkillLibrary.load(args.library)
-    verified = verify_initiation(library, args.episodes)
-    print(f"wrote {verified.save(args.out)}")
-
-
-if __name__ == "__main__":
-    main()

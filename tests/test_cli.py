@@ -61,6 +61,9 @@ def test_usage_errors_exit_2_before_any_work(argv, message, capsys):
         (["play", "MKSH", "--seed", "-1"], "argument --seed: must be at least 0"),
         (["play", "MKSH", "--url", "rerun+http://127.0.0.1:9/proxy"], "--url is the viewer to --connect to"),
         (["compose", "kettle", "--connect", "--url", "ftp://x"], "argument --url: 'ftp://x' is not a rerun"),
+        (["train", "--learning-rate", "-1"], "--learning-rate: must be a finite number in (0.0, 1.0]"),
+        (["train", "--held-out", "35"], "argument --held-out: must be an integer number of tasks in [1, 34]"),
+        (["train", "--net-arch", "0"], "argument --net-arch: must be 1 to 8 layer sizes"),
     ],
 )
 def test_settings_a_config_refuses_are_usage_errors_named_by_their_option(
@@ -221,6 +224,17 @@ def test_the_rerun_flags_are_rerun_s_own():
     expected = vars(theirs.parse_args(flags))
     ours = vars(build_parser().parse_args(["play", "MKSH", *flags]))
     assert {k: ours[k] for k in expected} == expected
+
+
+def test_loki_is_the_one_command_line():
+    """Every entry point is a `loki` subcommand: no module of the package has one of its own."""
+    package = Path(__file__).resolve().parent.parent / "loki_gym"
+    own = [
+        str(path.relative_to(package))
+        for path in package.rglob("*.py")
+        if 'if __name__ == "__main__"' in path.read_text() and path.name not in ("cli.py", "__main__.py")
+    ]
+    assert not own, f"{own} have a command line of their own"
 
 
 def test_the_reference_page_documents_every_option():

@@ -79,10 +79,19 @@ def test_quick_run_report_agrees_and_resumes(discovery_dataset, tmp_path, capsys
 
     from loki_gym.cli import main
 
-    argv = ["run", "--dataset", discovery_dataset, "--quick", "--episodes", "1", "--out", str(out), "--quiet"]
-    assert main(argv) == 0  # the old spelling of --dataset-id still works
+    argv = [
+        "run",
+        "--dataset-id",
+        discovery_dataset,
+        "--quick",
+        "--episodes",
+        "1",
+        "--out",
+        str(out),
+        "--quiet",
+    ]
+    assert main(argv) == 0
     captured = capsys.readouterr()
-    assert "loki: --dataset is now --dataset-id" in captured.err
     assert (
         f"report {report_dir / 'report.md'}" in captured.out
         and "reused (inputs unchanged; it took" in captured.out

@@ -1,6 +1,6 @@
 """One high-level policy for every task: DQN over the skills, semi-MDP discounted.
 
-    python -m loki_gym.high_level.train [--skill-steps 1500] [--out out/high_level]
+    loki train [--skill-steps 1500] [--out out/high_level]
 
 Training episodes draw their task (four subtasks) from the training tasks (`split_tasks`: a
 seeded draw of ten of the 35 is held out, never trained on); the observation's mask says
@@ -13,26 +13,22 @@ writes the policy (`policy/`, loadable without unpickling), the learning curve
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
 import tempfile
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict
 from functools import partial
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
-from loki_gym.checks import as_option, check_amounts, check_counts
 from loki_gym.data.generate import EVAL_SEED_BASE
 from loki_gym.envs.skill_env import DEFAULT_LIBRARY
-from loki_gym.high_level.policy import MAX_LAYERS, MAX_UNITS, valid_net_arch
-from loki_gym.high_level.tasks import TaskSampler, split_tasks, task_sets
-from loki_gym.kitchen import EPISODE_STEPS
+from loki_gym.high_level.config import TrainConfig
+from loki_gym.high_level.tasks import TaskSampler, split_tasks
 from loki_gym.players import MAX_SKILLS, fan_out, worker_pool
-from loki_gym.stopping import clean_stop
 from skills.saving import SavedFileError, claim, write_folder
 
 #: Evaluation seeds of the held-out tasks: past those the closed-loop benchmarks use.
@@ -40,61 +36,6 @@ EVAL_SEEDS = EVAL_SEED_BASE + 700_000
 #: What the output folder holds; `curve.json` (the results) marks it as one.
 MARKER = "curve.json"
 OUTPUTS = {"policy", MARKER, "curve.png", "curve.rrd"}
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Every setting of one training run."""
-
-    library: str | None = None
-    """Skill-library folder (default: the shipped one)."""
-    skill_steps: int = 1_500
-    """Training budget in skill steps (decisions), all envs together."""
-    n_envs: int = 2
-    seed: int = 0
-    held_out: int = 10
-    """Tasks held out from training (drawn with `split_seed`)."""
-    split_seed: int = 0
-    perturb_start: int = 8
-    gamma: float = 0.995
-    """Discount of one low-level step; a skill step of k steps is discounted by gamma^k."""
-    learning_rate: float = 5e-4
-    buffer_size: int = 50_000
-    learning_starts: int = 200
-    gradient_steps: int = 2
-    """Gradient steps after every step of the envs (the kitchen, not the learner, is the cost)."""
-    batch_size: int = 64
-    target_update_interval: int = 250
-    exploration_fraction: float = 0.3
-    exploration_final_eps: float = 0.05
-    net_arch: tuple[int, ...] = (256, 256)
-    eval_every: int = 250
-    eval_episodes: int = 2
-    """Episodes per held-out task at each evaluation (20 at the end)."""
-    final_eval_episodes: int = 20
-
-    def __post_init__(self) -> None:
-        zero_or_more, bounded = ("seed", "split_seed"), ("held_out", "perturb_start")
-        check_counts(
-            **{
-                f"TrainConfig.{f.name}": (getattr(self, f.name), 0 if f.name in zero_or_more else 1)
-                for f in fields(self)
-                if f.type == "int" and f.name not in bounded
-            }
-        )
-        n_tasks = len(task_sets())
-        check_counts("tasks", **{"TrainConfig.held_out": (self.held_out, 1, n_tasks - 1)})
-        check_counts(
-            "random actions", **{"TrainConfig.perturb_start": (self.perturb_start, 0, EPISODE_STEPS - 1)}
-        )
-        positive = ("gamma", "learning_rate", "exploration_fraction")
-        check_amounts(above=True, **{f"TrainConfig.{n}": (getattr(self, n), 0.0, 1.0) for n in positive})
-        check_amounts(**{"TrainConfig.exploration_final_eps": (self.exploration_final_eps, 0.0, 1.0)})
-        if not self.net_arch or not valid_net_arch(self.net_arch):
-            raise ValueError(
-                f"TrainConfig.net_arch must be 1 to {MAX_LAYERS} layer sizes, integers in [1, {MAX_UNITS}], "
-                f"got {self.net_arch!r}"
-            )
 
 
 def make_env(config: TrainConfig, tasks, rank: int = 0) -> gym.Env:
@@ -269,36 +210,3 @@ def log_curve(curve: list[dict], path: Path) -> None:
         rec.log("held_out/subtasks", rr.Scalars(c["subtasks"]))
     rec.flush()
     rec.disconnect()
-
-
-def main() -> None:
-    parser = argparse.ArgumentParser(
-        prog="python -m loki_gym.high_level.train",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    for f in fields(TrainConfig):
-        flag = "--" + f.name.replace("_", "-")
-        if f.type in ("int", "float", "str | None"):
-            kind = {"int": int, "float": float, "str | None": str}[f.type]
-            parser.add_argument(flag, type=kind, default=f.default)
-    parser.add_argument("--out", default="out/high_level")
-    args = vars(parser.parse_args())
-    out = args.pop("out")
-    try:
-        config = TrainConfig(**args)
-    except ValueError as problem:
-        parser.error(as_option(str(problem), args))
-    try:
-        with clean_stop(parser.prog):
-            result = train(config, out)
-    except (SavedFileError, OSError) as problem:
-        raise SystemExit(f"{parser.prog}: error: {problem}") from None
-    print(
-        f"held-out tasks: all four {result['final']['all']:.0%}, subtasks {result['final']['subtasks']:.2f} "
-        f"after {config.skill_steps} skill steps in {result['seconds']:.0f} s; wrote {out}"
-    )
-
-
-if __name__ == "__main__":
-    main()

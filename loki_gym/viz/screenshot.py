@@ -1,6 +1,6 @@
 """A screenshot of a rerun recording as rerun's own web viewer draws it, in headless Chromium.
 
-    python -m loki_gym.viz.screenshot out/play.rrd docs/img/viewer_play.png
+    loki screenshot out/play.rrd docs/img/viewer_play.png
 
 Serves the recording with the `rerun` CLI (`--serve-web`), opens the viewer in Chromium
 (headless, software WebGL: no GPU or display needed), waits for it to draw and saves a PNG
@@ -11,7 +11,6 @@ has loaded and captures a blank page). Needs a `chromium` on the PATH and `webso
 
 from __future__ import annotations
 
-import argparse
 import base64
 import contextlib
 import json
@@ -136,19 +135,3 @@ def screenshot(recording: str | Path, out: str | Path, wait: float = 45.0, size=
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(process.pid, signal.SIGKILL)
             process.wait()
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("recording", help="a .rrd file")
-    parser.add_argument("out", help="the PNG to write")
-    parser.add_argument(
-        "--wait", type=float, default=45.0, help="seconds to let the viewer draw (default 45)"
-    )
-    args = parser.parse_args(argv)
-    print(f"wrote {screenshot(args.recording, args.out, args.wait)}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,0 +1,87 @@
+"""Where a command's rerun recording goes: rerun's own script flags, as its examples take them."""
+
+from __future__ import annotations
+
+import argparse
+import socket
+from pathlib import Path
+
+from loki_gym.commands.options import UsageError
+
+#: Where rerun's viewer listens by default (`rr.connect_grpc`'s default).
+VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
+
+
+def add_rerun(parser: argparse.ArgumentParser, save_help: str) -> None:
+    """rerun's standard script flags (those of `rr.script_add_args`, which would import rerun
+    for `--help`); a recording is made when one of them is given."""
+    group = parser.add_argument_group("rerun", "where the recording goes (rerun's script flags)")
+    group.add_argument("--save", metavar="FILE.rrd", help=save_help)
+    group.add_argument("--connect", action="store_true", help="log to a running viewer (at --url)")
+    group.add_argument("--url", help="the viewer to --connect to (default: rerun's own)")
+    group.add_argument("--serve", action="store_true", help="serve it and open rerun's web viewer")
+    group.add_argument("--stdout", action="store_true", help="log to standard output, for `rerun -`")
+    group.add_argument("--headless", action="store_true", help="no viewer of its own (the default here)")
+
+
+def check_rerun(args: argparse.Namespace) -> None:
+    """The usage errors of the rerun flags, before any work."""
+    if getattr(args, "url", None):
+        if not args.connect:
+            raise UsageError("--url is the viewer to --connect to; give --connect too")
+        viewer_address(args.url)
+
+
+def recording(args: argparse.Namespace):
+    """What the rerun flags ask for: a .rrd path (written whole), a `RecordingStream`, or None.
+    The folder of `--save` is made, as every command's `--out` is (`args.made_folders`: what
+    to remove again if the command fails)."""
+    if args.connect or args.serve or args.stdout:
+        import rerun as rr
+
+        from loki_gym.viz.recorder import APP_ID
+
+        if args.connect:
+            _check_viewer(args.url or VIEWER_URL)
+        args.headless = True  # `rr.script_setup` spawns a viewer only without an output
+        return rr.script_setup(args, APP_ID)
+    if args.save and Path(args.save).suffix == ".rrd":
+        folder = Path(args.save).resolve().parent
+        args.made_folders = [p for p in (folder, *folder.parents) if not p.exists()]
+        folder.mkdir(parents=True, exist_ok=True)
+    return args.save
+
+
+def viewer_address(url: str) -> tuple[str, int]:
+    """The host and port of a rerun viewer's address (a UsageError if it is not one)."""
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(url.removeprefix("rerun+"))
+    try:
+        host, port = parts.hostname, parts.port or 9876
+    except ValueError:
+        host = port = None
+    if parts.scheme not in ("http", "https") or not host:
+        raise UsageError(f"argument --url: {url!r} is not a rerun viewer address, such as {VIEWER_URL}")
+    return host, port
+
+
+def _check_viewer(url: str) -> None:
+    """Refuse `--connect` to a viewer that does not listen: rerun would wait for it forever."""
+    host, port = viewer_address(url)
+    try:
+        socket.create_connection((host, port), timeout=3).close()
+    except OSError as error:
+        raise ValueError(
+            f"no rerun viewer listens at {url} ({error.strerror or error}): start one with `rerun`, "
+            "or use --save FILE.rrd or --serve"
+        ) from None
+
+
+def teardown(args: argparse.Namespace) -> None:
+    """Keep serving a `--serve` recording until Ctrl-C; say where a saved one is."""
+    if args.serve:
+        import rerun as rr
+
+        print("serving the recording to the web viewer; Ctrl-C to stop")
+        rr.script_teardown(args)

@@ -1,0 +1,27 @@
+"""`loki verify LIBRARY OUT`: a copy of a library whose starts were each tried in closed loop."""
+
+from __future__ import annotations
+
+import argparse
+
+from loki_gym.commands import options
+
+HELP = "try each skill's demonstrated starts in closed loop; keep those that work (a library copy)"
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    parser = sub.add_parser("verify", help=HELP, description=HELP)
+    parser.add_argument("library", help="skill-library folder to verify")
+    parser.add_argument("out", help="folder for the verified copy (new, empty or a library)")
+    parser.add_argument(
+        "--episodes", type=options.count(1), default=6, help="runs per group of starts (default 6)"
+    )
+    return parser
+
+
+def main(args: argparse.Namespace) -> None:
+    from loki_gym.verify import verify_initiation
+    from skills.library import SkillLibrary
+
+    verified = verify_initiation(SkillLibrary.load(args.library), args.episodes)
+    print(f"wrote {verified.save(args.out)}")
