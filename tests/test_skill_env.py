@@ -45,8 +45,9 @@ def test_step_reports_the_skill_and_caps_it(env):
     env.reset(seed=1)
     obs, reward, terminated, truncated, info = env.step(0)
     assert info["skill"] == 0 and info["skill_name"] == env.unwrapped.skill_names[0]
-    assert 1 <= info["low_level_steps"] - info["approach_steps"] <= 15
-    assert info["ended_by"] in {"beta", "cap", "episode end"}
+    ran = info["low_level_steps"] - info["approach_steps"]
+    assert 1 <= ran <= 15
+    assert info["ended_by"] == ("cap" if ran == 15 else "beta")  # the episode is far from its end
     assert isinstance(reward, float) and isinstance(info["completed"], list)
 
 
@@ -63,10 +64,10 @@ def test_beta_never_firing_ends_at_the_cap(tiny_library):
 def test_effect_share_is_the_normalised_move_over_the_skills_mean_move(tiny_library):
     rng = np.random.default_rng(0)
     start, now = rng.normal(size=(2, 59))
-    for k in range(tiny_library.n_skills):
+    with_effects = [k for k in range(tiny_library.n_skills) if (tiny_library.effects[k] > 0).any()]
+    assert with_effects, "no skill of the library moves anything of its own"
+    for k in with_effects:
         own = tiny_library.effects[k] > 0
-        if not own.any():
-            continue
         moved = np.abs(tiny_library.state(now)[0] - tiny_library.state(start)[0])[own].sum()
         expected = moved / tiny_library.effects[k][own].sum()
         assert tiny_library.effect_share(start, now, k) == pytest.approx(expected, rel=1e-5)
@@ -122,9 +123,9 @@ def test_programs_map_names_and_play(env, tiny_library):
         canonical_program(u, "XYZ")
     with pytest.raises(ValueError, match="valid"):
         compose_program(u, ["fridge"])
-    named = [n for n in u.skill_names if not n.startswith("skill ")]
-    if named:
-        assert compose_program(u, named[:1]) == [u.skill_id(named[0])]
+    named = [n for n in u.skill_names if n in SUBTASKS]  # "light switch (2)" is a second skill
+    assert named, f"the library names none of its skills after a subtask: {u.skill_names}"
+    assert compose_program(u, named[::-1]) == [u.skill_names.index(n) for n in named[::-1]]
     result = play(env, u.canonical_sequences[task], seed=0)
     assert len(result.skills) >= 1 and result.low_level_steps > 0
 
