@@ -81,6 +81,12 @@ class RunConfig:
         if self.dataset_id in (DEFAULT_DATASET_ID, QUICK_DATASET_ID):
             self.generation()  # checks the seed of the demonstrations it would make
 
+    def discovery(self):
+        """The `loki discover` settings of the run's library."""
+        from loki_gym.discovery import DiscoverConfig
+
+        return DiscoverConfig(dataset_id=self.dataset_id, seed=self.seed)
+
     def generation(self) -> GenerateConfig:
         """The demonstrations the run makes when its dataset is one of ours and missing."""
         return GenerateConfig(
@@ -120,6 +126,22 @@ class Stages:
 
     def __init__(self, out: Path):
         self.dir = out / "stages"
+        self.seconds: dict[str, float] = {}
+        """Each stage's time (a reused stage's from when it ran)."""
+
+    def run(self, name: str, inputs: dict, work: Callable[[], dict], still_there=None) -> dict:
+        """`work()`'s result, or the stamped one when `inputs` (and its output) are unchanged."""
+        t = time.perf_counter()
+        cached = self.done(name, inputs, still_there)
+        if cached is not None:
+            self.seconds[name] = cached.get("seconds", 0.0)
+            print(f"[{name}] reused (inputs unchanged; it took {self.seconds[name]:.0f} s)")
+            return cached["result"]
+        result = work()
+        self.seconds[name] = time.perf_counter() - t
+        self.finish(name, inputs, result, self.seconds[name])
+        print(f"[{name}] done in {self.seconds[name]:.0f} s")
+        return result
 
     def done(self, name: str, inputs: dict, still_there: Callable[[dict], bool] | None = None) -> dict | None:
         stamp = self.dir / f"{name}.json"
@@ -165,22 +187,34 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
     config = config.effective()
     out = Path(config.out)
     stages = Stages(out)
-    timings: dict[str, float] = {}
+    data, trajectories = _demonstrations(stages, config, progress)
+    lib_info, output = _skill_library(stages, config, data, out / "discovery", progress)
+    # what the later stages read: the split, the recipe and every file's SHA-256 (not timings)
+    manifest_digest = _digest({k: v for k, v in output.manifest.items() if k != "seconds"})
+    results = _evaluation(stages, config, output, trajectories, manifest_digest, progress)
+    loop = _closed_loop(stages, config, output.library(), manifest_digest, progress)
 
-    def stage(name: str, inputs: dict, work, still_there=None):
-        t = time.perf_counter()
-        cached = stages.done(name, inputs, still_there)
-        if cached is not None:
-            timings[name] = cached.get("seconds", 0.0)
-            print(f"[{name}] reused (inputs unchanged; it took {timings[name]:.0f} s)")
-            return cached["result"]
-        result = work()
-        timings[name] = time.perf_counter() - t
-        stages.finish(name, inputs, result, timings[name])
-        print(f"[{name}] done in {timings[name]:.0f} s")
-        return result
+    from loki_gym.report import write_report
 
-    # 1. demonstrations -------------------------------------------------------------------
+    everything = {
+        "config": asdict(config),
+        "command": _command(),
+        "versions": _versions(),
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+        "data": data,
+        "library": lib_info | {"path": str(output.library_path.resolve())},
+        "evaluation": results,
+        "closed_loop": loop,
+        "paper": PAPER,
+        "stage_seconds": stages.seconds,
+    }
+    everything["wall_seconds"] = time.perf_counter() - started
+    write_report(everything, out, out / "discovery", config.dataset_id, trajectories)
+    return everything
+
+
+def _demonstrations(stages: Stages, config: RunConfig, progress: bool) -> tuple[dict, list]:
+    """Stage 1: the dataset (ours made when missing or different), and its trajectories."""
     ours = config.dataset_id in (DEFAULT_DATASET_ID, QUICK_DATASET_ID)  # made here when missing
     gen = config.generation()
 
@@ -196,7 +230,7 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
             ) from None
         return {"generated": generated, "episodes": int(n), "fingerprint": _fingerprint(config.dataset_id)}
 
-    data = stage(
+    data = stages.run(
         "demonstrations",
         {"dataset": config.dataset_id, "gen": asdict(gen) if ours else None},
         demonstrations,
@@ -209,19 +243,15 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
         "steps": int(sum(len(x) for x in trajectories)),
     }
     print(f"[demonstrations] {config.dataset_id}: {len(trajectories)} episodes, {data['steps']} steps")
+    return data, trajectories
 
-    # 2. skill library ----------------------------------------------------------------------
-    from loki_gym.discovery import (
-        CHECKED_FILES,
-        DiscoverConfig,
-        DiscoveryOutput,
-        discover,
-        split_episodes,
-    )
+
+def _skill_library(stages: Stages, config: RunConfig, data: dict, discovery_dir: Path, progress: bool):
+    """Stage 2: `loki discover` on the dataset (the library and its references)."""
+    from loki_gym.discovery import CHECKED_FILES, DiscoveryOutput, discover
     from loki_gym.recipe import KITCHEN, QUICK
 
-    discovery_dir = out / "discovery"
-    discover_config = DiscoverConfig(dataset_id=config.dataset_id, seed=config.seed)
+    discover_config = config.discovery()
     recipe = QUICK if config.quick else KITCHEN
 
     def build_library() -> dict:
@@ -247,21 +277,23 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
             return False
 
     stamp = {"data": data, "discover": asdict(discover_config), "recipe": recipe.to_dict()}
-    lib_info = stage("library", stamp, build_library, library_still_there)
+    lib_info = stages.run("library", stamp, build_library, library_still_there)
     output = DiscoveryOutput.open(discovery_dir, config.dataset_id)
-    library, references = output.library(), output.references()
-    library_dir = output.library_path
+    library = output.library()
     print(f"[library] {library.n_skills} skills: {', '.join(library.skill_names)}")
+    return lib_info, output
 
-    # 3. evaluation on held-out trajectories -----------------------------------------------
+
+def _evaluation(stages: Stages, config: RunConfig, output, trajectories: list, digest: str, progress: bool):
+    """Stage 3: the held-out trajectories scored (segmentation, termination, policies, names)."""
     from loki_gym import evaluate
+    from loki_gym.discovery import split_episodes
 
-    # what the later stages read: the split, the recipe and every file's SHA-256 (not timings)
-    manifest_digest = _digest({k: v for k, v in output.manifest.items() if k != "seconds"})
+    library, references = output.library(), output.references()
 
     def evaluation() -> dict:
         truth = load_truth(config.dataset_id)
-        train, test = split_episodes(trajectories, discover_config.test_fraction, config.seed)
+        train, test = split_episodes(trajectories, config.discovery().test_fraction, config.seed)
         stored = evaluate.load_segmentations(output)
         segs = [stored[t.episode_id] for t in test]
         parts = {
@@ -281,7 +313,7 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
             out[name] = work()
         return out | {"held_out": len(test), "trained_on": len(train)}
 
-    results = stage("evaluation", {"library": manifest_digest}, evaluation)
+    results = stages.run("evaluation", {"library": digest}, evaluation)
     loki = results["segmentation"]["rows"]["LOKI (stages 1-2)"]
     print(
         f"[evaluation] boundary F1@10 {loki['f1_10']:.3f}, accuracy {loki['accuracy']:.3f}, "
@@ -289,9 +321,12 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
         f"LOKI-O action MSE {results['policies']['table']['LOKI-O']['average'][0]:.2f}e-3, "
         f"names {results['names']['agree']}/{results['names']['of']}"
     )
+    return results
 
-    # 4. closed loop ------------------------------------------------------------------------
-    from loki_gym import composition
+
+def _closed_loop(stages: Stages, config: RunConfig, library, digest: str, progress: bool) -> dict:
+    """Stage 4: canonical playback per task, the hand-over matrix and random unseen orders."""
+    from loki_gym import composition, evaluate
     from loki_gym.players import worker_pool
 
     n_cells = len(composition.handover_cells([n for n in SUBTASKS if n in library.skill_names]))
@@ -300,47 +335,39 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
     # the same starts is the composition benchmarks', not the main job's).
     n_runs = config.episodes * len(library.tasks) + config.composition_episodes * (n_cells + config.orders)
     bar = tqdm(total=n_runs, desc="closed loop", unit="ep", disable=not progress)
+    shared = {"on_episode": bar.update, "experts": False}
 
     def closed_loop() -> dict:
         with worker_pool(backend=config.backend) as pool:  # its processes start once for the stage
             result = evaluate.closed_loop(
-                library,
-                config.episodes,
-                config.perturb_start,
-                on_episode=bar.update,
-                pool=pool,
+                library, config.episodes, config.perturb_start, on_episode=bar.update, pool=pool
             )
             return result | {
                 "handovers": composition.handover_matrix(
                     library,
                     config.composition_episodes,
                     config.perturb_start,
-                    on_episode=bar.update,
                     n_cells=config.handover_cells,
                     pool=pool,
-                    experts=False,
+                    **shared,
                 ),
                 "random_orders": composition.random_orders(
                     library,
                     config.orders,
                     config.composition_episodes,
                     config.perturb_start,
-                    on_episode=bar.update,
                     pool=pool,
-                    experts=False,
+                    **shared,
                 ),
             }
 
-    loop = stage(
-        "closed_loop",
-        {
-            "library": manifest_digest,
-            "episodes": config.episodes,
-            "composition": [config.composition_episodes, config.orders, config.handover_cells],
-            "perturb": config.perturb_start,
-        },
-        closed_loop,
-    )
+    inputs = {
+        "library": digest,
+        "episodes": config.episodes,
+        "composition": [config.composition_episodes, config.orders, config.handover_cells],
+        "perturb": config.perturb_start,
+    }
+    loop = stages.run("closed_loop", inputs, closed_loop)
     bar.close()
     for name, row in loop["rows"].items():
         if "all" in row:
@@ -351,25 +378,7 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
         f"{orders['orders']} random unseen orders: mean all-four {_share(orders['mean'])}, "
         f"{orders['at_least_80']} at or above 80% (the kitchen's count {_share(orders.get('kitchen_mean'))})"
     )
-
-    # 5. report -----------------------------------------------------------------------------
-    from loki_gym.report import write_report
-
-    everything = {
-        "config": asdict(config),
-        "command": _command(),
-        "versions": _versions(),
-        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
-        "data": data,
-        "library": lib_info | {"path": str(library_dir.resolve())},
-        "evaluation": results,
-        "closed_loop": loop,
-        "paper": PAPER,
-        "stage_seconds": timings,
-    }
-    everything["wall_seconds"] = time.perf_counter() - started
-    write_report(everything, out, discovery_dir, config.dataset_id, trajectories)
-    return everything
+    return loop
 
 
 def _share(x: float | None) -> str:
