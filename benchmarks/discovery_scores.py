@@ -29,9 +29,10 @@ from loki_gym.discovery import split_episodes
 from loki_gym.kitchen import ROBOT_FEATURES
 from loki_gym.recipe import KITCHEN
 from skills.ablations import WithoutMacro, WithoutMicro
+from skills.align import step_skills
 from skills.baselines import FixedChunkBaseline, PeltBaseline
 from skills.macro import EVQVAESegmenter
-from skills.metrics import boundary_scores, canonical_correct, hungarian_accuracy, step_labels
+from skills.metrics import boundary_scores, canonical_correct, hungarian_accuracy
 
 
 def true_labels(truth, n):
@@ -75,7 +76,7 @@ def evaluate(dataset_id: str, seed: int) -> tuple[float, float, int]:
     fit_s = time.perf_counter() - start
     segs = [loki.segment(t.observations, t.actions, t.task) for t in test]
     acc, _ = hungarian_accuracy(
-        [step_labels(s.boundaries, s.skills, len(t)) for s, t in zip(segs, test, strict=True)], true_l
+        [step_skills(s.boundaries, s.skills, len(t)) for s, t in zip(segs, test, strict=True)], true_l
     )
     orders = {t.task: truth[t.episode_id].subtasks for t in trajectories}
     canon = canonical_correct(loki.canonical_sequences_, orders)
@@ -94,7 +95,7 @@ def evaluate(dataset_id: str, seed: int) -> tuple[float, float, int]:
     paper = KITCHEN.discovery(seed, refiner=KITCHEN.paper_refiner(seed)).fit(obs, act, tasks)
     paper_segs = [paper.segment(t.observations, t.actions, t.task) for t in test]
     paper_acc, _ = hungarian_accuracy(
-        [step_labels(s.boundaries, s.skills, len(t)) for s, t in zip(paper_segs, test, strict=True)], true_l
+        [step_skills(s.boundaries, s.skills, len(t)) for s, t in zip(paper_segs, test, strict=True)], true_l
     )
     paper_canon = canonical_correct(paper.canonical_sequences_, orders)
     row(
@@ -115,7 +116,7 @@ def evaluate(dataset_id: str, seed: int) -> tuple[float, float, int]:
         ablation.fit(obs, act, tasks)
         ab_segs = [ablation.segment(t.observations, t.actions, t.task) for t in test]
         ab_acc, _ = hungarian_accuracy(
-            [step_labels(s.boundaries, s.skills, len(t)) for s, t in zip(ab_segs, test, strict=True)], true_l
+            [step_skills(s.boundaries, s.skills, len(t)) for s, t in zip(ab_segs, test, strict=True)], true_l
         )
         ab_canon = canonical_correct(ablation.canonical_sequences_, orders)
         row(
@@ -131,7 +132,7 @@ def evaluate(dataset_id: str, seed: int) -> tuple[float, float, int]:
     chunks = FixedChunkBaseline(random_state=seed).fit(obs, act, tasks)
     chunk_out = [chunks.segment(t.observations, t.actions) for t in test]
     chunk_acc, _ = hungarian_accuracy(
-        [step_labels(b, s, len(t)) for (b, s), t in zip(chunk_out, test, strict=True)], true_l
+        [step_skills(b, s, len(t)) for (b, s), t in zip(chunk_out, test, strict=True)], true_l
     )
     row("fixed chunks H=10 + K-means", [b for b, _ in chunk_out], true_b, chunk_acc)
     vq = EVQVAESegmenter(enforce=False, encoder_features=ROBOT_FEATURES, random_state=seed).fit(

@@ -21,12 +21,11 @@ from loki_gym.envs.programs import compose_program
 from loki_gym.envs.skill_env import DEFAULT_APPROACH, Approach
 from loki_gym.kitchen import ROBOT_FEATURES, parse_task
 from loki_gym.players import fan_out, worker_pool
-from skills.align import edges
+from skills.align import edges, step_skills
 from skills.baselines import FixedChunkBaseline, PeltBaseline
 from skills.execution import first_stop
-from skills.hierarchy import step_skills
 from skills.macro import EVQVAESegmenter
-from skills.metrics import boundary_scores, canonical_correct, hungarian_accuracy, step_labels
+from skills.metrics import boundary_scores, canonical_correct, hungarian_accuracy
 from skills.parallel import fit_all
 from skills.primitives import FixedHorizonPrimitives, SkillDynamicsPrimitives
 
@@ -85,7 +84,7 @@ def segmentation_scores(
     true_b = [truth[t.episode_id].boundaries() for t in test]
     true_l = [_true_labels(truth[t.episode_id], len(t)) for t in test]
     acc, _ = hungarian_accuracy(
-        [step_labels(s.boundaries, s.skills, len(t)) for s, t in zip(segs, test, strict=True)], true_l
+        [step_skills(s.boundaries, s.skills, len(t)) for s, t in zip(segs, test, strict=True)], true_l
     )
     orders = {t.task: truth[t.episode_id].subtasks for t in [*train, *test]}
     canon = canonical_correct(library.canonical_sequences, orders)
@@ -102,7 +101,7 @@ def segmentation_scores(
     chunks = FixedChunkBaseline(random_state=seed).fit(obs, act, tasks)
     chunk_out = [chunks.segment(t.observations, t.actions) for t in test]
     chunk_acc, _ = hungarian_accuracy(
-        [step_labels(b, s, len(t)) for (b, s), t in zip(chunk_out, test, strict=True)], true_l
+        [step_skills(b, s, len(t)) for (b, s), t in zip(chunk_out, test, strict=True)], true_l
     )
     rows["fixed chunks H=10 + K-means"] = _boundary_row([b for b, _ in chunk_out], true_b, chunk_acc)
     vq_settings = {} if vq_epochs is None else {"epochs": vq_epochs}

@@ -19,6 +19,14 @@ def edges(boundaries: Sequence[int], n_steps: int) -> list[tuple[int, int]]:
     return [(a, b) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
 
 
+def step_skills(boundaries: Sequence[int], skills: Sequence[int], n_steps: int) -> np.ndarray:
+    """(n_steps,) skill id of every step, from the segments' starts and their skill ids."""
+    out = np.empty(n_steps, dtype=int)
+    for (a, b), k in zip(edges(boundaries, n_steps), skills, strict=True):
+        out[a:b] = k
+    return out
+
+
 def segment_embeddings(embeddings: np.ndarray, boundaries: Sequence[int]) -> np.ndarray:
     """(n_segments, d) mean per-step embedding of each segment."""
     return np.stack([embeddings[a:b].mean(axis=0) for a, b in edges(boundaries, len(embeddings))])

@@ -14,7 +14,7 @@ from functools import partial
 
 import numpy as np
 
-from skills.align import edges
+from skills.align import edges, step_skills
 from skills.features import ActionPositions, TransitionScaler
 from skills.initiation import InitiationSets
 from skills.parallel import fit_all
@@ -40,14 +40,6 @@ class HierarchyConfig:
 #: A world dimension belongs to a skill when the skill moves it by at least this share of the
 #: most it moves any world dimension.
 OWN_SHARE = 0.25
-
-
-def step_skills(boundaries: Sequence[int], skills: Sequence[int], n_steps: int) -> np.ndarray:
-    """(n_steps,) skill id of every step."""
-    out = np.empty(n_steps, dtype=int)
-    for (a, b), k in zip(edges(boundaries, n_steps), skills, strict=True):
-        out[a:b] = k
-    return out
 
 
 def skill_effects(

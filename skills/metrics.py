@@ -41,15 +41,6 @@ def boundary_scores(
     return BoundaryScore(precision, recall, f1, tolerance)
 
 
-def step_labels(boundaries: Sequence[int], skills: Sequence[int], n_steps: int) -> np.ndarray:
-    """(n_steps,) skill id at each step from segment starts and per-segment ids."""
-    out = np.empty(n_steps, dtype=int)
-    cuts = [0, *boundaries, n_steps]
-    for (a, b), s in zip(zip(cuts[:-1], cuts[1:], strict=True), skills, strict=True):
-        out[a:b] = s
-    return out
-
-
 def hungarian_accuracy(pred: Sequence[np.ndarray], true: Sequence[np.ndarray]) -> tuple[float, dict]:
     """Per-step accuracy after the one-to-one matching of predicted ids to true labels that
     maximises agreement. Returns the accuracy and the matching {pred id: true label}."""

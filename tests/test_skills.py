@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from skills.ablations import WithoutMacro, WithoutMicro
-from skills.align import canonical_sequence, collapse, edit_distance, force_align, merge_short
+from skills.align import canonical_sequence, collapse, edit_distance, force_align, merge_short, step_skills
 from skills.discovery import SkillDiscovery
 from skills.effects import allowed_splits, displacement, effect_groups, noise_threshold
 from skills.macro import EVQVAESegmenter, change_points
-from skills.metrics import boundary_scores, canonical_correct, hungarian_accuracy, step_labels
+from skills.metrics import boundary_scores, canonical_correct, hungarian_accuracy
 from skills.micro import SequenceVAESegmenter
 from skills.refiners import EffectRefiner, KMeansRefiner
 from tests.helpers import synthetic
@@ -96,7 +96,7 @@ def test_metrics_on_hand_made_cases():
     score = boundary_scores([[10, 50, 90]], [[12, 60]], tolerance=4)
     assert (score.precision, score.recall) == (pytest.approx(1 / 3), 0.5)
     assert boundary_scores([[10, 11]], [[10]], tolerance=4).precision == 0.5  # one match per truth
-    labels = step_labels([3], [7, 9], 6)
+    labels = step_skills([3], [7, 9], 6)
     assert labels.tolist() == [7, 7, 7, 9, 9, 9]
     acc, match = hungarian_accuracy([labels], [np.array(list("aaabbb"))])
     assert acc == 1.0 and match == {7: "a", 9: "b"}

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from skills.align import step_skills
 from skills.features import ActionPositions, TransitionScaler
 from skills.hierarchy import (
     HierarchyConfig,
@@ -18,7 +19,6 @@ from skills.hierarchy import (
     skill_effects,
     skill_embeddings,
     skill_inputs,
-    step_skills,
 )
 from skills.library import SkillLibrary
 from skills.naming import name_skills
