@@ -67,8 +67,24 @@ STRICT_RULE = (
 
 
 def markdown(r: dict) -> str:
+    """The report, a section after another, from `loki run`'s results."""
     ev, loop, paper = r["evaluation"], r["closed_loop"], r["paper"]
-    lines = [
+    sections = (
+        _header(r),
+        _segmentation(ev),
+        _termination(ev, paper),
+        _action_table(ev, paper),
+        _skill_names(ev),
+        _closed_loop(loop),
+        _composition(loop["handovers"], loop["random_orders"]),
+        _figures_and_reproduce(r),
+    )
+    return "\n".join(line for section in sections for line in section)
+
+
+def _header(r: dict) -> list[str]:
+    ev = r["evaluation"]
+    return [
         "# LOKI on the Franka kitchen: run report",
         "",
         f"Command `{r['command']}`, seed {r['config']['seed']}, quick: {r['config']['quick']}; "
@@ -84,6 +100,11 @@ def markdown(r: dict) -> str:
         + ", ".join(f"{t}: {n}" for t, n in r["data"]["tasks"].items())
         + f". Fitted on {ev['trained_on']}, evaluated on {ev['held_out']} held-out episodes.",
         "",
+    ]
+
+
+def _segmentation(ev: dict) -> list[str]:
+    lines = [
         "## Segmentation against the ground truth (held-out episodes)",
         "",
         "| method | F1 +-4 | P +-10 | R +-10 | F1 +-10 | per-step accuracy |",
@@ -96,10 +117,11 @@ def markdown(r: dict) -> str:
             f"{row['f1_10']:.3f} | {acc} |"
         )
     canon = ev["segmentation"]["canonical_correct"]
-    lines += [
-        "",
-        f"Canonical sequences right: {sum(canon.values())} of {len(canon)} ({canon}).",
-        "",
+    return [*lines, "", f"Canonical sequences right: {sum(canon.values())} of {len(canon)} ({canon}).", ""]
+
+
+def _termination(ev: dict, paper: dict) -> list[str]:
+    return [
         "## Termination",
         "",
         f"beta fires within +-4 steps of the segment end: {_pct(ev['termination']['discovered_ends'])} of "
@@ -107,9 +129,12 @@ def markdown(r: dict) -> str:
         f"{_pct(ev['termination']['true_ends'])} of {ev['termination']['true_n']} true subtask ends. "
         f"Paper: {_pct(paper['termination_accuracy'])}.",
         "",
-        "## Table I: one-step action MSE on held-out episodes (x 1e-3, mean +- std over steps)",
-        "",
     ]
+
+
+def _action_table(ev: dict, paper: dict) -> list[str]:
+    """Table I: one-step action MSE of each policy, beside the paper's averages."""
+    lines = ["## Table I: one-step action MSE on held-out episodes (x 1e-3, mean +- std over steps)", ""]
     table = ev["policies"]["table"]
     tasks = [k for k in next(iter(table.values())) if k != "average"]
     lines += ["| method | " + " | ".join([*tasks, "average", "paper average"]) + " |"]
@@ -136,10 +161,11 @@ def markdown(r: dict) -> str:
             + ") train at the policy's length, as long as the library's own training: "
             "`python benchmarks/stage3_scores.py` measures them beside LOKI-O."
         )
-    lines += [
-        "",
-        " ".join(compared),
-        "",
+    return [*lines, "", " ".join(compared), ""]
+
+
+def _skill_names(ev: dict) -> list[str]:
+    lines = [
         "## Skill names",
         "",
         "| id | name | majority true subtask | agrees |",
@@ -147,10 +173,12 @@ def markdown(r: dict) -> str:
     ]
     for s in ev["names"]["skills"]:
         lines.append(f"| {s['id']} | {s['name']} | {s['true_majority']} | {'yes' if s['agrees'] else 'no'} |")
-    lines += [
-        "",
-        f"{ev['names']['agree']} of {ev['names']['of']} agree.",
-        "",
+    return [*lines, "", f"{ev['names']['agree']} of {ev['names']['of']} agree.", ""]
+
+
+def _closed_loop(loop: dict) -> list[str]:
+    """Canonical playback per task, strict and the kitchen's count, and each skill's own success."""
+    lines = [
         f"## Closed loop ({loop['episodes']} episodes per row, perturbed starts of {loop['perturb_start']} "
         f"random actions, seeds from {loop['seeds_from']})",
         "",
@@ -171,8 +199,12 @@ def markdown(r: dict) -> str:
     lines += ["", "Each skill's own success (its named subtask within the threshold when it ended):", ""]
     for name, s in loop["skills"].items():
         lines.append(f"- {name}: {_pct(s['success'])} of {s['executions']} executions")
-    hand, orders = loop["handovers"], loop["random_orders"]
-    lines += ["", "## Composition", ""]
+    return lines
+
+
+def _composition(hand: dict, orders: dict) -> list[str]:
+    """The hand-over matrix's summary and the random unseen orders, each order a row."""
+    lines = ["", "## Composition", ""]
     ceiling = (
         "with the scripted experts on the same starts"
         if "experts" in hand
@@ -220,7 +252,11 @@ def markdown(r: dict) -> str:
             f"| {', '.join(row['order'])} | {_pct(row['skills_all'])} |{expert} "
             f"{_pct(row.get('skills_kitchen_all'))} |"
         )
-    lines += [
+    return lines
+
+
+def _figures_and_reproduce(r: dict) -> list[str]:
+    return [
         "",
         "## Figures and recording",
         "",
@@ -239,4 +275,3 @@ def markdown(r: dict) -> str:
         f"delete `{r['config']['out']}/stages` to redo them).",
         "",
     ]
-    return "\n".join(lines)
