@@ -90,37 +90,17 @@ def train(config: TrainConfig, out: str | Path, progress: bool = True) -> dict:
 
 
 def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
-    from stable_baselines3 import DQN
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
     from loki_gym.high_level.policy import HighLevelPolicy
-    from loki_gym.high_level.semi_mdp import SemiMDPReplayBuffer
     from skills.library import SkillLibrary
 
     library = SkillLibrary.load(config.library or DEFAULT_LIBRARY)
     train_tasks, held_out = split_tasks(config.held_out, config.split_seed)
     envs = SubprocVecEnv([partial(make_env, config, train_tasks, i) for i in range(config.n_envs)], "spawn")
     envs.seed(config.seed)
-    model = DQN(
-        "MlpPolicy",
-        envs,
-        learning_rate=config.learning_rate,
-        buffer_size=config.buffer_size,
-        learning_starts=config.learning_starts,
-        train_freq=1,
-        gradient_steps=config.gradient_steps,
-        batch_size=config.batch_size,
-        target_update_interval=config.target_update_interval,
-        exploration_fraction=config.exploration_fraction,
-        exploration_final_eps=config.exploration_final_eps,
-        replay_buffer_class=SemiMDPReplayBuffer,
-        replay_buffer_kwargs={"gamma": config.gamma},
-        policy_kwargs={"net_arch": list(config.net_arch)},
-        seed=config.seed,
-        verbose=0,
-    )
-    model.set_logger(silent_logger())
+    model = _dqn(config, envs)
     curve: list[dict] = []
     started = time.perf_counter()
     scratch = Path(tempfile.mkdtemp(prefix="loki-policy-"))  # the policy the evaluations read
@@ -186,16 +166,50 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
         "low_level_steps": low_level_steps[0],
     }
 
+    _write(out, policy, result)
+    return result
+
+
+def _dqn(config: TrainConfig, envs):
+    """SB3's DQN with the semi-MDP replay buffer (a skill step of k low-level steps is
+    discounted by gamma^k), set as `config` says."""
+    from stable_baselines3 import DQN
+
+    from loki_gym.high_level.semi_mdp import SemiMDPReplayBuffer
+
+    model = DQN(
+        "MlpPolicy",
+        envs,
+        learning_rate=config.learning_rate,
+        buffer_size=config.buffer_size,
+        learning_starts=config.learning_starts,
+        train_freq=1,
+        gradient_steps=config.gradient_steps,
+        batch_size=config.batch_size,
+        target_update_interval=config.target_update_interval,
+        exploration_fraction=config.exploration_fraction,
+        exploration_final_eps=config.exploration_final_eps,
+        replay_buffer_class=SemiMDPReplayBuffer,
+        replay_buffer_kwargs={"gamma": config.gamma},
+        policy_kwargs={"net_arch": list(config.net_arch)},
+        seed=config.seed,
+        verbose=0,
+    )
+    model.set_logger(silent_logger())
+    return model
+
+
+def _write(out: Path, policy, result: dict) -> None:
+    """The output folder, whole: the policy, the results and the learning curve."""
     from loki_gym.viz.figures import learning_curves
 
     def build(staging: Path) -> None:
         policy.save(staging / "policy")
         (staging / MARKER).write_text(json.dumps(result, indent=1))
-        learning_curves({f"seed {config.seed}": curve}, staging / "curve.png")
-        log_curve(curve, staging / "curve.rrd")
+        learning_curves({f"seed {result['config']['seed']}": result["curve"]}, staging / "curve.png")
+        log_curve(result["curve"], staging / "curve.rrd")
 
     write_folder(out, build, MARKER, "high-level training output", SavedFileError, OUTPUTS)
-    return result
 
 
 def log_curve(curve: list[dict], path: Path) -> None:
