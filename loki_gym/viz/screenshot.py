@@ -54,8 +54,6 @@ def _wait_for(url: str, seconds: float) -> str:
 def screenshot(recording: str | Path, out: str | Path, wait: float = 45.0, size=(1600, 1000)) -> Path:
     """Open `recording` in rerun's web viewer in headless Chromium, wait `wait` seconds for it to
     draw, and write the PNG to `out` (written whole)."""
-    import websocket
-
     from skills.saving import staged_file
 
     browser = find_browser()
@@ -66,72 +64,78 @@ def screenshot(recording: str | Path, out: str | Path, wait: float = 45.0, size=
     recording = Path(recording).resolve()
     if not recording.is_file():
         raise ValueError(f"{recording}: no such recording")
-    rerun = Path(sys.executable).with_name("rerun")
     web, grpc, devtools = _free_port(), _free_port(), _free_port()
+    profile = tempfile.mkdtemp(prefix="loki-chromium-")
     processes = []
     try:
-        processes.append(
-            subprocess.Popen(
-                [
-                    str(rerun),
-                    "--serve-web",
-                    "--web-viewer-port",
-                    str(web),
-                    "--port",
-                    str(grpc),
-                    str(recording),
-                ],
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL,
-                start_new_session=True,  # the `rerun` wrapper starts the viewer's binary: end both
-            )
-        )
+        processes.append(_serve(recording, web, grpc))
         _wait_for(f"http://127.0.0.1:{web}/", 60)
-        profile = tempfile.mkdtemp(prefix="loki-chromium-")
-        processes.append(
-            subprocess.Popen(
-                [
-                    browser,
-                    "--headless=new",
-                    "--no-sandbox",
-                    "--enable-unsafe-swiftshader",
-                    "--use-angle=swiftshader",
-                    f"--window-size={size[0]},{size[1]}",
-                    f"--remote-debugging-port={devtools}",
-                    f"--user-data-dir={profile}",
-                    "about:blank",
-                ],
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL,
-                start_new_session=True,
-            )
-        )
-        pages = json.loads(_wait_for(f"http://127.0.0.1:{devtools}/json", 60))
-        page = next(p for p in pages if p.get("type") == "page")
-        ws = websocket.create_connection(page["webSocketDebuggerUrl"], timeout=120, suppress_origin=True)
+        processes.append(_headless(browser, size, devtools, profile))
         source = f"rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy"
-        calls = iter(range(1, 1_000_000))
-
-        def call(method: str, **params) -> dict:
-            ident = next(calls)
-            ws.send(json.dumps({"id": ident, "method": method, "params": params}))
-            while True:
-                message = json.loads(ws.recv())
-                if message.get("id") == ident:
-                    return message.get("result", {})
-
-        call("Page.navigate", url=f"http://127.0.0.1:{web}/?url={source}&renderer=webgl")
-        time.sleep(wait)
-        png = base64.b64decode(call("Page.captureScreenshot", format="png")["data"])
-        ws.close()
+        png = _capture(devtools, f"http://127.0.0.1:{web}/?url={source}&renderer=webgl", wait)
         out = Path(out)
         out.parent.mkdir(parents=True, exist_ok=True)
         with staged_file(out) as staging:
             staging.write_bytes(png)
-        shutil.rmtree(profile, ignore_errors=True)
         return out.resolve()
     finally:
         for process in processes:  # each leads its own process group: end it with its children
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(process.pid, signal.SIGKILL)
             process.wait()
+        shutil.rmtree(profile, ignore_errors=True)
+
+
+def _serve(recording: Path, web: int, grpc: int) -> subprocess.Popen:
+    """rerun serving `recording` to its web viewer on port `web`."""
+    rerun = Path(sys.executable).with_name("rerun")
+    command = [str(rerun), "--serve-web", "--web-viewer-port", str(web), "--port", str(grpc), str(recording)]
+    return subprocess.Popen(
+        command,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,  # the `rerun` wrapper starts the viewer's binary: end both
+    )
+
+
+def _headless(browser: str, size, devtools: int, profile: str) -> subprocess.Popen:
+    """Headless Chromium drawing WebGL in software, driven through DevTools on `devtools`."""
+    command = [
+        browser,
+        "--headless=new",
+        "--no-sandbox",
+        "--enable-unsafe-swiftshader",
+        "--use-angle=swiftshader",
+        f"--window-size={size[0]},{size[1]}",
+        f"--remote-debugging-port={devtools}",
+        f"--user-data-dir={profile}",
+        "about:blank",
+    ]
+    return subprocess.Popen(
+        command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
+
+
+def _capture(devtools: int, url: str, wait: float) -> bytes:
+    """Open `url` in the browser's page, wait `wait` seconds, and return its PNG."""
+    import websocket
+
+    pages = json.loads(_wait_for(f"http://127.0.0.1:{devtools}/json", 60))
+    page = next(p for p in pages if p.get("type") == "page")
+    ws = websocket.create_connection(page["webSocketDebuggerUrl"], timeout=120, suppress_origin=True)
+    calls = iter(range(1, 1_000_000))
+
+    def call(method: str, **params) -> dict:
+        ident = next(calls)
+        ws.send(json.dumps({"id": ident, "method": method, "params": params}))
+        while True:
+            message = json.loads(ws.recv())
+            if message.get("id") == ident:
+                return message.get("result", {})
+
+    try:
+        call("Page.navigate", url=url)
+        time.sleep(wait)
+        return base64.b64decode(call("Page.captureScreenshot", format="png")["data"])
+    finally:
+        ws.close()
