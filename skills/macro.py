@@ -29,6 +29,9 @@ from tqdm.auto import tqdm
 from skills.features import TransitionScaler, check_trajectories
 from skills.nets import EVQVAE, minibatches, training_device
 
+#: The parts of stage 1's loss, as its `history_` names them (per epoch, mean over steps).
+LOSSES = ("loss/recon", "loss/codebook", "loss/commit", "loss/divergence")
+
 
 @dataclass(frozen=True)
 class MacroSegments:
@@ -164,29 +167,14 @@ class EVQVAESegmenter:
         for _ in tqdm(range(self.epochs), desc="stage 1 EVQ-VAE", disable=not self.progress):
             totals = np.zeros(4)
             for b in minibatches(n, self.batch_size, rng, device):
-                z_e = self.model_.encoder(enc[b])
-                allowed = allowed_by_task[task_idx[b]]
-                z_q, _ = self.model_.quantise(z_e, allowed)
-                z_st = z_e + (z_q - z_e).detach()  # straight-through gradient
-                recon = self.model_.decode(z_st, onehot[task_idx[b]], state[b])
-                l_rec = (recon - target[b]).pow(2).sum(dim=1).mean()
-                l_code = (z_e.detach() - z_q).pow(2).sum(dim=1).mean()
-                l_commit = (z_e - z_q.detach()).pow(2).sum(dim=1).mean()
-                l_div = self._divergence_loss()
-                loss = l_rec + l_code + self.commitment * l_commit + self.divergence * l_div
+                loss, parts = self._losses(
+                    enc[b], state[b], target[b], allowed_by_task[task_idx[b]], onehot[task_idx[b]]
+                )
                 optimiser.zero_grad()
                 loss.backward()
                 optimiser.step()
-                totals += np.array([l_rec.item(), l_code.item(), l_commit.item(), l_div.item()]) * len(b)
-            self.history_.append(
-                dict(
-                    zip(
-                        ("loss/recon", "loss/codebook", "loss/commit", "loss/divergence"),
-                        (totals / n).tolist(),
-                        strict=True,
-                    )
-                )
-            )
+                totals += np.array([part.item() for part in parts]) * len(b)
+            self.history_.append(dict(zip(LOSSES, (totals / n).tolist(), strict=True)))
         with torch.no_grad():
             z_e = self.model_.encoder(enc)
             _, idx = self.model_.quantise(z_e, allowed_by_task[task_idx])
@@ -198,6 +186,20 @@ class EVQVAESegmenter:
         entropies = np.concatenate([self.entropy(o, a) for o, a in zip(observations, actions, strict=True)])
         self.threshold_ = _lowest_level_threshold(entropies, n_levels=n_tasks, seed=self.random_state)
         return self
+
+    def _losses(self, enc, state, target, allowed, task) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
+        """A minibatch's loss and its `LOSSES` parts: reconstruction through the quantised
+        code (straight-through gradient), codebook, commitment and the codes' divergence."""
+        z_e = self.model_.encoder(enc)
+        z_q, _ = self.model_.quantise(z_e, allowed)
+        z_st = z_e + (z_q - z_e).detach()  # straight-through gradient
+        recon = self.model_.decode(z_st, task, state)
+        l_rec = (recon - target).pow(2).sum(dim=1).mean()
+        l_code = (z_e.detach() - z_q).pow(2).sum(dim=1).mean()
+        l_commit = (z_e - z_q.detach()).pow(2).sum(dim=1).mean()
+        l_div = self._divergence_loss()
+        loss = l_rec + l_code + self.commitment * l_commit + self.divergence * l_div
+        return loss, (l_rec, l_code, l_commit, l_div)
 
     def _divergence_loss(self) -> torch.Tensor:
         codes = self.model_.codebook
