@@ -27,7 +27,7 @@ from loki_gym.recipe import KITCHEN, Recipe
 from skills import library as library_format
 from skills import references as references_format
 from skills.discovery import SkillDiscovery
-from skills.hierarchy import fit_hierarchy, skill_embeddings
+from skills.hierarchy import SegmentedDemonstrations, fit_hierarchy, skill_embeddings
 from skills.library import SkillLibrary, package_version
 from skills.naming import name_skills
 from skills.references import PolicyReferences
@@ -206,7 +206,7 @@ def make_library(
     embeddings = skill_embeddings(
         [e[:, :latent] for e in model.segment_embeddings_], model.skills_, model.n_skills_
     )
-    parts = fit_hierarchy(
+    segmented = SegmentedDemonstrations(
         observations,
         actions,
         tasks,
@@ -215,13 +215,11 @@ def make_library(
         model.n_skills_,
         embeddings,
         model.scaler_,
-        dataclasses.replace(recipe.hierarchy(), **switches),
-        random_state=config.seed,
-        progress=progress,
         action_positions=KITCHEN_ACTIONS,
         world_features=OBJECT_POSITIONS,
-        n_jobs=n_jobs,
     )
+    stage_3 = dataclasses.replace(recipe.hierarchy(), **switches)
+    parts = fit_hierarchy(segmented, stage_3, random_state=config.seed, progress=progress, n_jobs=n_jobs)
     names = name_skills(observations, model.boundaries_, model.skills_, model.n_skills_, kitchen_segment_name)
     library = SkillLibrary(
         env_id=ENV_ID,

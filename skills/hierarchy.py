@@ -129,33 +129,82 @@ class Hierarchy:
     """LOKI-O as the paper trains it (`HierarchyConfig.paper_policy`)."""
 
 
+@dataclass(frozen=True)
+class SegmentedDemonstrations:
+    """What stage 3 learns from: the demonstrations as arrays, the skills stages 1 and 2
+    found in them, and how to read the observations."""
+
+    observations: Sequence[np.ndarray]
+    """(T_i + 1, D) each trajectory's observations."""
+    actions: Sequence[np.ndarray]
+    """(T_i, A) its actions."""
+    tasks: Sequence[Hashable]
+    """One weak task label per trajectory."""
+    boundaries: Sequence[Sequence[int]]
+    """Each trajectory's segment starts (0 excluded)."""
+    skills: Sequence[Sequence[int]]
+    """One skill id per segment."""
+    n_skills: int
+    embeddings: np.ndarray
+    """(n_skills, d) each skill's embedding (`skill_embeddings`), LOKI-E's condition."""
+    scaler: TransitionScaler
+    """The normalisation stages 1 and 2 used."""
+    action_positions: ActionPositions | None = None
+    """Which actions are positions: every policy then learns its chunks as relative position
+    targets, and each skill's demonstrated start positions are kept (`Hierarchy.initiation`)."""
+    world_features: Sequence[int] | None = None
+    """Raw observation dimensions of the objects: beta of each skill then sees the robot and
+    only the objects it moves (`skill_inputs`), the policies the context `BCConfig` asks for."""
+
+    def __post_init__(self) -> None:
+        n = len(self.observations)
+        counts = {"actions": len(self.actions), "tasks": len(self.tasks), "boundaries": len(self.boundaries)}
+        counts["skills"] = len(self.skills)
+        wrong = {name: c for name, c in counts.items() if c != n}
+        if wrong:
+            raise ValueError(f"{n} trajectories, but {wrong}: one of each per trajectory")
+
+
+def _own_objects(data: SegmentedDemonstrations, states: list[np.ndarray]):
+    """(masks, effects) of the world dimensions each skill moves (None, None without a world)."""
+    if data.world_features is None:
+        return None, None
+    world = data.scaler.kept_index(data.world_features)
+    moves = skill_effects(states, data.boundaries, data.skills, data.n_skills, world)
+    masks = effect_masks(moves, world)
+    return masks, np.where(masks > 0, moves, 0.0)
+
+
+def _contexts(effects: np.ndarray | None, ids: list[np.ndarray], bc: BCConfig):
+    """What the policies' context swap draws from (per step: the dimensions other skills
+    move) and what LOKI-O's skills read (all but those), each None where not asked for."""
+    if effects is None:
+        return None, None
+    others = context_masks(effects)
+    context = [others[i] for i in ids] if bc.context_swap > 0 else None
+    reads = 1.0 - others if bc.mask_context else None  # each skill: all but what other skills move
+    return context, reads
+
+
 def fit_hierarchy(
-    observations: Sequence[np.ndarray],
-    actions: Sequence[np.ndarray],
-    tasks: Sequence[Hashable],
-    boundaries: Sequence[Sequence[int]],
-    skills: Sequence[Sequence[int]],
-    n_skills: int,
-    embeddings: np.ndarray,
-    scaler: TransitionScaler,
+    data: SegmentedDemonstrations,
     config: HierarchyConfig | None = None,
     random_state: int = 0,
     progress: bool = False,
-    action_positions: ActionPositions | None = None,
-    world_features: Sequence[int] | None = None,
     n_jobs: int | None = None,
 ) -> Hierarchy:
-    """Train beta and the policies on discovered segments (normalisation from `scaler`).
+    """Train beta and the policies on discovered segments (normalised by `data.scaler`).
 
-    With `action_positions` every policy learns its chunks as relative position targets
-    and each skill's demonstrated start positions are kept (`Hierarchy.initiation`);
-    with `world_features` (raw observation dimensions of the objects), beta of each skill
-    sees the robot and only the objects it moves (`skill_inputs`): with "after" positives
-    every state from k's end on is "done", so a beta that reads everything also learns what
-    happens to follow k in the demonstrations. The policies read everything, with the
-    objects other skills move swapped in from random steps (`BCConfig.context_swap`), or
-    LOKI-O's skills not reading them at all (`BCConfig.mask_context`).
-    The trainings are independent: `n_jobs` runs them side by side (`skills.parallel`)."""
+    With "after" positives every state from k's end on is "done", so a beta that reads
+    everything also learns what happens to follow k in the demonstrations: with
+    `data.world_features` it reads the robot and its own objects. The policies read
+    everything, with the objects other skills move swapped in from random steps
+    (`BCConfig.context_swap`), or LOKI-O's skills not reading them at all
+    (`BCConfig.mask_context`). The trainings are independent: `n_jobs` runs them side by
+    side (`skills.parallel`)."""
+    observations, actions, tasks, scaler = data.observations, data.actions, data.tasks, data.scaler
+    boundaries, skills, n_skills, embeddings = data.boundaries, data.skills, data.n_skills, data.embeddings
+    action_positions = data.action_positions
     config = config or HierarchyConfig()
     states = [scaler.states(o) for o in observations]
     acts = [scaler.actions(a) for a in actions]
@@ -165,22 +214,10 @@ def fit_hierarchy(
         positions = [action_positions.normalised(o[:-1], scaler) for o in observations]
     ids = [step_skills(b, k, len(a)) for b, k, a in zip(boundaries, skills, actions, strict=True)]
     onehot = np.eye(n_skills, dtype=np.float32)
-    masks = effects = None
-    if world_features is not None:
-        world = scaler.kept_index(world_features)
-        moves = skill_effects(states, boundaries, skills, n_skills, world)
-        masks = effect_masks(moves, world)
-        effects = np.where(masks > 0, moves, 0.0)
+    masks, effects = _own_objects(data, states)
     inner = progress and n_jobs in (None, 1)  # a worker's own bars would interleave
     onehot_ids = [onehot[i] for i in ids]
-    context = None
-    if masks is not None and config.policy.context_swap > 0:
-        others = context_masks(effects)
-        context = [others[i] for i in ids]
-
-    reads = None
-    if effects is not None and config.policy.mask_context:
-        reads = 1.0 - context_masks(effects)  # each skill: all but what other skills move
+    context, reads = _contexts(effects, ids, config.policy)
 
     def policy(
         bc: BCConfig, conditions, desc: str, swap=None, masks=None, seed: int = random_state
@@ -209,12 +246,7 @@ def fit_hierarchy(
         fits["embedding_policy"] = policy(one, [embeddings[i] for i in ids], "LOKI-E policy", context)
     task_list = sorted(set(tasks), key=str)
     if config.flat_bc:
-        task_onehot = np.eye(len(task_list), dtype=np.float32)
-        conds = [
-            np.repeat(task_onehot[[task_list.index(t)]], len(a), axis=0)
-            for t, a in zip(tasks, acts, strict=True)
-        ]
-        fits["flat_bc"] = policy(one, conds, "flat BC")
+        fits["flat_bc"] = policy(one, _task_conditions(tasks, acts, task_list), "flat BC")
     if config.paper_policy:
         paper_config = replace(BCConfig(), epochs=config.policy.epochs)
         fits["paper_policy"] = policy(paper_config, onehot_ids, "LOKI-O, the paper's policy")
@@ -223,18 +255,30 @@ def fit_hierarchy(
     fitted = fit_all(fits, n_jobs, desc="stage 3", progress=progress)
     members = [fitted.pop(f"policy {i}") for i in range(n)]
     fitted["policy"] = ConditionedPolicy.from_members(members, config.policy, random_state)
-    initiation = None
-    if action_positions is not None:
-        initiation = InitiationSets.from_segments(
-            observations, boundaries, skills, n_skills, action_positions.dims
-        )
     return Hierarchy(
         fitted["termination"],
         fitted["policy"],
         fitted.get("embedding_policy"),
         fitted.get("flat_bc"),
         task_list,
-        initiation,
+        _initiation(data),
         effects,
         fitted.get("paper_policy"),
+    )
+
+
+def _task_conditions(tasks: Sequence[Hashable], acts: list[np.ndarray], task_list: list) -> list[np.ndarray]:
+    """Flat BC's condition: every step's task, one-hot."""
+    task_onehot = np.eye(len(task_list), dtype=np.float32)
+    return [
+        np.repeat(task_onehot[[task_list.index(t)]], len(a), axis=0) for t, a in zip(tasks, acts, strict=True)
+    ]
+
+
+def _initiation(data: SegmentedDemonstrations) -> InitiationSets | None:
+    """Each skill's demonstrated start positions, where the actions are positions."""
+    if data.action_positions is None:
+        return None
+    return InitiationSets.from_segments(
+        data.observations, data.boundaries, data.skills, data.n_skills, data.action_positions.dims
     )

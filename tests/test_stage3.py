@@ -14,6 +14,7 @@ from skills.align import step_skills
 from skills.features import ActionPositions, TransitionScaler
 from skills.hierarchy import (
     HierarchyConfig,
+    SegmentedDemonstrations,
     context_masks,
     fit_hierarchy,
     skill_effects,
@@ -85,7 +86,7 @@ def _library(tmp_path):
     scaler = TransitionScaler().fit(obs, act)
     bounds, skills = [[30]] * 6, [[0, 1]] * 6
     emb = skill_embeddings([np.eye(2)] * 6, skills, 2)
-    parts = fit_hierarchy(obs, act, tasks, bounds, skills, 2, emb, scaler, FAST)
+    parts = fit_hierarchy(SegmentedDemonstrations(obs, act, tasks, bounds, skills, 2, emb, scaler), FAST)
     library = SkillLibrary(
         env_id="Test-v0",
         tasks=parts.tasks,
@@ -371,9 +372,10 @@ def test_library_with_action_positions_round_trips(tmp_path):
     moves = ActionPositions(dims=tuple(range(act[0].shape[1])), scale=0.5)
     bounds, skills = [[30]] * 6, [[0, 1]] * 6
     emb = skill_embeddings([np.eye(2)] * 6, skills, 2)
-    parts = fit_hierarchy(
-        obs, act, tasks, bounds, skills, 2, emb, scaler, FAST, action_positions=moves, world_features=[1]
+    data = SegmentedDemonstrations(
+        obs, act, tasks, bounds, skills, 2, emb, scaler, action_positions=moves, world_features=[1]
     )
+    parts = fit_hierarchy(data, FAST)
     assert parts.policy.relative_ and parts.flat_bc.relative_
     library = SkillLibrary(
         env_id="Test-v0",
@@ -421,11 +423,10 @@ def test_skill_inputs_keep_the_robot_and_what_each_skill_moves():
     assert effects[1, 2] == pytest.approx(1.0, abs=0.01) and effects[0, 2] < 0.01
     obs, act, tasks = synthetic(n=2)
     scaler = TransitionScaler().fit(obs, act)
-    parts = fit_hierarchy(obs, act, tasks, [[30]] * 2, [[0, 1]] * 2, 2, np.zeros((2, 2)), scaler, FAST)
+    data = SegmentedDemonstrations(obs, act, tasks, [[30]] * 2, [[0, 1]] * 2, 2, np.zeros((2, 2)), scaler)
+    parts = fit_hierarchy(data, FAST)
     assert parts.termination.input_masks_ is None  # no world named
-    parts = fit_hierarchy(  # beta sees the robot and its own objects
-        obs, act, tasks, [[30]] * 2, [[0, 1]] * 2, 2, np.zeros((2, 2)), scaler, FAST, world_features=[1]
-    )
+    parts = fit_hierarchy(replace(data, world_features=[1]), FAST)  # beta: the robot and its own objects
     assert parts.termination.input_masks_ is not None
 
 
@@ -495,13 +496,13 @@ def test_fit_hierarchy_swaps_context_for_the_skill_policies_only():
     changes LOKI-O and LOKI-E, not flat BC (no skill), and not at all without a world."""
     obs, act, tasks = synthetic(n=2)
     scaler = TransitionScaler().fit(obs, act)
-    args = (obs, act, tasks, [[30]] * 2, [[0, 1]] * 2, 2, np.eye(2), scaler)
+    data = SegmentedDemonstrations(obs, act, tasks, [[30]] * 2, [[0, 1]] * 2, 2, np.eye(2), scaler)
     probe, cond = scaler.states(obs[0][:-1]), np.eye(2)[np.repeat([0, 1], 30)]
 
     def fitted(swap: float, world=(0, 1)):
         policy = BCConfig(epochs=3, hidden=32, context_swap=swap)
         config = HierarchyConfig(termination=FAST.termination, policy=policy)
-        parts = fit_hierarchy(*args, config, world_features=world)
+        parts = fit_hierarchy(replace(data, world_features=world), config)
         return [
             p.act(probe, c)
             for p, c in (
@@ -566,19 +567,10 @@ def test_each_component_restores_itself_from_its_saved_entry():
     scaler = TransitionScaler().fit(obs, act)
     emb = skill_embeddings([np.eye(2)] * 4, [[0, 1]] * 4, 2)
     moves = ActionPositions(dims=(0, 1), scale=0.5)
-    parts = fit_hierarchy(
-        obs,
-        act,
-        tasks,
-        [[30]] * 4,
-        [[0, 1]] * 4,
-        2,
-        emb,
-        scaler,
-        FAST,
-        action_positions=moves,
-        world_features=[1],
+    data = SegmentedDemonstrations(
+        obs, act, tasks, [[30]] * 4, [[0, 1]] * 4, 2, emb, scaler, action_positions=moves, world_features=[1]
     )
+    parts = fit_hierarchy(data, FAST)
     states = scaler.states(obs[0])
     for est in (parts.termination, parts.policy):
         entry, tensors = est.to_saved()
@@ -599,8 +591,8 @@ def test_stage_3_trained_side_by_side_matches_one_after_the_other():
     obs, act, tasks = synthetic(n=4)
     scaler = TransitionScaler().fit(obs, act)
     emb = skill_embeddings([np.eye(2)] * 4, [[0, 1]] * 4, 2)
-    args = (obs, act, tasks, [[30]] * 4, [[0, 1]] * 4, 2, emb, scaler, FAST)
-    here, side_by_side = fit_hierarchy(*args), fit_hierarchy(*args, n_jobs=2)
+    data = SegmentedDemonstrations(obs, act, tasks, [[30]] * 4, [[0, 1]] * 4, 2, emb, scaler)
+    here, side_by_side = fit_hierarchy(data, FAST), fit_hierarchy(data, FAST, n_jobs=2)
     states = scaler.states(obs[0])
     cond = np.eye(2, dtype=np.float32)[[1] * len(states)]
     for a, b in ((here.policy, side_by_side.policy), (here.flat_bc, side_by_side.flat_bc)):
@@ -623,9 +615,10 @@ def test_fit_hierarchy_masks_what_other_skills_move_for_loki_o_only():
     scaler = TransitionScaler().fit(obs, act)
     policy = BCConfig(epochs=2, hidden=16, mask_context=True)
     config = HierarchyConfig(termination=FAST.termination, policy=policy)
-    parts = fit_hierarchy(
-        obs, act, tasks, [[30]] * 2, [[0, 1]] * 2, 2, np.eye(2), scaler, config, world_features=(0, 1)
+    data = SegmentedDemonstrations(
+        obs, act, tasks, [[30]] * 2, [[0, 1]] * 2, 2, np.eye(2), scaler, world_features=(0, 1)
     )
+    parts = fit_hierarchy(data, config)
     np.testing.assert_array_equal(parts.policy.input_masks_, 1 - context_masks(parts.effects))
     world = scaler.kept_index((0, 1))
     assert parts.policy.input_masks_[0, world[1]] == 0 and parts.policy.input_masks_[1, world[0]] == 0
