@@ -189,10 +189,13 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
     stages = Stages(out)
     data, trajectories = _demonstrations(stages, config, progress)
     lib_info, output = _skill_library(stages, config, data, out / "discovery", progress)
+    library, references = output.library(), output.references()
+    print(f"[library] {library.n_skills} skills: {', '.join(library.skill_names)}")
     # what the later stages read: the split, the recipe and every file's SHA-256 (not timings)
     manifest_digest = _digest({k: v for k, v in output.manifest.items() if k != "seconds"})
-    results = _evaluation(stages, config, output, trajectories, manifest_digest, progress)
-    loop = _closed_loop(stages, config, output.library(), manifest_digest, progress)
+    models = (library, references)
+    results = _evaluation(stages, config, output, models, trajectories, manifest_digest, progress)
+    loop = _closed_loop(stages, config, library, manifest_digest, progress)
 
     from loki_gym.report import write_report
 
@@ -278,18 +281,18 @@ def _skill_library(stages: Stages, config: RunConfig, data: dict, discovery_dir:
 
     stamp = {"data": data, "discover": asdict(discover_config), "recipe": recipe.to_dict()}
     lib_info = stages.run("library", stamp, build_library, library_still_there)
-    output = DiscoveryOutput.open(discovery_dir, config.dataset_id)
-    library = output.library()
-    print(f"[library] {library.n_skills} skills: {', '.join(library.skill_names)}")
-    return lib_info, output
+    return lib_info, DiscoveryOutput.open(discovery_dir, config.dataset_id)
 
 
-def _evaluation(stages: Stages, config: RunConfig, output, trajectories: list, digest: str, progress: bool):
-    """Stage 3: the held-out trajectories scored (segmentation, termination, policies, names)."""
+def _evaluation(
+    stages: Stages, config: RunConfig, output, models: tuple, trajectories: list, digest: str, progress: bool
+):
+    """Stage 3: the held-out trajectories scored (segmentation, termination, policies, names)
+    with `models`, the output's library and references."""
     from loki_gym import evaluate
     from loki_gym.discovery import split_episodes
 
-    library, references = output.library(), output.references()
+    library, references = models
 
     def evaluation() -> dict:
         truth = load_truth(config.dataset_id)
