@@ -200,10 +200,10 @@ def exclusive(out: Path, error: type[ValueError] = SavedFileError, reentrant: bo
         yield
         return
     lock = _beside(out, "lock")
-    made = [p for p in (out.parent, *out.parent.parents) if not p.exists()]  # removed if left empty
+    made: list[Path] = []  # removed again if the write leaves them empty
     while True:
         try:
-            out.parent.mkdir(parents=True, exist_ok=True)
+            made += make_folders(out.parent)
             handle = open(lock, "a")  # noqa: SIM115 - held open for the whole write
         except OSError as problem:
             remove_empty(made)
@@ -227,6 +227,18 @@ def exclusive(out: Path, error: type[ValueError] = SavedFileError, reentrant: bo
         lock.unlink(missing_ok=True)
         handle.close()
         remove_empty(made)
+
+
+def make_folders(folder: Path) -> list[Path]:
+    """Make `folder` and its missing parents; return the folders it made, deepest first,
+    for `remove_empty` (on failure it removes them itself)."""
+    made = [p for p in (folder, *folder.parents) if not p.exists()]
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        remove_empty(made)
+        raise
+    return made
 
 
 def remove_empty(folders: list[Path]) -> None:

@@ -7,6 +7,7 @@ import socket
 from pathlib import Path
 
 from loki_gym.commands.options import UsageError
+from skills.saving import make_folders
 
 #: Where rerun's viewer listens by default (`rr.connect_grpc`'s default).
 VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
@@ -46,9 +47,7 @@ def recording(args: argparse.Namespace):
         args.headless = True  # `rr.script_setup` spawns a viewer only without an output
         return rr.script_setup(args, APP_ID)
     if args.save and Path(args.save).suffix == ".rrd":
-        folder = Path(args.save).resolve().parent
-        args.made_folders = [p for p in (folder, *folder.parents) if not p.exists()]
-        folder.mkdir(parents=True, exist_ok=True)
+        args.made_folders = make_folders(Path(args.save).resolve().parent)
     return args.save
 
 
