@@ -66,7 +66,7 @@ def shown_path(path) -> str:
 
 def write_record(path: Path, benchmark: str, results: dict, seconds: float) -> Path:
     """Write the record of this run to `path` (temporary file, then rename)."""
-    from skills.saving import staged_file
+    from loki_gym.writing import staged_file
 
     record = {
         "benchmark": benchmark,

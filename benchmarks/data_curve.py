@@ -38,7 +38,8 @@ def main() -> None:
     from loki_gym.players import worker_pool
     from loki_gym.recipe import KITCHEN
     from loki_gym.viz.figures import data_curve
-    from skills.saving import read_json, staged_file
+    from loki_gym.writing import staged_file
+    from skills.saving import read_json
 
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter

@@ -68,7 +68,7 @@ def flat_ppo(train_tasks, held_out, low_level_steps: int, episodes: int, perturb
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
-    from loki_gym.high_level.flat import KitchenTaskEnv
+    from loki_gym.envs.kitchen_task import KitchenTaskEnv
     from loki_gym.high_level.tasks import TaskSampler
     from loki_gym.high_level.train import EVAL_SEEDS, silent_logger, summarise
 
@@ -104,7 +104,7 @@ def main() -> None:
     from loki_gym.high_level.train import TrainConfig, evaluate, train
     from loki_gym.players import worker_pool
     from loki_gym.viz.figures import learning_curves
-    from skills.saving import staged_file
+    from loki_gym.writing import staged_file
 
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter

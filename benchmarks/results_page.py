@@ -361,7 +361,7 @@ def main() -> None:
         print(f"{args.page} is up to date")
         return
     sys.path.insert(0, str(ROOT))
-    from skills.saving import staged_file
+    from loki_gym.writing import staged_file
 
     with staged_file(args.page) as staging:
         staging.write_text(text)

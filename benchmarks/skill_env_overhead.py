@@ -46,12 +46,13 @@ class RecordActions(gym.Wrapper):
 def skill_env_episode(library: str, task: str, seed: int) -> tuple[float, list[np.ndarray]]:
     env = gym.make("LokiKitchenSkills-v0", library=library, tasks_to_complete=task, perturb_start=8)
     unwrapped = env.unwrapped
-    unwrapped.kitchen = RecordActions(unwrapped.kitchen)
+    task_env = unwrapped.task_env
+    task_env.kitchen = RecordActions(task_env.kitchen)
     program = canonical_program(unwrapped, task)
     start = time.perf_counter()
     play(env, program, seed=seed)
     seconds = time.perf_counter() - start
-    actions = unwrapped.kitchen.actions
+    actions = task_env.kitchen.actions
     env.close()
     return seconds, actions
 

@@ -44,4 +44,4 @@ import gymnasium as _gym  # noqa: E402 - after the backend is chosen
 
 __version__ = "0.1.0"
 
-_gym.register(id="LokiKitchenSkills-v0", entry_point="loki_gym.envs.skill_env:SkillEnv")
+_gym.register(id="LokiKitchenSkills-v0", entry_point="loki_gym.envs:make_skill_env")

@@ -20,7 +20,7 @@ from loki_gym.commands.options import CommandError, UsageError, backend_from_opt
 from loki_gym.commands.recording import check_rerun
 from loki_gym.stopping import clean_stop
 from loki_gym.worker import import_robotics_quietly
-from skills.saving import remove_empty
+from loki_gym.writing import remove_empty
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -24,22 +24,15 @@ from loki_gym.defaults import DEFAULT_DATASET_ID, TEST_FRACTION
 from loki_gym.kitchen import ENV_ID, KITCHEN_ACTIONS, OBJECT_POSITIONS
 from loki_gym.naming import kitchen_segment_name
 from loki_gym.recipe import KITCHEN, Recipe
+from loki_gym.writing import claim, write_folder
 from skills import library as library_format
 from skills import references as references_format
-from skills.discovery import SkillDiscovery
-from skills.hierarchy import SegmentedDemonstrations, fit_hierarchy, skill_embeddings
+from skills.discovery import Segmentation, SkillDiscovery
+from skills.hierarchy import fit_hierarchy
 from skills.library import SkillLibrary, package_version
 from skills.naming import name_skills
 from skills.references import PolicyReferences
-from skills.saving import (
-    SavedFileError,
-    check_file,
-    claim,
-    read_arrays,
-    read_json,
-    sha256,
-    write_folder,
-)
+from skills.saving import SavedFileError, check_file, read_arrays, read_json, sha256
 
 #: The files of a discovery output folder.
 OUTPUT_MANIFEST, LIBRARY, REFERENCES = "discovery.json", "library", "references"
@@ -137,31 +130,18 @@ def discover(
         train, test = split_episodes(trajectories, config.test_fraction, config.seed)
         train = at_most_per_task(train, config.train_per_task)
         model = discovery or recipe.discovery(config.seed, progress)
-        obs, act, tasks = [t.observations for t in train], [t.actions for t in train], [t.task for t in train]
         start = time.perf_counter()
-        model.fit(obs, act, tasks)
+        model.fit([t.observations for t in train], [t.actions for t in train], [t.task for t in train])
         fit_seconds = time.perf_counter() - start
+        found = [(t, "train", seg) for t, seg in zip(train, model.segmentations_, strict=True)]
+        found += [(t, "test", model.segment(t.observations, t.actions, t.task)) for t in test]
         segments, signals = {}, {}
-        for t, bounds, skills, emb, sig, refined in zip(
-            train,
-            model.boundaries_,
-            model.skills_,
-            model.segment_embeddings_,
-            model.train_signals_,
-            model.refined_boundaries_,
-            strict=True,
-        ):
-            segments[str(t.episode_id)] = _entry(t.task, "train", bounds, skills, emb)
-            signals |= _signals(t.episode_id, sig.macro, sig.error, sig.candidates, refined)
-        for t in test:
-            seg = model.segment(t.observations, t.actions, t.task)
-            segments[str(t.episode_id)] = _entry(t.task, "test", seg.boundaries, seg.skills, seg.embeddings)
-            signals |= _signals(t.episode_id, seg.macro, seg.error, seg.candidates, None)
+        for t, split, seg in found:
+            segments[str(t.episode_id)] = _entry(t.task, split, seg)
+            signals |= _signals(t.episode_id, seg)
         segments = dict(sorted(segments.items(), key=lambda kv: int(kv[0])))
         start = time.perf_counter()
-        library, references = make_library(
-            model, obs, act, tasks, config, recipe, progress, n_jobs, references
-        )
+        library, references = make_library(model, config, recipe, progress, n_jobs, references)
         seconds = {"stages_1_2": round(fit_seconds, 1), "stage_3": round(time.perf_counter() - start, 1)}
 
         def build(folder: Path) -> None:
@@ -190,9 +170,6 @@ def discover(
 
 def make_library(
     model: SkillDiscovery,
-    observations: Sequence[np.ndarray],
-    actions: Sequence[np.ndarray],
-    tasks: Sequence[str],
     config: DiscoverConfig,
     recipe: Recipe = KITCHEN,
     progress: bool = False,
@@ -202,31 +179,18 @@ def make_library(
     """Stage 3 on a fitted discovery: beta, LOKI-O and skill names (the library) and the
     `references` among `REFERENCE_POLICIES`; `n_jobs` trainings at a time."""
     switches = _reference_switches(references)
-    latent = model.micro_.latent_dim
-    embeddings = skill_embeddings(
-        [e[:, :latent] for e in model.segment_embeddings_], model.skills_, model.n_skills_
-    )
-    segmented = SegmentedDemonstrations(
-        observations,
-        actions,
-        tasks,
-        model.boundaries_,
-        model.skills_,
-        model.n_skills_,
-        embeddings,
-        model.scaler_,
-        action_positions=KITCHEN_ACTIONS,
-        world_features=OBJECT_POSITIONS,
+    data = dataclasses.replace(
+        model.demonstrations_, action_positions=KITCHEN_ACTIONS, world_features=OBJECT_POSITIONS
     )
     stage_3 = dataclasses.replace(recipe.hierarchy(), **switches)
-    parts = fit_hierarchy(segmented, stage_3, random_state=config.seed, progress=progress, n_jobs=n_jobs)
-    names = name_skills(observations, model.boundaries_, model.skills_, model.n_skills_, kitchen_segment_name)
+    parts = fit_hierarchy(data, stage_3, random_state=config.seed, progress=progress, n_jobs=n_jobs)
+    names = name_skills(data.observations, data.boundaries, data.skills, data.n_skills, kitchen_segment_name)
     library = SkillLibrary(
         env_id=ENV_ID,
         tasks=list(parts.tasks),
         skill_names=names,
         canonical_sequences={t: [int(s) for s in seq] for t, seq in model.canonical_sequences_.items()},
-        scaler=model.scaler_,
+        scaler=data.scaler,
         termination=parts.termination,
         policy=parts.policy,
         action_positions=KITCHEN_ACTIONS,
@@ -241,7 +205,7 @@ def make_library(
     )
     references = PolicyReferences(
         tasks=list(parts.tasks),
-        skill_embeddings=embeddings,
+        skill_embeddings=data.embeddings,
         embedding_policy=parts.embedding_policy,
         flat_bc=parts.flat_bc,
         paper_policy=parts.paper_policy,
@@ -328,25 +292,26 @@ class DiscoveryOutput:
         return read_arrays(self.root / SIGNALS, self._recorded(SIGNALS), DiscoveryError)
 
 
-def _signals(episode_id: int, macro, error, candidates, refined) -> dict[str, np.ndarray]:
+def _signals(episode_id: int, seg: Segmentation) -> dict[str, np.ndarray]:
     """The per-step discovery signals of one episode, for the paper's figures in `loki view`."""
+    macro = seg.macro
     out = {
         f"{episode_id}/entropy": np.asarray(macro.entropy, dtype=np.float32),
         f"{episode_id}/code_log_probs": np.asarray(macro.log_probs, dtype=np.float32),
         f"{episode_id}/macro_boundaries": np.asarray(macro.boundaries, dtype=np.int64),
-        f"{episode_id}/error": np.asarray(error, dtype=np.float32),
-        f"{episode_id}/candidates": np.asarray(candidates, dtype=np.int64),
+        f"{episode_id}/error": np.asarray(seg.error, dtype=np.float32),
+        f"{episode_id}/candidates": np.asarray(seg.candidates, dtype=np.int64),
     }
-    if refined is not None:
-        out[f"{episode_id}/refined_boundaries"] = np.asarray(refined, dtype=np.int64)
+    if seg.refined is not None:
+        out[f"{episode_id}/refined_boundaries"] = np.asarray(seg.refined, dtype=np.int64)
     return out
 
 
-def _entry(task: str, split: str, bounds, skills, embeddings) -> dict:
+def _entry(task: str, split: str, seg: Segmentation) -> dict:
     return {
         "task": task,
         "split": split,
-        "boundaries": [int(b) for b in bounds],
-        "skills": [int(s) for s in skills],
-        "embeddings": np.round(np.asarray(embeddings), 5).tolist(),
+        "boundaries": [int(b) for b in seg.boundaries],
+        "skills": [int(s) for s in seg.skills],
+        "embeddings": np.round(np.asarray(seg.embeddings), 5).tolist(),
     }

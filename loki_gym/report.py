@@ -9,7 +9,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from skills.saving import SavedFileError, write_folder
+from loki_gym.writing import write_folder
+from skills.saving import SavedFileError
 
 
 def _pct(x) -> str:

@@ -41,8 +41,9 @@ from loki_gym.data.load import (
 )
 from loki_gym.defaults import DEFAULT_DATASET_ID, DEFAULT_TASKS, QUICK_DATASET_ID, RUN_COMPOSITION_EPISODES
 from loki_gym.kitchen import EPISODE_STEPS, SUBTASKS
+from loki_gym.writing import check_writable, exclusive, staged_file
 from skills.library import package_version
-from skills.saving import SavedFileError, check_writable, exclusive, read_json, sha256, staged_file
+from skills.saving import SavedFileError, read_json, sha256
 
 #: The paper's figures (Table I and section IV) for the report.
 PAPER = {

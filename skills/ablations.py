@@ -9,17 +9,20 @@ Each has the interface of the stage it replaces and learns nothing.
 from __future__ import annotations
 
 import numpy as np
+from sklearn.base import BaseEstimator
 
 from skills.macro import MacroSegments
 
 
-class WithoutMacro:
+class WithoutMacro(BaseEstimator):
     """Stage 1 off: every trajectory is one macro segment, shared by no one (zero entropy)."""
 
-    progress = False
-    threshold_ = np.inf
+    def __init__(self, *, random_state: int = 0, progress: bool = False):
+        self.random_state = random_state
+        self.progress = progress
 
     def fit(self, observations, actions, tasks, scaler=None) -> WithoutMacro:
+        self.threshold_ = np.inf
         return self
 
     def segment(self, obs: np.ndarray, act: np.ndarray) -> MacroSegments:
@@ -27,14 +30,13 @@ class WithoutMacro:
         return MacroSegments([], [False], np.zeros(n), np.zeros((n, 1)))
 
 
-class WithoutMicro:
+class WithoutMicro(BaseEstimator):
     """Stage 2 off: no per-step code (a 0-wide description), a flat error, no candidates."""
 
-    progress = False
-    latent_dim = 0
-
-    def __init__(self, window: int = 15):
+    def __init__(self, *, window: int = 15, random_state: int = 0, progress: bool = False):
         self.window = window
+        self.random_state = random_state
+        self.progress = progress
 
     def fit(self, observations, actions, tasks, macro_boundaries=None, scaler=None) -> WithoutMicro:
         return self

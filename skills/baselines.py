@@ -12,13 +12,14 @@ from __future__ import annotations
 from collections.abc import Hashable, Sequence
 
 import numpy as np
+from sklearn.base import BaseEstimator
 from sklearn.cluster import KMeans
 
 from skills.align import collapse
 from skills.features import TransitionScaler, check_trajectories
 
 
-class PeltBaseline:
+class PeltBaseline(BaseEstimator):
     """Change points of the standardised kept observation dimensions (no learning)."""
 
     def __init__(self, *, penalty: float = 10.0, min_size: int = 10, jump: int = 5):
@@ -46,7 +47,7 @@ class PeltBaseline:
         return [int(b) for b in bkps[:-1]]
 
 
-class FixedChunkBaseline:
+class FixedChunkBaseline(BaseEstimator):
     """Chunks of `horizon` steps (OPAL's fixed horizon), K-means on chunk features."""
 
     def __init__(self, *, horizon: int = 10, n_clusters: int = 7, random_state: int = 0):

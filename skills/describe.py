@@ -28,10 +28,15 @@ class StepDescription:
     def fit(self, codes: Sequence[np.ndarray], scaler: TransitionScaler) -> StepDescription:
         """codes: (T_i, latent) per training trajectory; `scaler` maps raw dimensions."""
         self.scaler_ = scaler
+        self.code_dim_ = codes[0].shape[1]
         self.code_scale_ = np.concatenate(codes).std(axis=0) + 1e-6
         if self.context_features is not None:
             self.context_idx_ = scaler.kept_index(self.context_features)
         return self
+
+    def code(self, description: np.ndarray) -> np.ndarray:
+        """(n, latent) the code part of descriptions (n, d): where they came from in `transform`."""
+        return description[:, : self.code_dim_]
 
     def transform(self, observations: np.ndarray, code: np.ndarray) -> np.ndarray:
         """(T, d) description of a trajectory's steps from its raw observations (T+1, D)."""

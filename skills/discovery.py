@@ -17,11 +17,13 @@ from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from sklearn.base import BaseEstimator, clone
 from tqdm.auto import tqdm
 
 from skills.align import segment_embeddings
 from skills.describe import StepDescription
 from skills.features import TransitionScaler, check_trajectories
+from skills.hierarchy import SegmentedDemonstrations, skill_embeddings
 from skills.macro import EVQVAESegmenter, MacroSegments
 from skills.micro import SequenceVAESegmenter
 from skills.refiners import KMeansRefiner, Refiner, TrajectorySignals
@@ -42,9 +44,11 @@ class Segmentation:
     macro: MacroSegments
     error: np.ndarray
     """(T,) smoothed reconstruction error."""
+    refined: list[int] | None = None
+    """A training trajectory's splits after refinement, before the alignment (None elsewhere)."""
 
 
-class SkillDiscovery:
+class SkillDiscovery(BaseEstimator):
     """Stages 1 and 2 of LOKI.
 
     Parameters
@@ -78,16 +82,20 @@ class SkillDiscovery:
     def fit(
         self, observations: Sequence[np.ndarray], actions: Sequence[np.ndarray], tasks: Sequence[Hashable]
     ) -> SkillDiscovery:
-        """Discover skills. observations: (T_i+1, D) arrays; actions: (T_i, A); tasks: weak labels."""
-        self.macro_ = self.macro or EVQVAESegmenter(random_state=self.random_state)
-        self.micro_ = self.micro or SequenceVAESegmenter(random_state=self.random_state)
-        self.refiner_ = self.refiner or KMeansRefiner(random_state=self.random_state)
+        """Discover skills. observations: (T_i+1, D) arrays; actions: (T_i, A); tasks: weak labels.
+
+        Sets `segmentations_` (one `Segmentation` per training trajectory) and
+        `demonstrations_`, what stage 3 learns from; the given estimators are cloned, not fitted."""
+        self.macro_ = self._own(self.macro, EVQVAESegmenter)
+        self.micro_ = self._own(self.micro, SequenceVAESegmenter)
+        self.refiner_ = (
+            clone(self.refiner) if self.refiner is not None else KMeansRefiner(random_state=self.random_state)
+        )
         check_trajectories(observations, actions, tasks, min_length=self.micro_.window)
         counts = {t: list(tasks).count(t) for t in set(tasks)}
         if min(counts.values()) < 2:
             lonely = sorted(str(t) for t, c in counts.items() if c < 2)
             raise ValueError(f"every task needs at least two trajectories to align; too few for: {lonely}")
-        self.macro_.progress = self.micro_.progress = self.progress
         pairs = list(zip(observations, actions, strict=True))
         # Stage 1, then stage 2 inside its segments, on one normalisation.
         self.scaler_ = TransitionScaler().fit(observations, actions)
@@ -102,19 +110,51 @@ class SkillDiscovery:
         ]
         # Refinement, task-skill alignment, canonical sequences and the forced alignment.
         self.refiner_.fit(signals, tasks, intrinsic_threshold=self.macro_.threshold_, scaler=self.scaler_)
-        self.train_signals_ = signals
-        self.tasks_ = self.refiner_.tasks_
-        self.canonical_sequences_ = dict(self.refiner_.canonical_sequences_)
-        self.intrinsic_skills_ = list(self.refiner_.intrinsic_skills_)
-        self.centroids_ = self.refiner_.centroids_
-        self.n_skills_ = len(self.centroids_)
-        self.refined_boundaries_ = self.refiner_.refined_boundaries_
-        self.boundaries_ = self.refiner_.boundaries_
-        self.skills_ = [list(self.canonical_sequences_[t]) for t in tasks]
-        self.segment_embeddings_ = [
-            segment_embeddings(s.description, b) for s, b in zip(signals, self.boundaries_, strict=True)
+        refiner = self.refiner_
+        self.segmentations_ = [
+            self._segmentation(s, bounds, task, refined)
+            for s, bounds, task, refined in zip(
+                signals, refiner.boundaries_, tasks, refiner.refined_boundaries_, strict=True
+            )
         ]
+        boundaries = [s.boundaries for s in self.segmentations_]
+        skills = [s.skills for s in self.segmentations_]
+        n_skills = len(refiner.centroids_)
+        codes = [self.description_.code(s.embeddings) for s in self.segmentations_]
+        self.demonstrations_ = SegmentedDemonstrations(
+            observations,
+            actions,
+            tasks,
+            boundaries,
+            skills,
+            n_skills,
+            skill_embeddings(codes, skills, n_skills),
+            self.scaler_,
+        )
         return self
+
+    def _own(self, given, default: type) -> BaseEstimator:
+        """A fresh copy of the `given` stage estimator (its `progress` this one's), or the default."""
+        if given is None:
+            return default(random_state=self.random_state, progress=self.progress)
+        return clone(given).set_params(progress=self.progress)
+
+    @property
+    def canonical_sequences_(self) -> dict[Hashable, tuple[int, ...]]:
+        """Each task's canonical skill sequence."""
+        return self.refiner_.canonical_sequences_
+
+    @property
+    def intrinsic_skills_(self) -> list[int]:
+        """The skills shared across tasks."""
+        return list(self.refiner_.intrinsic_skills_)
+
+    def _segmentation(self, signals: TrajectorySignals, bounds, task, refined=None) -> Segmentation:
+        sequence = list(self.canonical_sequences_[task])
+        embeddings = segment_embeddings(signals.description, bounds)
+        return Segmentation(
+            list(bounds), sequence, embeddings, signals.candidates, signals.macro, signals.error, refined
+        )
 
     def _signals(self, obs, act, macro: MacroSegments, error, code) -> TrajectorySignals:
         return TrajectorySignals(
@@ -129,11 +169,8 @@ class SkillDiscovery:
     def segment(self, obs: np.ndarray, act: np.ndarray, task: Hashable) -> Segmentation:
         """Segment one trajectory of a known task into that task's canonical skill sequence."""
         if task not in self.canonical_sequences_:
-            raise ValueError(f"unknown task {task!r}; this model knows {self.tasks_}")
+            raise ValueError(f"unknown task {task!r}; this model knows {self.refiner_.tasks_}")
         check_trajectories([obs], [act], min_length=self.micro_.window)
         error, code = self.micro_.signals(obs, act)
         signals = self._signals(obs, act, self.macro_.segment(obs, act), error, code)
-        bounds = self.refiner_.align(signals, task)
-        sequence = list(self.canonical_sequences_[task])
-        embeddings = segment_embeddings(signals.description, bounds)
-        return Segmentation(bounds, sequence, embeddings, signals.candidates, signals.macro, error)
+        return self._segmentation(signals, self.refiner_.align(signals, task), task)

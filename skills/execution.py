@@ -75,6 +75,8 @@ class SkillRun:
         self.library = library
         self.skill = int(skill)
         self.start = np.array(start, dtype=np.float64)
+        self._beta = library.beta_for(self.skill)
+        self._effect_share = library.effect_share_for(self.skill, self.start)
         self.config = library.termination.config
         self.max_steps = max_steps
         self.approach = approach
@@ -119,12 +121,12 @@ class SkillRun:
         self.steps += 1
         gate = self.may_end(observation)
         if gate or compute_beta:
-            self.beta = self.library.beta(observation, self.skill)
+            self.beta = self._beta(observation)
         if gate and self.beta > self.config.threshold:
             self.ended_by = "beta"
         elif self.max_steps is not None and self.steps >= self.max_steps:
             self.ended_by = "cap"
-            self.beta = self.library.beta(observation, self.skill)  # its last word, even if ungated
+            self.beta = self._beta(observation)  # its last word, even if ungated
         return self.ended
 
     def interrupt(self) -> None:
@@ -139,7 +141,7 @@ class SkillRun:
         """Conditions 1 and 2 at the current step count: may beta end the skill here?"""
         if self.steps < self.config.min_steps:
             return False
-        return self.library.effect_share(self.start, observation, self.skill) >= self.config.min_effect
+        return self._effect_share(observation) >= self.config.min_effect
 
 
 def first_stop(library: SkillLibrary, observations: np.ndarray, skill: int, start: int) -> int | None:

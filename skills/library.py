@@ -49,6 +49,8 @@ from skills.termination import TerminationFunction
 FORMAT_VERSION = 5
 MANIFEST = "manifest.json"
 TERMINATION, POLICY, INITIATION = "termination.pt", "policy.pt", "initiation.npz"
+#: Every file a library folder may hold.
+LIBRARY_FILES = {MANIFEST, TERMINATION, POLICY, INITIATION}
 
 
 class LibraryError(SavedFileError):
@@ -147,29 +149,32 @@ class SkillLibrary:
             return None
         return self.initiation.goal(skill)
 
-    def _per_skill(self, kind: str, skill: int, make: Callable[[int], object]):
-        """What `make(skill)` returns, made once per library object (a library is not changed
-        in place: `dataclasses.replace` makes a new one, with nothing cached)."""
-        cache = self.__dict__.setdefault("_run_time_cache", {})
-        if (kind, skill) not in cache:
-            cache[kind, skill] = make(skill)
-        return cache[kind, skill]
+    def beta_for(self, skill: int) -> Callable[[np.ndarray], float]:
+        """beta(s, k) of one skill for raw observations, with the skill's mask and one-hot
+        folded into the net in numpy: made once when a skill starts, called every step."""
+        self._check_skill(skill)
+        probability = self.termination.probability_for(int(skill))
+        return lambda observation: probability(self.state(observation)[0])
 
     def beta(self, observation: np.ndarray, skill: int) -> float:
-        """beta(s, k) for one raw observation (the skill's mask and one-hot folded in numpy)."""
-        self._check_skill(skill)
-        probability = self._per_skill("beta", int(skill), self.termination.probability_for)
-        return probability(self.state(observation)[0])
+        """beta(s, k) for one raw observation."""
+        return self.beta_for(skill)(observation)
 
-    def effect_share(self, start: np.ndarray, observation: np.ndarray, skill: int) -> float:
-        """How much of its usual effect `skill` has made since the raw observation `start`:
-        the summed |change| of the dimensions it moves over their summed mean move in its
-        training segments (inf when the library has no effects or the skill moves nothing)."""
+    def effect_share_for(self, skill: int, start: np.ndarray) -> Callable[[np.ndarray], float]:
+        """How much of its usual effect `skill` has made since the raw observation `start`, for
+        raw observations: the summed |change| of the dimensions it moves over their summed mean
+        move in its training segments (inf when the library has no effects or the skill moves
+        nothing). Made once when a skill starts, called every step."""
         self._check_skill(skill)
         if self.effects is None or not self.effects[skill].any():
-            return float("inf")
-        raw, weights = self._per_skill("effect", int(skill), self._effect_weights)
-        return float(np.abs(np.asarray(observation)[raw] - np.asarray(start)[raw]) @ weights)
+            return lambda observation: float("inf")
+        raw, weights = self._effect_weights(int(skill))
+        before = np.asarray(start)[raw]
+        return lambda observation: float(np.abs(np.asarray(observation)[raw] - before) @ weights)
+
+    def effect_share(self, start: np.ndarray, observation: np.ndarray, skill: int) -> float:
+        """`effect_share_for(skill, start)` at one raw observation."""
+        return self.effect_share_for(skill, start)(observation)
 
     def _effect_weights(self, skill: int) -> tuple[np.ndarray, np.ndarray]:
         """The raw dims `skill` moves and the weight of each one's |change| in `effect_share`."""
@@ -204,8 +209,7 @@ class SkillLibrary:
                 components["initiation"] = {"file": INITIATION, "sha256": digest}
             (folder / MANIFEST).write_text(json.dumps(self._manifest(components), indent=1))
 
-        files = {MANIFEST, TERMINATION, POLICY, INITIATION}
-        self.path = write_folder(Path(path), build, MANIFEST, "skill library", LibraryError, files)
+        self.path = write_folder(Path(path), build, MANIFEST, "skill library", LibraryError, LIBRARY_FILES)
         return self.path
 
     def _manifest(self, components: dict) -> dict:

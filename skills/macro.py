@@ -23,6 +23,7 @@ import ruptures as rpt
 import torch
 from scipy.ndimage import uniform_filter1d
 from scipy.spatial.distance import pdist
+from sklearn.base import BaseEstimator
 from sklearn.cluster import KMeans
 from tqdm.auto import tqdm
 
@@ -47,7 +48,7 @@ class MacroSegments:
     """(T, K) log p_t(k) per code."""
 
 
-class EVQVAESegmenter:
+class EVQVAESegmenter(BaseEstimator):
     """Enforced VQ-VAE on transitions (s_t, a_t, s_{t+1}) with weak task labels.
 
     Parameters

@@ -16,13 +16,14 @@ import numpy as np
 import torch
 from scipy.ndimage import gaussian_filter1d
 from scipy.signal import find_peaks
+from sklearn.base import BaseEstimator
 from tqdm.auto import tqdm
 
 from skills.features import TransitionScaler, check_trajectories
 from skills.nets import SequenceVAE, gaussian_kl, minibatches, training_device
 
 
-class SequenceVAESegmenter:
+class SequenceVAESegmenter(BaseEstimator):
     """Sequential VAE over windows of `window` transitions.
 
     Parameters

@@ -138,16 +138,6 @@ class NumpyMLPMean:
 SMALL_BATCH = 8
 
 
-def numpy_copy(owner: object, net: nn.Sequential) -> NumpyMLP:
-    """`owner`'s cached `NumpyMLP` of `net` (one per net it owns), made again whenever
-    `owner`'s net under that key is another object."""
-    cache = owner.__dict__.setdefault("_numpy_mlps", {})
-    cached = cache.get(id(net))
-    if cached is None or cached[0] is not net:
-        cached = cache[id(net)] = (net, NumpyMLP(net))
-    return cached[1]
-
-
 class EVQVAE(nn.Module):
     """Encoder, codebook and task-conditioned decoder of the enforced VQ-VAE (paper, III A).
 

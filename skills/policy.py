@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 import torch
+from sklearn.base import BaseEstimator
 from torch import nn
 from tqdm.auto import trange
 
@@ -31,7 +32,6 @@ from skills.nets import (
     minibatches,
     mlp,
     mlp_tensors,
-    numpy_copy,
     training_device,
 )
 from skills.saving import SavedFileError, config_from
@@ -237,7 +237,7 @@ class ChunkedActor:
         self, state: np.ndarray, condition: np.ndarray, position: np.ndarray | None = None
     ) -> np.ndarray:
         """The action for now; `position` (A,) is required when the policy learnt relative chunks."""
-        relative = getattr(self.policy, "relative_", False)
+        relative = self.policy.relative_
         if relative and position is None:
             raise ValueError("this policy predicts position targets: pass the current `position`")
         if self._forward is None or condition is not self._condition:  # fixed while a skill runs
@@ -261,7 +261,7 @@ class ChunkedActor:
         return now - position if relative else now
 
 
-class ConditionedPolicy:
+class ConditionedPolicy(BaseEstimator):
     """pi(a | s, c) by maximum likelihood (the paper's L_BC) on (state, action, condition) steps.
 
     States and actions are expected already normalised (the caller owns normalisation, so
@@ -401,7 +401,7 @@ class ConditionedPolicy:
         chunk, n_action = self.net_.chunk, self.net_.n_action
         if len(s) <= SMALL_BATCH:  # one env step: numpy beats torch's per-call overhead
             x = np.hstack([s, c])
-            out = np.mean([numpy_copy(self, net.body)(x) for net in self.net_.members], axis=0)
+            out = np.mean([NumpyMLP(net.body)(x) for net in self.net_.members], axis=0)
             return out.reshape(len(s), chunk, 2 * n_action)[..., :n_action]
         with torch.no_grad():
             mean, _ = self.net_(torch.as_tensor(s), torch.as_tensor(c))
@@ -417,7 +417,7 @@ class ConditionedPolicy:
         reads = None if masks is None else np.asarray(condition, dtype=np.float32).reshape(-1) @ masks
         folded = []
         for net in self.net_.members:
-            conditioned = numpy_copy(self, net.body).with_condition(condition, reads)
+            conditioned = NumpyMLP(net.body).with_condition(condition, reads)
             weights, biases = list(conditioned.weights), list(conditioned.biases)  # the outputs change
             # C order, as the full net's (a column pick is not, and BLAS would round differently)
             weights[-1], biases[-1] = np.ascontiguousarray(weights[-1][:, means]), biases[-1][means]

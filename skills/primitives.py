@@ -19,6 +19,7 @@ from dataclasses import replace
 
 import numpy as np
 import torch
+from sklearn.base import BaseEstimator
 from sklearn.cluster import KMeans
 from torch import nn
 from tqdm.auto import trange
@@ -61,7 +62,12 @@ class _OPALNet(nn.Module):
         return mu, log_var
 
 
-class FixedHorizonPrimitives:
+def _one_step(config: BCConfig | None) -> BCConfig:
+    """The behaviour-cloning settings of a baseline: one action per step, as OPAL and DADS."""
+    return replace(config or BCConfig(), chunk=1)
+
+
+class FixedHorizonPrimitives(BaseEstimator):
     """OPAL-style continuous primitives over fixed H-step chunks."""
 
     def __init__(
@@ -79,20 +85,21 @@ class FixedHorizonPrimitives:
         self.latent = latent
         self.hidden = hidden
         self.kl_weight = kl_weight
-        self.config = replace(config or BCConfig(), chunk=1)  # one action per step, as OPAL
+        self.config = config
         self.random_state = random_state
         self.progress = progress
 
     def fit(self, states: Sequence[np.ndarray], actions: Sequence[np.ndarray]) -> FixedHorizonPrimitives:
         s, a = _chunks(states, actions, self.horizon)
+        self.bc_ = _one_step(self.config)
         torch.manual_seed(self.random_state)
         rng = np.random.default_rng(self.random_state)
         device = training_device()
-        net = _OPALNet(s.shape[2], a.shape[2], self.latent, self.hidden, self.config).to(device)
-        opt = torch.optim.Adam(net.parameters(), lr=self.config.lr)
+        net = _OPALNet(s.shape[2], a.shape[2], self.latent, self.hidden, self.bc_).to(device)
+        opt = torch.optim.Adam(net.parameters(), lr=self.bc_.lr)
         st, at = torch.from_numpy(s).to(device), torch.from_numpy(a).to(device)
-        batch = max(1, self.config.batch_size // self.horizon)
-        for _ in trange(self.config.epochs, desc="OPAL-style", disable=not self.progress, leave=False):
+        batch = max(1, self.bc_.batch_size // self.horizon)
+        for _ in trange(self.bc_.epochs, desc="OPAL-style", disable=not self.progress, leave=False):
             for idx in minibatches(len(s), batch, rng, device):
                 mu, log_var = net.encode(st[idx], at[idx])
                 z = mu + torch.randn_like(mu) * torch.exp(0.5 * log_var)
@@ -119,7 +126,7 @@ class FixedHorizonPrimitives:
         return mean.numpy()
 
 
-class SkillDynamicsPrimitives:
+class SkillDynamicsPrimitives(BaseEstimator):
     """DADS-style discrete skills, made offline by hard EM on a skill-dynamics model."""
 
     def __init__(
@@ -139,16 +146,16 @@ class SkillDynamicsPrimitives:
         self.hidden = hidden
         self.em_rounds = em_rounds
         self.dynamics_epochs = dynamics_epochs
-        self.config = replace(config or BCConfig(), chunk=1)
+        self.config = config
         self.random_state = random_state
         self.progress = progress
 
     def _train_dynamics(self, s: torch.Tensor, labels: np.ndarray, rng) -> None:
         onehot = torch.from_numpy(np.eye(self.n_skills, dtype=np.float32)[labels]).to(s.device)
-        opt = torch.optim.Adam(self.dynamics_.parameters(), lr=self.config.lr)
+        opt = torch.optim.Adam(self.dynamics_.parameters(), lr=self.bc_.lr)
         x, delta = s[:, :-1], s[:, 1:] - s[:, :-1]
         z = onehot[:, None, :].expand(-1, self.horizon, -1)
-        batch = max(1, self.config.batch_size // self.horizon)
+        batch = max(1, self.bc_.batch_size // self.horizon)
         for _ in range(self.dynamics_epochs):
             for idx in minibatches(len(s), batch, rng, s.device):
                 loss = gaussian_nll(*self.dynamics_(x[idx], z[idx]), delta[idx])
@@ -169,6 +176,7 @@ class SkillDynamicsPrimitives:
 
     def fit(self, states: Sequence[np.ndarray], actions: Sequence[np.ndarray]) -> SkillDynamicsPrimitives:
         s_np, _ = _chunks(states, actions, self.horizon)
+        self.bc_ = _one_step(self.config)
         torch.manual_seed(self.random_state)
         rng = np.random.default_rng(self.random_state)
         device = training_device()
@@ -178,13 +186,13 @@ class SkillDynamicsPrimitives:
         labels = KMeans(self.n_skills, n_init=10, random_state=self.random_state).fit_predict(
             s_np[:, -1] - s_np[:, 0]
         )
-        self.dynamics_ = GaussianPolicyNet(n_state, self.n_skills, n_state, self.config).to(device)
+        self.dynamics_ = GaussianPolicyNet(n_state, self.n_skills, n_state, self.bc_).to(device)
         for _ in trange(self.em_rounds, desc="DADS-style", disable=not self.progress, leave=False):
             self._train_dynamics(s, labels, rng)
             labels = self._most_predictive(s)
         self.dynamics_ = self.dynamics_.cpu().eval()
         onehots = [self.conditions(st, ac) for st, ac in zip(states, actions, strict=True)]
-        self.policy_ = ConditionedPolicy(self.config, random_state=self.random_state).fit(
+        self.policy_ = ConditionedPolicy(self.bc_, random_state=self.random_state).fit(
             [st[:-1] for st in states], actions, onehots, desc="DADS-style policy"
         )
         return self

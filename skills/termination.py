@@ -19,18 +19,19 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 from scipy.special import expit
+from sklearn.base import BaseEstimator
 from torch import nn
 from tqdm.auto import trange
 
 from skills.align import edges
 from skills.nets import (
     SMALL_BATCH,
+    NumpyMLP,
     descend,
     from_tensors,
     minibatches,
     mlp,
     mlp_tensors,
-    numpy_copy,
     training_device,
 )
 from skills.saving import config_from
@@ -62,7 +63,7 @@ class TerminationConfig:
     context its demonstrations never showed."""
 
 
-class TerminationFunction:
+class TerminationFunction(BaseEstimator):
     """beta(s, k) in [0, 1] from segmented trajectories; states are expected normalised."""
 
     def __init__(
@@ -75,7 +76,7 @@ class TerminationFunction:
     def _features(self, states: np.ndarray, skills: np.ndarray) -> np.ndarray:
         states = np.asarray(states, dtype=np.float32)
         skills = np.asarray(skills, dtype=int)
-        masks = getattr(self, "input_masks_", None)
+        masks = self.input_masks_
         if masks is not None:  # each skill sees only its own inputs (`skills.hierarchy.skill_inputs`)
             states = states * masks[skills]
         return np.hstack([states, np.eye(self.n_skills_, dtype=np.float32)[skills]])
@@ -135,16 +136,16 @@ class TerminationFunction:
         skills = np.broadcast_to(np.asarray(skills, dtype=int), (len(states),))
         features = self._features(states, skills)
         if len(states) <= SMALL_BATCH:  # one env step: numpy beats torch's per-call overhead
-            return expit(numpy_copy(self, self.net_)(features)[:, 0])
+            return expit(NumpyMLP(self.net_)(features)[:, 0])
         with torch.no_grad():
             return torch.sigmoid(self.net_(torch.from_numpy(features)).squeeze(-1)).numpy()
 
     def probability_for(self, skill: int) -> Callable[[np.ndarray], float]:
         """One normalised state (d,) -> beta under `skill`, in numpy, with the skill's input mask
         and one-hot folded into the first layer: what an env step needs."""
-        masks = getattr(self, "input_masks_", None)
+        masks = self.input_masks_
         one_hot = np.eye(self.n_skills_, dtype=np.float32)[int(skill)]
-        folded = numpy_copy(self, self.net_).with_condition(one_hot, None if masks is None else masks[skill])
+        folded = NumpyMLP(self.net_).with_condition(one_hot, None if masks is None else masks[skill])
         return lambda state: float(expit(folded(np.reshape(state, -1))[0]))
 
     def to_saved(self) -> tuple[dict, dict[str, torch.Tensor]]:

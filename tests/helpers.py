@@ -80,7 +80,7 @@ def strip_annotations(source_id: str, target_id: str) -> None:
 
 @contextmanager
 def lock_held_elsewhere(path):
-    """`path`'s write lock (`skills.saving.exclusive`) held by another process until the block ends."""
+    """`path`'s write lock (`loki_gym.writing.exclusive`) held by another process until the block ends."""
     import subprocess
     import sys
     from pathlib import Path
@@ -89,7 +89,7 @@ def lock_held_elsewhere(path):
         [
             sys.executable,
             "-c",
-            "import time; from skills.saving import exclusive\n"
+            "import time; from loki_gym.writing import exclusive\n"
             f"with exclusive({str(path)!r}):\n    print('held', flush=True); time.sleep(60)",
         ],
         stdout=subprocess.PIPE,

@@ -209,7 +209,7 @@ def test_the_flat_reference_starts_where_skill_env_starts(tiny_library):
     from gymnasium.utils.env_checker import check_env
 
     from loki_gym.envs import SkillEnv
-    from loki_gym.high_level.flat import KitchenTaskEnv
+    from loki_gym.envs.kitchen_task import KitchenTaskEnv
 
     flat = KitchenTaskEnv(perturb_start=5, max_kitchen_steps=30)
     skills = SkillEnv(tiny_library, tasks_to_complete="MKSH", perturb_start=5)

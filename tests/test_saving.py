@@ -9,18 +9,10 @@ import numpy as np
 import pytest
 import torch
 
+import loki_gym.writing
 import skills.saving
-from skills.saving import (
-    SavedFileError,
-    check_writable,
-    exclusive,
-    read_arrays,
-    read_tensors,
-    recover,
-    write_arrays,
-    write_folder,
-    write_tensors,
-)
+from loki_gym.writing import check_writable, exclusive, recover, write_folder
+from skills.saving import SavedFileError, read_arrays, read_tensors, write_arrays, write_tensors
 from tests.helpers import lock_held_elsewhere
 
 
@@ -104,13 +96,13 @@ def test_what_a_killed_writer_left_is_cleaned_and_the_old_copy_restored(tmp_path
 def test_a_full_disk_is_named_before_any_work_and_while_writing(tmp_path, monkeypatch):
     out = tmp_path / "out"
     write_folder(out, _build, "marker.json", "thing")
-    real = skills.saving.shutil.disk_usage
-    monkeypatch.setattr(skills.saving.shutil, "disk_usage", lambda p: real(p)._replace(free=2**20))
+    real = loki_gym.writing.shutil.disk_usage
+    monkeypatch.setattr(loki_gym.writing.shutil, "disk_usage", lambda p: real(p)._replace(free=2**20))
     built = []
     with pytest.raises(SavedFileError, match=r"out: only 1.0 MB free on its file system, 64 MB needed"):
         write_folder(out, lambda f: built.append(f), "marker.json", "thing")
     assert not built
-    monkeypatch.setattr(skills.saving.shutil, "disk_usage", real)
+    monkeypatch.setattr(loki_gym.writing.shutil, "disk_usage", real)
 
     def full(folder: Path) -> None:
         (folder / "marker.json").write_text("{}")

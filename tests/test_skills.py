@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from sklearn.base import clone
 
 from skills.ablations import WithoutMacro, WithoutMicro
 from skills.align import canonical_sequence, collapse, edit_distance, force_align, merge_short, step_skills
@@ -113,7 +114,7 @@ def test_discovery_end_to_end_on_synthetic_data_is_repeatable():
 
     a, b = fit(), fit()
     assert a.canonical_sequences_ == b.canonical_sequences_
-    assert a.boundaries_ == b.boundaries_
+    assert [s.boundaries for s in a.segmentations_] == [s.boundaries for s in b.segmentations_]
     seg = a.segment(obs[0], act[0], "A")
     assert len(seg.boundaries) == len(a.canonical_sequences_["A"]) - 1
     assert seg.embeddings.shape[0] == len(seg.skills)
@@ -178,6 +179,30 @@ def test_force_align_respects_allowed_cuts_and_drops_an_impossible_rule():
     assert force_align(emb, [0, 1], centroids, min_length=5, allowed=nowhere) == [30]
 
 
+def test_discovery_is_a_scikit_learn_estimator_that_leaves_its_parts_untouched():
+    """`fit` clones the stage estimators it was given (they stay unfitted, their settings
+    as they were), `clone` and `set_params` work as in scikit-learn, and a clone fitted on
+    the same data finds the same skills."""
+    obs, act, tasks = synthetic(n=6)
+    model = tiny_discovery(progress=True)
+    given = {name: model.get_params()[name] for name in ("macro", "micro", "refiner")}
+    before = {name: dict(vars(est)) for name, est in given.items()}
+    model.fit(obs, act, tasks)
+    for name, est in given.items():
+        assert vars(est) == before[name]  # nothing fitted, no progress bar switched on
+        fitted = getattr(model, f"{name}_")
+        assert fitted is not est and fitted.get_params(deep=False).keys() == est.get_params(deep=False).keys()
+    assert model.macro_.progress and not model.macro.progress
+    twin = clone(model).set_params(macro__epochs=3)
+    assert twin.macro.epochs == 3 and model.macro.epochs == 2 and twin.refiner is not model.refiner
+    again = clone(model).fit(obs, act, tasks)
+    assert again.canonical_sequences_ == model.canonical_sequences_
+    assert [s.boundaries for s in again.segmentations_] == [s.boundaries for s in model.segmentations_]
+    data = model.demonstrations_
+    assert data.boundaries == [s.boundaries for s in model.segmentations_]
+    assert data.embeddings.shape == (data.n_skills, model.micro_.latent_dim)
+
+
 def test_effect_refinement_splits_between_what_moves():
     obs, act, tasks = world_trajectories(n=8)
 
@@ -192,8 +217,8 @@ def test_effect_refinement_splits_between_what_moves():
     # learn from them), and their embeddings are the means over those very segments.
     for i, (o, x, t) in enumerate(zip(obs[:6], act[:6], tasks[:6], strict=True)):
         seg = fitted.segment(o, x, t)
-        assert seg.boundaries == fitted.boundaries_[i]
-        np.testing.assert_allclose(seg.embeddings, fitted.segment_embeddings_[i], rtol=1e-5, atol=1e-6)
+        assert seg.boundaries == fitted.segmentations_[i].boundaries
+        np.testing.assert_allclose(seg.embeddings, fitted.segmentations_[i].embeddings, rtol=1e-5, atol=1e-6)
 
 
 def returning_trajectories(n: int = 8, seed: int = 0):

@@ -316,6 +316,7 @@ def test_members_train_apart_and_the_policy_acts_on_their_mean():
 def test_chunked_actor_is_the_exponentially_weighted_mean_of_overlapping_chunks():
     class Stub:
         config = BCConfig(chunk=3, ensemble_decay=0.5)
+        relative_ = False
 
         def __init__(self):
             self.calls = 0

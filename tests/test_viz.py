@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 
 import loki_gym  # noqa: F401
-from loki_gym.envs import SkillEnv
+from loki_gym.envs import SkillEnv, make_skill_env
 from loki_gym.viz.dataset_view import record_episode
+from loki_gym.viz.record_rerun import RecordRerun
 
 TASK = ["light switch", "slide cabinet"]
 
@@ -38,9 +39,35 @@ def rows_by_entity(path: Path) -> Counter:
     return rows
 
 
+def recorded(library, target, **settings) -> gym.Env:
+    """SkillEnv on `TASK` recorded to `target`, as `gym.make(..., rerun=target)` makes it."""
+    return make_skill_env(library=library, tasks_to_complete=TASK, rerun=target, **settings)
+
+
+def test_the_recording_wrapper_needs_a_traced_env_and_leaves_the_episodes_alone(tiny_library, tmp_path):
+    """`RecordRerun` refuses an env that reports no low-level steps; a recorded env plays the
+    same episodes, observations and infos as a bare one."""
+    bare = SkillEnv(tiny_library, tasks_to_complete=TASK, max_skill_steps=6)
+    with pytest.raises(ValueError, match=r"make the env with trace=True"):
+        RecordRerun(bare, str(tmp_path / "x.rrd"))
+    env = recorded(tiny_library, str(tmp_path / "x.rrd"), max_skill_steps=6)
+    assert isinstance(env, RecordRerun) and env.unwrapped.trace
+    plain_obs, _ = bare.reset(seed=3)
+    obs, _ = env.reset(seed=3)
+    assert np.array_equal(obs, plain_obs)
+    for k in (0, 1):
+        plain, out = bare.step(k), env.step(k)
+        assert np.array_equal(plain[0], out[0]) and plain[1:4] == out[1:4]
+        trace = out[4].pop("low_level")
+        assert len(trace["qpos"]) == len(trace["beta"]) == plain[4]["low_level_steps"]
+        assert out[4] == plain[4]
+    env.close()
+    bare.close()
+
+
 def test_skill_env_recording(tiny_library, tmp_path):
     rrd = tmp_path / "episode.rrd"
-    env = SkillEnv(tiny_library, tasks_to_complete=TASK, max_skill_steps=6, rerun=str(rrd))
+    env = recorded(tiny_library, str(rrd), max_skill_steps=6)
     env.reset(seed=0)
     infos = [env.step(k)[4] for k in (0, 1)]
     env.close()
@@ -59,27 +86,27 @@ def test_skill_env_recording(tiny_library, tmp_path):
 
 def test_a_second_recording_of_one_file_is_refused_and_the_first_stays_whole(tiny_library, tmp_path):
     rrd = tmp_path / "same.rrd"
-    first = SkillEnv(tiny_library, tasks_to_complete=TASK, max_skill_steps=6, rerun=str(rrd))
+    first = recorded(tiny_library, str(rrd), max_skill_steps=6)
     first.reset(seed=0)
     with pytest.raises(ValueError, match="this process is writing it already"):
-        SkillEnv(tiny_library, tasks_to_complete=TASK, rerun=str(rrd))
+        recorded(tiny_library, str(rrd))
     other = f"from loki_gym.viz.recorder import KitchenRecorder; KitchenRecorder.open({str(rrd)!r})"
     done = subprocess.run([sys.executable, "-c", other], capture_output=True, text=True)
     assert done.returncode != 0 and "another process is writing it now" in done.stderr
     first.step(0)
     first.close()  # still has its staging file to move into place
     assert rows_by_entity(rrd)[("/log", "TextLog")] >= 2
-    again = SkillEnv(tiny_library, tasks_to_complete=TASK, rerun=str(rrd))  # free once closed
+    again = recorded(tiny_library, str(rrd))  # free once closed
     again.close()
 
 
 def test_a_recording_needs_its_folder_to_exist_and_a_place_it_can_write(tiny_library, tmp_path):
     missing = tmp_path / "no" / "such" / "x.rrd"
     with pytest.raises(ValueError, match=r"x.rrd: the folder .*/no/such does not exist; make it first"):
-        SkillEnv(tiny_library, tasks_to_complete=TASK, rerun=str(missing))
+        recorded(tiny_library, str(missing))
     assert not (tmp_path / "no").exists()
     with pytest.raises(OSError, match=r"/proc/x.rrd: cannot write there"):
-        SkillEnv(tiny_library, tasks_to_complete=TASK, rerun="/proc/x.rrd")
+        recorded(tiny_library, "/proc/x.rrd")
 
 
 def test_a_recording_the_disk_could_not_take_is_named_and_not_kept(tiny_library, tmp_path, monkeypatch):
@@ -89,7 +116,7 @@ def test_a_recording_the_disk_could_not_take_is_named_and_not_kept(tiny_library,
         raise RuntimeError("File-writer thread shut down prematurely")  # what rerun says on a full disk
 
     rrd = tmp_path / "full.rrd"
-    env = SkillEnv(tiny_library, tasks_to_complete=TASK, max_skill_steps=6, rerun=str(rrd))
+    env = recorded(tiny_library, str(rrd), max_skill_steps=6)
     env.reset(seed=0)
     monkeypatch.setattr(rr.RecordingStream, "flush", file_writer_stopped)
     with pytest.raises(

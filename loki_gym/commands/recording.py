@@ -7,7 +7,7 @@ import socket
 from pathlib import Path
 
 from loki_gym.commands.options import UsageError
-from skills.saving import make_folders
+from loki_gym.writing import make_folders
 
 #: Where rerun's viewer listens by default (`rr.connect_grpc`'s default).
 VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"

@@ -21,7 +21,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 def main(args: argparse.Namespace) -> None:
     from loki_gym.verify import verify_initiation
-    from skills.library import SkillLibrary
+    from loki_gym.writing import claim
+    from skills.library import LIBRARY_FILES, MANIFEST, LibraryError, SkillLibrary
 
-    verified = verify_initiation(SkillLibrary.load(args.library), args.episodes)
-    print(f"wrote {verified.save(args.out)}")
+    # the output is checked, and held against a second writer, before the closed-loop runs
+    with claim(args.out, MANIFEST, "skill library", LibraryError, LIBRARY_FILES) as out:
+        verified = verify_initiation(SkillLibrary.load(args.library), args.episodes)
+        print(f"wrote {verified.save(out)}")

@@ -18,16 +18,15 @@ for evaluation, through `loki_gym.data.truth`.
 
 from __future__ import annotations
 
-import errno
 import itertools
 import os
 import shutil
-import uuid
 import warnings
 from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import minari
@@ -50,12 +49,14 @@ from loki_gym.defaults import (
 )
 from loki_gym.experts.task import EXPERTS_REVISION, DemoConfig, Episode, check_feasible, run_episode
 from loki_gym.kitchen import SUBTASKS, completed, make_kitchen, parse_task, qpos_from_observation, task_label
-from skills.saving import check_space, exchange, exclusive, recover
+from loki_gym.writing import claim, write_folder
 
 #: Seeds of task i, attempt j are `seed + SEED_STRIDE * i + j`; evaluation uses seeds from
 #: `EVAL_SEED_BASE` on, so it never meets a demonstration's start.
 SEED_STRIDE = 1000
 EVAL_SEED_BASE = 1_000_000
+#: What a Minari dataset's folder holds (its marker) and what it is, for the write guards.
+DATASET_FOLDER = ("data", "Minari dataset")
 
 
 class GenerationError(RuntimeError):
@@ -185,11 +186,15 @@ def generate(
     """
     config = config or GenerateConfig()
     final = dataset_path(config.dataset_id)
-    with exclusive(final, DatasetError):  # a second writer of this id is refused at once
-        recover(final)
-        check_space(final, DatasetError, need=config.episodes * len(config.tasks) * 2**20)
+    need = config.episodes * len(config.tasks) * 2**20
+    # A second writer of this id is refused at once, and a full disk before the recording.
+    with claim(final, *DATASET_FOLDER, DatasetError, force=True, need=need):
         summary = _record_all(config, final, progress, backend or Backend())
-        _write_atomically(config.dataset_id, final, summary.buffers, summary.successes, config)
+        namespace = parse_dataset_id(config.dataset_id)[0]
+        if namespace is not None and namespace not in list_local_namespaces():
+            create_namespace(namespace)
+        build = partial(_write_dataset, config, summary.buffers, summary.successes)
+        write_folder(final, build, *DATASET_FOLDER, DatasetError, force=True)
     return summary
 
 
@@ -297,22 +302,18 @@ def _datasets_path(path: Path) -> Iterator[None]:
             os.environ["MINARI_DATASETS_PATH"] = old
 
 
-def _write_atomically(
-    dataset_id: str,
-    final: Path,
-    buffers: Sequence[EpisodeBuffer],
-    successes: Sequence[bool],
-    config: GenerateConfig,
+def _write_dataset(
+    config: GenerateConfig, buffers: Sequence[EpisodeBuffer], successes: Sequence[bool], folder: Path
 ) -> None:
-    """Write the dataset in a hidden staging folder beside `final` and swap it in whole (an
-    older dataset is exchanged in one step, so `final` is never missing)."""
-    staging = final.parent / f".{final.name}.staging-{uuid.uuid4().hex[:8]}"
+    """Write the dataset's files into the new `folder` (Minari writes under a datasets
+    folder of its own, made inside `folder` and emptied into it)."""
+    root = folder / ".minari"
     env = make_kitchen(max_steps=config.demo.max_steps)
     try:
-        with _datasets_path(staging), warnings.catch_warnings():
+        with _datasets_path(root), warnings.catch_warnings():
             warnings.filterwarnings("ignore", message=".*(author_email|eval_env).*")
             dataset = minari.create_dataset_from_buffers(
-                dataset_id=dataset_id,
+                dataset_id=config.dataset_id,
                 buffer=list(buffers),
                 env=env,
                 algorithm_name="loki-gym scripted experts",
@@ -324,21 +325,11 @@ def _write_atomically(
             dataset.storage.update_episode_metadata(
                 [{"success": bool(ok)} for ok in successes], range(len(buffers))
             )
-        namespace = parse_dataset_id(dataset_id)[0]
-        if namespace is not None and namespace not in list_local_namespaces():
-            create_namespace(namespace)
-        built = staging / dataset_id
-        if final.exists():
-            exchange(built, final)  # `built` now holds the old dataset, removed below
-        else:
-            built.rename(final)
-    except OSError as problem:
-        if problem.errno == errno.ENOSPC:
-            raise DatasetError(f"{final}: no space left on its device; nothing was changed") from None
-        raise
     finally:
         env.close()
-        shutil.rmtree(staging, ignore_errors=True)
+    for part in (root / config.dataset_id).iterdir():
+        part.rename(folder / part.name)
+    shutil.rmtree(root)
 
 
 def describe(config: GenerateConfig) -> str:

@@ -21,7 +21,8 @@ import torch
 from torch import nn
 
 from loki_gym.kitchen import OBS_DIM, SUBTASKS
-from skills.saving import SavedFileError, read_json, read_tensors, sha256, write_folder, write_tensors
+from loki_gym.writing import write_folder
+from skills.saving import SavedFileError, read_json, read_tensors, sha256, write_tensors
 
 FORMAT = 1
 FILES = {"policy.json", "q_net.pt"}

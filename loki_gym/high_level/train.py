@@ -29,7 +29,8 @@ from loki_gym.envs.skill_env import DEFAULT_LIBRARY
 from loki_gym.high_level.config import TrainConfig
 from loki_gym.high_level.tasks import TaskSampler, split_tasks
 from loki_gym.players import MAX_SKILLS, fan_out, worker_pool
-from skills.saving import SavedFileError, claim, write_folder
+from loki_gym.writing import claim, write_folder
+from skills.saving import SavedFileError
 
 #: Evaluation seeds of the held-out tasks: past those the closed-loop benchmarks use.
 EVAL_SEEDS = EVAL_SEED_BASE + 700_000

@@ -24,8 +24,8 @@ from loki_gym.kitchen import SUBTASKS, make_kitchen
 from loki_gym.viz.figures import segment_points
 from loki_gym.viz.recorder import APP_ID, check_recording_path, skill_colour
 from loki_gym.viz.scene import PoseBuffer, log_model
+from loki_gym.writing import staged_file
 from skills.align import edges
-from skills.saving import staged_file
 
 
 def dataset_blueprint() -> rrb.Blueprint:

@@ -23,7 +23,8 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from loki_gym.viz.scene import PoseBuffer, log_model
-from skills.saving import exclusive, recover, staging_path
+from loki_gym.writing import exclusive, recover
+from skills.saving import staging_path
 
 APP_ID = "loki-gym"
 EE_SITE = "end_effector"

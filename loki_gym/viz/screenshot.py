@@ -54,7 +54,7 @@ def _wait_for(url: str, seconds: float) -> str:
 def screenshot(recording: str | Path, out: str | Path, wait: float = 45.0, size=(1600, 1000)) -> Path:
     """Open `recording` in rerun's web viewer in headless Chromium, wait `wait` seconds for it to
     draw, and write the PNG to `out` (written whole)."""
-    from skills.saving import staged_file
+    from loki_gym.writing import staged_file
 
     browser = find_browser()
     if browser is None:

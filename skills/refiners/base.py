@@ -14,6 +14,7 @@ from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from sklearn.base import BaseEstimator
 from sklearn.cluster import KMeans
 
 from skills.align import collapse, edges, force_align
@@ -46,7 +47,7 @@ class TrajectorySignals:
     """Stage 1's segments and code entropy."""
 
 
-class Refiner:
+class Refiner(BaseEstimator):
     """Base of the refiners: the alignment rounds, phases and joint naming they share.
 
     Parameters
@@ -88,24 +89,26 @@ class Refiner:
         self.tasks_ = sorted(set(tasks), key=str)
         self.phase_centroids_: np.ndarray | None = None
 
-    def _align_rounds(self, signals, tasks) -> list[list[int]]:
-        """Force-align every trajectory to its task's sequence, re-estimating the centroids.
+    def _align_rounds(self, signals, tasks, tracks: Sequence | None = None) -> list[list[int]]:
+        """Force-align every trajectory to its task's sequence, re-estimating the centroids;
+        `tracks`: what a refiner prepared per training trajectory (`_align_one`), if anything.
 
         The last alignment uses the final centroids, so the training boundaries are the ones
         `align` gives on the same trajectory (beta and pi learn from these)."""
+        tracks = [None] * len(signals) if tracks is None else tracks
         for _ in range(ALIGN_ROUNDS):
-            aligned = self._align_all(signals, tasks)
-            self._reestimate(signals, aligned, tasks)
-        return self._align_all(signals, tasks)
+            aligned = self._align_all(signals, tasks, tracks)
+            self._reestimate(signals, aligned, tasks, tracks)
+        return self._align_all(signals, tasks, tracks)
 
-    def _align_all(self, signals, tasks) -> list[list[int]]:
-        return [self._align_fitted(s, t, i) for i, (s, t) in enumerate(zip(signals, tasks, strict=True))]
+    def _align_all(self, signals, tasks, tracks) -> list[list[int]]:
+        return [self._align_one(*x) for x in zip(signals, tasks, tracks, strict=True)]
 
-    def _align_fitted(self, signals: TrajectorySignals, task: Hashable, index: int) -> list[int]:
-        """Alignment of training trajectory `index` (a refiner may keep per-trajectory state)."""
+    def _align_one(self, signals: TrajectorySignals, task: Hashable, track) -> list[int]:
+        """Alignment of a training trajectory, with what was prepared for it (`_align_rounds`)."""
         return self.align(signals, task)
 
-    def _reestimate(self, signals, aligned, tasks) -> None:
+    def _reestimate(self, signals, aligned, tasks, tracks) -> None:
         descriptions = [s.description for s in signals]
         self.centroids_ = self._centroids(descriptions, aligned, tasks)
         if self.phases_per_skill > 1:

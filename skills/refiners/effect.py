@@ -95,24 +95,23 @@ class EffectRefiner(Refiner):
         world = [displacement(s.states[:, self.effect_idx_], EFFECT_LAG) for s in signals]
         self.rest_ = np.mean([self._where(s)[0] for s in signals], axis=0)
         self.threshold_ = noise_threshold([w.sum(axis=1) for w in world], self.random_state)
-        self._tracks = [self._track(s, w) for s, w in zip(signals, world, strict=True)]
-        refined = [_split_gaps(x.groups, s.error) for x, s in zip(self._tracks, signals, strict=True)]
+        tracks = [self._track(s, w) for s, w in zip(signals, world, strict=True)]
+        refined = [_split_gaps(x.groups, s.error) for x, s in zip(tracks, signals, strict=True)]
         self.refined_boundaries_ = refined
         # Every effect group is one skill: a task has as many positions as its trajectories
         # most often have groups; naming the positions settles the ids before the alignment.
         self.canonical_sequences_ = {}
         for t in self.tasks_:
-            counts = Counter(len(x.groups) for x, ti in zip(self._tracks, tasks, strict=True) if ti == t)
+            counts = Counter(len(x.groups) for x, ti in zip(tracks, tasks, strict=True) if ti == t)
             self.canonical_sequences_[t] = tuple(range(counts.most_common(1)[0][0]))
         descriptions = [s.description for s in signals]
         profiles = [
             EFFECT_NAME_WEIGHT * _unit_profiles(x.groups, len(edges(r, len(s.description))))
-            for x, r, s in zip(self._tracks, refined, signals, strict=True)
+            for x, r, s in zip(tracks, refined, signals, strict=True)
         ]
         self._name_positions(descriptions, refined, tasks, profiles)
-        self._gap_centroids(refined, tasks)
-        self.boundaries_ = self._align_rounds(signals, tasks)
-        del self._tracks
+        self._gap_centroids(refined, tasks, tracks)
+        self.boundaries_ = self._align_rounds(signals, tasks, tracks)
         return self
 
     def align(self, signals: TrajectorySignals, task: Hashable) -> list[int]:
@@ -120,8 +119,8 @@ class EffectRefiner(Refiner):
         track = self._track(signals, world)
         return self._align_track(signals, task, track)
 
-    def _align_fitted(self, signals: TrajectorySignals, task: Hashable, index: int) -> list[int]:
-        return self._align_track(signals, task, self._tracks[index])
+    def _align_one(self, signals: TrajectorySignals, task: Hashable, track: EffectTrack) -> list[int]:
+        return self._align_track(signals, task, track)
 
     def _align_track(self, signals: TrajectorySignals, task: Hashable, track: EffectTrack) -> list[int]:
         sequence = self.canonical_sequences_[task]
@@ -131,9 +130,9 @@ class EffectRefiner(Refiner):
             signals.description, sequence, allowed_splits(track.groups, len(track.where))
         )
 
-    def _reestimate(self, signals, aligned, tasks) -> None:
-        super()._reestimate(signals, aligned, tasks)
-        self._gap_centroids(aligned, tasks)
+    def _reestimate(self, signals, aligned, tasks, tracks) -> None:
+        super()._reestimate(signals, aligned, tasks, tracks)
+        self._gap_centroids(aligned, tasks, tracks)
 
     def _where(self, signals: TrajectorySignals) -> np.ndarray:
         return signals.description if self.split_idx_ is None else signals.states[:-1][:, self.split_idx_]
@@ -160,9 +159,8 @@ class EffectRefiner(Refiner):
             bounds.append(lo + 1 + int(np.argmin(cost[1:-1])))
         return bounds
 
-    def _gap_centroids(self, aligned, tasks) -> None:
+    def _gap_centroids(self, aligned, tasks, tracks: Sequence[EffectTrack]) -> None:
         """Centroids of every skill's approach (before its group) and withdrawal (after it)."""
-        tracks = self._tracks
         d = tracks[0].where.shape[1]
         sums = np.zeros((len(self.centroids_), 2, d))
         counts = np.zeros((len(self.centroids_), 2))
