@@ -21,6 +21,7 @@ from _machine import machine  # noqa: E402
 
 from loki_gym.experts.task import DemoConfig, check_feasible, run_episode
 from loki_gym.kitchen import SUBTASKS, make_kitchen, parse_task, task_label
+from loki_gym.protocol import PROTOCOL  # noqa: E402
 
 TASKS = [
     "MKSH",
@@ -63,7 +64,9 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--seeds", type=int, default=30)
-    parser.add_argument("--perturb", type=int, default=8, help="random actions before the expert")
+    parser.add_argument(
+        "--perturb", type=int, default=PROTOCOL.perturb_start, help="random actions before the expert"
+    )
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--no-subtasks", action="store_true", help="skip the single-subtask rows")
     parser.add_argument(

@@ -23,6 +23,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine, shown_path, write_record  # noqa: E402
 
+from loki_gym.protocol import PROTOCOL  # noqa: E402
+
 
 def table(matrix: dict, who: str, title: str) -> str:
     cells = {tuple(c): r for c, r in zip(matrix["cells"], matrix[who], strict=True)}
@@ -74,7 +76,7 @@ def main() -> None:
     )
     parser.add_argument("--library", default=str(DEFAULT_LIBRARY), help="skill-library folder")
     parser.add_argument("--episodes", type=int, default=20, help="episodes per cell (default 20)")
-    parser.add_argument("--perturb-start", type=int, default=8)
+    parser.add_argument("--perturb-start", type=int, default=PROTOCOL.perturb_start)
     parser.add_argument("--out", default="out/handovers", help="folder for handovers.png and .json")
     parser.add_argument(
         "--no-experts",

@@ -34,26 +34,25 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine, write_record  # noqa: E402
 
-#: Seeds on which the best fixed order of a task is chosen (the evaluation seeds measure it).
-SELECTION_SEEDS = 1_900_000
+from loki_gym.protocol import PROTOCOL  # noqa: E402
 
 
 def best_orders(pool, library_path, tasks, episodes: int, perturb: int, select_episodes: int = 2) -> dict:
     """Per task, the order of its subtasks (of those the experts can do) whose skills do best
     on the selection seeds, then measured on the evaluation seeds."""
     from loki_gym.composition import _feasible
-    from loki_gym.high_level.train import EVAL_SEEDS, summarise
+    from loki_gym.high_level.train import summarise
     from loki_gym.players import fan_out
 
     orders = {task: [o for o in itertools.permutations(task) if _feasible(o)] for task in tasks}
     flat = [list(o) for task in tasks for o in orders[task]]
-    selection = [SELECTION_SEEDS + i for i in range(select_episodes)]
+    selection = PROTOCOL.seeds(select_episodes, PROTOCOL.selection_seeds_from)
     runs = iter(fan_out(pool, "skills", library_path, flat, selection, perturb))
     best = {}
     for task in tasks:
         scores = [np.mean([len(r["completed"]) == 4 for r in next(runs)]) for _ in orders[task]]
         best[task] = list(orders[task][int(np.argmax(scores))])
-    seeds = [EVAL_SEEDS + i for i in range(episodes)]
+    seeds = PROTOCOL.seeds(episodes, PROTOCOL.high_level_seeds_from)
     measured = fan_out(pool, "skills", library_path, [best[t] for t in tasks], seeds, perturb)
     result = summarise(tasks, [[len(r["completed"]) for r in m] for m in measured])
     for row in result["tasks"]:
@@ -70,7 +69,7 @@ def flat_ppo(train_tasks, held_out, low_level_steps: int, episodes: int, perturb
 
     from loki_gym.envs.kitchen_task import KitchenTaskEnv
     from loki_gym.high_level.tasks import TaskSampler
-    from loki_gym.high_level.train import EVAL_SEEDS, silent_logger, summarise
+    from loki_gym.high_level.train import silent_logger, summarise
 
     def make(tasks):
         return TaskSampler(KitchenTaskEnv(tasks[0], perturb_start=perturb), tasks)
@@ -88,7 +87,9 @@ def flat_ppo(train_tasks, held_out, low_level_steps: int, episodes: int, perturb
     for task in held_out:
         done = []
         for i in range(episodes):
-            obs, info = env.reset(seed=EVAL_SEEDS + i, options={"tasks_to_complete": list(task)})
+            obs, info = env.reset(
+                seed=PROTOCOL.high_level_seeds_from + i, options={"tasks_to_complete": list(task)}
+            )
             terminated = truncated = False
             while not (terminated or truncated):
                 obs, _, terminated, truncated, info = env.step(model.predict(obs, deterministic=True)[0])

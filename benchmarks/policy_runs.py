@@ -27,11 +27,11 @@ from _machine import machine, shown_path, write_record  # noqa: E402
 
 def main() -> None:
     from loki_gym.commands.options import add_backend, backend_from_options
-    from loki_gym.composition import DRAW_SEED, draw_orders, unseen_orders
-    from loki_gym.data.generate import evaluation_seeds
+    from loki_gym.composition import draw_orders, unseen_orders
     from loki_gym.envs.skill_env import DEFAULT_LIBRARY
     from loki_gym.kitchen import SUBTASKS, parse_task
     from loki_gym.players import fan_out, worker_pool
+    from loki_gym.protocol import PROTOCOL
     from skills.library import SkillLibrary
 
     parser = argparse.ArgumentParser(
@@ -50,9 +50,11 @@ def main() -> None:
     if members < 2:
         parser.error(f"{args.library}: its policy has one network; this compares members (at least 2)")
     named = [n for n in SUBTASKS if n in library.skill_names]
-    orders = draw_orders(unseen_orders(named, [parse_task(t) for t in library.tasks]), args.orders, DRAW_SEED)
+    orders = draw_orders(
+        unseen_orders(named, [parse_task(t) for t in library.tasks]), args.orders, PROTOCOL.order_draw_seed
+    )
     orders = [list(o) for o in orders]
-    seeds = evaluation_seeds(args.episodes)
+    seeds = PROTOCOL.seeds(args.episodes)
     rows = {}
     with tempfile.TemporaryDirectory() as tmp, worker_pool(backend=backend_from_options(args)) as pool:
         paths = {}

@@ -36,9 +36,10 @@ NAMES = {"paper": "the paper's execution (one-step policy, no approach)", "flat_
 
 def main() -> None:
     from loki_gym.commands.options import add_backend, backend_from_options
-    from loki_gym.composition import DRAW_SEED, REFERENCE_PLAYERS, random_orders
+    from loki_gym.composition import REFERENCE_PLAYERS, random_orders
     from loki_gym.envs.skill_env import DEFAULT_LIBRARY
     from loki_gym.players import worker_pool
+    from loki_gym.protocol import PROTOCOL
     from skills.library import SkillLibrary
 
     parser = argparse.ArgumentParser(
@@ -51,8 +52,10 @@ def main() -> None:
     )
     parser.add_argument("--orders", type=int, default=20, help="orders drawn (default 20)")
     parser.add_argument("--episodes", type=int, default=20, help="episodes per order (default 20)")
-    parser.add_argument("--perturb-start", type=int, default=8)
-    parser.add_argument("--draw-seed", type=int, default=DRAW_SEED, help="seed of the draw of orders")
+    parser.add_argument("--perturb-start", type=int, default=PROTOCOL.perturb_start)
+    parser.add_argument(
+        "--draw-seed", type=int, default=PROTOCOL.order_draw_seed, help="seed of the draw of orders"
+    )
     parser.add_argument("--out", default="out/random_orders", help="folder for the record random_orders.json")
     parser.add_argument(
         "--no-experts",

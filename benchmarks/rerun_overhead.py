@@ -22,10 +22,13 @@ from _machine import machine  # noqa: E402
 
 import loki_gym  # noqa: F401
 from loki_gym.envs.programs import canonical_program, play
+from loki_gym.protocol import PROTOCOL  # noqa: E402
 
 
 def episode(task: str, rerun: str | None) -> tuple[float, int]:
-    env = gym.make("LokiKitchenSkills-v0", tasks_to_complete=task, perturb_start=8, rerun=rerun)
+    env = gym.make(
+        "LokiKitchenSkills-v0", tasks_to_complete=task, perturb_start=PROTOCOL.perturb_start, rerun=rerun
+    )
     program = canonical_program(env.unwrapped, task)
     start = time.perf_counter()
     result = play(env, program, seed=1_000_000)

@@ -29,6 +29,7 @@ import loki_gym  # noqa: F401
 from loki_gym.envs.programs import canonical_program, play
 from loki_gym.envs.skill_env import DEFAULT_LIBRARY
 from loki_gym.kitchen import make_kitchen, parse_task
+from loki_gym.protocol import PROTOCOL  # noqa: E402
 
 
 class RecordActions(gym.Wrapper):
@@ -44,7 +45,9 @@ class RecordActions(gym.Wrapper):
 
 
 def skill_env_episode(library: str, task: str, seed: int) -> tuple[float, list[np.ndarray]]:
-    env = gym.make("LokiKitchenSkills-v0", library=library, tasks_to_complete=task, perturb_start=8)
+    env = gym.make(
+        "LokiKitchenSkills-v0", library=library, tasks_to_complete=task, perturb_start=PROTOCOL.perturb_start
+    )
     unwrapped = env.unwrapped
     task_env = unwrapped.task_env
     task_env.kitchen = RecordActions(task_env.kitchen)

@@ -26,6 +26,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine, shown_path, write_record  # noqa: E402
 
+from loki_gym.protocol import PROTOCOL  # noqa: E402
+
 
 def main() -> None:
     # Imported here, not at the top: the worker processes re-import this script.
@@ -40,7 +42,7 @@ def main() -> None:
     )
     parser.add_argument("--library", default=str(DEFAULT_LIBRARY), help="skill-library folder")
     parser.add_argument("--episodes", type=int, default=50)
-    parser.add_argument("--perturb-start", type=int, default=8)
+    parser.add_argument("--perturb-start", type=int, default=PROTOCOL.perturb_start)
     parser.add_argument(
         "--references",
         metavar="DIR",

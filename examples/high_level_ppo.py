@@ -18,14 +18,14 @@ import numpy as np
 from stable_baselines3 import PPO
 
 import loki_gym  # noqa: F401
-from loki_gym.data.generate import EVAL_SEED_BASE
+from loki_gym.protocol import PROTOCOL
 
 
 def evaluate(env, choose, episodes: int, max_skills: int) -> np.ndarray:
     """Subtasks completed per episode when `choose(obs)` picks the skills."""
     completed = []
     for i in range(episodes):
-        obs, _ = env.reset(seed=EVAL_SEED_BASE + 500_000 + i)
+        obs, _ = env.reset(seed=PROTOCOL.high_level_seeds_from + i)
         info = {"completed": []}
         for _ in range(max_skills):
             obs, _, terminated, truncated, info = env.step(choose(obs))

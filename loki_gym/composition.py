@@ -1,7 +1,7 @@
 """How well a skill library composes: the hand-over matrix and random unseen orders.
 
 Both play the library's named skills in `SkillEnv` from perturbed starts (random actions
-drawn from the reset seed; seeds from `EVAL_SEED_BASE` up, disjoint from every
+drawn from the reset seed; seeds from `PROTOCOL.seeds_from` up, disjoint from every
 demonstration) and, unless told not to (`experts=False`: `loki run` leaves the ceiling to
 the benchmarks), the scripted experts from the very same starts, as the ceiling.
 
@@ -33,15 +33,13 @@ from concurrent.futures import Executor
 
 import numpy as np
 
-from loki_gym.data.generate import evaluation_seeds
 from loki_gym.experts.task import check_feasible
 from loki_gym.kitchen import SUBTASKS, parse_task
 from loki_gym.players import fan_out, worker_pool
+from loki_gym.protocol import PROTOCOL
 
 #: The hand-over matrix's column for a skill played first.
 START = "start"
-#: Seed of the draw of random orders.
-DRAW_SEED = 2026
 #: Who plays random orders beside the skills and the experts, given the references.
 REFERENCE_PLAYERS = ("paper", "flat_bc")
 
@@ -67,7 +65,7 @@ def unseen_orders(
 
 
 def draw_orders(
-    candidates: Sequence[tuple[str, ...]], n: int, seed: int = DRAW_SEED
+    candidates: Sequence[tuple[str, ...]], n: int, seed: int = PROTOCOL.order_draw_seed
 ) -> list[tuple[str, ...]]:
     """`n` of `candidates` drawn uniformly without replacement, in their order."""
     if not 1 <= n <= len(candidates):
@@ -79,14 +77,14 @@ def draw_orders(
 def handover_matrix(
     library,
     episodes: int,
-    perturb: int = 8,
+    perturb: int = PROTOCOL.perturb_start,
     on_episode: Callable[[], None] | None = None,
     n_cells: int | None = None,
     pool: Executor | None = None,
     experts: bool = True,
 ) -> dict:
     """Success of every skill B after every skill A (and from the start), skills and (with
-    `experts`) experts; with `n_cells`, of that many cells drawn at random (`DRAW_SEED`), for
+    `experts`) experts; with `n_cells`, of that many cells drawn at random (`PROTOCOL.order_draw_seed`), for
     a quick look.
 
     Returns {"cells": [[A, B], ...], "skills"/"experts": [[rate or None, n], ...] in the
@@ -95,7 +93,7 @@ def handover_matrix(
     cells = handover_cells(names)
     if n_cells is not None and n_cells < len(cells):
         cells = draw_orders(cells, n_cells)
-    seeds = evaluation_seeds(episodes)
+    seeds = PROTOCOL.seeds(episodes)
     orders = [[b] if a == START else [a, b] for a, b in cells]
     runs = _play(library, orders, seeds, perturb, on_episode, pool=pool, experts=experts)
     result = {"cells": [list(c) for c in cells], "seeds": [seeds[0], seeds[-1]], "perturb_start": perturb}
@@ -124,8 +122,8 @@ def random_orders(
     library,
     n_orders: int,
     episodes: int,
-    perturb: int = 8,
-    draw_seed: int = DRAW_SEED,
+    perturb: int = PROTOCOL.perturb_start,
+    draw_seed: int = PROTOCOL.order_draw_seed,
     on_episode: Callable[[], None] | None = None,
     references: str | os.PathLike | None = None,
     pool: Executor | None = None,
@@ -141,7 +139,7 @@ def random_orders(
     names = [n for n in SUBTASKS if n in library.skill_names]
     candidates = unseen_orders(names, [parse_task(t) for t in library.tasks], min(4, len(names)))
     picked = draw_orders(candidates, min(n_orders, len(candidates)), draw_seed) if candidates else []
-    seeds = evaluation_seeds(episodes)
+    seeds = PROTOCOL.seeds(episodes)
     orders = [list(o) for o in picked]
     runs = _play(library, orders, seeds, perturb, on_episode, references, pool, experts)
     rows = []

@@ -19,9 +19,6 @@ PERTURB_START = 8
 PERTURB_ACTIONS = 0.1
 #: Noise on the experts' own actions (recorded as they are).
 EXPERT_ACTION_NOISE = 0.02
-#: Episodes per hand-over cell and per random unseen order in `loki run`'s report (the
-#: benchmarks measure more).
-RUN_COMPOSITION_EPISODES = 2
 #: Low-level steps of an episode (the kitchen's own limit is 280; four subtasks need more).
 EPISODE_STEPS = 800
 #: Share of each task's episodes `loki discover` and `loki run` hold out for evaluation.

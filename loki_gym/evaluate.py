@@ -14,13 +14,13 @@ from functools import partial
 
 import numpy as np
 
-from loki_gym.data.generate import EVAL_SEED_BASE, evaluation_seeds
 from loki_gym.data.load import Trajectory
 from loki_gym.discovery import DiscoveryOutput
 from loki_gym.envs.programs import compose_program
 from loki_gym.envs.skill_env import DEFAULT_APPROACH, Approach
 from loki_gym.kitchen import ROBOT_FEATURES, parse_task
 from loki_gym.players import fan_out, worker_pool
+from loki_gym.protocol import PROTOCOL
 from skills.align import edges, step_skills
 from skills.baselines import FixedChunkBaseline, PeltBaseline
 from skills.execution import first_stop
@@ -236,7 +236,7 @@ def _p_levels(counts: Sequence[int], n: int) -> dict:
 def closed_loop(
     library,
     episodes: int,
-    perturb_start: int = 8,
+    perturb_start: int = PROTOCOL.perturb_start,
     references=None,
     unseen: Sequence[str] = (),
     on_episode: Callable[[], None] | None = None,
@@ -244,10 +244,10 @@ def closed_loop(
     pool: Executor | None = None,
 ) -> dict:
     """Canonical playback per task (with flat BC from the `references` folder, if given, on
-    the same starts) and the `unseen` compositions, on seeds from EVAL_SEED_BASE; p1..p4 and
+    the same starts) and the `unseen` compositions, on seeds from `PROTOCOL.seeds_from`; p1..p4 and
     each skill's own success. Episodes run in `pool` (default: a pool of its own, one
     process per core)."""
-    seeds = evaluation_seeds(episodes)
+    seeds = PROTOCOL.seeds(episodes)
     errors, composable = {}, {}
     for order in unseen:
         try:
@@ -292,7 +292,7 @@ def closed_loop(
     return {
         "episodes": episodes,
         "perturb_start": perturb_start,
-        "seeds_from": EVAL_SEED_BASE,
+        "seeds_from": PROTOCOL.seeds_from,
         "rows": rows,
         "skills": skills,
     }

@@ -34,10 +34,13 @@ from loki_gym.backends import Backend, pool_workers
 from loki_gym.envs.programs import play, play_policy
 from loki_gym.envs.skill_env import DEFAULT_APPROACH, Approach
 from loki_gym.experts.task import DemoConfig, run_episode
+from loki_gym.high_level.policy import HighLevelPolicy
 from loki_gym.kitchen import EPISODE_STEPS, make_kitchen, parse_task, perturbed_start, qpos_from_observation
+from loki_gym.protocol import PROTOCOL
 from loki_gym.success import strictly_done, within
+from skills.library import SkillLibrary
+from skills.references import PolicyReferences
 
-PLAYERS = ("skills", "canonical", "paper", "flat_bc", "experts", "high_level", "random_skills")
 #: Decisions a high-level player gets per episode (a task of four needs four).
 MAX_SKILLS = 8
 #: The experts as the ceiling: SkillEnv's perturbed start, then no noise of their own.
@@ -196,38 +199,80 @@ def play_in_worker(
     """One of `PLAYERS` on `order` from each of `seeds`, the files loaded once per process;
     `references_path` is the references folder ("paper", "flat_bc") or the high-level
     policy's folder ("high_level")."""
-    from skills.library import SkillLibrary
-    from skills.references import PolicyReferences
+    files = _WorkerFiles(library_path, references_path)
+    return PLAYER_RUNS[player](files, order, seeds, perturb, approach)
 
-    def load(kind, path, make):
+
+class _WorkerFiles:
+    """The files a player reads, each loaded once per worker process (`_loaded`)."""
+
+    def __init__(self, library_path: str | None, references_path: str | None):
+        self.library_path, self.references_path = library_path, references_path
+
+    @staticmethod
+    def _once(kind: str, path: str, make: Callable[[], object]):
         if (kind, path) not in _loaded:
             _loaded[kind, path] = make()
         return _loaded[kind, path]
 
-    if player == "experts":
-        return expert_runs(order, seeds, perturb)
-    library = load("library", library_path, lambda: SkillLibrary.load(library_path))
-    if player == "high_level":  # read afresh: a training run rewrites its policy between calls
-        from loki_gym.high_level.policy import HighLevelPolicy
+    def library(self) -> SkillLibrary:
+        return self._once("library", self.library_path, lambda: SkillLibrary.load(self.library_path))
 
-        policy = HighLevelPolicy.load(references_path)
-        return chooser_runs(library, lambda obs, _: policy.act(obs), order, seeds, perturb)
-    if player == "random_skills":
-        n = library.n_skills
-        return chooser_runs(library, lambda _, rng: int(rng.integers(n)), order, seeds, perturb)
-    if player == "skills":
-        return skill_runs(library, order, seeds, perturb, approach)
-    if player == "canonical":
-        return skill_runs(
-            library, parse_task(order), seeds, perturb, approach, library.canonical_sequences[order]
-        )
-    references = load("references", references_path, lambda: PolicyReferences.load(references_path))
-    if player == "paper":  # one library object, so its run-time folding is done once
-        paper = load(
-            "paper", f"{library_path} with {references_path}", lambda: references.paper_library(library)
-        )
-        return skill_runs(paper, order, seeds, perturb, approach=None)
-    return flat_bc_runs(library, references, order, seeds, perturb)
+    def references(self) -> PolicyReferences:
+        path = self.references_path
+        return self._once("references", path, lambda: PolicyReferences.load(path))
+
+    def paper_library(self) -> SkillLibrary:
+        """The library with the paper's policy: one object, so its run-time folding is done once."""
+        key = f"{self.library_path} with {self.references_path}"
+        return self._once("paper", key, lambda: self.references().paper_library(self.library()))
+
+
+def _experts(files: _WorkerFiles, order, seeds, perturb, approach) -> list[dict]:
+    return expert_runs(order, seeds, perturb)
+
+
+def _skills(files: _WorkerFiles, order, seeds, perturb, approach) -> list[dict]:
+    return skill_runs(files.library(), order, seeds, perturb, approach)
+
+
+def _canonical(files: _WorkerFiles, order, seeds, perturb, approach) -> list[dict]:
+    library = files.library()
+    return skill_runs(
+        library, parse_task(order), seeds, perturb, approach, library.canonical_sequences[order]
+    )
+
+
+def _paper(files: _WorkerFiles, order, seeds, perturb, approach) -> list[dict]:
+    return skill_runs(files.paper_library(), order, seeds, perturb, approach=None)
+
+
+def _flat_bc(files: _WorkerFiles, order, seeds, perturb, approach) -> list[dict]:
+    return flat_bc_runs(files.library(), files.references(), order, seeds, perturb)
+
+
+def _high_level(files: _WorkerFiles, order, seeds, perturb, approach) -> list[dict]:
+    policy = HighLevelPolicy.load(files.references_path)  # afresh: a training rewrites it between calls
+    return chooser_runs(files.library(), lambda obs, _: policy.act(obs), order, seeds, perturb)
+
+
+def _random_skills(files: _WorkerFiles, order, seeds, perturb, approach) -> list[dict]:
+    library = files.library()
+    n = library.n_skills
+    return chooser_runs(library, lambda _, rng: int(rng.integers(n)), order, seeds, perturb)
+
+
+#: What each player runs, by its name.
+PLAYER_RUNS: dict[str, Callable[..., list[dict]]] = {
+    "skills": _skills,
+    "canonical": _canonical,
+    "paper": _paper,
+    "flat_bc": _flat_bc,
+    "experts": _experts,
+    "high_level": _high_level,
+    "random_skills": _random_skills,
+}
+PLAYERS = tuple(PLAYER_RUNS)
 
 
 @contextlib.contextmanager
@@ -247,7 +292,7 @@ def fan_out(
     library_path,
     orders: Sequence[Sequence[str] | str],
     seeds: Sequence[int],
-    perturb: int = 8,
+    perturb: int = PROTOCOL.perturb_start,
     references=None,
     approach: Approach | None = DEFAULT_APPROACH,
     on_episode: Callable[[], None] | None = None,

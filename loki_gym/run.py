@@ -39,8 +39,9 @@ from loki_gym.data.load import (
     load_truth,
     open_dataset,
 )
-from loki_gym.defaults import DEFAULT_DATASET_ID, DEFAULT_TASKS, QUICK_DATASET_ID, RUN_COMPOSITION_EPISODES
+from loki_gym.defaults import DEFAULT_DATASET_ID, DEFAULT_TASKS, QUICK_DATASET_ID
 from loki_gym.kitchen import EPISODE_STEPS, SUBTASKS
+from loki_gym.protocol import PROTOCOL
 from loki_gym.writing import check_writable, exclusive, staged_file
 from skills.library import package_version
 from skills.saving import SavedFileError, read_json, sha256
@@ -60,13 +61,13 @@ class RunConfig:
     quick: bool = False
     episodes: int = 10
     """Closed-loop episodes per task (canonical playback)."""
-    composition_episodes: int = RUN_COMPOSITION_EPISODES
+    composition_episodes: int = PROTOCOL.run_composition_episodes
     """Episodes per hand-over cell and per random unseen order."""
     orders: int = 20
-    """Random unseen orders drawn (`loki_gym.composition.DRAW_SEED`)."""
+    """Random unseen orders drawn (`PROTOCOL.order_draw_seed`)."""
     handover_cells: int | None = None
     """Hand-over cells measured, drawn at random (None: all of them)."""
-    perturb_start: int = 8
+    perturb_start: int = PROTOCOL.perturb_start
     backend: Backend = field(default_factory=Backend)
     """Where the demonstrations and the closed-loop episodes run (the results are the same)."""
 

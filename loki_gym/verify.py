@@ -25,12 +25,11 @@ from sklearn.cluster import KMeans
 
 from loki_gym.envs.skill_env import SkillEnv
 from loki_gym.kitchen import SUBTASKS
+from loki_gym.protocol import PROTOCOL
 from skills.execution import Approach
 from skills.initiation import InitiationSets
 from skills.library import SkillLibrary
 
-#: Reset seeds of the verification runs: apart from the demonstrations' and the benchmarks'.
-VERIFY_SEED_BASE = 3_000_000
 #: A group of starts is kept when the skill works from it in at most this share of runs
 #: fewer than from its best group.
 MARGIN = 0.2
@@ -74,13 +73,15 @@ def works_from(library: SkillLibrary, skill: int, goals: np.ndarray, seeds, pert
     return float(np.mean(ended))
 
 
-def verify_initiation(library: SkillLibrary, episodes: int = 6, perturb: int = 8, log=print) -> SkillLibrary:
+def verify_initiation(
+    library: SkillLibrary, episodes: int = 6, perturb: int = PROTOCOL.perturb_start, log=print
+) -> SkillLibrary:
     """A copy of `library` whose initiation sets mark the starts each skill does not work from."""
     sets = library.initiation
     if sets is None:
         raise ValueError("the library has no initiation sets to verify")
     usable = sets.usable.copy()
-    seeds = [VERIFY_SEED_BASE + i for i in range(episodes)]
+    seeds = [PROTOCOL.verify_seeds_from + i for i in range(episodes)]
     for skill in range(library.n_skills):
         index = np.flatnonzero(sets.skills == skill)
         groups = start_groups(library, skill)
@@ -103,7 +104,7 @@ def verify_initiation(library: SkillLibrary, episodes: int = 6, perturb: int = 8
         "verified_initiation": {
             "episodes": episodes,
             "perturb_start": perturb,
-            "seeds_from": VERIFY_SEED_BASE,
+            "seeds_from": PROTOCOL.verify_seeds_from,
         }
     }
     return dataclasses.replace(library, initiation=verified, metadata=metadata, path=None)

@@ -22,3 +22,53 @@ def test_no_function_over_80_lines_and_no_class_over_250(package):
                 where = f"{path.relative_to(ROOT)}:{node.lineno}"
                 long.append(f"{where} {node.name} ({node.end_lineno - node.lineno + 1} lines)")
     assert not long, f"over the limit: {long}"
+
+
+def _imports() -> dict[str, set[str]]:
+    """Module -> the modules of `skills` and `loki_gym` it imports, at the top or inside a
+    function (a package's `__init__` importing its own modules aside: Python runs it first)."""
+    modules = {}
+    for package in ("skills", "loki_gym"):
+        for path in (ROOT / package).rglob("*.py"):
+            name = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+            modules[name.removesuffix(".__init__")] = path
+
+    def resolve(target: str) -> str | None:
+        while target and target not in modules:
+            target = target.rpartition(".")[0]
+        return target or None
+
+    graph = {}
+    for name, path in modules.items():
+        targets = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                targets |= {resolve(f"{node.module}.{a.name}") for a in node.names}
+            elif isinstance(node, ast.Import):
+                targets |= {resolve(a.name) for a in node.names}
+        graph[name] = {t for t in targets if t and t != name and not name.startswith(f"{t}.")}
+        if path.name == "__init__.py":
+            graph[name] = {t for t in graph[name] if not t.startswith(f"{name}.")}
+    return graph
+
+
+def test_the_house_has_no_import_loop_hidden_or_not_and_the_toolkit_no_kitchen():
+    graph = _imports()
+    assert not [
+        (m, t) for m, ts in graph.items() if m.startswith("skills") for t in ts if t.startswith("loki_gym")
+    ]
+    state: dict[str, int] = {}  # 1: on the path being walked, 2: done
+
+    def walk(module: str, path: list[str]) -> None:
+        state[module] = 1
+        for target in sorted(graph[module]):
+            if state.get(target) == 1:
+                loop = path[path.index(target) :] + [target]
+                raise AssertionError(f"import loop: {' -> '.join(loop)}")
+            if target not in state:
+                walk(target, [*path, target])
+        state[module] = 2
+
+    for module in sorted(graph):
+        if module not in state:
+            walk(module, [module])

@@ -7,6 +7,7 @@ import argparse
 from collections.abc import Callable
 
 from loki_gym.commands import options, recording
+from loki_gym.protocol import PROTOCOL
 
 
 def add_episode_options(parser: argparse.ArgumentParser) -> None:
@@ -16,9 +17,9 @@ def add_episode_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--perturb-start",
         type=options.perturb_start,
-        default=8,
+        default=PROTOCOL.perturb_start,
         metavar="N",
-        help="random actions first (default 8)",
+        help=f"random actions first (default {PROTOCOL.perturb_start})",
     )
     parser.add_argument(
         "--no-approach",

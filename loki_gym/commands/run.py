@@ -6,7 +6,7 @@ import argparse
 import time
 
 from loki_gym.commands import options
-from loki_gym.defaults import RUN_COMPOSITION_EPISODES
+from loki_gym.protocol import PROTOCOL
 
 HELP = "the whole method end to end: data, skills, policies, evaluation, report (20-40 min)"
 
@@ -36,8 +36,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     parser.add_argument(
         "--composition-episodes",
         type=options.count(1),
-        default=RUN_COMPOSITION_EPISODES,
-        help=f"episodes per hand-over cell and per random unseen order (default {RUN_COMPOSITION_EPISODES})",
+        default=PROTOCOL.run_composition_episodes,
+        help="episodes per hand-over cell and per random unseen order "
+        f"(default {PROTOCOL.run_composition_episodes})",
     )
     parser.add_argument(
         "--orders", type=options.count(1), default=20, help="random unseen orders drawn (default 20)"

@@ -49,25 +49,18 @@ from loki_gym.defaults import (
 )
 from loki_gym.experts.task import EXPERTS_REVISION, DemoConfig, Episode, check_feasible, run_episode
 from loki_gym.kitchen import SUBTASKS, completed, make_kitchen, parse_task, qpos_from_observation, task_label
+from loki_gym.protocol import PROTOCOL
 from loki_gym.writing import claim, write_folder
 
 #: Seeds of task i, attempt j are `seed + SEED_STRIDE * i + j`; evaluation uses seeds from
-#: `EVAL_SEED_BASE` on, so it never meets a demonstration's start.
+#: `PROTOCOL.seeds_from` on, so it never meets a demonstration's start.
 SEED_STRIDE = 1000
-EVAL_SEED_BASE = 1_000_000
 #: What a Minari dataset's folder holds (its marker) and what it is, for the write guards.
 DATASET_FOLDER = ("data", "Minari dataset")
 
 
 class GenerationError(RuntimeError):
     """The experts could not record the episodes asked for; nothing was written."""
-
-
-def evaluation_seeds(episodes: int) -> list[int]:
-    """Reset seeds of `episodes` evaluation episodes, from `EVAL_SEED_BASE` up."""
-    if episodes < 1:
-        raise ValueError(f"episodes must be at least 1, got {episodes}")
-    return [EVAL_SEED_BASE + i for i in range(episodes)]
 
 
 @dataclass(frozen=True)
@@ -96,16 +89,16 @@ class GenerateConfig:
         check_dataset_id(self.dataset_id)
         for subtasks in map(parse_task, self.tasks):
             check_feasible(subtasks)
-        check_counts(episodes=(self.episodes, 1), max_attempts=(self.max_attempts, 1, EVAL_SEED_BASE))
-        room = EVAL_SEED_BASE - SEED_STRIDE * (len(self.tasks) - 1)  # reset seeds the last task may take
+        check_counts(episodes=(self.episodes, 1), max_attempts=(self.max_attempts, 1, PROTOCOL.seeds_from))
+        room = PROTOCOL.seeds_from - SEED_STRIDE * (len(self.tasks) - 1)  # reset seeds the last task may take
         try:
             check_counts(episodes=(self.episodes, 1, max(1, room // self.max_attempts)))
             span = SEED_STRIDE * (len(self.tasks) - 1) + self.episodes * self.max_attempts
-            check_counts(seed=(self.seed, 0, EVAL_SEED_BASE - span))
+            check_counts(seed=(self.seed, 0, PROTOCOL.seeds_from - span))
         except ValueError as error:
             raise ValueError(
                 f"{error}: every reset seed the attempts may take stays below the evaluation seeds, "
-                f"{EVAL_SEED_BASE} and up ({self.max_attempts} attempts an episode, tasks "
+                f"{PROTOCOL.seeds_from} and up ({self.max_attempts} attempts an episode, tasks "
                 f"{SEED_STRIDE} seeds apart)"
             ) from None
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass, fields
 
 from loki_gym.checks import check_amounts, check_counts
 from loki_gym.defaults import EPISODE_STEPS
+from loki_gym.protocol import PROTOCOL
 
 
 @dataclass(frozen=True)
@@ -22,7 +23,7 @@ class TrainConfig:
     held_out: int = 10
     """Tasks held out from training (drawn with `split_seed`)."""
     split_seed: int = 0
-    perturb_start: int = 8
+    perturb_start: int = PROTOCOL.perturb_start
     gamma: float = 0.995
     """Discount of one low-level step; a skill step of k steps is discounted by gamma^k."""
     learning_rate: float = 5e-4

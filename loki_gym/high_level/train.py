@@ -24,16 +24,14 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from loki_gym.data.generate import EVAL_SEED_BASE
 from loki_gym.envs.skill_env import DEFAULT_LIBRARY
 from loki_gym.high_level.config import TrainConfig
 from loki_gym.high_level.tasks import TaskSampler, split_tasks
 from loki_gym.players import MAX_SKILLS, fan_out, worker_pool
+from loki_gym.protocol import PROTOCOL
 from loki_gym.writing import claim, write_folder
 from skills.saving import SavedFileError
 
-#: Evaluation seeds of the held-out tasks: past those the closed-loop benchmarks use.
-EVAL_SEEDS = EVAL_SEED_BASE + 700_000
 #: What the output folder holds; `curve.json` (the results) marks it as one.
 MARKER = "curve.json"
 OUTPUTS = {"policy", MARKER, "curve.png", "curve.rrd"}
@@ -55,8 +53,8 @@ def make_env(config: TrainConfig, tasks, rank: int = 0) -> gym.Env:
 
 def evaluate(pool, player: str, library_path, tasks, episodes: int, perturb: int, policy=None) -> dict:
     """All-four success and subtasks done per episode of `player` ("high_level" with the
-    `policy` folder, or "random_skills") on every task, on seeds from EVAL_SEEDS."""
-    seeds = [EVAL_SEEDS + i for i in range(episodes)]
+    `policy` folder, or "random_skills") on every task, on seeds from `PROTOCOL.high_level_seeds_from`."""
+    seeds = PROTOCOL.seeds(episodes, PROTOCOL.high_level_seeds_from)
     runs = fan_out(pool, player, library_path, [list(t) for t in tasks], seeds, perturb, references=policy)
     return summarise(tasks, [[len(r["completed"]) for r in played] for played in runs])
 
