@@ -34,7 +34,7 @@ def main() -> None:
     from loki_gym.data.generate import GenerateConfig, generate
     from loki_gym.data.load import DatasetError, open_dataset
     from loki_gym.defaults import DEFAULT_DATASET_ID
-    from loki_gym.discovery import DiscoverConfig, discover
+    from loki_gym.kitchen_discovery import DiscoverConfig, discover
     from loki_gym.players import worker_pool
     from loki_gym.recipe import KITCHEN
     from loki_gym.viz.figures import data_curve

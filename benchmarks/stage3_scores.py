@@ -25,7 +25,7 @@ from _machine import machine  # noqa: E402
 
 from loki_gym import evaluate
 from loki_gym.data.load import load_trajectories, load_truth
-from loki_gym.discovery import DiscoverConfig, DiscoveryOutput, discover, split_episodes
+from loki_gym.kitchen_discovery import DiscoverConfig, DiscoveryOutput, discover, split_episodes
 from skills.termination import TerminationFunction
 
 

@@ -15,19 +15,19 @@ from functools import partial
 import numpy as np
 
 from loki_gym.data.load import Trajectory
-from loki_gym.discovery import DiscoveryOutput
 from loki_gym.envs.programs import compose_program
 from loki_gym.envs.skill_env import DEFAULT_APPROACH, Approach
 from loki_gym.kitchen import ROBOT_FEATURES, parse_task
+from loki_gym.kitchen_discovery import DiscoveryOutput
 from loki_gym.players import fan_out, worker_pool
 from loki_gym.protocol import PROTOCOL
 from skills.align import edges, step_skills
-from skills.baselines import FixedChunkBaseline, PeltBaseline
 from skills.execution import first_stop
 from skills.macro import EVQVAESegmenter
 from skills.metrics import boundary_scores, canonical_correct, hungarian_accuracy
 from skills.parallel import fit_all
-from skills.primitives import FixedHorizonPrimitives, SkillDynamicsPrimitives
+from skills.policy_baselines import FixedHorizonPrimitives, SkillDynamicsPrimitives
+from skills.segmentation_baselines import FixedChunkBaseline, PeltBaseline
 
 TOLERANCE = 4
 
@@ -70,6 +70,54 @@ def load_segmentations(output: DiscoveryOutput) -> dict[int, StoredSegmentation]
     }
 
 
+def boundary_row(boundaries: Sequence[Sequence[int]], test: Sequence[Trajectory], truth) -> dict:
+    """Boundary precision, recall and F1 within +-4 and +-10 steps of the true subtask switches."""
+    return _boundary_row(boundaries, [truth[t.episode_id].boundaries() for t in test])
+
+
+def labelled_row(
+    boundaries: Sequence[Sequence[int]], skills: Sequence[Sequence[int]], test: Sequence[Trajectory], truth
+) -> dict:
+    """`boundary_row` and the per-step accuracy of the segments' skill ids after Hungarian
+    matching to the true subtasks."""
+    true_l = [_true_labels(truth[t.episode_id], len(t)) for t in test]
+    steps = [step_skills(b, k, len(t)) for b, k, t in zip(boundaries, skills, test, strict=True)]
+    accuracy, _ = hungarian_accuracy(steps, true_l)
+    return _boundary_row(boundaries, [truth[t.episode_id].boundaries() for t in test], accuracy)
+
+
+def baseline_rows(
+    train: Sequence[Trajectory], test: Sequence[Trajectory], truth, seed: int, vq_epochs: int | None = None
+) -> dict[str, dict]:
+    """The segmentation baselines fitted on `train`, scored on `test`: Pelt on raw
+    observations, fixed H=10 chunks + K-means, a plain VQ-VAE (no task enforcement)."""
+    obs, act, tasks = [t.observations for t in train], [t.actions for t in train], [t.task for t in train]
+    pelt = PeltBaseline().fit(obs, act, tasks)
+    rows = {
+        "Pelt on raw observations": boundary_row(
+            [pelt.segment(t.observations, t.actions) for t in test], test, truth
+        )
+    }
+    chunks = FixedChunkBaseline(random_state=seed).fit(obs, act, tasks)
+    chunk_out = [chunks.segment(t.observations, t.actions) for t in test]
+    rows["fixed chunks H=10 + K-means"] = labelled_row(
+        [b for b, _ in chunk_out], [s for _, s in chunk_out], test, truth
+    )
+    vq_settings = {} if vq_epochs is None else {"epochs": vq_epochs}
+    vq = EVQVAESegmenter(
+        enforce=False, encoder_features=ROBOT_FEATURES, random_state=seed, **vq_settings
+    ).fit(obs, act, tasks)
+    rows["plain VQ-VAE (stage 1)"] = boundary_row(
+        [vq.segment(t.observations, t.actions).boundaries for t in test], test, truth
+    )
+    return rows
+
+
+def true_orders(trajectories: Sequence[Trajectory], truth) -> dict[str, tuple[str, ...]]:
+    """Each task's true order of subtasks (what a canonical sequence should name)."""
+    return {t.task: truth[t.episode_id].subtasks for t in trajectories}
+
+
 def segmentation_scores(
     library,
     stored,
@@ -81,36 +129,15 @@ def segmentation_scores(
 ) -> dict:
     """LOKI and the baselines on the held-out trajectories (boundary F1, accuracy, canonical)."""
     segs = [stored[t.episode_id] for t in test]
-    true_b = [truth[t.episode_id].boundaries() for t in test]
-    true_l = [_true_labels(truth[t.episode_id], len(t)) for t in test]
-    acc, _ = hungarian_accuracy(
-        [step_skills(s.boundaries, s.skills, len(t)) for s, t in zip(segs, test, strict=True)], true_l
-    )
-    orders = {t.task: truth[t.episode_id].subtasks for t in [*train, *test]}
-    canon = canonical_correct(library.canonical_sequences, orders)
-    obs, act, tasks = [t.observations for t in train], [t.actions for t in train], [t.task for t in train]
+    canon = canonical_correct(library.canonical_sequences, true_orders([*train, *test], truth))
     rows = {
-        "LOKI (stages 1-2)": _boundary_row([s.boundaries for s in segs], true_b, acc),
-        "stage 1 only (EVQ-VAE)": _boundary_row([s.macro_boundaries for s in segs], true_b),
-        "stage 2 candidates": _boundary_row([s.candidates for s in segs], true_b),
+        "LOKI (stages 1-2)": labelled_row(
+            [s.boundaries for s in segs], [s.skills for s in segs], test, truth
+        ),
+        "stage 1 only (EVQ-VAE)": boundary_row([s.macro_boundaries for s in segs], test, truth),
+        "stage 2 candidates": boundary_row([s.candidates for s in segs], test, truth),
     }
-    pelt = PeltBaseline().fit(obs, act, tasks)
-    rows["Pelt on raw observations"] = _boundary_row(
-        [pelt.segment(t.observations, t.actions) for t in test], true_b
-    )
-    chunks = FixedChunkBaseline(random_state=seed).fit(obs, act, tasks)
-    chunk_out = [chunks.segment(t.observations, t.actions) for t in test]
-    chunk_acc, _ = hungarian_accuracy(
-        [step_skills(b, s, len(t)) for (b, s), t in zip(chunk_out, test, strict=True)], true_l
-    )
-    rows["fixed chunks H=10 + K-means"] = _boundary_row([b for b, _ in chunk_out], true_b, chunk_acc)
-    vq_settings = {} if vq_epochs is None else {"epochs": vq_epochs}
-    vq = EVQVAESegmenter(
-        enforce=False, encoder_features=ROBOT_FEATURES, random_state=seed, **vq_settings
-    ).fit(obs, act, tasks)
-    rows["plain VQ-VAE (stage 1)"] = _boundary_row(
-        [vq.segment(t.observations, t.actions).boundaries for t in test], true_b
-    )
+    rows |= baseline_rows(train, test, truth, seed, vq_epochs)
     return {
         "rows": rows,
         "canonical_correct": {str(k): bool(v) for k, v in canon.items()},

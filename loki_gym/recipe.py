@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass, field
 
 from loki_gym.kitchen import OBJECT_POSITIONS, ROBOT_FEATURES, ROBOT_POSITIONS
 from skills.discovery import SkillDiscovery
-from skills.hierarchy import HierarchyConfig
+from skills.hierarchy_training import HierarchyConfig
 from skills.macro import EVQVAESegmenter
 from skills.micro import SequenceVAESegmenter
 from skills.policy import BCConfig

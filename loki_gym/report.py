@@ -25,7 +25,7 @@ REPORT_FILES = {"report.md", "results.json", "recording.rrd", "figures"}
 def write_report(results: dict, out: Path, discovery_dir: Path, dataset_id: str, trajectories) -> Path:
     """Write `<out>/report/` (report.md, results.json, figures/, recording.rrd) whole or not at
     all: it is built beside the old one and swapped in, so a kill never leaves a mix."""
-    from loki_gym.discovery import DiscoveryOutput
+    from loki_gym.kitchen_discovery import DiscoveryOutput
 
     folder = Path(out).resolve() / REPORT_DIR
     segments = DiscoveryOutput.open(discovery_dir, dataset_id).segments()

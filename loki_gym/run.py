@@ -85,7 +85,7 @@ class RunConfig:
 
     def discovery(self):
         """The `loki discover` settings of the run's library."""
-        from loki_gym.discovery import DiscoverConfig
+        from loki_gym.kitchen_discovery import DiscoverConfig
 
         return DiscoverConfig(dataset_id=self.dataset_id, seed=self.seed)
 
@@ -253,7 +253,7 @@ def _demonstrations(stages: Stages, config: RunConfig, progress: bool) -> tuple[
 
 def _skill_library(stages: Stages, config: RunConfig, data: dict, discovery_dir: Path, progress: bool):
     """Stage 2: `loki discover` on the dataset (the library and its references)."""
-    from loki_gym.discovery import CHECKED_FILES, DiscoveryOutput, discover
+    from loki_gym.kitchen_discovery import CHECKED_FILES, DiscoveryOutput, discover
     from loki_gym.recipe import KITCHEN, QUICK
 
     discover_config = config.discovery()
@@ -292,7 +292,7 @@ def _evaluation(
     """Stage 3: the held-out trajectories scored (segmentation, termination, policies, names)
     with `models`, the output's library and references."""
     from loki_gym import evaluate
-    from loki_gym.discovery import split_episodes
+    from loki_gym.kitchen_discovery import split_episodes
 
     library, references = models
 

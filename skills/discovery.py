@@ -23,7 +23,7 @@ from tqdm.auto import tqdm
 from skills.align import segment_embeddings
 from skills.describe import StepDescription
 from skills.features import TransitionScaler, check_trajectories
-from skills.hierarchy import SegmentedDemonstrations, skill_embeddings
+from skills.hierarchy_training import SegmentedDemonstrations, skill_embeddings
 from skills.macro import EVQVAESegmenter, MacroSegments
 from skills.micro import SequenceVAESegmenter
 from skills.refiners import KMeansRefiner, Refiner, TrajectorySignals

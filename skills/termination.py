@@ -77,7 +77,8 @@ class TerminationFunction(BaseEstimator):
         states = np.asarray(states, dtype=np.float32)
         skills = np.asarray(skills, dtype=int)
         masks = self.input_masks_
-        if masks is not None:  # each skill sees only its own inputs (`skills.hierarchy.skill_inputs`)
+        # each skill sees only its own inputs (`skills.hierarchy_training.skill_inputs`)
+        if masks is not None:
             states = states * masks[skills]
         return np.hstack([states, np.eye(self.n_skills_, dtype=np.float32)[skills]])
 

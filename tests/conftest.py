@@ -102,7 +102,7 @@ def discovery_dataset(minari_root) -> str:
 @pytest.fixture(scope="session")
 def tiny_discovery(discovery_dataset, tmp_path_factory):
     """A `loki discover` output folder made by the real pipeline with tiny settings (fast, not good)."""
-    from loki_gym.discovery import DiscoverConfig, discover
+    from loki_gym.kitchen_discovery import DiscoverConfig, discover
 
     out = tmp_path_factory.mktemp("discovery") / "tiny"
     discover(DiscoverConfig(dataset_id=discovery_dataset, seed=0), out, False, tiny_recipe())

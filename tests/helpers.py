@@ -6,7 +6,7 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from skills.hierarchy import HierarchyConfig
+from skills.hierarchy_training import HierarchyConfig
 from skills.policy import BCConfig
 from skills.termination import TerminationConfig
 

@@ -8,10 +8,10 @@ import pytest
 from loki_gym.backends import Backend
 from loki_gym.checks import check_counts
 from loki_gym.data.generate import GenerateConfig
-from loki_gym.discovery import DiscoverConfig
 from loki_gym.envs.skill_env import SkillEnv
 from loki_gym.experts.task import DemoConfig
 from loki_gym.kitchen import parse_task
+from loki_gym.kitchen_discovery import DiscoverConfig
 from loki_gym.run import RunConfig
 
 

@@ -147,7 +147,7 @@ def test_the_kitchens_own_count_is_kept_beside_the_strict_one():
 
 def test_the_split_holds_out_a_tenth_and_a_budget_keeps_the_first_per_task():
     from loki_gym.data.load import Trajectory
-    from loki_gym.discovery import DiscoverConfig, at_most_per_task, split_episodes
+    from loki_gym.kitchen_discovery import DiscoverConfig, at_most_per_task, split_episodes
 
     def trajectory(i: int, task: str) -> Trajectory:
         return Trajectory(i, task, np.zeros((3, 59)), np.zeros((2, 9)))

@@ -7,7 +7,7 @@ import json
 import numpy as np
 
 from loki_gym.data.load import load_trajectories
-from loki_gym.discovery import DiscoverConfig, discover
+from loki_gym.kitchen_discovery import DiscoverConfig, discover
 from skills.library import SkillLibrary
 from tests.helpers import strip_annotations, tiny_recipe
 
@@ -68,7 +68,7 @@ def test_discovery_gives_the_same_result_without_annotations(discovery_dataset, 
 def test_discover_refuses_a_folder_that_is_not_a_library_before_training(discovery_dataset, tmp_path):
     import pytest
 
-    from loki_gym.discovery import DiscoveryError
+    from loki_gym.kitchen_discovery import DiscoveryError
 
     notes = tmp_path / "notes"
     notes.mkdir()

@@ -14,7 +14,7 @@ import pytest
 from loki_gym.cli import main
 from loki_gym.data.generate import GenerateConfig, generate
 from loki_gym.data.load import DatasetError, load_trajectories
-from loki_gym.discovery import DiscoverConfig, DiscoveryError, DiscoveryOutput, discover
+from loki_gym.kitchen_discovery import DiscoverConfig, DiscoveryError, DiscoveryOutput, discover
 from skills.library import LibraryError
 from tests.helpers import lock_held_elsewhere
 

@@ -12,7 +12,7 @@ import torch
 
 from skills.align import step_skills
 from skills.features import ActionPositions, TransitionScaler
-from skills.hierarchy import (
+from skills.hierarchy_training import (
     HierarchyConfig,
     SegmentedDemonstrations,
     context_masks,
@@ -26,7 +26,7 @@ from skills.naming import name_skills
 from skills.nets import NumpyMLP, NumpyMLPMean, mlp, training_device
 from skills.parallel import fit_all
 from skills.policy import BCConfig, ChunkedActor, ConditionedPolicy, _future, member_seed
-from skills.primitives import FixedHorizonPrimitives, SkillDynamicsPrimitives
+from skills.policy_baselines import FixedHorizonPrimitives, SkillDynamicsPrimitives
 from skills.references import PolicyReferences
 from skills.termination import TerminationConfig, TerminationFunction
 from tests.helpers import FAST, synthetic
@@ -217,11 +217,11 @@ def test_every_fit_trains_on_the_training_device_and_hands_back_cpu_nets(monkeyp
     import skills.macro
     import skills.micro
     import skills.policy
-    import skills.primitives
+    import skills.policy_baselines
     import skills.termination
 
     asked = []
-    modules = (skills.macro, skills.micro, skills.policy, skills.primitives, skills.termination)
+    modules = (skills.macro, skills.micro, skills.policy, skills.policy_baselines, skills.termination)
     for module in modules:
         monkeypatch.setattr(
             module, "training_device", lambda m=module: asked.append(m) or torch.device("cpu")

@@ -50,7 +50,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 
 def main(args: argparse.Namespace) -> None:
-    from loki_gym.discovery import DiscoverConfig, discover
+    from loki_gym.kitchen_discovery import DiscoverConfig, discover
 
     start = time.perf_counter()
     with options.settings(args):

@@ -19,8 +19,8 @@ import rerun.blueprint as rrb
 from sklearn.decomposition import PCA
 
 from loki_gym.data.load import load_trajectories, load_truth, open_dataset
-from loki_gym.discovery import DiscoveryOutput
 from loki_gym.kitchen import SUBTASKS, make_kitchen
+from loki_gym.kitchen_discovery import DiscoveryOutput
 from loki_gym.viz.figures import segment_points
 from loki_gym.viz.recorder import APP_ID, check_recording_path, skill_colour
 from loki_gym.viz.scene import PoseBuffer, log_model

@@ -56,7 +56,7 @@ def segment_points(segments: dict, truth: dict, lengths: dict[str, int]):
 def paper_figures(discovery: str | Path, dataset_id: str, episode_id: int, out_dir: str | Path) -> list[Path]:
     """Write fig3_entropy.png, fig4_error.png and fig5_pca.png for one episode of the
     discovery output folder `discovery` (made from `dataset_id`); returns the paths."""
-    from loki_gym.discovery import DiscoveryOutput
+    from loki_gym.kitchen_discovery import DiscoveryOutput
 
     output = DiscoveryOutput.open(discovery, dataset_id)
     out_dir = Path(out_dir)

@@ -22,13 +22,13 @@ from loki_gym.checks import check_counts
 from loki_gym.data.load import Trajectory, check_dataset_id, load_trajectories
 from loki_gym.defaults import DEFAULT_DATASET_ID, TEST_FRACTION
 from loki_gym.kitchen import ENV_ID, KITCHEN_ACTIONS, OBJECT_POSITIONS
-from loki_gym.naming import kitchen_segment_name
+from loki_gym.kitchen_naming import kitchen_segment_name
 from loki_gym.recipe import KITCHEN, Recipe
 from loki_gym.writing import claim, write_folder
 from skills import library as library_format
 from skills import references as references_format
 from skills.discovery import Segmentation, SkillDiscovery
-from skills.hierarchy import fit_hierarchy
+from skills.hierarchy_training import fit_hierarchy
 from skills.library import SkillLibrary, package_version
 from skills.naming import name_skills
 from skills.references import PolicyReferences
