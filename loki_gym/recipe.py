@@ -54,7 +54,7 @@ class Stage2:
 class Refinement:
     """The step description and the effect refinement (`skills.refiners.EffectRefiner`)."""
 
-    context_features: tuple[int, ...] = ROBOT_POSITIONS
+    position_features: tuple[int, ...] = ROBOT_POSITIONS
     """Each step is described by the code plus where the joints are and which way they go."""
     effect_features: tuple[int, ...] = OBJECT_POSITIONS
     """A skill is what it moves: the object joints."""
@@ -118,7 +118,7 @@ class Recipe:
             macro=macro,
             micro=micro,
             refiner=refiner,
-            context_features=r.context_features,
+            position_features=r.position_features,
             random_state=seed,
             progress=progress,
         )
@@ -155,7 +155,7 @@ def deviations(recipe: Recipe = KITCHEN) -> list[tuple[str, str, str]]:
         "stage1": _defaults(EVQVAESegmenter),
         "stage2": _defaults(SequenceVAESegmenter),
         "refinement": {
-            "context_features": None,
+            "position_features": None,
             **_defaults(EffectRefiner),
         },
         "termination": asdict(TerminationConfig()),

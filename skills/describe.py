@@ -1,6 +1,6 @@
 """How each step is described to refinement and alignment.
 
-The sequence-VAE code says how the robot moves. With `context_features` (a deviation from the
+The sequence-VAE code says how the robot moves. With `position_features` (a deviation from the
 paper, whose description is the code alone) each step also carries where those dimensions
 are and which way they go: the standardised values and their smoothed changes. For a robot
 arm, its joint positions: what tells one subtask's reach from another's.
@@ -15,23 +15,23 @@ from scipy.ndimage import uniform_filter1d
 
 from skills.features import TransitionScaler
 
-#: Width, in steps, of the moving average of the context's changes.
-CONTEXT_SMOOTH = 5
+#: Width, in steps, of the moving average of the positions' changes.
+MOTION_SMOOTH = 5
 
 
 class StepDescription:
-    """Per-step description: the code, standardised and with context, or the code alone."""
+    """Per-step description: the code, standardised and with the positions, or the code alone."""
 
-    def __init__(self, context_features: Sequence[int] | None = None):
-        self.context_features = context_features
+    def __init__(self, position_features: Sequence[int] | None = None):
+        self.position_features = position_features
 
     def fit(self, codes: Sequence[np.ndarray], scaler: TransitionScaler) -> StepDescription:
         """codes: (T_i, latent) per training trajectory; `scaler` maps raw dimensions."""
         self.scaler_ = scaler
         self.code_dim_ = codes[0].shape[1]
         self.code_scale_ = np.concatenate(codes).std(axis=0) + 1e-6
-        if self.context_features is not None:
-            self.context_idx_ = scaler.kept_index(self.context_features)
+        if self.position_features is not None:
+            self.position_idx_ = scaler.kept_index(self.position_features)
         return self
 
     def code(self, description: np.ndarray) -> np.ndarray:
@@ -40,10 +40,10 @@ class StepDescription:
 
     def transform(self, observations: np.ndarray, code: np.ndarray) -> np.ndarray:
         """(T, d) description of a trajectory's steps from its raw observations (T+1, D)."""
-        if self.context_features is None:
+        if self.position_features is None:
             return code
-        where = self.scaler_.states(observations)[:-1][:, self.context_idx_]
+        where = self.scaler_.states(observations)[:-1][:, self.position_idx_]
         moving = uniform_filter1d(
-            self.scaler_.deltas(observations)[:, self.context_idx_], CONTEXT_SMOOTH, axis=0
+            self.scaler_.deltas(observations)[:, self.position_idx_], MOTION_SMOOTH, axis=0
         )
         return np.hstack([code / self.code_scale_, where, moving / (moving.std(axis=0) + 1e-6)])

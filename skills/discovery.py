@@ -56,8 +56,9 @@ class SkillDiscovery(BaseEstimator):
     macro : the stage-1 estimator (default `EVQVAESegmenter()`).
     micro : the stage-2 estimator (default `SequenceVAESegmenter()`).
     refiner : turns the signals into skills (default `KMeansRefiner()`, the paper's form).
-    context_features : raw observation dimensions added to each step's description
-        (`skills.describe`); None: the sequence-VAE code alone (the paper's form).
+    position_features : raw observation dimensions whose values and smoothed changes are
+        added to each step's description (`skills.describe`; for a robot, its joint
+        positions); None: the sequence-VAE code alone (the paper's form).
     random_state : seed of the default estimators.
     progress : progress bars while fitting.
     """
@@ -68,14 +69,14 @@ class SkillDiscovery(BaseEstimator):
         macro: EVQVAESegmenter | None = None,
         micro: SequenceVAESegmenter | None = None,
         refiner: Refiner | None = None,
-        context_features: Sequence[int] | None = None,
+        position_features: Sequence[int] | None = None,
         random_state: int = 0,
         progress: bool = False,
     ):
         self.macro = macro
         self.micro = micro
         self.refiner = refiner
-        self.context_features = context_features
+        self.position_features = position_features
         self.random_state = random_state
         self.progress = progress
 
@@ -103,7 +104,7 @@ class SkillDiscovery(BaseEstimator):
         macro = [self.macro_.segment(o, a) for o, a in pairs]
         self.micro_.fit(observations, actions, tasks, [m.boundaries for m in macro], scaler=self.scaler_)
         raw = [self.micro_.signals(o, a) for o, a in tqdm(pairs, desc="signals", disable=not self.progress)]
-        self.description_ = StepDescription(self.context_features).fit([z for _, z in raw], self.scaler_)
+        self.description_ = StepDescription(self.position_features).fit([z for _, z in raw], self.scaler_)
         signals = [
             self._signals(o, a, m, error, code)
             for (o, a), m, (error, code) in zip(pairs, macro, raw, strict=True)

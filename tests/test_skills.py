@@ -266,6 +266,6 @@ def test_each_stage_can_be_switched_off_to_measure_it():
     obs, act, tasks = world_trajectories(n=6)
     refiner = EffectRefiner(effect_features=[2, 3], split_features=[0, 1], n_skills=3)
     for stage in ({"macro": WithoutMacro()}, {"micro": WithoutMicro(window=8)}):
-        model = tiny_discovery(refiner, context_features=[0, 1], **stage).fit(obs, act, tasks)
+        model = tiny_discovery(refiner, position_features=[0, 1], **stage).fit(obs, act, tasks)
         seg = model.segment(obs[0], act[0], tasks[0])
         assert len(seg.boundaries) == len(model.canonical_sequences_[tasks[0]]) - 1
