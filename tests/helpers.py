@@ -47,7 +47,9 @@ def synthetic(n: int = 4, length: int = 60, seed: int = 0):
 
 
 def strip_annotations(source_id: str, target_id: str) -> None:
-    """Copy a dataset as D4RL would have it: no options, no infos, none of our metadata."""
+    """Copy a dataset as D4RL would have it: no options, no infos, none of our metadata; its
+    `actions` are what discovery trains on in the source (the expert's labels), so that the
+    two differ in their annotations only."""
     import minari
     from minari.data_collector.episode_buffer import EpisodeBuffer
 
@@ -58,7 +60,7 @@ def strip_annotations(source_id: str, target_id: str) -> None:
         EpisodeBuffer(
             id=i,
             observations=ep.observations,
-            actions=ep.actions,
+            actions=ep.infos["expert_action"][1:] if "expert_action" in ep.infos else ep.actions,
             rewards=list(ep.rewards),
             terminations=list(ep.terminations),
             truncations=list(ep.truncations),

@@ -13,7 +13,7 @@ from minari.data_collector.episode_buffer import EpisodeBuffer
 
 from loki_gym.backends import Backend
 from loki_gym.data import generate as gen
-from loki_gym.data.load import DatasetError, load_trajectories, load_truth, open_dataset
+from loki_gym.data.load import DatasetError, actions_taken, load_trajectories, load_truth, open_dataset
 from loki_gym.kitchen import SUBTASKS, make_kitchen
 from tests.helpers import strip_annotations
 
@@ -57,7 +57,7 @@ def test_replaying_recorded_actions_reproduces_the_completions(small_dataset):
             obs, _ = env.reset(seed=meta["seed"])
             np.testing.assert_allclose(obs["observation"], episode.observations["observation"][0])
             completions = {}
-            for t, action in enumerate(episode.infos["executed_action"][1:], start=1):
+            for t, action in enumerate(episode.actions, start=1):
                 obs, *_, info = env.step(action)
                 for name in info["episode_task_completions"]:
                     completions.setdefault(name, t)
@@ -66,6 +66,77 @@ def test_replaying_recorded_actions_reproduces_the_completions(small_dataset):
             assert {k: completions[k] for k in expected} == expected
     finally:
         env.close()
+
+
+@pytest.fixture(scope="module")
+def dart_dataset(minari_root) -> str:
+    """One MKSH episode recorded DART-style: noise on what is sent, the expert's label kept."""
+    from loki_gym.experts.task import DemoConfig
+
+    dataset_id = "loki/test-dart-v0"
+    demo = DemoConfig(perturb_start=4, perturb_actions=0.1)
+    gen.generate(
+        gen.GenerateConfig(tasks=("MKSH",), episodes=1, seed=3, dataset_id=dataset_id, demo=demo), False
+    )
+    return dataset_id
+
+
+def test_a_dart_dataset_replays_from_its_actions_and_trains_on_the_expert_labels(dart_dataset):
+    """As Minari and D4RL mean them, `actions` are what the env received: replayed from the
+    episode's seed they reproduce every observation exactly; what behaviour cloning gets is
+    the expert's own action, kept in infos and named by the dataset's metadata."""
+    dataset = minari.load_dataset(dart_dataset)
+    metadata = dataset.storage.metadata
+    assert metadata["action_labels"] == "infos/expert_action"
+    assert "`actions` are the actions sent to the env" in metadata["description"]
+    assert "infos['expert_action']" in metadata["description"]
+    (trajectory,) = load_trajectories(dart_dataset)
+    episode = dataset[0]
+    env = make_kitchen(max_steps=len(episode.actions) + 1)
+    try:
+        obs, _ = env.reset(seed=list(dataset.storage.get_episode_metadata([0]))[0]["seed"])
+        replayed = [obs["observation"]]
+        for action in episode.actions:
+            obs, *_ = env.step(action)
+            replayed.append(obs["observation"])
+    finally:
+        env.close()
+    np.testing.assert_array_equal(np.stack(replayed), episode.observations["observation"])
+    labels = episode.infos["expert_action"][1:]
+    np.testing.assert_array_equal(trajectory.actions, labels)
+    assert np.abs(labels - episode.actions)[:, :7].max() > 0.05  # the noise is on what was sent
+    np.testing.assert_array_equal(actions_taken(dart_dataset, 0), episode.actions)
+
+
+def test_a_dataset_of_the_earlier_layout_is_read_as_it_was_written(dart_dataset):
+    """loki-gym's datasets from before kept the labels in `actions` and what was sent in
+    infos["executed_action"]: the loader still trains on the labels and replays what was sent."""
+    source = minari.load_dataset(dart_dataset)
+    episode = source[0]
+    meta = list(source.storage.get_episode_metadata([0]))[0]
+    labels = episode.infos["expert_action"]
+    infos = {k: v for k, v in episode.infos.items() if k != "expert_action"}
+    sent = np.zeros_like(labels)
+    sent[1:] = episode.actions
+    buffer = EpisodeBuffer(
+        id=0,
+        seed=meta["seed"],
+        options=meta["options"],
+        observations=episode.observations,
+        actions=labels[1:],
+        rewards=list(episode.rewards),
+        terminations=list(episode.terminations),
+        truncations=list(episode.truncations),
+        infos=infos | {"executed_action": sent},
+    )
+    env = make_kitchen(max_steps=len(labels))
+    try:
+        minari.create_dataset_from_buffers("loki/test-earlier-v0", [buffer], env=env)
+    finally:
+        env.close()
+    (trajectory,) = load_trajectories("loki/test-earlier-v0")
+    np.testing.assert_array_equal(trajectory.actions, labels[1:])
+    np.testing.assert_array_equal(actions_taken("loki/test-earlier-v0", 0), episode.actions)
 
 
 def test_truth_boundaries_follow_the_expert_switches(small_dataset):

@@ -47,16 +47,20 @@ def test_bad_dataset_ids_are_refused_before_any_work(bad, minari_root, capsys):
 
 
 def test_nan_in_the_data_names_the_episode_the_array_and_the_step(one_episode, tmp_path):
+    labels = "episode_0/infos/expert_action"  # what discovery reads: row t+1 labels action t
     with h5py.File(_data_file(one_episode), "r+") as f:
-        f["episode_0/actions"][7, 2] = np.nan
-    with pytest.raises(DatasetError, match=r"episode 0: actions hold NaN or inf from step 7 \(column 2"):
+        kept = float(f[labels][8, 2])
+        f[labels][8, 2] = np.nan
+    with pytest.raises(
+        DatasetError, match=r"episode 0: infos/expert_action hold NaN or inf from step 7 \(column 2"
+    ):
         load_trajectories(one_episode)
 
     class MustNotTrain:
         def fit(self, *args):
             raise AssertionError("trained on data that was not checked")
 
-    with pytest.raises(DatasetError, match="episode 0: actions"):
+    with pytest.raises(DatasetError, match="episode 0: infos/expert_action"):
         discover(
             DiscoverConfig(dataset_id=one_episode, test_fraction=0.0),
             tmp_path / "out",
@@ -64,7 +68,7 @@ def test_nan_in_the_data_names_the_episode_the_array_and_the_step(one_episode, t
             discovery=MustNotTrain(),
         )
     with h5py.File(_data_file(one_episode), "r+") as f:
-        f["episode_0/actions"][7, 2] = 0.0
+        f[labels][8, 2] = kept
         f["episode_0/observations/observation"][3, 20] = np.inf
     with pytest.raises(
         DatasetError, match="episode 0: observations hold NaN or inf from step 3 \\(column 20"

@@ -55,15 +55,15 @@ def add_parser(sub) -> argparse.ArgumentParser:
         type=options.number(0),
         default=PERTURB_ACTIONS,
         metavar="SIGMA",
-        help="noise on the executed action only; the recorded action stays the expert's "
-        f"(default {PERTURB_ACTIONS})",
+        help="noise on the action sent to the env (`actions`); the expert's own is kept as the "
+        f"label, infos['expert_action'] (default {PERTURB_ACTIONS})",
     )
     parser.add_argument(
         "--action-noise",
         type=options.number(0),
         default=EXPERT_ACTION_NOISE,
         metavar="SIGMA",
-        help=f"noise on the expert's actions, recorded as executed (default {EXPERT_ACTION_NOISE})",
+        help=f"noise on the expert's own actions, label and sent alike (default {EXPERT_ACTION_NOISE})",
     )
     parser.add_argument("--keep-failures", action="store_true", help="keep failed episodes, marked failed")
     options.add_backend(parser)

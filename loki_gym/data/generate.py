@@ -9,11 +9,15 @@ Each kept episode becomes one Minari episode with
   the expert was working on at each observation (-1 during a perturbed start);
 - `infos["completed"]` (T+1, 7 bools, in `SUBTASKS` order): ground truth, which subtasks
   count as done at each observation, by the env's own rule;
-- `infos["executed_action"]` (T+1, 9): the action actually sent to the env for the step that
-  led to this observation (row 0 is zeros); it differs from `actions` only with
-  `perturb_actions`, where the recorded action is the expert's clean one.
-Discovery reads only observations, actions and the task label; the annotations are there
-for evaluation, through `loki_gym.data.truth`.
+- `actions` (T, 9): the actions sent to the env, as Minari and D4RL mean them (replayed from
+  the episode's seed they reproduce its observations);
+- `infos["expert_action"]` (T+1, 9): the expert's own action for the step that led to each
+  observation (row 0 is zeros), the label behaviour cloning learns from; it differs from
+  `actions` only with `perturb_actions` (DART), whose noise is on what was sent. The
+  dataset's metadata names it (`action_labels`: "infos/expert_action"), and so does its
+  description.
+Discovery reads only observations, the labels and the task label (`loki_gym.data.load`);
+the annotations are there for evaluation, through `loki_gym.data.truth`.
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ from tqdm.auto import tqdm
 
 from loki_gym.backends import Backend
 from loki_gym.checks import check_counts
-from loki_gym.data.load import DatasetError, check_dataset_id, dataset_path
+from loki_gym.data.load import ACTION_LABELS, EXPERT_ACTION, DatasetError, check_dataset_id, dataset_path
 from loki_gym.data.truth import completion_matrix
 from loki_gym.defaults import (
     DEFAULT_DATASET_ID,
@@ -147,19 +151,19 @@ def episode_buffer(episode: Episode, episode_id: int) -> EpisodeBuffer:
     if n:
         terminations[-1] = episode.success
         truncations[-1] = not episode.success
-    executed = np.zeros((n + 1, 9))
-    executed[1:] = np.asarray(episode.executed, dtype=np.float64)
+    labels = np.zeros((n + 1, 9))
+    labels[1:] = np.asarray(episode.actions, dtype=np.float64)
     infos = {
         "subtask_index": np.asarray(episode.subtask_index, dtype=np.int64),
         "completed": completion_matrix(observations["observation"]),
-        "executed_action": executed,
+        EXPERT_ACTION: labels,
     }
     return EpisodeBuffer(
         id=episode_id,
         seed=episode.seed,
         options={"task": episode.task, "subtasks": ",".join(episode.subtasks)},
         observations=observations,
-        actions=np.asarray(episode.actions, dtype=np.float64),
+        actions=np.asarray(episode.executed, dtype=np.float64).reshape(n, 9),
         rewards=list(np.asarray(episode.rewards, dtype=np.float64)),
         terminations=list(terminations),
         truncations=list(truncations),
@@ -318,6 +322,7 @@ def _write_dataset(
             dataset.storage.update_episode_metadata(
                 [{"success": bool(ok)} for ok in successes], range(len(buffers))
             )
+            dataset.storage.update_metadata({ACTION_LABELS: f"infos/{EXPERT_ACTION}"})
     finally:
         env.close()
     for part in (root / config.dataset_id).iterdir():
@@ -335,6 +340,8 @@ def describe(config: GenerateConfig) -> str:
         f"{config.episodes} per task of {tasks}; "
         f"seed {config.seed}; perturb_start {demo.perturb_start}; action_noise {demo.action_noise}; "
         f"perturb_actions {demo.perturb_actions}. "
+        "`actions` are the actions sent to the env; the expert's own action for each step (the "
+        f"behaviour-cloning label) is in infos['{EXPERT_ACTION}'] (row t+1 for action t). "
         "Weak task label in each episode's options; "
         "ground truth in infos['subtask_index'] and infos['completed']."
     )

@@ -3,6 +3,13 @@
 Works on the project's own datasets and on `D4RL/kitchen/{complete,partial,mixed}-v2` for
 users who downloaded them (`minari download D4RL/kitchen/mixed-v2`). Ground truth is not
 returned here: ask `load_truth` for it explicitly.
+
+The actions a trajectory gives skill discovery are the behaviour-cloning labels, decided in
+one place (`action_labels`): in a dataset whose metadata names a label array
+(`action_labels`, the DART-style datasets `loki generate` writes: `actions` are what was
+sent to the env, the expert's own action is in `infos["expert_action"]`), that array; in
+one written by loki-gym before that change (it holds `infos["executed_action"]`, and its
+`actions` are the labels), `actions`; in any other (D4RL's, a user's), the actions taken.
 """
 
 from __future__ import annotations
@@ -22,6 +29,11 @@ from loki_gym.data.truth import EpisodeTruth, completion_matrix, order_of_comple
 from loki_gym.kitchen import KITCHEN_ACTIONS, OBS_DIM, TASK_CODES, parse_task, task_label
 
 KITCHEN_ENV_PREFIX = "FrankaKitchen"
+#: Dataset metadata naming where the behaviour-cloning labels are ("infos/<key>"), and the
+#: infos key `loki generate` keeps the expert's own actions under.
+ACTION_LABELS, EXPERT_ACTION = "action_labels", "expert_action"
+#: The infos key of loki-gym's datasets written before `actions` were the actions taken.
+EARLIER_EXECUTED = "executed_action"
 ACTION_DIM = len(KITCHEN_ACTIONS.dims)
 _DATASET_ID = re.compile(r"(?:[A-Za-z0-9_-]+/)*[A-Za-z0-9_-]+-v[0-9]+")
 
@@ -71,18 +83,24 @@ def _reading(dataset_id: str) -> Iterator[None]:
         ) from None
 
 
-def check_episode(dataset_id: str, episode_id: int, observations: np.ndarray, actions: np.ndarray) -> None:
+def check_episode(
+    dataset_id: str,
+    episode_id: int,
+    observations: np.ndarray,
+    actions: np.ndarray,
+    actions_at: str = "actions",
+) -> None:
     """DatasetError naming the episode, the array and the first bad step unless the episode
-    has (T+1, 59) finite observations and (T, 9) finite actions."""
+    has (T+1, 59) finite observations and (T, 9) finite actions (read from `actions_at`)."""
     where = f"dataset {dataset_id!r}, episode {episode_id}"
     if observations.ndim != 2 or observations.shape[1] != OBS_DIM or len(observations) < 2:
         raise DatasetError(f"{where}: observations are {observations.shape}, expected (T+1, {OBS_DIM}), T>=1")
     if actions.shape != (len(observations) - 1, ACTION_DIM):
         raise DatasetError(
-            f"{where}: actions are {actions.shape}, expected ({len(observations) - 1}, {ACTION_DIM}) "
+            f"{where}: {actions_at} are {actions.shape}, expected ({len(observations) - 1}, {ACTION_DIM}) "
             f"for {len(observations)} observations"
         )
-    for name, values in (("observations", observations), ("actions", actions)):
+    for name, values in (("observations", observations), (actions_at, actions)):
         bad = np.argwhere(~np.isfinite(values))
         if len(bad):
             step, column = bad[0]
@@ -102,7 +120,8 @@ class Trajectory:
     observations: np.ndarray
     """(T+1, 59) kitchen observations."""
     actions: np.ndarray
-    """(T, 9) actions."""
+    """(T, 9) the actions skill discovery learns from: the expert's labels where the dataset
+    has them (DART-style data), else the actions taken (`action_labels`)."""
     seed: int | None = None
 
     def __len__(self) -> int:
@@ -145,6 +164,46 @@ def _episode_task(episode, metadata: dict) -> str:
     return task_label(order) if order else "none"
 
 
+def action_labels(dataset_id: str, episode_id: int, episode, labels_at: str | None) -> np.ndarray:
+    """(T, 9) what behaviour cloning learns from in one episode: the array the dataset's
+    metadata names (`labels_at`, "infos/<key>", row t+1 for action t), else `actions` (the
+    labels in loki-gym's earlier layout, the actions taken elsewhere)."""
+    if labels_at is None:
+        return np.asarray(episode.actions, dtype=np.float64)
+    kind, _, key = labels_at.partition("/")
+    infos = episode.infos if isinstance(episode.infos, dict) else {}
+    if kind != "infos" or key not in infos:
+        raise DatasetError(
+            f"dataset {dataset_id!r}, episode {episode_id}: its metadata puts the action labels at "
+            f"{labels_at!r}, which the episode does not have (infos: {sorted(infos)}); make it again "
+            "with `loki generate`"
+        )
+    return np.asarray(infos[key], dtype=np.float64)[1:]
+
+
+def actions_taken(dataset_id: str, episode_id: int) -> np.ndarray:
+    """(T, 9) the actions the env received in one episode, what replays it from its seed:
+    `actions`, or in loki-gym's earlier layout `infos["executed_action"]` (row t+1 for t)."""
+    dataset = open_dataset(dataset_id)
+    with _reading(dataset_id):
+        episode = next(iter(dataset.iterate_episodes(episode_indices=[episode_id])))
+    infos = episode.infos if isinstance(episode.infos, dict) else {}
+    if labels_location(dataset) is None and EARLIER_EXECUTED in infos:
+        return np.asarray(infos[EARLIER_EXECUTED], dtype=np.float64)[1:]
+    return np.asarray(episode.actions, dtype=np.float64)
+
+
+def labels_location(dataset: minari.MinariDataset) -> str | None:
+    """Where `dataset` keeps its behaviour-cloning labels (`ACTION_LABELS` in its metadata),
+    None when they are its `actions`."""
+    where = dataset.storage.metadata.get(ACTION_LABELS)
+    if where is not None and not isinstance(where, str):
+        raise DatasetError(
+            f"dataset {dataset.spec.dataset_id!r}: metadata {ACTION_LABELS} is {where!r}, not a path"
+        )
+    return where
+
+
 def load_trajectories(
     dataset_id: str,
     tasks: Sequence[str] | None = None,
@@ -162,6 +221,7 @@ def load_trajectories(
     with _reading(dataset_id):
         ids = list(dataset.episode_indices)
         metadata = list(dataset.storage.get_episode_metadata(ids))
+        labels_at = labels_location(dataset)
     counts: Counter = Counter()
     out = []
     for episode_id, meta in zip(ids, metadata, strict=True):
@@ -170,13 +230,13 @@ def load_trajectories(
         with _reading(dataset_id):
             episode = dataset[int(episode_id)]
             observations = np.asarray(episode.observations["observation"], dtype=np.float64)
-            actions = np.asarray(episode.actions, dtype=np.float64)
+            actions = action_labels(dataset_id, int(episode_id), episode, labels_at)
         task = _episode_task(episode, meta)
         if wanted is not None and task not in wanted:
             continue
         if per_task is not None and counts[task] >= per_task:
             continue
-        check_episode(dataset_id, int(episode_id), observations, actions)
+        check_episode(dataset_id, int(episode_id), observations, actions, labels_at or "actions")
         counts[task] += 1
         out.append(
             Trajectory(

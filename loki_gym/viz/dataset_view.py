@@ -18,7 +18,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 from sklearn.decomposition import PCA
 
-from loki_gym.data.load import load_trajectories, load_truth, open_dataset
+from loki_gym.data.load import actions_taken, load_trajectories, load_truth
 from loki_gym.kitchen import SUBTASKS, make_kitchen
 from loki_gym.kitchen_discovery import DiscoveryOutput
 from loki_gym.viz.figures import segment_points
@@ -111,7 +111,7 @@ def record_episode(
 def _log_episode(rec, dataset_id: str, episode_id: int, trajectories: dict, found) -> dict[str, int]:
     """The 3D replay, the true spans and the discovery's figures, logged to `rec`."""
     traj = trajectories[episode_id]
-    executed = _executed_actions(dataset_id, episode_id, traj.actions)
+    executed = actions_taken(dataset_id, episode_id)
     counts: dict[str, int] = {}
 
     env = make_kitchen(max_steps=len(executed) + 1)
@@ -142,16 +142,6 @@ def _log_episode(rec, dataset_id: str, episode_id: int, trajectories: dict, foun
         lengths = {str(k): len(t) for k, t in trajectories.items()}
         counts |= _discovery(rec, *found, all_truth, episode_id, n, lengths)
     return counts
-
-
-def _executed_actions(dataset_id: str, episode_id: int, recorded: np.ndarray) -> np.ndarray:
-    """The actions the env really received (they differ from the recorded ones only with
-    --perturb-actions); other datasets replay their recorded actions."""
-    dataset = open_dataset(dataset_id)
-    episode = next(iter(dataset.iterate_episodes(episode_indices=[episode_id])))
-    executed = episode.infos.get("executed_action") if isinstance(episode.infos, dict) else None
-    # Row t+1 holds the action that led to observation t+1; row 0 is zeros.
-    return np.asarray(executed[1:] if executed is not None else recorded)
 
 
 def _discovery(
