@@ -1,6 +1,7 @@
 """Success rate of the scripted experts: tasks in order and single subtasks, plain and perturbed starts.
 
     python benchmarks/expert_success.py --seeds 30 --workers 2
+    python benchmarks/expert_success.py --handover direct     # as people record: no rest posture
 
 An attempt succeeds when every subtask was completed in the given order and is still
 completed when the episode ends. Seeds are 0..N-1 (the demonstration seeds are the same
@@ -19,6 +20,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine  # noqa: E402
 
+from loki_gym.defaults import HANDOVER_STYLES
 from loki_gym.experts.task import DemoConfig, check_feasible, run_episode
 from loki_gym.kitchen import SUBTASKS, make_kitchen, parse_task, task_label
 from loki_gym.protocol import PROTOCOL  # noqa: E402
@@ -34,11 +36,11 @@ TASKS = [
 ]
 
 
-def _attempt(job: tuple[str, int, int]) -> tuple[str, int, int, bool, int]:
-    task, seed, perturb = job
+def _attempt(job: tuple[str, int, int, str]) -> tuple[str, int, int, bool, int]:
+    task, seed, perturb, handover = job
     env = make_kitchen()
     try:
-        ep = run_episode(env, parse_task(task), seed, DemoConfig(perturb_start=perturb))
+        ep = run_episode(env, parse_task(task), seed, DemoConfig(perturb_start=perturb, handover=handover))
     finally:
         env.close()
     return task, perturb, seed, ep.success, len(ep)
@@ -68,18 +70,25 @@ def main() -> None:
         "--perturb", type=int, default=PROTOCOL.perturb_start, help="random actions before the expert"
     )
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument(
+        "--handover",
+        choices=HANDOVER_STYLES,
+        default="rest",
+        help="how the experts go from one subtask to the next",
+    )
     parser.add_argument("--no-subtasks", action="store_true", help="skip the single-subtask rows")
     parser.add_argument(
         "--random-orders", type=int, default=0, metavar="N", help="add N random 4-subtask orders"
     )
     args = parser.parse_args()
     rows = TASKS + ([] if args.no_subtasks else list(SUBTASKS)) + random_orders(args.random_orders)
-    jobs = [(t, s, p) for t in rows for p in (0, args.perturb) for s in range(args.seeds)]
+    jobs = [(t, s, p, args.handover) for t in rows for p in (0, args.perturb) for s in range(args.seeds)]
     start = time.perf_counter()
     with mp.Pool(args.workers) as pool:
         results = pool.map(_attempt, jobs, chunksize=1)
     wall = time.perf_counter() - start
     print(f"machine: {machine()}")
+    print(f"hand-overs: {args.handover}")
     print(f"seeds 0..{args.seeds - 1}, perturbed start = {args.perturb} random actions, {wall:.0f} s wall")
     print(f"{'task':52s} {'plain':>12s} {'perturbed':>12s} {'mean steps':>11s}")
     worst = 1.0

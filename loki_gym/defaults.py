@@ -19,6 +19,9 @@ PERTURB_START = 8
 PERTURB_ACTIONS = 0.1
 #: Noise on the experts' own actions (recorded as they are).
 EXPERT_ACTION_NOISE = 0.02
+#: How one subtask hands over to the next in a demonstration: back through the kitchen's
+#: start posture, or straight on to the next object (as people record).
+HANDOVER_STYLES = ("rest", "direct")
 #: Low-level steps of an episode (the kitchen's own limit is 280; four subtasks need more).
 EPISODE_STEPS = 800
 #: Share of each task's episodes `loki discover` and `loki run` hold out for evaluation.

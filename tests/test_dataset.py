@@ -22,6 +22,8 @@ def test_minari_round_trip(small_dataset):
     dataset = minari.load_dataset(small_dataset)
     assert dataset.total_episodes == 2
     assert dataset.spec.env_spec.id == "FrankaKitchen-v1"
+    assert dataset.storage.metadata["handover"] == "rest"
+    assert "(handover rest)" in dataset.storage.metadata["description"]
     meta = list(dataset.storage.get_episode_metadata([0, 1]))
     assert [m["options"]["task"] for m in meta] == ["MKSH", "kettle,microwave,top burner,light switch"]
     assert [m["seed"] for m in meta] == [7, 7 + gen.SEED_STRIDE]
@@ -70,11 +72,12 @@ def test_replaying_recorded_actions_reproduces_the_completions(small_dataset):
 
 @pytest.fixture(scope="module")
 def dart_dataset(minari_root) -> str:
-    """One MKSH episode recorded DART-style: noise on what is sent, the expert's label kept."""
+    """One MKSH episode recorded DART-style (noise on what is sent, the expert's label kept)
+    and straight on from one subtask to the next, as people record."""
     from loki_gym.experts.task import DemoConfig
 
     dataset_id = "loki/test-dart-v0"
-    demo = DemoConfig(perturb_start=4, perturb_actions=0.1)
+    demo = DemoConfig(perturb_start=4, perturb_actions=0.1, handover="direct")
     gen.generate(
         gen.GenerateConfig(tasks=("MKSH",), episodes=1, seed=3, dataset_id=dataset_id, demo=demo), False
     )
@@ -88,6 +91,7 @@ def test_a_dart_dataset_replays_from_its_actions_and_trains_on_the_expert_labels
     dataset = minari.load_dataset(dart_dataset)
     metadata = dataset.storage.metadata
     assert metadata["action_labels"] == "infos/expert_action"
+    assert metadata["handover"] == "direct" and "(handover direct)" in metadata["description"]
     assert "`actions` are the actions sent to the env" in metadata["description"]
     assert "infos['expert_action']" in metadata["description"]
     (trajectory,) = load_trajectories(dart_dataset)

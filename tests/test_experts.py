@@ -92,6 +92,26 @@ def test_every_subtask_hands_over_at_the_start_posture(env):
         assert np.abs(arm - KITCHEN_START_POSTURE).max() < 0.2, (t, arm)
 
 
+def test_direct_handovers_go_straight_on_without_the_start_posture(env):
+    """Recorded as people record, the arm goes from one object to the next: between the first
+    subtask's completion and the second's it never comes near the start posture."""
+    from loki_gym.experts.base import KITCHEN_START_POSTURE
+
+    direct = DemoConfig(perturb_start=4, handover="direct")
+    episode = run_episode(env, ["microwave", "slide cabinet"], 8, direct)
+    assert episode.success
+    done = [episode.completion_steps[n] for n in episode.subtasks]
+    arm = np.stack([o["observation"][:7] for o in episode.observations[done[0] : done[1] + 1]])
+    assert np.abs(arm - KITCHEN_START_POSTURE).max(axis=1).min() > 0.5
+    rest = run_episode(env, ["microwave", "slide cabinet"], 8, DemoConfig(perturb_start=4))
+    assert len(episode) < len(rest)  # no trip home
+
+
+def test_a_handover_style_other_than_rest_or_direct_is_refused():
+    with pytest.raises(ValueError, match=r"handover must be one of \('rest', 'direct'\), got 'home'"):
+        DemoConfig(handover="home")
+
+
 def test_the_kitchen_module_reads_the_env_as_the_env_does(env):
     """qpos from an observation, completions and the perturbed-start action agree with the env."""
     from loki_gym.kitchen import OBS_DIM, qpos_from_observation, random_start_action

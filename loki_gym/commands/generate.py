@@ -11,6 +11,7 @@ from loki_gym.defaults import (
     DEFAULT_TASKS,
     EPISODES_PER_TASK,
     EXPERT_ACTION_NOISE,
+    HANDOVER_STYLES,
     PERTURB_ACTIONS,
     PERTURB_START,
     TASK_CODES,
@@ -65,6 +66,14 @@ def add_parser(sub) -> argparse.ArgumentParser:
         metavar="SIGMA",
         help=f"noise on the expert's own actions, label and sent alike (default {EXPERT_ACTION_NOISE})",
     )
+    parser.add_argument(
+        "--handover",
+        choices=HANDOVER_STYLES,
+        default="rest",
+        help="how one subtask hands over to the next: back to the start posture (rest, the default, "
+        "what the shipped skills learn from) or straight on to the next object, as people record "
+        "(direct)",
+    )
     parser.add_argument("--keep-failures", action="store_true", help="keep failed episodes, marked failed")
     options.add_backend(parser)
     options.add_quiet(parser)
@@ -87,6 +96,7 @@ def main(args: argparse.Namespace) -> None:
                 perturb_start=args.perturb_start,
                 perturb_actions=args.perturb_actions,
                 action_noise=args.action_noise,
+                handover=args.handover,
             ),
         )
     existing = dataset_path(args.dataset_id)

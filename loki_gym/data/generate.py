@@ -15,6 +15,9 @@ Each kept episode becomes one Minari episode with
   observation (row 0 is zeros), the label behaviour cloning learns from; it differs from
   `actions` only with `perturb_actions` (DART), whose noise is on what was sent. The
   dataset's metadata names it (`action_labels`: "infos/expert_action"), and so does its
+  description;
+- metadata `handover`: "rest" (the arm back at the kitchen's start posture after every
+  subtask) or "direct" (straight on to the next object, as people record), also in the
   description.
 Discovery reads only observations, the labels and the task label (`loki_gym.data.load`);
 the annotations are there for evaluation, through `loki_gym.data.truth`.
@@ -59,6 +62,13 @@ from loki_gym.writing import claim, write_folder
 #: Seeds of task i, attempt j are `seed + SEED_STRIDE * i + j`; evaluation uses seeds from
 #: `PROTOCOL.seeds_from` on, so it never meets a demonstration's start.
 SEED_STRIDE = 1000
+#: The metadata key naming how the experts handed one subtask over to the next.
+HANDOVER = "handover"
+HANDOVER_DESCRIPTIONS = {
+    "rest": "After every subtask the arm goes back to the kitchen's start posture (handover rest).",
+    "direct": "Each subtask goes straight on to the next, from where the last left the arm, with "
+    "random pauses and detours (handover direct).",
+}
 #: What a Minari dataset's folder holds (its marker) and what it is, for the write guards.
 DATASET_FOLDER = ("data", "Minari dataset")
 
@@ -322,7 +332,9 @@ def _write_dataset(
             dataset.storage.update_episode_metadata(
                 [{"success": bool(ok)} for ok in successes], range(len(buffers))
             )
-            dataset.storage.update_metadata({ACTION_LABELS: f"infos/{EXPERT_ACTION}"})
+            dataset.storage.update_metadata(
+                {ACTION_LABELS: f"infos/{EXPERT_ACTION}", HANDOVER: config.demo.handover}
+            )
     finally:
         env.close()
     for part in (root / config.dataset_id).iterdir():
@@ -340,6 +352,7 @@ def describe(config: GenerateConfig) -> str:
         f"{config.episodes} per task of {tasks}; "
         f"seed {config.seed}; perturb_start {demo.perturb_start}; action_noise {demo.action_noise}; "
         f"perturb_actions {demo.perturb_actions}. "
+        f"{HANDOVER_DESCRIPTIONS[demo.handover]} "
         "`actions` are the actions sent to the env; the expert's own action for each step (the "
         f"behaviour-cloning label) is in infos['{EXPERT_ACTION}'] (row t+1 for action t). "
         "Weak task label in each episode's options; "

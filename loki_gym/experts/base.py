@@ -47,6 +47,26 @@ class Style:
         )
 
 
+@dataclass(frozen=True)
+class MoveOn:
+    """How a person goes on from one subtask to the next without a rest posture: a
+    hesitation, and a detour through a point of their own (drawn under a seed)."""
+
+    pause: int = 0
+    """Steps the hand stays where the subtask left it."""
+    via: tuple[float, float, float] | None = None
+    """Offset from there of a point the hand passes on its way, metres (None: straight on)."""
+
+    @classmethod
+    def sample(cls, rng: np.random.Generator) -> MoveOn:
+        pause = int(rng.integers(2, 12)) if rng.random() < 0.4 else 0
+        via = None
+        if rng.random() < 0.6:
+            dx, dy, dz = rng.uniform(-0.12, 0.12), rng.uniform(-0.15, -0.03), rng.uniform(-0.04, 0.12)
+            via = (float(dx), float(dy), float(dz))
+        return cls(pause=pause, via=via)
+
+
 class Scene:
     """Read-only access to the kitchen's simulator for experts (positions, joints, the hand)."""
 
@@ -175,6 +195,17 @@ def go_home(scene: Scene, style: Style, tol: float = 0.08, max_steps: int = 60) 
         turn = float(np.linalg.norm(rotation_error(rot, scene.ctrl.ee_rot)))
         aim = rot if turn < 1.0 else None
         yield Target(pos=pos, rot=aim, grip=1.0, speed=1.5 * style.speed, posture=home)
+
+
+def move_on(scene: Scene, style: Style, how: MoveOn) -> Plan:
+    """Leave a finished subtask as a person would: pause a moment, perhaps swing the hand
+    through a point of their own, then hand straight over to the next subtask's approach
+    (from wherever the arm is, which its `transit` allows)."""
+    grip = 1.0 if scene.gripper > 0.5 else 0.0
+    yield from hold(scene, how.pause, grip)
+    if how.via is not None:
+        goal = scene.hand + np.asarray(how.via)
+        yield from reach(scene, goal, scene.ctrl.ee_rot, grip, style, tol=0.03, max_steps=25)
 
 
 def back_off(scene: Scene, distance: float, grip: float, style: Style, lift: float = 0.0) -> Plan:
