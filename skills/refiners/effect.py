@@ -34,7 +34,7 @@ EFFECT_NAME_WEIGHT = 10.0
 #: window reaches into a group).
 GAP_MARGIN = 5
 #: Where, between two effect groups, one skill hands over to the next (`EffectRefiner`).
-HANDOVERS = ("centroids", "rest")
+HANDOVERS = ("centroids", "rest", "approach")
 
 
 @dataclass(frozen=True)
@@ -70,7 +70,7 @@ class EffectRefiner(Refiner):
         effect_features: Sequence[int],
         n_skills: int,
         split_features: Sequence[int] | None = None,
-        handover: Literal["centroids", "rest"] = "centroids",
+        handover: Literal["centroids", "rest", "approach"] = "centroids",
         phases_per_skill: int = 1,
         random_state: int = 0,
     ):
@@ -153,6 +153,9 @@ class EffectRefiner(Refiner):
             if self.handover == "rest":
                 bounds.append(lo + int(np.argmin(((x - self.rest_) ** 2).sum(axis=1))))
                 continue
+            if self.handover == "approach":
+                bounds.append(lo + approach_start(np.linalg.norm(x - track.where[hi], axis=1)))
+                continue
             before = ((x - self.gap_centroids_[sequence[j], 1]) ** 2).sum(axis=1)
             after = ((x - self.gap_centroids_[sequence[j + 1], 0]) ** 2).sum(axis=1)
             cost = np.r_[0.0, np.cumsum(before)] + np.r_[np.cumsum(after[::-1])[::-1], 0.0]
@@ -179,6 +182,24 @@ class EffectRefiner(Refiner):
         used = counts > 0
         out[used] = sums[used] / counts[used][:, None]
         self.gap_centroids_ = out
+
+
+def approach_start(remaining: np.ndarray) -> int:
+    """Where, in a gap, the approach to the next skill begins: `remaining` (n,) is the
+    distance at each step to where the next skill's effect starts; the split is the step c
+    that best fits it as level (a withdrawal, a pause or a detour) before c and a steady
+    descent to zero from c on."""
+    n = len(remaining)
+    if n < 4:
+        return n // 2
+    best, split = np.inf, 1
+    for c in range(1, n - 2):
+        before, after = remaining[:c], remaining[c:]
+        cost = ((before - before.mean()) ** 2).sum()
+        cost += ((after - np.linspace(after[0], 0.0, len(after))) ** 2).sum()
+        if cost < best:
+            best, split = cost, c
+    return split
 
 
 def _split_gaps(groups: Sequence[EffectGroup], error: np.ndarray) -> list[int]:
