@@ -6,7 +6,7 @@
 For every hand-over of every episode (from the step one subtask counts done to the step the
 next one does) it measures how near the arm comes to the kitchen's start posture: the
 smallest, over those steps, of the largest joint distance from it. Demonstrations that go
-back to the start posture come within about 0.1 rad every time; recorded straight on they
+back to the start posture come within about 0.1 rad (at most 0.2) every time; recorded straight on they
 never come near it. `--record N` writes rerun recordings of the first N episodes (the
 kitchen replayed in 3D, the true subtask spans and this distance over time). Ground truth
 (when each subtask counts done) is read here only to be measured.
@@ -32,7 +32,7 @@ from loki_gym.experts.controller import N_ARM  # noqa: E402
 
 DIRECT_DATASET_ID = "loki/kitchen-direct-v1"
 #: A hand-over passes through the start posture when every arm joint comes this near it.
-AT_REST = 0.15
+AT_REST = 0.25
 
 
 def nearest_rest(observations: np.ndarray, completion_steps: dict[str, int], subtasks) -> list[float]:
@@ -101,6 +101,7 @@ def main() -> None:
     if args.record:
         from loki_gym.viz.dataset_view import record_episode
 
+        args.out.mkdir(parents=True, exist_ok=True)
         for r in rows:
             for episode_id in range(args.record):
                 path = args.out / f"{r['dataset_id'].replace('/', '_')}_{episode_id}.rrd"
