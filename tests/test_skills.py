@@ -261,6 +261,57 @@ def test_effect_refinement_can_hand_over_at_the_rest_posture():
         tiny_discovery(EffectRefiner(effect_features=[2], n_skills=3, handover="middle")).fit(obs, act, tasks)
 
 
+def direct_trajectories(n: int = 8, seed: int = 0):
+    """A 2-D hand that pushes object 1, backs off, pauses a while, then goes straight on to
+    object 2 (task A) or object 3 (task B); returns (obs, act, tasks, the steps its approach
+    to the next object begins)."""
+    rng = np.random.default_rng(seed)
+    obs, act, tasks, starts = [], [], [], []
+    for i in range(n):
+        task = "AB"[i % 2]
+        s, pause = int(rng.integers(-4, 5)), int(rng.integers(3, 12))
+        a = np.zeros((120, 2))
+        a[: 20 + s] = [0.05, 0.0]  # reach object 1
+        a[20 + s : 40 + s] = [0.0, 0.05]  # push it
+        a[40 + s : 48 + s] = [0.0, -0.03]  # back off, then stay still for `pause` steps
+        go = 48 + s + pause
+        a[go : go + 25] = [-0.04, -0.02] if task == "A" else [0.04, 0.03]  # straight on
+        a[go + 25 : go + 45] = [0.0, -0.05] if task == "A" else [0.0, 0.08]  # push it
+        a += rng.normal(0, 0.002, a.shape)
+        hand = np.vstack([np.zeros((1, 2)), np.cumsum(a, axis=0)])
+        world = np.zeros((121, 3))
+        world[21 + s : 41 + s, 0] = np.linspace(0, 1, 20)
+        world[41 + s :, 0] = 1.0
+        k = 1 if task == "A" else 2
+        world[go + 26 : go + 46, k] = np.linspace(0, 1, 20)
+        world[go + 46 :, k] = 1.0
+        world += rng.normal(0, 0.002, world.shape)
+        obs.append(np.hstack([hand, world]))
+        act.append(a)
+        tasks.append(task)
+        starts.append(go)
+    return obs, act, tasks, starts
+
+
+def test_effect_refinement_can_hand_over_where_the_next_approach_begins():
+    """Recorded straight on, there is no rest posture: the split falls where the hand, done
+    withdrawing and pausing, sets off towards the next object."""
+    obs, act, tasks, starts = direct_trajectories()
+    refiner = EffectRefiner(effect_features=[2, 3, 4], split_features=[0, 1], n_skills=3, handover="approach")
+    fitted = tiny_discovery(refiner).fit(obs[:6], act[:6], tasks[:6])
+    for o, x, t, start in zip(obs[6:], act[6:], tasks[6:], starts[6:], strict=True):
+        (split,) = fitted.segment(o, x, t).boundaries
+        assert abs(split - start) <= 2, (split, start)
+
+
+def test_the_approach_start_is_the_knee_of_the_remaining_distance():
+    from skills.refiners.effect import approach_start
+
+    level, descent = np.full(12, 3.0), np.linspace(2.85, 0.1, 20)
+    assert approach_start(np.r_[level, descent]) == 12
+    assert approach_start(np.array([1.0, 0.5])) == 1  # too short to fit: the middle
+
+
 def test_each_stage_can_be_switched_off_to_measure_it():
     """The ablations fit and segment like the stages they replace."""
     obs, act, tasks = world_trajectories(n=6)
