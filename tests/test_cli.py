@@ -174,7 +174,16 @@ def test_a_stopped_command_says_so_in_one_line(tiny_library, signum, name, code)
     loki = Path(sys.executable).parent / "loki"
     play = [str(loki), "compose", "light switch", "--library", str(tiny_library.path), "--episodes", "100000"]
     env = os.environ | {"PYTHONUNBUFFERED": "1"}
-    child = subprocess.Popen(play, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    # As in a terminal: a shell that started these tests in the background ignores Ctrl-C for
+    # its children, and Python keeps an ignored SIGINT ignored.
+    child = subprocess.Popen(
+        play,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     while "program:" not in child.stdout.readline():  # playing now
         assert child.poll() is None
     child.send_signal(signum)
