@@ -27,8 +27,7 @@ from _machine import machine, write_record  # noqa: E402
 from loki_gym.data.generate import HANDOVER  # noqa: E402
 from loki_gym.data.load import load_trajectories, load_truth, open_dataset  # noqa: E402
 from loki_gym.defaults import DEFAULT_DATASET_ID  # noqa: E402
-from loki_gym.experts.base import KITCHEN_START_POSTURE  # noqa: E402
-from loki_gym.experts.controller import N_ARM  # noqa: E402
+from loki_gym.experts.base import start_posture_distance  # noqa: E402
 
 DIRECT_DATASET_ID = "loki/kitchen-direct-v1"
 #: A hand-over passes through the start posture when every arm joint comes this near it.
@@ -37,7 +36,7 @@ AT_REST = 0.25
 
 def nearest_rest(observations: np.ndarray, completion_steps: dict[str, int], subtasks) -> list[float]:
     """For each hand-over, the closest the arm came to the start posture (largest joint distance, rad)."""
-    away = np.abs(observations[:, :N_ARM] - KITCHEN_START_POSTURE).max(axis=1)
+    away = start_posture_distance(observations)
     done = [completion_steps.get(s) for s in subtasks]
     return [
         float(away[a : b + 1].min())

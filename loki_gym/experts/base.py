@@ -132,6 +132,13 @@ OPEN_ENOUGH = 0.8
 KITCHEN_START_POSTURE = np.array([0.148388, -1.768486, 1.843903, -2.476858, 0.260252, 0.712533, 1.595154])
 
 
+def start_posture_distance(observations: np.ndarray) -> np.ndarray:
+    """(T,) how far the arm is from the kitchen's start posture in each kitchen observation
+    (T, 59): its largest joint distance, rad. Demonstrations that go back to the start
+    posture between subtasks come within about 0.1 rad after each one."""
+    return np.abs(np.asarray(observations)[:, :N_ARM] - KITCHEN_START_POSTURE).max(axis=1)
+
+
 # -- motion primitives ----------------------------------------------------------------------
 def reach(
     scene: Scene,

@@ -19,8 +19,7 @@ import rerun.blueprint as rrb
 from sklearn.decomposition import PCA
 
 from loki_gym.data.load import actions_taken, load_trajectories, load_truth
-from loki_gym.experts.base import KITCHEN_START_POSTURE
-from loki_gym.experts.controller import N_ARM
+from loki_gym.experts.base import start_posture_distance
 from loki_gym.kitchen import SUBTASKS, make_kitchen
 from loki_gym.kitchen_discovery import DiscoveryOutput
 from loki_gym.viz.figures import segment_points
@@ -131,10 +130,9 @@ def _log_episode(rec, dataset_id: str, episode_id: int, trajectories: dict, foun
     rec.set_time("step", sequence=0)
     rr.log("log", rr.TextLog(f"{dataset_id} episode {episode_id}, task {traj.task}"), recording=rec)
 
-    # Demonstrations that go back to the start posture between subtasks dip to about 0.1
-    # rad here after each one; recorded straight on, they stay far from it.
+    # Back at the start posture between subtasks, or straight on (then far from it throughout).
     _style(rec, "posture/from_start", "largest joint distance from the start posture, rad", [90, 90, 90])
-    away = np.abs(traj.observations[:, :N_ARM] - KITCHEN_START_POSTURE).max(axis=1)
+    away = start_posture_distance(traj.observations)
     _series(rec, "posture/from_start", np.arange(len(away)), away)
     counts["posture/from_start"] = len(away)
 

@@ -7,8 +7,9 @@
    what its group moved; K-means with K = `n_skills` names the skills (`Refiner`).
 4. Alignment: a trajectory with one group per skill of its sequence is split once in each
    gap (in the `split_features` description), by `handover`: where the withdrawal of one
-   skill best gives way to the approach of the next ("centroids"), or where the robot comes
-   closest to the posture the demonstrations start from ("rest"); any other trajectory falls
+   skill best gives way to the approach of the next ("centroids"), where the robot comes
+   closest to the posture the demonstrations start from ("rest"), or where its approach to
+   the next group begins ("approach"); any other trajectory falls
    back to the dynamic-programming alignment, never cutting inside a group.
 """
 
@@ -60,7 +61,9 @@ class EffectRefiner(Refiner):
         "centroids", where the steps before the split best match the first skill's withdrawal
         and the steps after it the next one's approach; "rest", where `split_features` come
         nearest their mean over the trajectories' first states (for demonstrations that go
-        back to a rest posture between subtasks: every skill then starts from it).
+        back to a rest posture between subtasks: every skill then starts from it);
+        "approach", where the distance to the next group's first state stops holding level
+        and descends steadily (`approach_start`; for demonstrations that go straight on).
     phases_per_skill, random_state : see `Refiner` (phases serve the fallback alignment).
     """
 
@@ -141,8 +144,9 @@ class EffectRefiner(Refiner):
         return EffectTrack(effect_groups(world, self.threshold_), self._where(signals))
 
     def _split_between(self, track: EffectTrack, sequence: Sequence[int]) -> list[int]:
-        """One split per gap between groups: at the step nearest the rest posture ("rest"), or
-        at the least two-centroid cost ("centroids"): steps before the split scored against
+        """One split per gap between groups: at the step nearest the rest posture ("rest"),
+        where the approach to the next group begins ("approach"), or at the least
+        two-centroid cost ("centroids"): steps before the split scored against
         skill j's withdrawal centroid, steps after it against skill j+1's approach centroid."""
         bounds = []
         for j, (lo, hi) in enumerate(gaps(track.groups)):
