@@ -251,7 +251,8 @@ def fit_hierarchy(
         paper_config = replace(BCConfig(), epochs=config.policy.epochs)
         fits["paper_policy"] = policy(paper_config, onehot_ids, "LOKI-O, the paper's policy")
     termination = TerminationFunction(config.termination, random_state=random_state, progress=inner)
-    fits["termination"] = partial(termination.fit, states, boundaries, skills, n_skills, masks)
+    done = None if effects is None else last_done(states, boundaries, skills, effects)
+    fits["termination"] = partial(termination.fit, states, boundaries, skills, n_skills, masks, done)
     fitted = fit_all(fits, n_jobs, desc="stage 3", progress=progress)
     members = [fitted.pop(f"policy {i}") for i in range(n)]
     fitted["policy"] = ConditionedPolicy.from_members(members, config.policy, random_state)
@@ -265,6 +266,47 @@ def fit_hierarchy(
         effects,
         fitted.get("paper_policy"),
     )
+
+
+#: A skill's objects have settled once they stay this near, as a share of the skill's usual
+#: move, to where they end.
+SETTLED = 0.1
+
+
+def last_done(
+    states: Sequence[np.ndarray],
+    boundaries: Sequence[Sequence[int]],
+    skills: Sequence[Sequence[int]],
+    effects: np.ndarray,
+) -> list[int | None]:
+    """Per trajectory, the step from which its last skill counts as done: as many steps after
+    its objects settle as the demonstrations' other skills end after theirs (their median),
+    since the end of a recording is no hand-over (a demonstrator may stop anywhere, or go on
+    moving). None where the last skill moves nothing."""
+    tails, settles = [], []
+    for s, bounds, ids in zip(states, boundaries, skills, strict=True):
+        spans = edges(bounds, len(s) - 1)
+        for j, ((a, b), k) in enumerate(zip(spans, ids, strict=True)):
+            settle = _settled(s[a : b + 1], effects[k])
+            if j < len(spans) - 1:
+                if settle is not None:
+                    tails.append(b - (a + settle))
+            else:
+                settles.append(None if settle is None else a + settle)
+    tail = int(np.median(tails)) if tails else 0
+    return [None if t is None else min(t + tail, len(s) - 1) for t, s in zip(settles, states, strict=True)]
+
+
+def _settled(segment: np.ndarray, effect: np.ndarray) -> int | None:
+    """First row of `segment` from which the dimensions `effect` moves stay within `SETTLED`
+    of its norm of where they end (None if the effect is zero)."""
+    own = effect > 0
+    size = float(np.linalg.norm(effect[own])) if own.any() else 0.0
+    if size == 0.0:
+        return None
+    away = np.linalg.norm(segment[:, own] - segment[-1, own], axis=1)
+    far = np.flatnonzero(away >= SETTLED * size)
+    return 0 if len(far) == 0 else int(far[-1]) + 1
 
 
 def _task_conditions(tasks: Sequence[Hashable], acts: list[np.ndarray], task_list: list) -> list[np.ndarray]:

@@ -92,21 +92,26 @@ class TerminationFunction(BaseEstimator):
         skills: Sequence[Sequence[int]],
         n_skills: int,
         input_masks: np.ndarray | None = None,
+        last_done: Sequence[int | None] | None = None,
     ) -> TerminationFunction:
         """states: (T_i+1, d) per trajectory; boundaries/skills: its discovered segments;
-        `input_masks` (n_skills, d): which state dimensions beta sees for each skill."""
+        `input_masks` (n_skills, d): which state dimensions beta sees for each skill;
+        `last_done` (one per trajectory, None: its final state only): the step from which the
+        trajectory's last skill counts as done ("after" positives; no next skill marks it)."""
         if self.config.positives not in ("end", "after"):
             raise ValueError(f"positives must be 'end' or 'after', got {self.config.positives!r}")
         self.n_skills_ = int(n_skills)
         self.input_masks_ = None if input_masks is None else np.asarray(input_masks, dtype=np.float32)
         x, k, y = [], [], []
-        for s, bounds, ids in zip(states, boundaries, skills, strict=True):
+        last_done = [None] * len(states) if last_done is None else last_done
+        for s, bounds, ids, done in zip(states, boundaries, skills, last_done, strict=True):
             n = len(s) - 1
             for (a, b), skill in zip(edges(bounds, n), ids, strict=True):
                 # States a+1 .. b of the segment; s_b, reached by its last action, is where it ends.
                 last = n if self.config.positives == "after" else b
                 label = np.zeros(last - a, dtype=np.float32)
-                label[b - a - 1 :] = 1.0
+                first = b if done is None or b < n or self.config.positives != "after" else max(done, a + 1)
+                label[first - a - 1 :] = 1.0
                 x.append(s[a + 1 : last + 1])
                 k.append(np.full(last - a, skill))
                 y.append(label)
