@@ -80,7 +80,7 @@ class SkillRun:
         self.config = library.termination.config
         self.max_steps = max_steps
         self.approach = approach
-        self.goal = None if approach is None else library.approach_goal(skill)
+        self.goal = None if approach is None else library.approach_goal(skill, self.start)
         self.approach_steps = 0
         self.steps = 0
         """Policy steps run so far."""

@@ -45,6 +45,9 @@ class InitiationSets:
     """(n,) whether an approach may head for the row (None: every row). Rows a skill was
     found not to work from (`loki_gym.verify`) stay in the set for `distance` and count
     towards how typical the others are."""
+    contexts: np.ndarray | None = None
+    """(n,) the skill that ran before each start in its demonstration, -1 at a trajectory's
+    start (None: one context). Each context has its own typical start."""
 
     def __post_init__(self) -> None:
         self.positions = np.asarray(self.positions, dtype=np.float64)
@@ -66,12 +69,19 @@ class InitiationSets:
                 f"every skill 0..{self.n_skills - 1} needs at least one start and no other id may "
                 f"appear; skills without a start: {missing}"
             )
+        contexts = np.full(len(self.skills), -1) if self.contexts is None else self.contexts
+        self.contexts = np.asarray(contexts, dtype=np.int64)
+        if self.contexts.shape != self.skills.shape:
+            raise ValueError(f"contexts must hold one skill id per start, got {self.contexts.shape}")
         self._rows = [self.positions[self.skills == k] for k in range(self.n_skills)]
         self._goals = []
         for k in range(self.n_skills):
-            mine = self.skills == k
-            allowed = self.usable[mine] if self.usable[mine].any() else np.ones(mine.sum(), dtype=bool)
-            self._goals.append(self._rows[k][typical_start(self._rows[k], allowed)])
+            goals = []
+            for c in np.unique(self.contexts[self.skills == k]):
+                mine = (self.skills == k) & (self.contexts == c)
+                allowed = self.usable[mine] if self.usable[mine].any() else np.ones(mine.sum(), dtype=bool)
+                goals.append(self.positions[mine][typical_start(self.positions[mine], allowed)])
+            self._goals.append(np.array(goals))
 
     @classmethod
     def from_segments(
@@ -83,14 +93,15 @@ class InitiationSets:
         dims: Sequence[int],
     ) -> InitiationSets:
         """The `dims` of each raw observation sequence at the first step of each segment."""
-        rows, ids = [], []
+        rows, ids, before = [], [], []
         for obs, bounds, ks in zip(observations, boundaries, skills, strict=True):
             if len(bounds) + 1 != len(ks):
                 raise ValueError(f"{len(bounds)} boundaries need {len(bounds) + 1} skills, got {len(ks)}")
-            for (t, _), k in zip(edges(bounds, len(obs)), ks, strict=True):
+            for j, ((t, _), k) in enumerate(zip(edges(bounds, len(obs)), ks, strict=True)):
                 rows.append(np.asarray(obs[t])[list(dims)])
                 ids.append(int(k))
-        return cls(np.array(rows), np.array(ids), n_skills)
+                before.append(int(ks[j - 1]) if j else -1)
+        return cls(np.array(rows), np.array(ids), n_skills, contexts=np.array(before))
 
     def _check(self, skill: int) -> np.ndarray:
         if not 0 <= int(skill) < self.n_skills:
@@ -104,22 +115,31 @@ class InitiationSets:
         rows = self._check(skill)
         return float(np.sqrt(((rows - np.asarray(position)) ** 2).sum(axis=1).min()))
 
-    def goal(self, skill: int) -> np.ndarray:
-        """Where an approach brings the robot before `skill`: its most typical usable start
-        (P,) (every start when none is usable)."""
+    def goal(self, skill: int, position: np.ndarray | None = None) -> np.ndarray:
+        """Where an approach brings the robot before `skill` (P,): the most typical usable
+        start (every start when none is usable) of the demonstrated context whose typical
+        start is nearest `position` (None: of the first context). Demonstrations recorded
+        straight on start a skill wherever the skill before it left the arm; heading for the
+        nearest context's start keeps the approach short and the start one the policy knows."""
         self._check(skill)
-        return self._goals[int(skill)].copy()
+        goals = self._goals[int(skill)]
+        if position is None or len(goals) == 1:
+            return goals[0].copy()
+        return goals[((goals - np.asarray(position)) ** 2).sum(axis=1).argmin()].copy()
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         arrays = {"positions": self.positions, "skills": self.skills}
         if not self.usable.all():
             arrays["usable"] = self.usable
+        if (self.contexts != -1).any():
+            arrays["contexts"] = self.contexts
         return arrays
 
     @classmethod
     def from_arrays(cls, arrays, n_skills: int) -> InitiationSets:
         usable = np.asarray(arrays["usable"]) if "usable" in arrays else None
-        return cls(np.asarray(arrays["positions"]), np.asarray(arrays["skills"]), n_skills, usable)
+        contexts = np.asarray(arrays["contexts"]) if "contexts" in arrays else None
+        return cls(np.asarray(arrays["positions"]), np.asarray(arrays["skills"]), n_skills, usable, contexts)
 
 
 def typical_start(positions: np.ndarray, allowed: np.ndarray, neighbours: int = GOAL_NEIGHBOURS) -> int:

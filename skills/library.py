@@ -141,13 +141,15 @@ class SkillLibrary:
 
         return control
 
-    def approach_goal(self, skill: int) -> np.ndarray | None:
-        """Where the robot goes before `skill` runs: its most typical demonstrated start (raw
-        joint positions, `InitiationSets.goal`); None when the library keeps no starts."""
+    def approach_goal(self, skill: int, observation: np.ndarray | None = None) -> np.ndarray | None:
+        """Where the robot goes before `skill` runs from the raw `observation`: the most
+        typical demonstrated start of the context nearest it (raw joint positions,
+        `InitiationSets.goal`); None when the library keeps no starts."""
         self._check_skill(skill)
         if self.initiation is None or self.action_positions is None:
             return None
-        return self.initiation.goal(skill)
+        here = None if observation is None else np.asarray(observation)[list(self.action_positions.dims)]
+        return self.initiation.goal(skill, here)
 
     def beta_for(self, skill: int) -> Callable[[np.ndarray], float]:
         """beta(s, k) of one skill for raw observations, with the skill's mask and one-hot

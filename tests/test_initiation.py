@@ -28,6 +28,26 @@ def test_starts_are_the_positions_at_each_segment_start():
     assert any(np.array_equal(sets.goal(1), row) for row in ([5, 50], [112, 1120]))
 
 
+def test_each_demonstrated_context_has_its_own_start_and_the_nearest_is_the_goal():
+    """Recorded straight on, skill 2 starts where skill 0 or skill 1 left the arm: the
+    approach heads for the typical start of the context nearest where the arm is."""
+    rng = np.random.default_rng(0)
+    after_0 = rng.normal([0.0, 0.0], 0.05, (12, 2))
+    after_1 = rng.normal([5.0, 5.0], 0.05, (12, 2))
+    positions = np.vstack([after_0, after_1, [[9.0, 9.0], [-9.0, 0.0]]])
+    skills = np.r_[np.full(24, 2), 0, 1]
+    contexts = np.r_[np.zeros(12, int), np.ones(12, int), -1, -1]
+    sets = InitiationSets(positions, skills, 3, contexts=contexts)
+    assert np.abs(sets.goal(2, np.array([4.0, 4.5])) - 5.0).max() < 0.2
+    assert np.abs(sets.goal(2, np.array([-1.0, 0.5]))).max() < 0.2
+    again = InitiationSets.from_arrays(sets.to_arrays(), 3)
+    np.testing.assert_array_equal(again.contexts, contexts)
+    np.testing.assert_array_equal(again.goal(2, np.array([4.0, 4.5])), sets.goal(2, np.array([4.0, 4.5])))
+    obs, bounds, skill_ids = two_trajectories()
+    found = InitiationSets.from_segments(obs, bounds, skill_ids, n_skills=2, dims=(0, 1))
+    np.testing.assert_array_equal(found.contexts, [-1, 0, -1, 0])  # skill 1 always after skill 0
+
+
 def test_a_start_unlike_the_others_is_no_approach_goal():
     """Forty trajectories start skill 1 near (1, 1); one starts it far off, at (5, 5)."""
     rng = np.random.default_rng(0)
