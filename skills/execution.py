@@ -41,20 +41,27 @@ class Approach:
     Behaviour cloning knows only the states it was shown: a skill composed in a new order
     starts where no demonstration started it, and even a hand-over a few hundredths of a
     radian off the demonstrated starts can tip a grasp. Before every skill, the arm moves in
-    joint space straight to the skill's most typical demonstrated start: at least
-    one step, however near it already is."""
+    joint space straight to the skill's most typical demonstrated start (of the demonstrated
+    context nearest where it is): at least one step, however near it already is; once there,
+    it holds still for `settle` steps, so that the policy starts from an arm at rest, not
+    one still swinging from a long move."""
 
     speed: float = 0.5
     """Largest action (of the env's [-1, 1]) per joint and step while approaching."""
     tolerance: float = 0.03
     """The approach ends when every joint is this near the goal after a step ..."""
+    settle: int = 10
+    """Low-level steps the arm then holds at the goal ..."""
     max_steps: int = 100
-    """... or after this many low-level steps (the position servo's steady-state error under
-    gravity can exceed `tolerance`; the arm then holds still at the goal until this)."""
+    """... or the approach ends after this many low-level steps (the position servo's
+    steady-state error under gravity can exceed `tolerance`; the arm then holds still at the
+    goal until this)."""
 
     def __post_init__(self) -> None:
-        if not (0 < self.speed <= 1 and self.tolerance > 0 and self.max_steps >= 1):
-            raise ValueError(f"Approach needs 0 < speed <= 1, tolerance > 0 and max_steps >= 1, got {self}")
+        if not (0 < self.speed <= 1 and self.tolerance > 0 and self.settle >= 0 and self.max_steps >= 1):
+            raise ValueError(
+                f"Approach needs 0 < speed <= 1, tolerance > 0, settle >= 0 and max_steps >= 1, got {self}"
+            )
 
 
 class SkillRun:
@@ -82,6 +89,8 @@ class SkillRun:
         self.approach = approach
         self.goal = None if approach is None else library.approach_goal(skill, self.start)
         self.approach_steps = 0
+        self.settled_steps = 0
+        """Approach steps that ended within `Approach.tolerance` of the goal."""
         self.steps = 0
         """Policy steps run so far."""
         self.beta = float("nan")
@@ -115,7 +124,9 @@ class SkillRun:
             self.approach_steps += 1
             dims = list(self.library.action_positions.dims)
             reached = np.abs(self.goal - np.asarray(observation)[dims]).max() < self.approach.tolerance
-            if reached or self.approach_steps >= self.approach.max_steps:
+            self.settled_steps += int(reached)
+            settled = reached and self.settled_steps > self.approach.settle
+            if settled or self.approach_steps >= self.approach.max_steps:
                 self.goal = None
             return False
         self.steps += 1

@@ -69,16 +69,22 @@ class InitiationSets:
                 f"every skill 0..{self.n_skills - 1} needs at least one start and no other id may "
                 f"appear; skills without a start: {missing}"
             )
+        if self.contexts is not None:
+            self.contexts = np.asarray(self.contexts, dtype=np.int64)
+            if self.contexts.shape != self.skills.shape:
+                raise ValueError(f"contexts must hold one skill id per start, got {self.contexts.shape}")
+            if len(self.contexts) and not -1 <= self.contexts.min() <= self.contexts.max() < self.n_skills:
+                raise ValueError(
+                    f"contexts must be skill ids 0..{self.n_skills - 1} or -1 (a trajectory's start), "
+                    f"got {sorted(set(self.contexts.tolist()))}"
+                )
         contexts = np.full(len(self.skills), -1) if self.contexts is None else self.contexts
-        self.contexts = np.asarray(contexts, dtype=np.int64)
-        if self.contexts.shape != self.skills.shape:
-            raise ValueError(f"contexts must hold one skill id per start, got {self.contexts.shape}")
         self._rows = [self.positions[self.skills == k] for k in range(self.n_skills)]
         self._goals = []
         for k in range(self.n_skills):
             goals = []
-            for c in np.unique(self.contexts[self.skills == k]):
-                mine = (self.skills == k) & (self.contexts == c)
+            for c in np.unique(contexts[self.skills == k]):
+                mine = (self.skills == k) & (contexts == c)
                 allowed = self.usable[mine] if self.usable[mine].any() else np.ones(mine.sum(), dtype=bool)
                 goals.append(self.positions[mine][typical_start(self.positions[mine], allowed)])
             self._goals.append(np.array(goals))
@@ -127,11 +133,19 @@ class InitiationSets:
             return goals[0].copy()
         return goals[((goals - np.asarray(position)) ** 2).sum(axis=1).argmin()].copy()
 
+    def shown(self, skill: int, previous: int) -> bool:
+        """Whether a demonstration started `skill` right after `previous` (-1: at a
+        trajectory's start). Sets without recorded contexts count every hand-over as shown."""
+        self._check(skill)
+        if self.contexts is None:
+            return True
+        return bool(((self.skills == int(skill)) & (self.contexts == int(previous))).any())
+
     def to_arrays(self) -> dict[str, np.ndarray]:
         arrays = {"positions": self.positions, "skills": self.skills}
         if not self.usable.all():
             arrays["usable"] = self.usable
-        if (self.contexts != -1).any():
+        if self.contexts is not None:
             arrays["contexts"] = self.contexts
         return arrays
 

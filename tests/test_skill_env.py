@@ -163,10 +163,16 @@ def test_a_skill_approaches_its_typical_start_for_at_least_one_step(tiny_library
     obs = np.zeros(59)
     obs[dims] = start + 0.01  # within tolerance of that start already: still approached
     np.testing.assert_allclose(tiny_library.approach_goal(skill), start)
-    run = SkillRun(tiny_library, skill, obs, Approach())
+    run = SkillRun(tiny_library, skill, obs, Approach(settle=0))
     assert run.approaching
     obs[dims] = start + 0.02  # a step that ends within tolerance ends the approach
     assert not run.advance(obs) and not run.approaching and run.approach_steps == 1
+    run = SkillRun(tiny_library, skill, obs, Approach(settle=2))
+    for _ in range(2):  # ... once the arm has held still there for `settle` more steps
+        run.advance(obs)
+        assert run.approaching
+    run.advance(obs)
+    assert not run.approaching and run.approach_steps == 3 and run.settled_steps == 3
     run = SkillRun(tiny_library, skill, obs, Approach(max_steps=3))
     obs[dims[0]] += 0.05  # one joint a few hundredths off: the approach goes on
     run.advance(obs)
@@ -180,6 +186,8 @@ def test_bad_settings_are_named(tiny_library):
         SkillEnv(tiny_library, tasks_to_complete=TASK, approach={"speed": 0.5})
     with pytest.raises(ValueError, match="0 < speed <= 1"):
         Approach(speed=2.0)
+    with pytest.raises(ValueError, match="settle >= 0"):
+        Approach(settle=-1)
     with pytest.raises(ValueError, match="max_skill_steps"):
         SkillEnv(tiny_library, tasks_to_complete=TASK, max_skill_steps=0)
     for bad in (0, 1.5, "10", True):

@@ -6,11 +6,12 @@
 
 One `step(k)` runs skill k as an option (`skills.execution.SkillRun`, the executor the
 offline termination score runs too) in the flat kitchen task env (`KitchenTaskEnv`, which a
-learner without skills steps directly): when the arm is far from every position the
-demonstrations started k from (a composition whose hand-over no demonstration showed), it
-first moves to the nearest of them (`Approach`); then the library's policy pi(a | s, k) acts
-until beta ends the skill (once the objects k moves have moved), the kitchen episode ends, or
-`max_skill_steps` policy steps pass. The observation is the task env's: the kitchen's 59-D
+learner without skills steps directly): the arm first moves to the most typical start the
+demonstrations gave k (of the demonstrated context nearest where it is) and settles there
+(`Approach`), its hand carried in a straight line first (`HandTransit`) when no
+demonstration ran k right after the skill before; then the library's policy pi(a | s, k)
+acts until beta ends the skill (once the objects k moves have moved), the kitchen episode
+ends, or `max_skill_steps` policy steps pass. The observation is the task env's: the kitchen's 59-D
 `observation` followed by a 7-D mask of the subtasks still to do (in `SUBTASKS` order), so
 a high-level policy knows its goal. The reward is the number of the episode's subtasks
 completed during the step (the kitchen's own sparse reward: a subtask counts the first
@@ -41,7 +42,9 @@ from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
 from loki_gym.checks import check_counts
+from loki_gym.envs.hand_transit import HandTransit
 from loki_gym.envs.kitchen_task import KitchenTaskEnv
+from loki_gym.experts.base import Scene
 from loki_gym.kitchen import ENV_ID, EPISODE_STEPS, OBS_DIM
 from skills.execution import Approach, SkillRun
 from skills.library import SkillLibrary
@@ -66,8 +69,9 @@ class SkillEnv(gym.Env):
         `TimeLimit` counting skills.
     max_skill_steps : low-level steps after which a skill ends even if beta never fired.
     perturb_start : random low-level actions, drawn from the reset seed, before the first skill.
-    approach : how a skill started far from where it was demonstrated first gets there
-        (`Approach`), or None to run every skill from wherever the arm is.
+    approach : how a skill first gets to where it was demonstrated to start (`Approach`;
+        after a hand-over the data never showed, by way of `HandTransit`), or None to run
+        every skill from wherever the arm is.
     render_mode : None or "rgb_array" (passed to the kitchen).
     trace : also return every low-level step of a skill in `info["low_level"]` (beta is then
         computed at every policy step, not only where the skill may end): what
@@ -111,6 +115,8 @@ class SkillEnv(gym.Env):
         self.observation_space = self.task_env.observation_space
         self._kitchen_obs = np.zeros(OBS_DIM)
         self._episode_over: bool | None = None  # None: never reset
+        self._previous_skill = -1  # the skill the last step ran, -1 at an episode's start
+        self._scene: Scene | None = None  # the kitchen's kinematics, for `HandTransit`
 
     # -- what the env holds -------------------------------------------------------------------
 
@@ -155,6 +161,7 @@ class SkillEnv(gym.Env):
         obs, task_info = self.task_env.reset(seed=seed, options=options)
         self._kitchen_obs = obs[:OBS_DIM]
         self._episode_over = False
+        self._previous_skill = -1
         info = {
             "tasks_to_complete": task_info["tasks_to_complete"],
             "completed": task_info["completed"],
@@ -172,11 +179,15 @@ class SkillEnv(gym.Env):
         reward, during = 0.0, []
         trace = LowLevelTrace() if self.trace else None
         run = SkillRun(self.library, skill, self._kitchen_obs, self.approach, self.max_skill_steps)
+        transit = self._transit(run)
         while not run.ended:
             approaching = run.approaching
+            action = transit.action(self._kitchen_obs) if approaching and transit is not None else None
+            if action is None:
+                action = run.action(self._kitchen_obs)
             # The task env's own end (its subtasks done, by the kitchen's count) does not cut
             # the skill short; the episode's end is judged when the skill ends.
-            obs, r, _, truncated, task_info = self.task_env.step(run.action(self._kitchen_obs))
+            obs, r, _, truncated, task_info = self.task_env.step(action)
             self._kitchen_obs = obs[:OBS_DIM]
             reward += r
             during += task_info["newly_completed"]
@@ -187,6 +198,7 @@ class SkillEnv(gym.Env):
             if trace is not None:
                 qpos = self.kitchen.unwrapped.data.qpos
                 trace.add(qpos, float("nan") if approaching else run.beta, task_info["newly_completed"])
+        self._previous_skill = skill
         now = self.task_env.within_threshold()
         terminated = len(now) == len(self.tasks_to_complete)
         self._episode_over = terminated or truncated
@@ -206,6 +218,17 @@ class SkillEnv(gym.Env):
         if trace is not None:
             info["low_level"] = trace.arrays()
         return obs, reward, terminated, truncated, info
+
+    def _transit(self, run: SkillRun) -> HandTransit | None:
+        """The straight-line hand move that starts an approach after a skill the data never
+        showed this one following (None: the approach stays in joint space)."""
+        initiation = self.library.initiation
+        if not run.approaching or initiation is None or initiation.shown(run.skill, self._previous_skill):
+            return None
+        model, data = self.kitchen.unwrapped.model, self.kitchen.unwrapped.data
+        if self._scene is None or self._scene.data is not data:
+            self._scene = Scene(model, data)
+        return HandTransit(self._scene, run.goal)
 
     def _check_action(self, action) -> int:
         value = np.asarray(action)

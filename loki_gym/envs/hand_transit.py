@@ -1,0 +1,67 @@
+"""HandTransit: the way to a skill's start for a hand-over no demonstration showed.
+
+`Approach` moves the arm in joint space, which is right for the short moves between a skill
+and one demonstrated after it. A move the data never showed can cross the kitchen, and a
+joint-space line then swings the hand through what the skills before left open (the
+microwave door, the hinge door) or into the kettle. The experts carry the hand in a straight
+line instead (`loki_gym.experts.base.transit`); so does this, in three phases:
+
+1. back off `back_off` metres along the hand's own axis with the fingers opening, to let go
+   of whatever the last skill held (a hinge door dragged sideways closes again);
+2. carry the hand straight to where the goal posture puts it, the arm drifting into that
+   posture on the way (the Cartesian controller's posture pull);
+3. once every joint is within `handover` rad of the goal, leave the rest to `Approach`
+   (`action` returns None from then on).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from loki_gym.experts.base import Scene
+from loki_gym.experts.controller import Target, rotation_error
+from loki_gym.kitchen import N_ROBOT
+
+#: A remaining hand turn (rad) above which the orientation is left to the posture pull: a
+#: near half-turn has no clear direction and can wind the wrist into its limit.
+FREE_TURN = 1.0
+
+
+class HandTransit:
+    """Straight-line hand moves from the arm's current state to the joint positions `goal` (9,)."""
+
+    def __init__(
+        self,
+        scene: Scene,
+        goal: np.ndarray,
+        back_off: float = 0.1,
+        back_off_steps: int = 15,
+        handover: float = 0.1,
+    ):
+        self.scene = scene
+        self.goal = np.asarray(goal, dtype=np.float64)
+        self.handover = handover
+        self._posture = np.clip(self.goal[:7], scene.ctrl.lo, scene.ctrl.hi)
+        self._pose = scene.hand_pose(self._posture)
+        self._grip = float(np.clip(self.goal[7:N_ROBOT].sum() / 0.08, 0.0, 1.0))
+        self._back_rot = scene.ctrl.ee_rot.copy()
+        self._back_pos = scene.hand - back_off * self._back_rot[:, 2]
+        self._back_steps_left = back_off_steps if back_off > 0 else 0
+        self.done = False
+
+    def action(self, observation: np.ndarray) -> np.ndarray | None:
+        """The kitchen action for this step, or None once the joint-space approach takes over."""
+        if self.done:
+            return None
+        ctrl = self.scene.ctrl
+        if self._back_steps_left > 0 and np.linalg.norm(self.scene.hand - self._back_pos) >= 0.02:
+            self._back_steps_left -= 1
+            return ctrl.action(Target(pos=self._back_pos, rot=self._back_rot, grip=1.0), observation)
+        self._back_steps_left = 0
+        if np.abs(np.asarray(observation)[:N_ROBOT] - self.goal).max() <= self.handover:
+            self.done = True
+            return None
+        pos, rot = self._pose
+        turn = float(np.linalg.norm(rotation_error(rot, ctrl.ee_rot)))
+        aim = rot if turn < FREE_TURN else None
+        return ctrl.action(Target(pos=pos, rot=aim, grip=self._grip, posture=self._posture), observation)

@@ -1,0 +1,49 @@
+"""HandTransit: the straight-line hand move before a hand-over no demonstration showed."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from loki_gym.envs.hand_transit import HandTransit
+from loki_gym.envs.skill_env import SkillEnv
+from loki_gym.experts.base import KITCHEN_START_POSTURE, Scene
+from loki_gym.kitchen import make_kitchen
+from skills.execution import Approach, SkillRun
+
+#: A posture across the kitchen from the start one, fingers open.
+FAR_GOAL = np.r_[KITCHEN_START_POSTURE + [0.7, 0.25, -0.4, 0.35, 0.0, 0.25, -0.6], 0.04, 0.04]
+
+
+def test_it_backs_off_along_the_hand_then_carries_it_to_the_goal():
+    env = make_kitchen()
+    obs, _ = env.reset(seed=0)
+    u = env.unwrapped
+    scene = Scene(u.model, u.data)
+    start, axis = scene.hand.copy(), scene.ctrl.ee_rot[:, 2].copy()
+    transit = HandTransit(scene, FAR_GOAL)
+    for _ in range(5):
+        obs, *_ = env.step(transit.action(obs["observation"]))
+    assert np.dot(scene.hand - start, axis) < -0.03  # backing out the way the fingers point
+    for _ in range(150):
+        action = transit.action(obs["observation"])
+        if action is None:
+            break
+        obs, *_ = env.step(action)
+    assert action is None and transit.done, "no hand-over to the joint-space approach in 150 steps"
+    assert np.abs(obs["observation"][:9] - FAR_GOAL).max() <= transit.handover
+    assert transit.action(obs["observation"]) is None  # it stays handed over
+    env.close()
+
+
+def test_skill_env_moves_the_hand_only_after_a_hand_over_the_data_never_showed(tiny_library):
+    sets = tiny_library.initiation
+    skill, before = int(sets.skills[1]), int(sets.contexts[1])
+    never = next(p for p in range(-1, tiny_library.n_skills) if not sets.shown(skill, p))
+    env = SkillEnv(tiny_library, tasks_to_complete="MKSH")
+    obs, _ = env.reset(seed=0)
+    for previous, expected in ((before, type(None)), (never, HandTransit)):
+        env.unwrapped._previous_skill = previous
+        run = SkillRun(tiny_library, skill, obs[:59], Approach())
+        assert isinstance(env.unwrapped._transit(run), expected)
+    assert env.unwrapped._transit(SkillRun(tiny_library, skill, obs[:59])) is None  # no approach
+    env.close()
