@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from loki_gym.checks import check_counts
-from loki_gym.data.load import Trajectory, check_dataset_id, load_trajectories
+from loki_gym.data.load import Trajectory, check_dataset_id, load_trajectories, recorded_handover
 from loki_gym.defaults import DEFAULT_DATASET_ID, TEST_FRACTION
 from loki_gym.kitchen import ENV_ID, KITCHEN_ACTIONS, OBJECT_POSITIONS
 from loki_gym.kitchen_naming import kitchen_segment_name
-from loki_gym.recipe import KITCHEN, Recipe
+from loki_gym.recipe import KITCHEN, Recipe, recipe_for
 from loki_gym.writing import claim, write_folder
 from skills import library as library_format
 from skills import references as references_format
@@ -105,15 +105,16 @@ def discover(
     config: DiscoverConfig,
     out: str | os.PathLike,
     progress: bool = True,
-    recipe: Recipe = KITCHEN,
+    recipe: Recipe | None = None,
     discovery: SkillDiscovery | None = None,
     n_jobs: int = -1,
     force: bool = False,
     references: Collection[str] = REFERENCE_POLICIES,
 ) -> tuple[SkillDiscovery, dict, SkillLibrary]:
-    """Stages 1-3 on the training split with `recipe` (`discovery`, if given, replaces its
-    stages 1 and 2, for ablations; stage 3's trainings run `n_jobs` at a time, default one
-    per core); writes a discovery output folder to `out`:
+    """Stages 1-3 on the training split with `recipe` (default: the kitchen recipe for how the
+    dataset was recorded, `recipe_for(recorded_handover(...))`; `discovery`, if given,
+    replaces its stages 1 and 2, for ablations; stage 3's trainings run `n_jobs` at a time,
+    default one per core); writes a discovery output folder to `out`:
 
     - `library/`: the skill library (what `SkillEnv` runs);
     - `references/`: the `references` (of `REFERENCE_POLICIES`: LOKI-E, flat BC, the
@@ -125,6 +126,7 @@ def discover(
     discovery output (anything else only with `force`), which is checked, with the free
     space and `out`'s lock, before any training."""
     _reference_switches(references)  # a wrong name is refused before the training, too
+    recipe = recipe or recipe_for(recorded_handover(config.dataset_id))
     with claim(out, OUTPUT_MANIFEST, "discovery output", DiscoveryError, OUTPUT_FILES, force) as out:
         trajectories = load_trajectories(config.dataset_id)
         train, test = split_episodes(trajectories, config.test_fraction, config.seed)

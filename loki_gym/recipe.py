@@ -61,7 +61,8 @@ class Refinement:
     split_features: tuple[int, ...] = ROBOT_POSITIONS
     """Where the hand is decides where one skill hands over to the next."""
     handover: str = "rest"
-    """The experts go back to the start posture after every subtask: skills hand over there."""
+    """The main job's experts go back to the start posture after every subtask: skills hand
+    over there (`recipe_for` gives the rule for data recorded another way)."""
     n_skills: int = 7
     """The paper's set-up: 3 shared + 4 task-specific."""
     phases_per_skill: int = 2
@@ -139,6 +140,20 @@ class Recipe:
 #: The kitchen recipe (`loki run`, `loki discover`); each library's manifest keeps the recipe
 #: that made it.
 KITCHEN = Recipe()
+#: The refinement's hand-over rule for each way of recording (`HANDOVER_STYLES`): where
+#: the experts go back to the start posture, skills hand over there; recorded straight on,
+#: where the next skill's approach begins.
+HANDOVER_RULES = {"rest": "rest", "direct": "approach"}
+
+
+def recipe_for(handover: str, base: Recipe = KITCHEN) -> Recipe:
+    """`base` with the hand-over rule for demonstrations recorded with `handover`."""
+    if handover not in HANDOVER_RULES:
+        raise ValueError(f"hand-over style {handover!r} is not one of {sorted(HANDOVER_RULES)}")
+    refinement = dataclasses.replace(base.refinement, handover=HANDOVER_RULES[handover])
+    return dataclasses.replace(base, refinement=refinement)
+
+
 #: A small run in minutes (`loki run --quick`): the same recipe, fewer epochs.
 QUICK = dataclasses.replace(
     KITCHEN,

@@ -253,11 +253,12 @@ def _demonstrations(stages: Stages, config: RunConfig, progress: bool) -> tuple[
 
 def _skill_library(stages: Stages, config: RunConfig, data: dict, discovery_dir: Path, progress: bool):
     """Stage 2: `loki discover` on the dataset (the library and its references)."""
+    from loki_gym.data.load import recorded_handover
     from loki_gym.kitchen_discovery import CHECKED_FILES, DiscoveryOutput, discover
-    from loki_gym.recipe import KITCHEN, QUICK
+    from loki_gym.recipe import KITCHEN, QUICK, recipe_for
 
     discover_config = config.discovery()
-    recipe = QUICK if config.quick else KITCHEN
+    recipe = recipe_for(recorded_handover(discover_config.dataset_id), QUICK if config.quick else KITCHEN)
 
     def build_library() -> dict:
         t = time.perf_counter()

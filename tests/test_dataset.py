@@ -112,6 +112,24 @@ def test_a_dart_dataset_replays_from_its_actions_and_trains_on_the_expert_labels
     np.testing.assert_array_equal(actions_taken(dart_dataset, 0), episode.actions)
 
 
+def test_discovery_takes_the_hand_over_rule_from_how_the_data_was_recorded(dart_dataset, small_dataset):
+    from loki_gym.data.generate import style_config
+    from loki_gym.data.load import recorded_handover
+    from loki_gym.defaults import DIRECT_DATASET_ID
+    from loki_gym.recipe import KITCHEN, recipe_for
+
+    assert recorded_handover(dart_dataset) == "direct" and recorded_handover(small_dataset) == "rest"
+    assert recipe_for("rest") == KITCHEN  # the main job's recipe is the kitchen recipe
+    assert recipe_for("direct").refinement.handover == "approach"
+    assert recipe_for("direct").stage1 == KITCHEN.stage1  # nothing else changes
+    direct = style_config("direct")
+    assert (direct.dataset_id, direct.demo.handover) == (DIRECT_DATASET_ID, "direct")
+    with pytest.raises(ValueError, match=r"'sideways' is not one of \['direct', 'rest'\]"):
+        recipe_for("sideways")
+    with pytest.raises(ValueError, match="'sideways' is not one of"):
+        style_config("sideways")
+
+
 def test_a_dataset_of_the_earlier_layout_is_read_as_it_was_written(dart_dataset):
     """loki-gym's datasets from before kept the labels in `actions` and what was sent in
     infos["executed_action"]: the loader still trains on the labels and replays what was sent."""

@@ -45,14 +45,23 @@ from tqdm.auto import tqdm
 
 from loki_gym.backends import Backend
 from loki_gym.checks import check_counts
-from loki_gym.data.load import ACTION_LABELS, EXPERT_ACTION, DatasetError, check_dataset_id, dataset_path
+from loki_gym.data.load import (
+    ACTION_LABELS,
+    EXPERT_ACTION,
+    HANDOVER,
+    DatasetError,
+    check_dataset_id,
+    dataset_path,
+)
 from loki_gym.data.truth import completion_matrix
 from loki_gym.defaults import (
     DEFAULT_DATASET_ID,
     DEFAULT_TASKS,
+    DIRECT_EPISODES_PER_TASK,
     EPISODES_PER_TASK,
     PERTURB_ACTIONS,
     PERTURB_START,
+    STYLE_DATASETS,
 )
 from loki_gym.experts.task import EXPERTS_REVISION, DemoConfig, Episode, check_feasible, run_episode
 from loki_gym.kitchen import SUBTASKS, completed, make_kitchen, parse_task, qpos_from_observation, task_label
@@ -62,8 +71,6 @@ from loki_gym.writing import claim, write_folder
 #: Seeds of task i, attempt j are `seed + SEED_STRIDE * i + j`; evaluation uses seeds from
 #: `PROTOCOL.seeds_from` on, so it never meets a demonstration's start.
 SEED_STRIDE = 1000
-#: The metadata key naming how the experts handed one subtask over to the next.
-HANDOVER = "handover"
 HANDOVER_DESCRIPTIONS = {
     "rest": "After every subtask the arm goes back to the kitchen's start posture (handover rest).",
     "direct": "Each subtask goes straight on to the next, from where the last left the arm, with "
@@ -115,6 +122,18 @@ class GenerateConfig:
                 f"{PROTOCOL.seeds_from} and up ({self.max_attempts} attempts an episode, tasks "
                 f"{SEED_STRIDE} seeds apart)"
             ) from None
+
+
+def style_config(handover: str) -> GenerateConfig:
+    """How the dataset of a hand-over style (`STYLE_DATASETS`) is generated: the main job's
+    for "rest", `loki generate --handover direct --episodes 100 --dataset-id
+    loki/kitchen-direct-v1` for "direct"."""
+    if handover not in STYLE_DATASETS:
+        raise ValueError(f"hand-over style {handover!r} is not one of {sorted(STYLE_DATASETS)}")
+    if handover == "rest":
+        return GenerateConfig()
+    demo = DemoConfig(perturb_start=PERTURB_START, perturb_actions=PERTURB_ACTIONS, handover=handover)
+    return GenerateConfig(episodes=DIRECT_EPISODES_PER_TASK, dataset_id=STYLE_DATASETS[handover], demo=demo)
 
 
 @dataclass
