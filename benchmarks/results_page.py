@@ -4,8 +4,8 @@
 
 Reads the records the benchmarks write (`--out docs/results`: skill_env_success.json,
 handovers.json with handovers.png, random_orders.json, data_curve.json with data_curve.png,
-high_level.json with high_level_curve.png, skill_env_overhead.json, backends.json) and writes
-the page; a record that is missing leaves its section out.
+data_styles.json, high_level.json with high_level_curve.png, skill_env_overhead.json,
+backends.json) and writes the page; a record that is missing leaves its section out.
 `--check` writes nothing and exits 1 when the page differs from what the records make.
 """
 
@@ -315,6 +315,45 @@ def data_curve(record: dict, image: Path | None) -> str:
     return "\n".join(lines)
 
 
+def data_styles(record: dict) -> str:
+    from data_styles import spread  # beside this script
+
+    r = record["results"]
+    rows = sorted(r["rows"], key=lambda x: (x["style"] != "rest", x["seed"]))
+    lines = [
+        "## Two ways of recording",
+        "",
+        "The same pipeline on demonstrations that go back to the kitchen's start posture after "
+        "every subtask (`rest`, the main job's data) and on demonstrations recorded straight on, "
+        "as people record (`direct`: `loki generate --handover direct --episodes 100 --dataset-id "
+        "loki/kitchen-direct-v1`), each with the kitchen recipe for its style (`recipe_for`), for "
+        f"several training seeds; canonical playback {2 * r['episodes']} episodes a task, every "
+        f"hand-over and {r['orders']} random unseen orders {r['episodes']} episodes each, judged "
+        f"strictly. {provenance(record)}",
+        "",
+        "| data | training seed | canonical MBTH, MKSH, MSSH | hand-over cells at or above 90% "
+        "| random orders, mean | orders at or above 80% | random orders, the kitchen's count |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for x in rows:
+        canonical = ", ".join(pct(x["canonical"][k]) for k in sorted(x["canonical"]))
+        lines.append(
+            f"| {x['style']} | {x['seed']} | {canonical} | {x['cells_at_least_90']} of {x['cells']} | "
+            f"{pct(x['orders_mean'])} | {x['orders_at_least_80']} of {r['orders']} | "
+            f"{pct(x['orders_kitchen_mean'])} |"
+        )
+    lines += ["", "Per style, over the training seeds (median, lowest-highest):", ""]
+    for s in spread(rows):
+        (mean, low, high), (cells, fewest, most) = s["orders_mean"], s["cells_at_least_90"]
+        canonical, worst, best = s["canonical_lowest"]
+        lines.append(
+            f"- {s['style']}: random orders {pct(mean)} ({pct(low)}-{pct(high)}); hand-over cells at or "
+            f"above 90% {cells:.0f} ({fewest}-{most}) of {s['cells']}; the lowest canonical task "
+            f"{pct(canonical)} ({pct(worst)}-{pct(best)})."
+        )
+    return "\n".join(lines)
+
+
 def page(records: Path) -> str:
     def load(name: str) -> dict | None:
         path = records / f"{name}.json"
@@ -331,6 +370,8 @@ def page(records: Path) -> str:
     if (r := load("data_curve")) is not None:
         image = records / "data_curve.png"
         sections.append(data_curve(r, image if image.exists() else None))
+    if (r := load("data_styles")) is not None:
+        sections.append(data_styles(r))
     if (r := load("high_level")) is not None:
         image = records / "high_level_curve.png"
         sections.append(high_level(r, image if image.exists() else None))

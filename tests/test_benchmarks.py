@@ -99,3 +99,40 @@ def test_the_data_curve_section_gives_each_fit_and_the_spread_per_budget(monkeyp
     assert "| 24 | 1 | 40 of 48 | 70% | 10 of 20 | 70% |" in text
     spread = "- 24 per task: random orders 60% (50%-70%); hand-over cells at or above 90% 35 (30-40) of 48."
     assert spread in text
+
+
+def test_the_data_styles_section_sets_both_styles_side_by_side(monkeypatch):
+    monkeypatch.syspath_prepend(str(BENCHMARKS))
+    import results_page
+
+    def row(style, seed, cells, mean, canonical):
+        return {
+            "style": style,
+            "seed": seed,
+            "canonical": {"MBTH canonical": canonical, "MKSH canonical": 1.0, "MSSH canonical": 1.0},
+            "cells_at_least_90": cells,
+            "cells": 48,
+            "cells_kitchen_at_least_90": cells,
+            "orders_mean": mean,
+            "orders_at_least_80": 18,
+            "orders_kitchen_mean": mean,
+            "fit_seconds": 600.0,
+            "seconds": 900.0,
+        }
+
+    rows = [row("direct", 1, 44, 0.9, 0.95), row("rest", 0, 48, 1.0, 1.0), row("direct", 0, 46, 0.95, 1.0)]
+    record = {
+        "command": "python benchmarks/data_styles.py",
+        "commit": "abc",
+        "date": "2026-12-24",
+        "seconds": 2700.0,
+        "machine": "vm | CPU | 2 cores",
+        "results": {"episodes": 10, "orders": 20, "rows": rows},
+    }
+    text = results_page.data_styles(record)
+    lines = text.splitlines()
+    first = next(i for i, line in enumerate(lines) if line.startswith("| rest"))
+    assert lines[first] == "| rest | 0 | 100%, 100%, 100% | 48 of 48 | 100% | 18 of 20 | 100% |"
+    assert lines[first + 1].startswith("| direct | 0 |") and lines[first + 2].startswith("| direct | 1 |")
+    assert "- direct: random orders 92% (90%-95%); hand-over cells at or above 90% 45 (44-46) of 48; " in text
+    assert "the lowest canonical task 98% (95%-100%)." in text
