@@ -17,6 +17,7 @@ from skills.hierarchy_training import (
     SegmentedDemonstrations,
     context_masks,
     fit_hierarchy,
+    last_done,
     skill_effects,
     skill_embeddings,
     skill_inputs,
@@ -79,6 +80,23 @@ def test_beta_after_form_says_done_from_the_end_on():
     assert (beta.probability(walk[:15], 0) < 0.5).all()
     with pytest.raises(ValueError, match="positives must be"):
         TerminationFunction(TerminationConfig(positives="late")).fit(states, [[20]] * 8, [[0, 1]] * 8, 2)
+
+
+def test_the_last_skill_is_done_a_usual_tail_after_its_objects_settle():
+    """Skill 0 moves thing 0 over steps 0-10 and hands over 5 steps later; skill 1 moves thing
+    1 over steps 15-25 and the recording goes on to step 40. Skill 1 counts as done 5 steps
+    after its thing settles, not only at the recording's last state."""
+    t = np.arange(41.0)
+    walk = np.stack([np.clip(t / 10, 0, 1), np.clip((t - 15) / 10, 0, 1)], axis=1)
+    effects = np.eye(2)
+    assert last_done([walk, walk], [[15], [15]], [[0, 1], [0, 1]], effects) == [30, 30]
+    assert last_done([walk], [[15]], [[1, 0]], np.array([[0.0, 0.0], [1.0, 0.0]])) == [None]
+    rng = np.random.default_rng(2)
+    states = [walk + rng.normal(0, 0.005, walk.shape) for _ in range(8)]
+    config = TerminationConfig(epochs=150, hidden=32, min_steps=5, positives="after")
+    beta = TerminationFunction(config).fit(states, [[15]] * 8, [[0, 1]] * 8, 2, last_done=[30] * 8)
+    assert (beta.probability(walk[32:], 1) > 0.5).all()  # the tail counts as done ...
+    assert (beta.probability(walk[16:24], 1) < 0.5).all()  # ... the move itself does not
 
 
 def _library(tmp_path):
