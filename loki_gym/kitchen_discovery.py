@@ -126,9 +126,9 @@ def discover(
     discovery output (anything else only with `force`), which is checked, with the free
     space and `out`'s lock, before any training."""
     _reference_switches(references)  # a wrong name is refused before the training, too
-    recipe = recipe or recipe_for(recorded_handover(config.dataset_id))
     with claim(out, OUTPUT_MANIFEST, "discovery output", DiscoveryError, OUTPUT_FILES, force) as out:
         trajectories = load_trajectories(config.dataset_id)
+        recipe = recipe or recipe_for(recorded_handover(config.dataset_id))
         train, test = split_episodes(trajectories, config.test_fraction, config.seed)
         train = at_most_per_task(train, config.train_per_task)
         model = discovery or recipe.discovery(config.seed, progress)
