@@ -19,13 +19,13 @@ record's time is the rows' own (fit and evaluation), however many runs measured 
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _kept_rows import keep_row, kept_row  # noqa: E402
 from _machine import machine, write_record  # noqa: E402
 
 
@@ -39,7 +39,6 @@ def main() -> None:
     from loki_gym.recipe import KITCHEN
     from loki_gym.viz.figures import data_curve
     from loki_gym.writing import staged_file
-    from skills.saving import read_json
 
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -75,12 +74,10 @@ def main() -> None:
             for seed in args.seeds:
                 folder = libraries / f"b{budget}_s{seed}"
                 row_file = folder.with_name(f"{folder.name}.json")
-                if row_file.is_file():
-                    earlier = read_json(row_file)
-                    if earlier.get("settings") == settings:
-                        rows.append(earlier["row"])
-                        print(f"{budget:3d} per task, seed {seed}: measured before ({row_file})", flush=True)
-                        continue
+                if (earlier := kept_row(row_file, settings)) is not None:
+                    rows.append(earlier)
+                    print(f"{budget:3d} per task, seed {seed}: measured before ({row_file})", flush=True)
+                    continue
                 config = DiscoverConfig(dataset_id=args.dataset_id, seed=seed, train_per_task=budget)
                 t = time.perf_counter()
                 # the library alone: the reference policies are `stage3_scores.py`'s
@@ -103,8 +100,7 @@ def main() -> None:
                     "seconds": round(time.perf_counter() - t, 1),
                 }
                 rows.append(row)
-                with staged_file(row_file) as staging:
-                    staging.write_text(json.dumps({"settings": settings, "row": row}, indent=1))
+                keep_row(row_file, settings, row)
                 print(
                     f"{budget:3d} per task, seed {seed}: hand-overs {hand['at_least_90']} of "
                     f"{hand['measurable']} at or above 90%; random orders mean {orders['mean']:.1%} "

@@ -19,13 +19,13 @@ holds a discovery of the same dataset, seed and recipe is scored, not refitted.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _kept_rows import keep_row, kept_row  # noqa: E402
 from _machine import machine, write_record  # noqa: E402
 
 
@@ -38,9 +38,7 @@ def main() -> None:
     from loki_gym.kitchen_discovery import DiscoverConfig, discover
     from loki_gym.players import worker_pool
     from loki_gym.recipe import recipe_for
-    from loki_gym.writing import staged_file
     from skills.library import SkillLibrary
-    from skills.saving import read_json
 
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -73,8 +71,8 @@ def main() -> None:
             for seed in args.seeds:
                 folder = libraries / f"{style}_s{seed}"
                 row_file = folder.with_name(f"{folder.name}.json")
-                if row_file.is_file() and read_json(row_file).get("settings") == settings:
-                    rows.append(read_json(row_file)["row"])
+                if (earlier := kept_row(row_file, settings)) is not None:
+                    rows.append(earlier)
                     print(f"{style}, seed {seed}: measured before ({row_file})", flush=True)
                     continue
                 t = time.perf_counter()
@@ -104,8 +102,7 @@ def main() -> None:
                     "seconds": round(time.perf_counter() - t, 1),
                 }
                 rows.append(row)
-                with staged_file(row_file) as staging:
-                    staging.write_text(json.dumps({"settings": settings, "row": row}, indent=1))
+                keep_row(row_file, settings, row)
                 print(f"{style}, seed {seed}: {describe(row)}", flush=True)
     print("\nper style, over the seeds (median, lowest-highest):")
     for s in spread(rows):
