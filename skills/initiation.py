@@ -133,14 +133,6 @@ class InitiationSets:
             return goals[0].copy()
         return goals[((goals - np.asarray(position)) ** 2).sum(axis=1).argmin()].copy()
 
-    def shown(self, skill: int, previous: int) -> bool:
-        """Whether a demonstration started `skill` right after `previous` (-1: at a
-        trajectory's start). Sets without recorded contexts count every hand-over as shown."""
-        self._check(skill)
-        if self.contexts is None:
-            return True
-        return bool(((self.skills == int(skill)) & (self.contexts == int(previous))).any())
-
     def to_arrays(self) -> dict[str, np.ndarray]:
         arrays = {"positions": self.positions, "skills": self.skills}
         if not self.usable.all():

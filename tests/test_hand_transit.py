@@ -1,4 +1,4 @@
-"""HandTransit: the straight-line hand move before a hand-over no demonstration showed."""
+"""HandTransit: the straight-line hand move that starts every approach."""
 
 from __future__ import annotations
 
@@ -35,15 +35,33 @@ def test_it_backs_off_along_the_hand_then_carries_it_to_the_goal():
     env.close()
 
 
-def test_skill_env_moves_the_hand_only_after_a_hand_over_the_data_never_showed(tiny_library):
-    sets = tiny_library.initiation
-    skill, before = int(sets.skills[1]), int(sets.contexts[1])
-    never = next(p for p in range(-1, tiny_library.n_skills) if not sets.shown(skill, p))
+def test_it_goes_down_first_to_a_goal_well_below_the_hand():
+    env = make_kitchen()
+    obs, _ = env.reset(seed=0)
+    u = env.unwrapped
+    scene = Scene(u.model, u.data)
+    start, rot = scene.hand.copy(), scene.ctrl.ee_rot.copy()
+    below = np.r_[scene.posture(start + [0.2, -0.1, -0.2], rot), 0.04, 0.04]
+    transit = HandTransit(scene, below, back_off=0.0)
+    path = [scene.hand.copy()]
+    for _ in range(150):
+        action = transit.action(obs["observation"])
+        if action is None:
+            break
+        obs, *_ = env.step(action)
+        path.append(scene.hand.copy())
+    path = np.array(path)
+    assert action is None, "no hand-over to the joint-space approach in 150 steps"
+    dropped = np.flatnonzero(path[:, 2] < start[2] - 0.15)[0]  # the first step 15 cm lower
+    assert np.linalg.norm(path[dropped, :2] - start[:2]) < 0.06  # straight down, not diagonal
+    env.close()
+
+
+def test_skill_env_moves_the_hand_before_every_approach(tiny_library):
+    skill = int(tiny_library.initiation.skills[1])
     env = SkillEnv(tiny_library, tasks_to_complete="MKSH")
     obs, _ = env.reset(seed=0)
-    for previous, expected in ((before, type(None)), (never, HandTransit)):
-        env.unwrapped._previous_skill = previous
-        run = SkillRun(tiny_library, skill, obs[:59], Approach())
-        assert isinstance(env.unwrapped._transit(run), expected)
+    approaching = SkillRun(tiny_library, skill, obs[:59], Approach())
+    assert isinstance(env.unwrapped._transit(approaching), HandTransit)
     assert env.unwrapped._transit(SkillRun(tiny_library, skill, obs[:59])) is None  # no approach
     env.close()

@@ -48,15 +48,12 @@ def test_each_demonstrated_context_has_its_own_start_and_the_nearest_is_the_goal
     np.testing.assert_array_equal(found.contexts, [-1, 0, -1, 0])  # skill 1 always after skill 0
 
 
-def test_which_hand_overs_the_demonstrations_showed():
+def test_contexts_are_optional_and_checked():
     obs, bounds, skill_ids = two_trajectories()
     found = InitiationSets.from_segments(obs, bounds, skill_ids, n_skills=2, dims=(0, 1))
-    assert found.shown(1, 0) and found.shown(0, -1)
-    assert not found.shown(0, 1) and not found.shown(1, -1)
     unknown = InitiationSets(found.positions, found.skills, 2)  # no contexts recorded
-    assert unknown.shown(0, 1) and unknown.contexts is None and "contexts" not in unknown.to_arrays()
-    with pytest.raises(ValueError, match="valid ids are 0..1"):
-        found.shown(2, 0)
+    assert unknown.contexts is None and "contexts" not in unknown.to_arrays()
+    np.testing.assert_array_equal(unknown.goal(1, np.zeros(2)), unknown.goal(1))  # one context
     with pytest.raises(ValueError, match=r"contexts must be skill ids 0..1 or -1 .* got \[-1, 0, 5\]"):
         InitiationSets(found.positions, found.skills, 2, contexts=[-1, 0, -1, 5])
 

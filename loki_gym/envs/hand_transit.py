@@ -1,16 +1,18 @@
-"""HandTransit: the way to a skill's start for a hand-over no demonstration showed.
+"""HandTransit: the way from where the last skill left the hand to the next skill's start.
 
-`Approach` moves the arm in joint space, which is right for the short moves between a skill
-and one demonstrated after it. A move the data never showed can cross the kitchen, and a
-joint-space line then swings the hand through what the skills before left open (the
+`Approach` moves the arm in joint space, which is right for short moves. A move across the
+kitchen on a joint-space line swings the hand through what the skills before left open (the
 microwave door, the hinge door) or into the kettle. The experts carry the hand in a straight
-line instead (`loki_gym.experts.base.transit`); so does this, in three phases:
+line instead (`loki_gym.experts.base.transit`); so does this, in four phases:
 
 1. back off `back_off` metres along the hand's own axis with the fingers opening, to let go
    of whatever the last skill held (a hinge door dragged sideways closes again);
-2. carry the hand straight to where the goal posture puts it, the arm drifting into that
+2. when the goal is more than `drop` metres lower, go straight down by up to `max_drop`
+   first: what opens high up (the hinge door) swings out above the way, and a diagonal line
+   down from its handle catches the door's lower edge and shuts it;
+3. carry the hand straight to where the goal posture puts it, the arm drifting into that
    posture on the way (the Cartesian controller's posture pull);
-3. once every joint is within `handover` rad of the goal, leave the rest to `Approach`
+4. once every joint is within `handover` rad of the goal, leave the rest to `Approach`
    (`action` returns None from then on).
 """
 
@@ -28,7 +30,9 @@ FREE_TURN = 1.0
 
 
 class HandTransit:
-    """Straight-line hand moves from the arm's current state to the joint positions `goal` (9,)."""
+    """Straight-line hand moves from the arm's current state to the joint positions `goal` (9,).
+
+    Each of the first two phases ends when the hand is there or after its step budget."""
 
     def __init__(
         self,
@@ -36,6 +40,9 @@ class HandTransit:
         goal: np.ndarray,
         back_off: float = 0.1,
         back_off_steps: int = 15,
+        drop: float = 0.1,
+        max_drop: float = 0.22,
+        drop_steps: int = 25,
         handover: float = 0.1,
     ):
         self.scene = scene
@@ -47,6 +54,9 @@ class HandTransit:
         self._back_rot = scene.ctrl.ee_rot.copy()
         self._back_pos = scene.hand - back_off * self._back_rot[:, 2]
         self._back_steps_left = back_off_steps if back_off > 0 else 0
+        self.drop, self.max_drop = drop, max_drop
+        self._drop_to: np.ndarray | None = None  # set once the back-off ends
+        self._drop_steps_left = drop_steps
         self.done = False
 
     def action(self, observation: np.ndarray) -> np.ndarray | None:
@@ -58,6 +68,12 @@ class HandTransit:
             self._back_steps_left -= 1
             return ctrl.action(Target(pos=self._back_pos, rot=self._back_rot, grip=1.0), observation)
         self._back_steps_left = 0
+        if self._drop_to is None:
+            self._drop_to = self._drop_point()
+        if self._drop_steps_left > 0 and np.linalg.norm(self.scene.hand - self._drop_to) >= 0.03:
+            self._drop_steps_left -= 1
+            return ctrl.action(Target(pos=self._drop_to, rot=self._back_rot, grip=1.0), observation)
+        self._drop_steps_left = 0
         if np.abs(np.asarray(observation)[:N_ROBOT] - self.goal).max() <= self.handover:
             self.done = True
             return None
@@ -65,3 +81,11 @@ class HandTransit:
         turn = float(np.linalg.norm(rotation_error(rot, ctrl.ee_rot)))
         aim = rot if turn < FREE_TURN else None
         return ctrl.action(Target(pos=pos, rot=aim, grip=self._grip, posture=self._posture), observation)
+
+    def _drop_point(self) -> np.ndarray:
+        """Where phase 2 takes the hand: straight below it, towards the goal's height."""
+        here = self.scene.hand.copy()
+        lower = here[2] - self._pose[0][2]
+        if lower > self.drop:
+            here[2] -= min(lower, self.max_drop)
+        return here

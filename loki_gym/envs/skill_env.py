@@ -8,17 +8,16 @@ One `step(k)` runs skill k as an option (`skills.execution.SkillRun`, the execut
 offline termination score runs too) in the flat kitchen task env (`KitchenTaskEnv`, which a
 learner without skills steps directly): the arm first moves to the most typical start the
 demonstrations gave k (of the demonstrated context nearest where it is) and settles there
-(`Approach`), its hand carried in a straight line first (`HandTransit`) when no
-demonstration ran k right after the skill before; then the library's policy pi(a | s, k)
-acts until beta ends the skill (once the objects k moves have moved), the kitchen episode
-ends, or `max_skill_steps` policy steps pass. The observation is the task env's: the kitchen's 59-D
-`observation` followed by a 7-D mask of the subtasks still to do (in `SUBTASKS` order), so
-a high-level policy knows its goal. The reward is the number of the episode's subtasks
-completed during the step (the kitchen's own sparse reward: a subtask counts the first
-moment its object passes the threshold). The episode terminates when a skill ends with
-every subtask of the task within the threshold (a skill is never cut short because its
-object passed the threshold on the way); `info["within_threshold"]` says which are, what
-`loki_gym.success` judges success by.
+(`Approach`), its hand carried in a straight line first (`HandTransit`); then the library's
+policy pi(a | s, k) acts until beta ends the skill (once the objects k moves have moved),
+the kitchen episode ends, or `max_skill_steps` policy steps pass. The observation is the
+task env's: the kitchen's 59-D `observation` followed by a 7-D mask of the subtasks still to
+do (in `SUBTASKS` order), so a high-level policy knows its goal. The reward is the number of
+the episode's subtasks completed during the step (the kitchen's own sparse reward: a subtask
+counts the first moment its object passes the threshold). The episode terminates when a
+skill ends with every subtask of the task within the threshold (a skill is never cut short
+because its object passed the threshold on the way); `info["within_threshold"]` says which
+are, what `loki_gym.success` judges success by.
 
 The task can change per episode: `tasks_to_complete="random"` draws four distinct subtasks
 at every reset (from the reset seed: the same seed, the same task and the same start), and
@@ -69,9 +68,9 @@ class SkillEnv(gym.Env):
         `TimeLimit` counting skills.
     max_skill_steps : low-level steps after which a skill ends even if beta never fired.
     perturb_start : random low-level actions, drawn from the reset seed, before the first skill.
-    approach : how a skill first gets to where it was demonstrated to start (`Approach`;
-        after a hand-over the data never showed, by way of `HandTransit`), or None to run
-        every skill from wherever the arm is.
+    approach : how a skill first gets to where it was demonstrated to start (`Approach`,
+        the hand carried by `HandTransit` first), or None to run every skill from wherever
+        the arm is.
     render_mode : None or "rgb_array" (passed to the kitchen).
     trace : also return every low-level step of a skill in `info["low_level"]` (beta is then
         computed at every policy step, not only where the skill may end): what
@@ -115,7 +114,6 @@ class SkillEnv(gym.Env):
         self.observation_space = self.task_env.observation_space
         self._kitchen_obs = np.zeros(OBS_DIM)
         self._episode_over: bool | None = None  # None: never reset
-        self._previous_skill = -1  # the skill the last step ran, -1 at an episode's start
         self._scene: Scene | None = None  # the kitchen's kinematics, for `HandTransit`
 
     # -- what the env holds -------------------------------------------------------------------
@@ -161,7 +159,6 @@ class SkillEnv(gym.Env):
         obs, task_info = self.task_env.reset(seed=seed, options=options)
         self._kitchen_obs = obs[:OBS_DIM]
         self._episode_over = False
-        self._previous_skill = -1
         info = {
             "tasks_to_complete": task_info["tasks_to_complete"],
             "completed": task_info["completed"],
@@ -198,7 +195,6 @@ class SkillEnv(gym.Env):
             if trace is not None:
                 qpos = self.kitchen.unwrapped.data.qpos
                 trace.add(qpos, float("nan") if approaching else run.beta, task_info["newly_completed"])
-        self._previous_skill = skill
         now = self.task_env.within_threshold()
         terminated = len(now) == len(self.tasks_to_complete)
         self._episode_over = terminated or truncated
@@ -220,10 +216,8 @@ class SkillEnv(gym.Env):
         return obs, reward, terminated, truncated, info
 
     def _transit(self, run: SkillRun) -> HandTransit | None:
-        """The straight-line hand move that starts an approach after a skill the data never
-        showed this one following (None: the approach stays in joint space)."""
-        initiation = self.library.initiation
-        if not run.approaching or initiation is None or initiation.shown(run.skill, self._previous_skill):
+        """The straight-line hand move that starts every approach (None: no approach)."""
+        if not run.approaching:
             return None
         model, data = self.kitchen.unwrapped.model, self.kitchen.unwrapped.data
         if self._scene is None or self._scene.data is not data:
