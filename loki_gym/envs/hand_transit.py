@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from loki_gym.experts.base import Scene
+from loki_gym.experts.base import Plan, Scene, Style, reach
 from loki_gym.experts.controller import Target, rotation_error
 from loki_gym.kitchen import N_ROBOT
 
@@ -32,7 +32,8 @@ FREE_TURN = 1.0
 class HandTransit:
     """Straight-line hand moves from the arm's current state to the joint positions `goal` (9,).
 
-    Each of the first two phases ends when the hand is there or after its step budget."""
+    The first two phases are the experts' `reach`: each ends when the hand is there or after
+    its step budget."""
 
     def __init__(
         self,
@@ -51,12 +52,8 @@ class HandTransit:
         self._posture = np.clip(self.goal[:7], scene.ctrl.lo, scene.ctrl.hi)
         self._pose = scene.hand_pose(self._posture)
         self._grip = float(np.clip(self.goal[7:N_ROBOT].sum() / 0.08, 0.0, 1.0))
-        self._back_rot = scene.ctrl.ee_rot.copy()
-        self._back_pos = scene.hand - back_off * self._back_rot[:, 2]
-        self._back_steps_left = back_off_steps if back_off > 0 else 0
         self.drop, self.max_drop = drop, max_drop
-        self._drop_to: np.ndarray | None = None  # set once the back-off ends
-        self._drop_steps_left = drop_steps
+        self._leaving = self._leave(back_off, back_off_steps, drop_steps)
         self.done = False
 
     def action(self, observation: np.ndarray) -> np.ndarray | None:
@@ -64,16 +61,8 @@ class HandTransit:
         if self.done:
             return None
         ctrl = self.scene.ctrl
-        if self._back_steps_left > 0 and np.linalg.norm(self.scene.hand - self._back_pos) >= 0.02:
-            self._back_steps_left -= 1
-            return ctrl.action(Target(pos=self._back_pos, rot=self._back_rot, grip=1.0), observation)
-        self._back_steps_left = 0
-        if self._drop_to is None:
-            self._drop_to = self._drop_point()
-        if self._drop_steps_left > 0 and np.linalg.norm(self.scene.hand - self._drop_to) >= 0.03:
-            self._drop_steps_left -= 1
-            return ctrl.action(Target(pos=self._drop_to, rot=self._back_rot, grip=1.0), observation)
-        self._drop_steps_left = 0
+        if (target := next(self._leaving, None)) is not None:
+            return ctrl.action(target, observation)
         if np.abs(np.asarray(observation)[:N_ROBOT] - self.goal).max() <= self.handover:
             self.done = True
             return None
@@ -81,6 +70,13 @@ class HandTransit:
         turn = float(np.linalg.norm(rotation_error(rot, ctrl.ee_rot)))
         aim = rot if turn < FREE_TURN else None
         return ctrl.action(Target(pos=pos, rot=aim, grip=self._grip, posture=self._posture), observation)
+
+    def _leave(self, back_off: float, back_off_steps: int, drop_steps: int) -> Plan:
+        """Phases 1 and 2: back along the hand's axis, then down, the hand's turn held."""
+        scene, rot = self.scene, self.scene.ctrl.ee_rot.copy()
+        back = scene.hand - back_off * rot[:, 2]
+        yield from reach(scene, back, rot, 1.0, Style(), tol=0.02, max_steps=back_off_steps)
+        yield from reach(scene, self._drop_point(), rot, 1.0, Style(), tol=0.03, max_steps=drop_steps)
 
     def _drop_point(self) -> np.ndarray:
         """Where phase 2 takes the hand: straight below it, towards the goal's height."""
