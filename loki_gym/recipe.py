@@ -140,18 +140,41 @@ class Recipe:
 #: The kitchen recipe (`loki run`, `loki discover`); each library's manifest keeps the recipe
 #: that made it.
 KITCHEN = Recipe()
-#: The refinement's hand-over rule for each way of recording (`HANDOVER_STYLES`): where
-#: the experts go back to the start posture, skills hand over there; recorded straight on,
-#: where the next skill's approach begins.
-HANDOVER_RULES = {"rest": "rest", "direct": "approach"}
+
+
+@dataclass(frozen=True)
+class StyleRules:
+    """What the kitchen recipe changes for one way of recording demonstrations."""
+
+    handover: str
+    """The refinement's hand-over rule: where the experts go back to the start posture,
+    skills hand over there; recorded straight on, where the next skill's approach begins."""
+    position_noise: float
+    """`BCConfig.position_noise`. Recorded straight on, a skill was shown starting from
+    wherever the one before left the arm, each context a narrow band of starts, and the
+    approach's goal is one of them: trained on arm positions moved by 3% of each joint's
+    spread (0.015 to 0.03 rad) with the targets kept, the policies of the training seed
+    that stalled on a hinge door after the light switch (canonical MKSH 80%) and of the one
+    that left the switch short next to a turned knob (random orders 80%) compose every
+    canonical task and 97-99% of random orders (docs/method.md); at 10% the microwave
+    policy holds still at the kitchen's start."""
+
+
+#: The recipe's rules for each way of recording (`HANDOVER_STYLES`).
+STYLE_RULES = {
+    "rest": StyleRules(handover="rest", position_noise=0.0),
+    "direct": StyleRules(handover="approach", position_noise=0.03),
+}
 
 
 def recipe_for(handover: str, base: Recipe = KITCHEN) -> Recipe:
-    """`base` with the hand-over rule for demonstrations recorded with `handover`."""
-    if handover not in HANDOVER_RULES:
-        raise ValueError(f"hand-over style {handover!r} is not one of {sorted(HANDOVER_RULES)}")
-    refinement = dataclasses.replace(base.refinement, handover=HANDOVER_RULES[handover])
-    return dataclasses.replace(base, refinement=refinement)
+    """`base` with the rules for demonstrations recorded with `handover` (`STYLE_RULES`)."""
+    if handover not in STYLE_RULES:
+        raise ValueError(f"hand-over style {handover!r} is not one of {sorted(STYLE_RULES)}")
+    rules = STYLE_RULES[handover]
+    refinement = dataclasses.replace(base.refinement, handover=rules.handover)
+    policy = dataclasses.replace(base.policy, position_noise=rules.position_noise)
+    return dataclasses.replace(base, refinement=refinement, policy=policy)
 
 
 #: A small run in minutes (`loki run --quick`): the same recipe, fewer epochs.

@@ -212,6 +212,7 @@ def fit_hierarchy(
     positions = None
     if action_positions is not None:
         positions = [action_positions.normalised(o[:-1], scaler) for o in observations]
+    columns = _position_columns(scaler, action_positions)
     ids = [step_skills(b, k, len(a)) for b, k, a in zip(boundaries, skills, actions, strict=True)]
     onehot = np.eye(n_skills, dtype=np.float32)
     masks, effects = _own_objects(data, states)
@@ -223,9 +224,8 @@ def fit_hierarchy(
         bc: BCConfig, conditions, desc: str, swap=None, masks=None, seed: int = random_state
     ) -> Callable[[], ConditionedPolicy]:
         unfit = ConditionedPolicy(bc, random_state=seed, progress=inner)
-        return partial(
-            unfit.fit, inputs, acts, conditions, positions, desc=desc, context=swap, input_masks=masks
-        )
+        keywords = {"context": swap, "input_masks": masks, "position_columns": columns}
+        return partial(unfit.fit, inputs, acts, conditions, positions, desc=desc, **keywords)
 
     # One network each: LOKI-O's members train as fits of their own, side by side, and the
     # references are one network of the same settings (the members are the library's own).
@@ -324,3 +324,11 @@ def _initiation(data: SegmentedDemonstrations) -> InitiationSets | None:
     return InitiationSets.from_segments(
         data.observations, data.boundaries, data.skills, data.n_skills, data.action_positions.dims
     )
+
+
+def _position_columns(scaler: TransitionScaler, positions: ActionPositions | None) -> list[int] | None:
+    """The state column of each action position (None: no positions, or one not kept)."""
+    if positions is None:
+        return None
+    kept = [int(k) for k in scaler.keep_]
+    return [kept.index(d) for d in positions.dims] if set(positions.dims) <= set(kept) else None

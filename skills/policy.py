@@ -84,7 +84,18 @@ class BCConfig:
     rest held at 0, the training mean: an object another skill left in a state no
     demonstration of this skill showed cannot sway it. Acts only where masks are given."""
 
+    position_noise: float = 0.0
+    """Standard deviation of a perturbation of every training state's positions (`fit`'s
+    `position_columns`), as a share of each position's spread over the training steps, with
+    the step's chunk targets kept on the demonstrated targets (noise injection with
+    corrective labels, as DART): the policy is shown how to get back to where the
+    demonstrations went from a little beside it. Needs relative chunks; 0: off."""
+
     def __post_init__(self) -> None:
+        if not (np.isfinite(self.position_noise) and self.position_noise >= 0):
+            raise ValueError(
+                f"position_noise is a share of a spread, finite and >= 0; got {self.position_noise}"
+            )
         if self.members < 1:
             raise ValueError(f"members is a number of networks, at least 1; got {self.members}")
         if not (np.isfinite(self.event_weight) and self.event_weight >= 0):
@@ -282,12 +293,14 @@ class ConditionedPolicy(BaseEstimator):
         desc: str = "behaviour cloning",
         context: Sequence[np.ndarray] | None = None,
         input_masks: np.ndarray | None = None,
+        position_columns: Sequence[int] | None = None,
     ) -> ConditionedPolicy:
         """Lists of (T_i, .) arrays; `positions` (T_i, A) are what each action increments, in
         the actions' units (`ActionPositions.normalised`), for relative chunks; `context`
         (T_i, d) 0/1 marks the state dimensions `config.context_swap` may replace;
         `input_masks` (n_condition, d) 0/1, for one-hot conditions, the state dimensions
-        each condition's policy reads (with `config.mask_context`)."""
+        each condition's policy reads (with `config.mask_context`); `position_columns` (A,)
+        the state column of each position (with `config.position_noise`)."""
         chunk = self.config.chunk
         s, c = (np.concatenate(x).astype(np.float32) for x in (states, conditions))
         self.input_masks_ = None
@@ -312,6 +325,10 @@ class ConditionedPolicy(BaseEstimator):
             swap = np.concatenate(context).astype(np.float32)
             if swap.shape != s.shape:
                 raise ValueError(f"context must be shaped like the states {s.shape}, got {swap.shape}")
+        noise = None
+        if self.config.position_noise > 0:
+            p = np.concatenate([np.asarray(x) for x in positions]) if self.relative_ else None
+            noise = self._noise_scales(s, p, position_columns)
         self.n_state_ = s.shape[1]
         wt = None
         if self.config.event_weight > 0:
@@ -324,7 +341,7 @@ class ConditionedPolicy(BaseEstimator):
         for i in range(self.config.members):  # each member a training run of its own
             name = desc if self.config.members == 1 else f"{desc}, member {i + 1} of {self.config.members}"
             seed = member_seed(self.random_state, i)
-            net, losses = self._fit_net(st, at, ct, mt, wt, swap, seed, name)
+            net, losses = self._fit_net(st, at, ct, mt, wt, swap, seed, name, noise)
             nets.append(net)
             self.losses_.append(losses)
         self.net_ = PolicyMembers(nets, s.shape[1] + c.shape[1])
@@ -353,8 +370,20 @@ class ConditionedPolicy(BaseEstimator):
         policy.net_ = PolicyMembers([run.net_.members[0] for run in runs], first.net_.n_input)
         return policy
 
+    def _noise_scales(self, s: np.ndarray, p: np.ndarray | None, columns) -> tuple:
+        """(columns, the state units of one position unit per column, the noise's standard
+        deviation per position in position units) for `config.position_noise`."""
+        if p is None or columns is None:
+            raise ValueError("position_noise needs positions (relative chunks) and position_columns")
+        columns = np.asarray(columns, dtype=int)
+        if columns.shape != (p.shape[1],) or not (0 <= columns.min() and columns.max() < s.shape[1]):
+            raise ValueError(f"position_columns must hold one state column per position, got {columns}")
+        spread = np.maximum(p.std(axis=0), 1e-8)
+        per_unit = s[:, columns].std(axis=0) / spread
+        return columns, per_unit.astype(np.float32), (self.config.position_noise * spread).astype(np.float32)
+
     def _fit_net(
-        self, st, at, ct, mt, wt, swap, seed: int, desc: str
+        self, st, at, ct, mt, wt, swap, seed: int, desc: str, noise=None
     ) -> tuple[GaussianPolicyNet, list[float]]:
         """One network trained by maximum likelihood from `seed`; its loss per epoch."""
         torch.manual_seed(seed)
@@ -374,14 +403,29 @@ class ConditionedPolicy(BaseEstimator):
             total = 0.0
             for idx in minibatches(len(st), self.config.batch_size, rng, st.device):
                 x = st[idx] if swap is None else self._swapped(st, swap, idx, rng)
+                target = at[idx]
+                if noise is not None:
+                    x, target = self._perturbed(x, target, noise, rng)
                 mask, weight = mt[idx] if chunked else None, None if wt is None else wt[idx]
-                loss = gaussian_nll(*net(x, ct[idx]), at[idx], mask, weight)
+                loss = gaussian_nll(*net(x, ct[idx]), target, mask, weight)
                 descend(opt, loss)
                 total += loss.item() * len(idx)
             losses.append(total / len(st))
             if schedule is not None:
                 schedule.step()
         return net.cpu().eval(), losses
+
+    @staticmethod
+    def _perturbed(x: torch.Tensor, target: torch.Tensor, noise: tuple, rng: np.random.Generator):
+        """States with their positions moved by a random offset, and the targets relative to
+        them moved back by it (they still point where the demonstration went)."""
+        columns, per_unit, std = noise
+        draw = rng.standard_normal((len(x), len(std))).astype(np.float32) * std
+        offset = torch.from_numpy(draw).to(x.device)
+        x = x.clone()
+        x[:, columns] += offset * torch.from_numpy(per_unit).to(x.device)
+        shift = offset[:, None, :] if target.ndim == 3 else offset
+        return x, target - shift
 
     def _swapped(
         self, states: torch.Tensor, context: torch.Tensor, idx: torch.Tensor, rng: np.random.Generator

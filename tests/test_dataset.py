@@ -121,6 +121,8 @@ def test_discovery_takes_the_hand_over_rule_from_how_the_data_was_recorded(dart_
     assert recorded_handover(dart_dataset) == "direct" and recorded_handover(small_dataset) == "rest"
     assert recipe_for("rest") == KITCHEN  # the main job's recipe is the kitchen recipe
     assert recipe_for("direct").refinement.handover == "approach"
+    assert recipe_for("direct").policy.position_noise > 0
+    assert recipe_for("rest").policy.position_noise == 0
     assert recipe_for("direct").stage1 == KITCHEN.stage1  # nothing else changes
     direct = style_config("direct")
     assert (direct.dataset_id, direct.demo.handover) == (DIRECT_DATASET_ID, "direct")

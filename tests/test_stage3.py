@@ -688,3 +688,49 @@ def test_weighted_events_are_learnt_where_the_plain_likelihood_smooths_them_away
     assert predicted[30.0] > predicted[0.0] + 0.3, predicted
     with pytest.raises(ValueError, match="event_weight"):
         BCConfig(event_weight=-1.0)
+
+
+def test_position_noise_teaches_the_policy_to_steer_back_to_the_demonstrations():
+    """Every demonstration moves along x and holds its own y (spread 0.1): a plain policy
+    holds whatever y it is at; trained on states moved off their y with the targets kept,
+    it steers back towards where the demonstrations went (about half the offset here, the
+    noise being as wide as the demonstrations' spread)."""
+    rng = np.random.default_rng(0)
+    states, actions = [], []
+    for _ in range(40):
+        x = np.linspace(-1.0, 1.0, 21, dtype=np.float32)
+        y = np.full_like(x, rng.normal(0.0, 0.1))
+        states.append(np.stack([x, y], axis=1))
+        actions.append(np.tile(np.array([[0.1, 0.0]], dtype=np.float32), (21, 1)))
+    cond = [np.ones((21, 1), dtype=np.float32)] * 40
+    probe = np.array([[0.0, 0.2], [0.0, -0.2]], dtype=np.float32)  # 2 spreads beside them
+
+    def steer(noise: float) -> np.ndarray:
+        config = BCConfig(epochs=100, hidden=32, batch_size=64, chunk=1, cosine=True, position_noise=noise)
+        policy = ConditionedPolicy(config).fit(states, actions, cond, states, position_columns=[0, 1])
+        return policy.act(probe, np.ones((2, 1)))[:, 1]
+
+    assert np.abs(steer(0.0)).max() < 0.03
+    back = steer(1.0)
+    assert back[0] < -0.06 and back[1] > 0.06
+    with pytest.raises(ValueError, match="position_noise needs positions"):
+        ConditionedPolicy(BCConfig(epochs=1, hidden=8, chunk=1, position_noise=0.5)).fit(
+            states, actions, cond
+        )
+    with pytest.raises(ValueError, match="one state column per position"):
+        bad = BCConfig(epochs=1, hidden=8, chunk=1, position_noise=0.5)
+        ConditionedPolicy(bad).fit(states, actions, cond, states, position_columns=[0])
+    with pytest.raises(ValueError, match="position_noise is a share"):
+        BCConfig(position_noise=-0.1)
+
+
+def test_position_noise_keeps_the_targets_where_the_demonstration_went():
+    """A perturbed state's relative targets move back by the offset: state + target, the
+    absolute target, is unchanged (state units per position unit: 2)."""
+    x = torch.zeros((5, 3))
+    target = torch.ones((5, 4, 2))
+    noise = (np.array([0, 2]), np.array([2.0, 2.0], dtype=np.float32), np.array([0.5, 0.5], dtype=np.float32))
+    moved, corrected = ConditionedPolicy._perturbed(x, target, noise, np.random.default_rng(0))
+    offset = moved[:, [0, 2]] / 2
+    assert offset.abs().min() > 0 and torch.all(moved[:, 1] == 0)
+    torch.testing.assert_close(corrected + offset[:, None, :], target)
