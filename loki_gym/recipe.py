@@ -156,7 +156,7 @@ class StyleRules:
     spread (0.015 to 0.03 rad) with the targets kept, the policies of the training seed
     that stalled on a hinge door after the light switch (canonical MKSH 80%) and of the one
     that left the switch short next to a turned knob (random orders 80%) compose every
-    canonical task and 97-99% of random orders (docs/method.md); at 10% the microwave
+    canonical task and 96.5-99.5% of random orders (docs/method.md); at 10% the microwave
     policy holds still at the kitchen's start."""
 
 
