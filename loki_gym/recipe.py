@@ -157,7 +157,8 @@ class StyleRules:
     that stalled on a hinge door after the light switch (canonical MKSH 80%) and of the one
     that left the switch short next to a turned knob (random orders 80%) compose every
     canonical task and 96.5-99.5% of random orders (docs/method.md); at 10% the microwave
-    policy holds still at the kitchen's start."""
+    policy holds still at the kitchen's start. On the rest-posture data the same 3% made
+    80.5% of random orders (seed 0; 100% without): the skills after the hinge cabinet."""
 
 
 #: The recipe's rules for each way of recording (`HANDOVER_STYLES`).
