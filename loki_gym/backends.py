@@ -52,11 +52,10 @@ class LocalPool(ProcessPoolExecutor):
         self.workers = workers
 
     def map(self, fn: Callable, *iterables, timeout=None, chunksize: int = 1):
-        results = super().map(fn, *iterables, timeout=timeout, chunksize=chunksize)
-
         def checked():
             done = 0
-            try:
+            try:  # a worker lost before the jobs are handed out breaks the pool at `map` already
+                results = super(LocalPool, self).map(fn, *iterables, timeout=timeout, chunksize=chunksize)
                 for result in results:
                     yield result
                     done += 1

@@ -70,7 +70,15 @@ def main(argv: list[str] | None = None) -> int:
         if debug:
             raise
         return _usage_error(args, error)
-    except (CommandError, ValueError, OSError, GenerationError, GymnasiumError, BackendError) as error:
+    except (
+        CommandError,
+        ValueError,
+        OSError,
+        FloatingPointError,
+        GenerationError,
+        GymnasiumError,
+        BackendError,
+    ) as error:
         if debug:
             raise
         print(f"loki {args.command}: error: {error}", file=sys.stderr)

@@ -44,7 +44,7 @@ from loki_gym.kitchen import EPISODE_STEPS, SUBTASKS
 from loki_gym.protocol import PROTOCOL
 from loki_gym.writing import check_writable, exclusive, staged_file
 from skills.library import package_version
-from skills.saving import SavedFileError, read_json, sha256
+from skills.saving import SavedFileError, read_json, sha256, target_path
 
 #: The paper's figures (Table I and section IV) for the report.
 PAPER = {
@@ -178,7 +178,8 @@ RUN_FILES = {"stages", "discovery", "report"}
 def run(config: RunConfig, progress: bool = True) -> dict:
     """Run (or resume) every stage; returns the results written to `results.json`. The output
     folder must be new, empty or an earlier run's; one run at a time writes it."""
-    out = Path(config.effective().out).resolve()
+    out = target_path(config.effective().out)
+    check_writable(out, "stages", "loki run folder", SavedFileError, RUN_FILES)  # before any lock
     with exclusive(out, SavedFileError):
         check_writable(out, "stages", "loki run folder", SavedFileError, RUN_FILES)
         return _run(config, progress)

@@ -114,7 +114,13 @@ class SkillRun:
             return approach_action(observation, self.goal, positions, self.approach.speed)
         if self._control is None:  # the policy's chunks are ensembled from its first step on
             self._control = self.library.actor(self.skill)
-        return self._control(observation)
+        action = self._control(observation)
+        if not np.isfinite(action).all():
+            raise FloatingPointError(
+                f"skill {self.skill}: its policy gave a non-finite action {action} at step {self.steps}; "
+                "the library's weights are broken: remake it, or check the observation for NaN"
+            )
+        return action
 
     def advance(self, observation: np.ndarray, compute_beta: bool = False) -> bool:
         """Count the low-level step that led to the raw `observation`; True when the skill
@@ -133,12 +139,21 @@ class SkillRun:
         gate = self.may_end(observation)
         if gate or compute_beta:
             self.beta = self._beta(observation)
+            self._check_beta()
         if gate and self.beta > self.config.threshold:
             self.ended_by = "beta"
         elif self.max_steps is not None and self.steps >= self.max_steps:
             self.ended_by = "cap"
             self.beta = self._beta(observation)  # its last word, even if ungated
+            self._check_beta()
         return self.ended
+
+    def _check_beta(self) -> None:
+        if not np.isfinite(self.beta):
+            raise FloatingPointError(
+                f"skill {self.skill}: beta is {self.beta} at step {self.steps}, so the skill could never "
+                "end; the library's termination weights are broken: remake it"
+            )
 
     def interrupt(self) -> None:
         """The episode ended at the step just taken: count it and end the skill there."""

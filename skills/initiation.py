@@ -30,6 +30,9 @@ from skills.features import ActionPositions
 #: How typical a start is: its mean distance to this many other starts of its skill (fewer
 #: when the skill has fewer).
 GOAL_NEIGHBOURS = 10
+#: The most starts a saved set may hold (one per demonstrated segment: a kitchen library
+#: has several hundred), so that a tampered file cannot make loading search for ever.
+MAX_SAVED_STARTS = 100_000
 
 
 @dataclass
@@ -143,6 +146,11 @@ class InitiationSets:
 
     @classmethod
     def from_arrays(cls, arrays, n_skills: int) -> InitiationSets:
+        """The sets from `to_arrays`' arrays; a file of more than `MAX_SAVED_STARTS` rows is
+        refused before the typical starts are searched for."""
+        rows = np.shape(arrays["positions"])[0] if np.ndim(arrays["positions"]) else 0
+        if rows > MAX_SAVED_STARTS:
+            raise ValueError(f"{rows} starts, more than the {MAX_SAVED_STARTS} an initiation file may hold")
         usable = np.asarray(arrays["usable"]) if "usable" in arrays else None
         contexts = np.asarray(arrays["contexts"]) if "contexts" in arrays else None
         return cls(np.asarray(arrays["positions"]), np.asarray(arrays["skills"]), n_skills, usable, contexts)

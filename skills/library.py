@@ -53,6 +53,35 @@ TERMINATION, POLICY, INITIATION = "termination.pt", "policy.pt", "initiation.npz
 LIBRARY_FILES = {MANIFEST, TERMINATION, POLICY, INITIATION}
 
 
+def _object(manifest: dict, key: str) -> dict:
+    """`manifest[key]`, which must be a JSON object."""
+    value = manifest[key]
+    if not isinstance(value, dict):
+        raise TypeError(f"{key} is a JSON {type(value).__name__}, not an object")
+    return value
+
+
+def _skill_id(value) -> int:
+    if not isinstance(value, int) or isinstance(value, bool):
+        raise TypeError(f"a skill id is an integer, not {value!r}")
+    return value
+
+
+def _one_torch_thread_after_fork() -> None:
+    """A process forked after torch ran a parallel op inherits its OpenMP pool without the
+    pool's threads, and its next parallel op (loading a library, a policy step) waits for
+    them for ever; a forked child of a process with a library therefore runs torch on one
+    thread (the parent is untouched; spawned processes start afresh)."""
+    import sys
+
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(1)
+
+
+os.register_at_fork(after_in_child=_one_torch_thread_after_fork)
+
+
 class LibraryError(SavedFileError):
     """A skill-library folder that cannot be used; the message names the file."""
 
@@ -248,7 +277,7 @@ class SkillLibrary:
             library = cls._from_manifest(m, root)
         except LibraryError:
             raise
-        except (KeyError, TypeError, ValueError, RuntimeError) as error:
+        except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as error:
             raise LibraryError(f"{manifest_path}: malformed ({type(error).__name__}: {error})") from None
         return library
 
@@ -262,15 +291,26 @@ class SkillLibrary:
         repeated = sorted({n for n in names if names.count(n) > 1})
         if repeated or not all(isinstance(n, str) and n for n in names):
             raise ValueError(f"skill names must be distinct, non-empty strings; {repeated or names} are not")
-        sequences = {t: [int(s) for s in seq] for t, seq in m["canonical_sequences"].items()}
+        sequences = {t: [_skill_id(s) for s in seq] for t, seq in _object(m, "canonical_sequences").items()}
         bad = sorted({s for seq in sequences.values() for s in seq if not 0 <= s < n_skills})
         if bad:
             raise ValueError(f"canonical sequences name skills {bad}; the library has 0..{n_skills - 1}")
-        components = m["components"]
+        empty = sorted(t for t, seq in sequences.items() if not seq)
+        if empty:
+            raise ValueError(f"canonical sequences of {empty} are empty; every task needs one skill at least")
+        components = _object(m, "components")
         expected = {"termination": TERMINATION, "policy": POLICY, "initiation": INITIATION}
         for name, entry in components.items():
-            if expected.get(name) != entry["file"]:
-                raise ValueError(f"component {name!r} names file {entry['file']!r}; a library has {expected}")
+            if not isinstance(entry, dict):
+                raise TypeError(f"component {name!r} is a JSON {type(entry).__name__}, not an object")
+            if expected.get(name) != entry.get("file"):
+                found = entry.get("file")
+                raise ValueError(f"component {name!r} names file {found!r}; a library has {expected}")
+            if not isinstance(entry.get("sha256"), str):
+                raise ValueError(f"component {name!r} has no sha256 string")
+        missing = sorted({"termination", "policy"} - set(components))
+        if missing:
+            raise ValueError(f"components lack {missing}")
 
         def tensors(name: str) -> dict:
             entry = components[name]

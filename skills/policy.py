@@ -92,6 +92,17 @@ class BCConfig:
     demonstrations went from a little beside it. Needs relative chunks; 0: off."""
 
     def __post_init__(self) -> None:
+        for name in ("hidden", "layers", "epochs", "batch_size", "chunk"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1; got {getattr(self, name)}")
+        if not (np.isfinite(self.lr) and self.lr > 0):
+            raise ValueError(f"lr must be a finite number > 0; got {self.lr}")
+        if not self.min_log_std <= self.max_log_std:  # False for NaN too
+            raise ValueError(
+                f"min_log_std must be <= max_log_std; got {self.min_log_std}, {self.max_log_std}"
+            )
+        if not (np.isfinite(self.ensemble_decay) and self.ensemble_decay >= 0):
+            raise ValueError(f"ensemble_decay is a rate, finite and >= 0; got {self.ensemble_decay}")
         if not (np.isfinite(self.position_noise) and self.position_noise >= 0):
             raise ValueError(
                 f"position_noise is a share of a spread, finite and >= 0; got {self.position_noise}"

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
 import shutil
 import uuid
@@ -33,8 +34,15 @@ class SavedFileError(ValueError):
     """A saved file or folder that cannot be used; the message names the file."""
 
 
+#: The largest file a saved folder may hold (a kitchen library's largest is a few MB):
+#: a bigger one is refused by its size, before it is hashed or read.
+MAX_FILE_BYTES = 256 * 2**20
+
+
 def sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    """The file's SHA-256, read in blocks (a large file never sits in memory whole)."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 def write_tensors(path: Path, tensors: dict[str, torch.Tensor]) -> str:
@@ -55,7 +63,9 @@ def read_tensors(
     try:
         tensors = torch.load(path, weights_only=True, map_location="cpu")
     except Exception as problem:  # torch raises several types for a bad file
-        raise error(f"{path}: not a tensor file ({problem})") from None
+        # torch's message goes on to advise weights_only=False, which must never be followed here
+        why = str(problem).split("\n")[0].split(". ")[0].strip()
+        raise error(f"{path}: not a file of plain tensors ({why}); it is not loaded") from None
     if not isinstance(tensors, dict) or not all(isinstance(v, torch.Tensor) for v in tensors.values()):
         raise error(f"{path}: holds no flat dict of tensors")
     bad = sorted(k for k, v in tensors.items() if v.is_floating_point() and not torch.isfinite(v).all())
@@ -74,15 +84,46 @@ def read_arrays(path: Path, digest: str, error: type[ValueError] = SavedFileErro
     """Load arrays written by `write_arrays` (no pickles), after checking `digest`."""
     check_file(path, digest, error)
     try:
+        with zipfile.ZipFile(path) as archive:
+            for member in archive.infolist():  # each array's size from its header, before it is unpacked
+                with archive.open(member) as f:
+                    shape, dtype = _array_header(f)
+                size = int(np.prod(shape, dtype=np.float64)) * dtype.itemsize
+                if size > MAX_FILE_BYTES:
+                    raise error(
+                        f"{path}: array {member.filename} of shape {shape} unpacks to {size / 2**20:.0f} MB, "
+                        f"more than the {MAX_FILE_BYTES // 2**20} MB a saved array may be"
+                    )
         with np.load(path, allow_pickle=False) as f:
             return {k: f[k] for k in f.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as problem:
+        if isinstance(problem, error):
+            raise
         raise error(f"{path}: not an array file ({problem})") from None
 
 
+def _array_header(f) -> tuple[tuple[int, ...], np.dtype]:
+    """The shape and dtype an .npy stream declares, read from its header alone."""
+    version = np.lib.format.read_magic(f)
+    if version == (1, 0):
+        shape, _, dtype = np.lib.format.read_array_header_1_0(f)
+    elif version == (2, 0):
+        shape, _, dtype = np.lib.format.read_array_header_2_0(f)
+    else:
+        raise ValueError(f"an .npy format version {version} this reader does not know")
+    return shape, dtype
+
+
 def check_file(path: Path, digest: str, error: type[ValueError] = SavedFileError) -> None:
+    """Raise unless `path` is a file of at most `MAX_FILE_BYTES` with this SHA-256 (the size
+    is looked at first, so a huge file costs nothing)."""
     if not path.is_file():
         raise error(f"{path}: missing (listed in its folder's manifest)")
+    size = path.stat().st_size
+    if size > MAX_FILE_BYTES:
+        raise error(
+            f"{path}: {size / 2**20:.0f} MB, more than the {MAX_FILE_BYTES // 2**20} MB a saved file may be"
+        )
     if sha256(path) != digest:
         raise error(f"{path}: corrupted (its SHA-256 differs from the one in its folder's manifest)")
 
@@ -103,15 +144,48 @@ def read_json(path: Path, error: type[ValueError] = SavedFileError) -> dict:
 
 
 def config_from(kind: type, values: dict, where: str, error: type[ValueError] = SavedFileError):
-    """A config dataclass from saved values; unknown keys name `where`."""
-    known = {f.name for f in fields(kind)}
-    unknown = sorted(set(values) - known)
+    """A config dataclass from saved values, each checked against its field's default type
+    (the schema is the dataclass itself: a bool, an integer, a finite number or a string);
+    unknown keys and wrong types name `where`, and the config's own checks run too."""
+    if not isinstance(values, dict):
+        raise error(f"{where}: holds a {type(values).__name__}, not an object of settings")
+    known = {f.name: f for f in fields(kind)}
+    unknown = sorted(set(values) - set(known))
     if unknown:
         raise error(
             f"{where}: {kind.__name__} has no settings {unknown} (it knows {sorted(known)}); "
             "was this written by a newer version?"
         )
-    return kind(**values)
+    for name, value in values.items():
+        expected = _saved_type(known[name].default)
+        if expected is not None and not _is_saved(value, expected):
+            raise error(f"{where}: {name} must be {expected}, got {value!r}")
+    try:
+        return kind(**values)
+    except (TypeError, ValueError) as problem:
+        raise error(f"{where}: {problem}") from None
+
+
+def _saved_type(default) -> str | None:
+    if isinstance(default, bool):
+        return "true or false"
+    if isinstance(default, int):
+        return "an integer"
+    if isinstance(default, float):
+        return "a finite number"
+    if isinstance(default, str):
+        return "a string"
+    return None
+
+
+def _is_saved(value, expected: str) -> bool:
+    if expected == "true or false":
+        return isinstance(value, bool)
+    if expected == "an integer":
+        return isinstance(value, int) and not isinstance(value, bool)
+    if expected == "a finite number":
+        return isinstance(value, int | float) and not isinstance(value, bool) and bool(np.isfinite(value))
+    return isinstance(value, str)
 
 
 #: The hidden siblings a write makes beside its target (`beside`): lock, staging, old copy.
@@ -125,7 +199,21 @@ def beside(out: Path, role: str) -> Path:
 
 def staging_path(out: Path) -> Path:
     """A new hidden path beside `out` to build it in."""
-    return beside(Path(out).resolve(), f"staging-{uuid.uuid4().hex[:8]}")
+    return beside(target_path(out), f"staging-{uuid.uuid4().hex[:8]}")
+
+
+def target_path(out: str | os.PathLike, error: type[ValueError] = SavedFileError) -> Path:
+    """`out` made absolute, the links among its folders resolved but not `out` itself: a
+    write replaces what is at the path, never what a link there points at."""
+    absolute = Path(os.path.abspath(out))
+    if not absolute.name:
+        return absolute  # the root
+    try:
+        return absolute.parent.resolve() / absolute.name
+    except (RuntimeError, OSError) as problem:  # a symlink loop (RuntimeError before Python 3.13)
+        raise error(
+            f"{out}: its folder cannot be resolved ({problem}); give a path without a link loop"
+        ) from None
 
 
 def check_kind(
@@ -134,12 +222,20 @@ def check_kind(
     kind: str,
     error: type[ValueError] = SavedFileError,
     contents: set[str] | None = None,
+    is_own: Callable[[Path], bool] | None = None,
 ) -> None:
     """Raise unless `out` is free, an empty folder, or a folder of this `kind` (it holds
-    `marker`, and nothing outside `contents` when given): anything else there is the user's."""
-    if not out.exists() and not out.is_symlink():
+    `marker`, nothing outside `contents` when given, and passes `is_own` when given):
+    anything else there is the user's. A link is never followed, so never replaced."""
+    out = target_path(out, error)
+    if out.is_symlink():
+        raise error(
+            f"{out}: is a symbolic link (to {os.readlink(out)}); a write never replaces a link or what it "
+            "points at; give the real path, or remove the link"
+        )
+    if not out.exists():
         return
-    if not out.is_dir() or out.is_symlink():
+    if not out.is_dir():
         raise error(f"{out}: exists and is not a folder; give a new path, or remove it")
     entries = sorted(p.name for p in out.iterdir() if not WRITE_IN_PROGRESS.fullmatch(p.name))
     if not entries:
@@ -154,6 +250,11 @@ def check_kind(
         raise error(
             f"{out}: a {kind}, but it also holds {listing(foreign)}, which a {kind} never has; "
             "move them out, or give another path"
+        )
+    if is_own is not None and not is_own(out):
+        raise error(
+            f"{out}: holds a {marker}, but not one this project writes, so it is not its {kind} and will "
+            "not be replaced; give a new path"
         )
 
 
@@ -185,7 +286,7 @@ def write_folder(
 ) -> Path:
     """Build a folder with `build(staging)` beside `out`, then move it into place whole
     (`build_beside`); `out` must pass `check_kind` (else `error`). Returns `out`, resolved."""
-    out = Path(out).resolve()
+    out = target_path(out, error)
     check_kind(out, marker, kind, error, contents)
     return build_beside(out, build)
 
@@ -195,15 +296,17 @@ def build_beside(
 ) -> Path:
     """`build(staging)` in a hidden folder beside `out`, then that folder moved to `out`: a
     failure leaves `out` as it was; an existing folder is exchanged by `swap(staging, out)`
-    and removed, a file there replaced."""
-    out = Path(out).resolve()
+    and removed, a file there replaced. A link at `out` is refused: callers check first."""
+    out = target_path(out)
+    if out.is_symlink():
+        raise SavedFileError(f"{out}: is a symbolic link; a write never replaces a link")
     staging = staging_path(out)
     staging.mkdir(mode=0o755)
     try:
         build(staging)
-        if not out.exists() and not out.is_symlink():
+        if not out.exists():
             staging.rename(out)
-        elif not out.is_dir() or out.is_symlink():
+        elif not out.is_dir():
             out.unlink()
             staging.rename(out)
         else:

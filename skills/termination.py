@@ -62,6 +62,19 @@ class TerminationConfig:
     done when its work is done: beta alone, reading the robot too, can fire early in a
     context its demonstrations never showed."""
 
+    def __post_init__(self) -> None:
+        for name in ("hidden", "layers", "epochs", "batch_size", "min_steps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1; got {getattr(self, name)}")
+        if not (np.isfinite(self.lr) and self.lr > 0):
+            raise ValueError(f"lr must be a finite number > 0; got {self.lr}")
+        if self.positives not in ("end", "after"):
+            raise ValueError(f"positives must be 'end' or 'after'; got {self.positives!r}")
+        if not 0.0 <= self.threshold <= 1.0:  # False for NaN too
+            raise ValueError(f"threshold is compared with beta, in [0, 1]; got {self.threshold}")
+        if not (np.isfinite(self.min_effect) and self.min_effect >= 0):
+            raise ValueError(f"min_effect is a share of a move, finite and >= 0; got {self.min_effect}")
+
 
 class TerminationFunction(BaseEstimator):
     """beta(s, k) in [0, 1] from segmented trajectories; states are expected normalised."""

@@ -26,6 +26,7 @@ SIM_MODULES = {
     "test_docs.py",
     "test_discovery_kitchen.py",
     "test_experts.py",
+    "test_guards.py",
     "test_high_level.py",
     "test_kitchen_files.py",
     "test_run.py",

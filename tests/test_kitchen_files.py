@@ -153,11 +153,11 @@ def test_view_checks_the_discovery_output_before_the_replay_and_keeps_the_old_re
     signals = out / "signals.npz"
     signals.write_bytes(signals.read_bytes()[:100])
     recording = tmp_path / "good.rrd"
-    recording.write_bytes(b"a good recording")
+    recording.write_bytes(b"RRF2 a good recording")
     monkeypatch.setattr(view, "make_kitchen", lambda **k: pytest.fail("replayed before checking"))
     with pytest.raises(DiscoveryError, match="signals.npz: corrupted"):
         view.record_episode(discovery_dataset, 0, recording, out)
-    assert recording.read_bytes() == b"a good recording"
+    assert recording.read_bytes() == b"RRF2 a good recording"
     with pytest.raises(ValueError, match="must be a path ending in .rrd"):
         view.record_episode(discovery_dataset, 0, tmp_path / "notes.txt")
 

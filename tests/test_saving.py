@@ -51,7 +51,7 @@ def test_the_working_directory_and_its_parents_are_never_replaced(tmp_path, monk
     here = _notes(tmp_path, 1)
     monkeypatch.chdir(here)
     for target in (Path("."), tmp_path):
-        with pytest.raises(SavedFileError, match="is the working directory, a parent of it"):
+        with pytest.raises(SavedFileError, match="is the working directory or a parent of it"):
             write_folder(target, _build, "marker.json", "thing", force=True)
     assert (here / "note0.txt").read_text() == "mine 0"
     a_file = tmp_path / "a_file"

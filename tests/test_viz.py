@@ -105,7 +105,7 @@ def test_a_recording_needs_its_folder_to_exist_and_a_place_it_can_write(tiny_lib
     with pytest.raises(ValueError, match=r"x.rrd: the folder .*/no/such does not exist; make it first"):
         recorded(tiny_library, str(missing))
     assert not (tmp_path / "no").exists()
-    with pytest.raises(OSError, match=r"/proc/x.rrd: cannot write there"):
+    with pytest.raises(ValueError, match=r"/proc/x.rrd: is inside the system folder /proc"):
         recorded(tiny_library, "/proc/x.rrd")
 
 

@@ -23,6 +23,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     options.add_dataset(parser)
     parser.add_argument(
         "--out",
+        type=options.out_path,
         default="out/discovery",
         help="output folder: new, empty or an earlier output, which it replaces (default out/discovery)",
     )

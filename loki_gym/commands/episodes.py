@@ -11,7 +11,11 @@ from loki_gym.protocol import PROTOCOL
 
 
 def add_episode_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--library", help="skill-library folder (default: the one shipped with loki-gym)")
+    parser.add_argument(
+        "--library",
+        type=options.in_path,
+        help="skill-library folder (default: the one shipped with loki-gym)",
+    )
     parser.add_argument("--episodes", type=options.count(1), default=1, help="episodes to play (default 1)")
     options.add_seed(parser, "reset seed of the first episode (default 0)")
     parser.add_argument(

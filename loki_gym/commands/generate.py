@@ -43,7 +43,12 @@ def add_parser(sub) -> argparse.ArgumentParser:
     )
     options.add_seed(parser, "base seed of the episodes' resets (default 0)")
     options.add_dataset(parser)
-    parser.add_argument("--force", action="store_true", help="replace the dataset if it exists")
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="replace the dataset if it exists (a folder there that is not one of ours, too, unless it is "
+        "a system folder, inside a dot-folder of home or holds a source checkout)",
+    )
     parser.add_argument(
         "--perturb-start",
         type=options.perturb_start,
@@ -106,7 +111,7 @@ def main(args: argparse.Namespace) -> None:
             "to replace it (a `loki run` made from it will notice and start again)"
         )
     start = time.perf_counter()
-    summary = generate(config, progress=not args.quiet, backend=args.backend)
+    summary = generate(config, progress=not args.quiet, backend=args.backend, force=args.force)
     for line in summary.lines():
         print(line)
     print(

@@ -73,6 +73,27 @@ def number(least: float, below: float | None = None):
     return parse
 
 
+def out_path(text: str) -> str:
+    """A path to write to (an output folder or file): its name and length within the file
+    system's limits and its folders free of link loops, so a bad one stops before the work."""
+    from loki_gym.writing import check_path_length
+
+    if not text:
+        raise argparse.ArgumentTypeError("an empty path; give a folder or file to write")
+    try:
+        check_path_length(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return text
+
+
+def in_path(text: str) -> str:
+    """A path to read from: not empty (an empty one would silently mean the default)."""
+    if not text:
+        raise argparse.ArgumentTypeError("an empty path; give a folder or file, or leave the option out")
+    return text
+
+
 def dataset_id(text: str) -> str:
     import_robotics_quietly()
     from loki_gym.data.load import DatasetError, check_dataset_id
@@ -111,8 +132,12 @@ def add_dataset(parser: argparse.ArgumentParser) -> None:
     )
 
 
+#: The largest seed every generator the pipeline seeds takes (scikit-learn's, NumPy's legacy one).
+MAX_SEED = 2**32 - 1
+
+
 def add_seed(parser: argparse.ArgumentParser, helptext: str) -> None:
-    parser.add_argument("--seed", type=count(0), default=0, help=helptext)
+    parser.add_argument("--seed", type=count(0, MAX_SEED), default=0, help=helptext)
 
 
 def add_quiet(parser: argparse.ArgumentParser) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from loki_gym.commands import episodes
+from loki_gym.commands import episodes, options
 from loki_gym.commands.options import CommandError
 
 HELP = "canonical playback of a task's skill sequence in SkillEnv"
@@ -19,6 +19,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--policy",
+        type=options.in_path,
         metavar="DIR",
         help="a high-level policy folder (`loki train`): it picks the skills",
     )

@@ -7,7 +7,7 @@ import socket
 from pathlib import Path
 
 from loki_gym.commands.options import UsageError
-from loki_gym.writing import make_folders
+from loki_gym.writing import check_path_length, make_folders
 
 #: Where rerun's viewer listens by default (`rr.connect_grpc`'s default).
 VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
@@ -17,12 +17,28 @@ def add_rerun(parser: argparse.ArgumentParser, save_help: str) -> None:
     """rerun's standard script flags (those of `rr.script_add_args`, which would import rerun
     for `--help`); a recording is made when one of them is given."""
     group = parser.add_argument_group("rerun", "where the recording goes (rerun's script flags)")
-    group.add_argument("--save", metavar="FILE.rrd", help=save_help)
+    group.add_argument("--save", metavar="FILE.rrd", type=recording_file, help=save_help)
     group.add_argument("--connect", action="store_true", help="log to a running viewer (at --url)")
     group.add_argument("--url", help="the viewer to --connect to (default: rerun's own)")
     group.add_argument("--serve", action="store_true", help="serve it and open rerun's web viewer")
     group.add_argument("--stdout", action="store_true", help="log to standard output, for `rerun -`")
     group.add_argument("--headless", action="store_true", help="no viewer of its own (the default here)")
+
+
+def recording_file(text: str) -> str:
+    """A path for `--save`: it must end in .rrd and be writable as a recording (checked again
+    when written), so that a bad one is a usage error before any work."""
+    from loki_gym.viz.recorder import check_recording_path
+
+    if Path(text).suffix != ".rrd":
+        raise argparse.ArgumentTypeError(f"{text!r} does not end in .rrd; give a file such as episode.rrd")
+    try:
+        check_path_length(text)
+        if Path(text).parent.exists():
+            check_recording_path(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return text
 
 
 def check_rerun(args: argparse.Namespace) -> None:

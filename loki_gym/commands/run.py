@@ -22,7 +22,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
     )
     options.add_dataset(parser)
     parser.add_argument(
-        "--out", default="out/run", help="output folder: new, empty or an earlier run's (default out/run)"
+        "--out",
+        type=options.out_path,
+        default="out/run",
+        help="output folder: new, empty or an earlier run's (default out/run)",
     )
     options.add_seed(parser, "seeds the split, every model and the evaluation (default 0)")
     parser.add_argument(

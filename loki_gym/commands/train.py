@@ -33,7 +33,12 @@ def add_parser(sub) -> argparse.ArgumentParser:
         helptext = " ".join(part for part in (docs.get(field.name, ""), default) if part)
         extra = {"nargs": "+", "metavar": "UNITS"} if field.type == "tuple[int, ...]" else {}
         parser.add_argument(flag, type=kind, default=field.default, help=helptext, **extra)
-    parser.add_argument("--out", default="out/high_level", help="output folder (default out/high_level)")
+    parser.add_argument(
+        "--out",
+        type=options.out_path,
+        default="out/high_level",
+        help="output folder (default out/high_level)",
+    )
     return parser
 
 

@@ -11,8 +11,10 @@ HELP = "try each skill's demonstrated starts in closed loop; keep those that wor
 
 def add_parser(sub) -> argparse.ArgumentParser:
     parser = sub.add_parser("verify", help=HELP, description=HELP)
-    parser.add_argument("library", help="skill-library folder to verify")
-    parser.add_argument("out", help="folder for the verified copy (new, empty or a library)")
+    parser.add_argument("library", type=options.in_path, help="skill-library folder to verify")
+    parser.add_argument(
+        "out", type=options.out_path, help="folder for the verified copy (new, empty or a library)"
+    )
     parser.add_argument(
         "--episodes", type=options.count(1), default=6, help="runs per group of starts (default 6)"
     )

@@ -21,6 +21,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     parser.add_argument("--episode", type=options.count(0), default=0, help="the episode id (default 0)")
     parser.add_argument(
         "--discovery",
+        type=options.in_path,
         metavar="DIR",
         help="a `loki discover` output folder made from this dataset: adds its signals and segments",
     )

@@ -26,6 +26,7 @@ the annotations are there for evaluation, through `loki_gym.data.truth`.
 from __future__ import annotations
 
 import itertools
+import json
 import os
 import shutil
 import warnings
@@ -78,6 +79,21 @@ HANDOVER_DESCRIPTIONS = {
 }
 #: What a Minari dataset's folder holds (its marker) and what it is, for the write guards.
 DATASET_FOLDER = ("data", "Minari dataset")
+#: What a dataset folder this project wrote holds (Minari's own layout).
+DATASET_FILES = {"data"}
+#: The `author` of the datasets this project writes: the mark that makes one replaceable.
+AUTHOR = "loki-gym"
+
+
+def written_here(folder: Path) -> bool:
+    """Whether the dataset folder `folder` was written by this project (its metadata's
+    author), so that `generate` may replace it; another's dataset, D4RL's say, is kept."""
+    try:
+        metadata = json.loads((folder / "data" / "metadata.json").read_text())
+    except (OSError, ValueError):
+        return False
+    author = metadata.get("author") if isinstance(metadata, dict) else None
+    return author == AUTHOR or author == [AUTHOR]  # Minari keeps authors as a list
 
 
 class GenerationError(RuntimeError):
@@ -201,9 +217,13 @@ def episode_buffer(episode: Episode, episode_id: int) -> EpisodeBuffer:
 
 
 def generate(
-    config: GenerateConfig | None = None, progress: bool = True, backend: Backend | None = None
+    config: GenerateConfig | None = None,
+    progress: bool = True,
+    backend: Backend | None = None,
+    force: bool = False,
 ) -> GenerateSummary:
-    """Run the experts and write the dataset `config.dataset_id` (replacing an older one).
+    """Run the experts and write the dataset `config.dataset_id`, replacing an older one
+    that this project wrote; any other folder there only with `force` (`check_writable`).
 
     Episodes are recorded by `backend`'s workers (default: one process per core here; one
     worker records in this process); the dataset is the same for any back end and number of
@@ -214,13 +234,14 @@ def generate(
     final = dataset_path(config.dataset_id)
     need = config.episodes * len(config.tasks) * 2**20
     # A second writer of this id is refused at once, and a full disk before the recording.
-    with claim(final, *DATASET_FOLDER, DatasetError, force=True, need=need):
+    guard = dict(contents=DATASET_FILES, force=force, is_own=written_here)
+    with claim(final, *DATASET_FOLDER, DatasetError, need=need, **guard):
         summary = _record_all(config, final, progress, backend or Backend())
         namespace = parse_dataset_id(config.dataset_id)[0]
         if namespace is not None and namespace not in list_local_namespaces():
             create_namespace(namespace)
         build = partial(_write_dataset, config, summary.buffers, summary.successes)
-        write_folder(final, build, *DATASET_FOLDER, DatasetError, force=True)
+        write_folder(final, build, *DATASET_FOLDER, DatasetError, **guard)
     return summary
 
 
@@ -343,7 +364,7 @@ def _write_dataset(
                 buffer=list(buffers),
                 env=env,
                 algorithm_name="loki-gym scripted experts",
-                author="loki-gym",
+                author=AUTHOR,
                 code_permalink="https://github.com/loki-gym/loki-gym",
                 description=describe(config),
                 requirements=["gymnasium-robotics==1.4.2", "mujoco>=3.3,<3.12"],

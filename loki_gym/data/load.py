@@ -38,6 +38,8 @@ HANDOVER = "handover"
 #: The infos key of loki-gym's datasets written before `actions` were the actions taken.
 EARLIER_EXECUTED = "executed_action"
 ACTION_DIM = len(KITCHEN_ACTIONS.dims)
+#: FrankaKitchen-v1 takes actions in [-1, 1] (its Box action space) and clips the rest.
+ACTION_BOUND = 1.0
 _DATASET_ID = re.compile(r"(?:[A-Za-z0-9_-]+/)*[A-Za-z0-9_-]+-v[0-9]+")
 
 
@@ -111,6 +113,26 @@ def check_episode(
                 f"{where}: {name} hold NaN or inf from step {step} (column {column}; bad steps in "
                 f"all: {len(np.unique(bad[:, 0]))}); discovery needs finite data"
             )
+    outside = np.argwhere(np.abs(actions) > ACTION_BOUND + 1e-6)
+    if len(outside):
+        step, column = outside[0]
+        raise DatasetError(
+            f"{where}: {actions_at} leave the kitchen's action space [-{ACTION_BOUND:g}, {ACTION_BOUND:g}] "
+            f"from step {step} (column {column}: {actions[step, column]:g}; steps outside in all: "
+            f"{len(np.unique(outside[:, 0]))}); a policy cannot learn actions the env clips"
+        )
+
+
+def check_episode_metadata(dataset_id: str, episode_id: int, metadata: dict) -> None:
+    """DatasetError unless the episode's `success` (when given) is true or false and its
+    `seed` (when given) an integer: a string "no" would otherwise count as a success."""
+    where = f"dataset {dataset_id!r}, episode {episode_id}"
+    success = metadata.get("success", True)
+    if not isinstance(success, bool | np.bool_):
+        raise DatasetError(f"{where}: its metadata's success is {success!r}, expected true or false")
+    seed = metadata.get("seed")
+    if seed is not None and (not isinstance(seed, int | np.integer) or isinstance(seed, bool) or seed < 0):
+        raise DatasetError(f"{where}: its metadata's seed is {seed!r}, expected an integer >= 0")
 
 
 @dataclass(frozen=True)
@@ -240,6 +262,7 @@ def load_trajectories(
     counts: Counter = Counter()
     out = []
     for episode_id, meta in zip(ids, metadata, strict=True):
+        check_episode_metadata(dataset_id, int(episode_id), meta)
         if successful_only and not bool(meta.get("success", True)):
             continue
         with _reading(dataset_id):
@@ -259,7 +282,7 @@ def load_trajectories(
                 task=task,
                 observations=observations,
                 actions=actions,
-                seed=meta.get("seed"),
+                seed=None if meta.get("seed") is None else int(meta["seed"]),
             )
         )
     if not out:

@@ -44,6 +44,14 @@ RANDOM_TASK = "random"
 RANDOM_TASK_SIZE = 4
 
 
+#: Why a kitchen env refuses `copy.deepcopy`: a copy would not be the same env.
+NOT_COPYABLE = (
+    "a kitchen env cannot be copied faithfully (MuJoCo's simulation and the kitchen's noise "
+    "generator are not copied as they run, so a copy's observations drift from the original's); "
+    "make another with gym.make and the same settings, and reset both with the same seed"
+)
+
+
 class KitchenTaskEnv(gym.Env):
     """FrankaKitchen-v1 with the task's mask in the observation, its reward and its end.
 
@@ -154,8 +162,16 @@ class KitchenTaskEnv(gym.Env):
         }
 
     def render(self):
+        if self.render_mode is None:
+            raise ValueError(
+                f"render() needs a render mode: make the env with render_mode in "
+                f"{self.metadata['render_modes']} (it was made with None)"
+            )
         return self.kitchen.render()
 
     def close(self):
         self.kitchen.close()
         super().close()
+
+    def __deepcopy__(self, memo):
+        raise TypeError(NOT_COPYABLE)

@@ -42,7 +42,7 @@ from gymnasium.error import ResetNeeded
 
 from loki_gym.checks import check_counts
 from loki_gym.envs.hand_transit import HandTransit
-from loki_gym.envs.kitchen_task import KitchenTaskEnv
+from loki_gym.envs.kitchen_task import NOT_COPYABLE, KitchenTaskEnv
 from loki_gym.experts.base import Scene
 from loki_gym.kitchen import ENV_ID, EPISODE_STEPS, OBS_DIM
 from skills.execution import Approach, SkillRun
@@ -242,6 +242,9 @@ class SkillEnv(gym.Env):
     def close(self):
         self.task_env.close()
         super().close()
+
+    def __deepcopy__(self, memo):
+        raise TypeError(NOT_COPYABLE)
 
 
 class LowLevelTrace:

@@ -9,6 +9,13 @@ from loki_gym.checks import check_amounts, check_counts
 from loki_gym.defaults import EPISODE_STEPS
 from loki_gym.protocol import PROTOCOL
 
+#: Bounds that keep a run within a machine: every env a process of about 230 MB; the
+#: replay buffer about 600 bytes a transition; seeds those of every generator seeded.
+MAX_ENVS = 32
+MAX_BUFFER = 2_000_000
+MAX_SKILL_STEPS = 10_000_000
+MAX_SEED = 2**32 - 1
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -53,6 +60,14 @@ class TrainConfig:
         from loki_gym.high_level.policy import MAX_LAYERS, MAX_UNITS, valid_net_arch
         from loki_gym.high_level.tasks import task_sets
 
+        check_counts(
+            **{f"TrainConfig.{name}": (getattr(self, name), 0, MAX_SEED) for name in ("seed", "split_seed")},
+            **{
+                "TrainConfig.n_envs": (self.n_envs, 1, MAX_ENVS),
+                "TrainConfig.buffer_size": (self.buffer_size, 1, MAX_BUFFER),
+            },
+            **{"TrainConfig.skill_steps": (self.skill_steps, 1, MAX_SKILL_STEPS)},
+        )
         n_tasks = len(task_sets())
         check_counts("tasks", **{"TrainConfig.held_out": (self.held_out, 1, n_tasks - 1)})
         check_counts(

@@ -15,6 +15,7 @@ from __future__ import annotations
 import colorsys
 import contextlib
 import os
+import sys
 from pathlib import Path
 
 import mujoco
@@ -23,7 +24,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from loki_gym.viz.scene import PoseBuffer, log_model
-from loki_gym.writing import exclusive, recover
+from loki_gym.writing import check_file_writable, exclusive, recover
 from skills.saving import staging_path
 
 APP_ID = "loki-gym"
@@ -80,6 +81,7 @@ class KitchenRecorder:
             return cls(target, **kwargs)
         rec = rr.RecordingStream(APP_ID)
         if str(target) == "viewer":
+            check_display()
             rec.spawn()
             rec.send_blueprint(episode_blueprint())
             return cls(rec, **kwargs)
@@ -89,6 +91,7 @@ class KitchenRecorder:
         lock.enter_context(exclusive(path, ValueError, reentrant=False))
         try:
             recover(path)
+            check_recording_path(path)  # again, with the lock held
             files = (staging_path(path), path)
             try:
                 rec.save(str(files[0]))
@@ -240,13 +243,28 @@ class KitchenRecorder:
                 self._lock = None
 
 
+def check_display() -> None:
+    """Refuse to spawn a viewer where there is no screen to show it (it would wait for ever)."""
+    if sys.platform.startswith("linux") and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    ):
+        raise ValueError(
+            "rerun target 'viewer' spawns a viewer window, but there is no display here (DISPLAY and "
+            "WAYLAND_DISPLAY are unset); give a path ending in .rrd and open it with `rerun FILE.rrd`"
+        )
+
+
+#: The first bytes of every rerun recording file: the one kind of file `--save` replaces.
+RRD_MAGIC = b"RRF2"
+
+
 def check_recording_path(target: str | os.PathLike) -> Path:
-    """`target` as an absolute path if it can take a rerun recording (a file ending in .rrd)."""
+    """`target` as an absolute path if it can take a rerun recording: a file ending in .rrd,
+    new or a recording already (never a link, a folder or another file)."""
     path = Path(target)
     if path.suffix != ".rrd":
         raise ValueError(f"rerun target must be a path ending in .rrd or 'viewer', got {str(target)!r}")
-    if path.is_dir():
-        raise ValueError(f"{path}: is a folder; give a file path ending in .rrd")
-    if not path.resolve().parent.is_dir():
-        raise ValueError(f"{path}: the folder {path.resolve().parent} does not exist; make it first")
-    return path.resolve()
+    path = check_file_writable(path, "rerun recording", RRD_MAGIC, ValueError)
+    if not path.parent.is_dir():
+        raise ValueError(f"{path}: the folder {path.parent} does not exist; make it first")
+    return path

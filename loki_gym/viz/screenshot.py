@@ -51,19 +51,24 @@ def _wait_for(url: str, seconds: float) -> str:
             time.sleep(0.5)
 
 
+#: The first bytes of a PNG file: the one kind of file a screenshot replaces.
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
 def screenshot(recording: str | Path, out: str | Path, wait: float = 45.0, size=(1600, 1000)) -> Path:
     """Open `recording` in rerun's web viewer in headless Chromium, wait `wait` seconds for it to
     draw, and write the PNG to `out` (written whole)."""
-    from loki_gym.writing import staged_file
+    from loki_gym.writing import check_file_writable, staged_file
 
-    browser = find_browser()
-    if browser is None:
-        raise RuntimeError(
-            f"no Chromium found (looked for {', '.join(BROWSERS)}); e.g. `apt install chromium`"
-        )
+    check_file_writable(out, "PNG image", PNG_MAGIC, ValueError)
     recording = Path(recording).resolve()
     if not recording.is_file():
         raise ValueError(f"{recording}: no such recording")
+    browser = find_browser()
+    if browser is None:
+        raise FileNotFoundError(
+            f"no Chromium found (looked for {', '.join(BROWSERS)}); install it, e.g. `apt install chromium`"
+        )
     web, grpc, devtools = _free_port(), _free_port(), _free_port()
     profile = tempfile.mkdtemp(prefix="loki-chromium-")
     processes = []
@@ -75,7 +80,7 @@ def screenshot(recording: str | Path, out: str | Path, wait: float = 45.0, size=
         png = _capture(devtools, f"http://127.0.0.1:{web}/?url={source}&renderer=webgl", wait)
         out = Path(out)
         out.parent.mkdir(parents=True, exist_ok=True)
-        with staged_file(out) as staging:
+        with staged_file(out, ValueError, "PNG image", PNG_MAGIC) as staging:
             staging.write_bytes(png)
         return out.resolve()
     finally:
