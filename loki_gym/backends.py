@@ -20,6 +20,7 @@ import multiprocessing
 import os
 import signal
 import socket
+import threading
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -99,6 +100,7 @@ class RayPool(Executor):
         self._started_here = not ray.is_initialized()
         where = address or os.environ.get("RAY_ADDRESS") or "a Ray instance on this machine"
         _check_reachable(address or os.environ.get("RAY_ADDRESS"))
+        own = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
         try:
             if self._started_here:
                 # An address (or RAY_ADDRESS) joins that cluster; none starts an instance here.
@@ -112,6 +114,9 @@ class RayPool(Executor):
                 )
             self.workers = workers or int(ray.cluster_resources().get("CPU", 1))
             self._pool = Pool(processes=self.workers, initializer=start_worker)
+            if threading.current_thread() is threading.main_thread():
+                for sig, handler in own.items():  # ray.init takes SIGTERM over: the command's stop is ours
+                    signal.signal(sig, handler)
         except (ConnectionError, TimeoutError, ValueError, RuntimeError) as problem:
             if self._started_here and ray.is_initialized():
                 ray.shutdown()
@@ -206,8 +211,10 @@ class Backend:
         pool = RayPool(self.workers, self.address)
         try:
             yield pool
-        finally:
-            pool.shutdown()
+        except BaseException:  # stopped or failed: the workers' jobs are not waited for
+            pool.shutdown(wait=False)
+            raise
+        pool.shutdown()
 
 
 def pool_workers(pool: Executor) -> int:

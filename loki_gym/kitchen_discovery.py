@@ -294,6 +294,64 @@ class DiscoveryOutput:
         return read_arrays(self.root / SIGNALS, self._recorded(SIGNALS), DiscoveryError)
 
 
+#: Per-step signals of an episode (one value a step) and the step indices into them.
+STEP_SIGNALS, STEP_INDICES = (
+    ("entropy", "code_log_probs", "error"),
+    (
+        "macro_boundaries",
+        "candidates",
+        "refined_boundaries",
+    ),
+)
+
+
+def check_contents(
+    segments: dict, signals: dict, lengths: dict[str, int], n_skills: int, where: Path
+) -> None:
+    """DiscoveryError unless every episode's segments and signals fit the episode they name:
+    boundaries increasing inside its `lengths[id]` steps, one skill id in 0..n_skills-1 and
+    one finite embedding per segment, one signal value a step and step indices inside it
+    (a hash only says a file is the one written, not that it was written for this data)."""
+    for key, entry in segments.items():
+        if key not in lengths:
+            continue
+        n, at = lengths[key], f"{where / SEGMENTS}, episode {key}"
+        if not isinstance(entry, dict):
+            raise DiscoveryError(f"{at}: a JSON {type(entry).__name__}, not an object")
+        bounds, skills = entry.get("boundaries"), entry.get("skills")
+        if not (_ints(bounds) and _ints(skills) and len(skills) == len(bounds) + 1):
+            raise DiscoveryError(
+                f"{at}: boundaries and skills must be integer lists, one more skill than boundaries"
+            )
+        if any(not 0 < b < n for b in bounds) or any(
+            b >= c for b, c in zip(bounds, bounds[1:], strict=False)
+        ):
+            raise DiscoveryError(f"{at}: boundaries must increase inside the episode's 0..{n}, got {bounds}")
+        if any(not 0 <= k < n_skills for k in skills):
+            raise DiscoveryError(f"{at}: skills must be ids 0..{n_skills - 1}, got {skills}")
+        embeddings = np.asarray(entry.get("embeddings"), dtype=object)
+        try:
+            finite = embeddings.ndim == 2 and np.isfinite(embeddings.astype(np.float64)).all()
+        except (TypeError, ValueError):
+            finite = False
+        if not finite or len(embeddings) != len(skills):
+            raise DiscoveryError(f"{at}: embeddings must be one finite vector a segment")
+        for name in STEP_SIGNALS:
+            values = signals.get(f"{key}/{name}")
+            if values is not None and (len(values) != n or not np.isfinite(values).all()):
+                raise DiscoveryError(
+                    f"{where / SIGNALS}: {key}/{name} must hold {n} finite values, one a step"
+                )
+        for name in STEP_INDICES:
+            values = signals.get(f"{key}/{name}")
+            if values is not None and (values.ndim != 1 or ((values < 0) | (values >= n)).any()):
+                raise DiscoveryError(f"{where / SIGNALS}: {key}/{name} must be steps inside 0..{n - 1}")
+
+
+def _ints(values) -> bool:
+    return isinstance(values, list) and all(isinstance(v, int) and not isinstance(v, bool) for v in values)
+
+
 def _signals(episode_id: int, seg: Segmentation) -> dict[str, np.ndarray]:
     """The per-step discovery signals of one episode, for the paper's figures in `loki view`."""
     macro = seg.macro

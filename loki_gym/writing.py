@@ -70,7 +70,7 @@ def check_writable(
     try:
         check_kind(out, marker, kind, error, contents, is_own)
     except error:
-        if not force:
+        if not force or not out.is_dir():  # a file is never an output folder, forced or not
             raise
         refused = _kept_even_forced(out)
         if refused:

@@ -31,6 +31,7 @@ SIM_MODULES = {
     "test_kitchen_files.py",
     "test_run.py",
     "test_skill_env.py",
+    "test_sweep.py",
     "test_viz.py",
 }
 SIM_FIXTURES = {"small_dataset", "discovery_dataset", "tiny_discovery", "tiny_library"}

@@ -14,6 +14,7 @@ one written by loki-gym before that change (it holds `infos["executed_action"]`,
 
 from __future__ import annotations
 
+import json
 import os
 import re
 from collections import Counter
@@ -79,7 +80,10 @@ def _reading(dataset_id: str) -> Iterator[None]:
         yield
     except DatasetError:
         raise
-    except (OSError, KeyError, ValueError, RuntimeError, TypeError) as problem:
+    except (
+        OSError, KeyError, IndexError, ValueError, RuntimeError, TypeError, AttributeError, AssertionError,
+        NotImplementedError,
+    ) as problem:  # fmt: skip
         path = dataset_path(dataset_id)
         raise DatasetError(
             f"dataset {dataset_id!r} at {path} cannot be read ({type(problem).__name__}: {problem}); "
@@ -153,6 +157,37 @@ class Trajectory:
         return len(self.actions)
 
 
+#: What a Minari dataset's `data/metadata.json` must hold, with its type, before Minari reads it.
+METADATA_FIELDS = {
+    "dataset_id": str,
+    "total_episodes": int,
+    "total_steps": int,
+    "observation_space": str,
+    "action_space": str,
+}
+
+
+def check_metadata(dataset_id: str, path: Path) -> None:
+    """DatasetError naming the file unless it is a JSON object with `METADATA_FIELDS` of
+    their types (Minari itself fails on a list or a missing field with a bare traceback)."""
+    try:
+        metadata = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as problem:
+        raise DatasetError(f"dataset {dataset_id!r}: {path} cannot be read ({problem})") from None
+    if not isinstance(metadata, dict):
+        raise DatasetError(
+            f"dataset {dataset_id!r}: {path} holds a JSON {type(metadata).__name__}, not an object"
+        )
+    for name, kind in METADATA_FIELDS.items():
+        value = metadata.get(name)
+        if not isinstance(value, kind) or isinstance(value, bool):
+            raise DatasetError(
+                f"dataset {dataset_id!r}: {path} has {name} {value!r}, expected a {kind.__name__}"
+            )
+    if metadata["total_episodes"] < 1 or metadata["total_steps"] < 1:
+        raise DatasetError(f"dataset {dataset_id!r}: {path} counts no episodes or no steps")
+
+
 def open_dataset(dataset_id: str) -> minari.MinariDataset:
     """Load a Minari dataset and check it is a FrankaKitchen one, with errors that name it."""
     path = dataset_path(check_dataset_id(dataset_id))
@@ -163,6 +198,7 @@ def open_dataset(dataset_id: str) -> minari.MinariDataset:
             f"(MINARI_DATASETS_PATH); local datasets: {local}. Make one with `loki generate`, "
             f"or `minari download D4RL/kitchen/mixed-v2` for the human demonstrations."
         )
+    check_metadata(dataset_id, path / "data" / "metadata.json")
     with _reading(dataset_id):
         dataset = minari.load_dataset(dataset_id)
     spec = dataset.spec.env_spec

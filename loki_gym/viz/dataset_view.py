@@ -21,7 +21,7 @@ from sklearn.decomposition import PCA
 from loki_gym.data.load import actions_taken, load_trajectories, load_truth
 from loki_gym.experts.base import start_posture_distance
 from loki_gym.kitchen import SUBTASKS, make_kitchen
-from loki_gym.kitchen_discovery import DiscoveryOutput
+from loki_gym.kitchen_discovery import DiscoveryOutput, check_contents
 from loki_gym.viz.figures import segment_points
 from loki_gym.viz.recorder import APP_ID, check_recording_path, skill_colour
 from loki_gym.viz.scene import PoseBuffer, log_model
@@ -96,6 +96,8 @@ def record_episode(
         found = output.library(), output.segments(), output.signals()
         if str(episode_id) not in found[1]:
             raise ValueError(f"{output.root}/segments.json has no episode {episode_id}")
+        lengths = {str(k): len(t) for k, t in trajectories.items()}
+        check_contents(found[1], found[2], lengths, found[0].n_skills, output.root)
     episode = (dataset_id, episode_id, trajectories, found)
     if stream is not None:
         stream.send_blueprint(dataset_blueprint())
