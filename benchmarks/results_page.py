@@ -5,7 +5,7 @@
 Reads the records the benchmarks write (`--out docs/results`: skill_env_success.json,
 handovers.json with handovers.png, random_orders.json, data_curve.json with data_curve.png,
 data_styles.json, high_level.json with high_level_curve.png, skill_env_overhead.json,
-backends.json) and writes the page; a record that is missing leaves its section out.
+vector_envs.json, backends.json) and writes the page; a record that is missing leaves its section out.
 `--check` writes nothing and exits 1 when the page differs from what the records make.
 """
 
@@ -183,6 +183,21 @@ def overhead(record: dict) -> str:
             f"**SkillEnv costs {r['overhead']:+.1%}** (median of the rounds' ratios; "
             f"{r['bare_ms_per_step']:.2f} ms a step bare, {r['skill_env_ms_per_step']:.2f} ms in SkillEnv). "
             f"{provenance(record)}",
+        ]
+    )
+
+
+def vector_envs(record: dict) -> str:
+    r = record["results"]
+    return "\n".join(
+        [
+            "## Several envs at once",
+            "",
+            f"One SkillEnv stepped in the benchmark's process, then {r['copies']} copies in Gymnasium's "
+            f"`AsyncVectorEnv` (start method {r['context']}), {r['skill_steps']} random skills each, "
+            f"{r['rounds']} rounds: **{r['speed_up']:.2f}x the kitchen steps a second** (median of the "
+            f"rounds' ratios; {r['one_env_steps_per_s']:.0f} against {r['async_steps_per_s']:.0f} steps a "
+            f"second). {provenance(record)}",
         ]
     )
 
@@ -377,6 +392,8 @@ def page(records: Path) -> str:
         sections.append(high_level(r, image if image.exists() else None))
     if (r := load("skill_env_overhead")) is not None:
         sections.append(overhead(r))
+    if (r := load("vector_envs")) is not None:
+        sections.append(vector_envs(r))
     if (r := load("backends")) is not None:
         sections.append(backends(r))
     return "\n\n".join(sections) + "\n"

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import minari
 import numpy as np
@@ -161,3 +162,34 @@ def test_workers_end_soon_after_their_command_is_killed(work):
     for pid in left:
         os.kill(pid, signal.SIGKILL)
     assert not left, f"{len(left)} of {len(children)} child processes outlived their killed parent"
+
+
+def test_sigterm_stops_the_ray_back_end_in_one_line_with_its_processes(minari_root):
+    pytest.importorskip("ray", reason='the ray back end is an extra: pip install "loki-gym[ray]"')
+    loki = Path(sys.executable).parent / "loki"
+    generate = [str(loki), "generate", "--backend", "ray", "--workers", "2", "--episodes", "40"]
+    generate += ["--task", "microwave", "--dataset-id", "loki/test-ray-stop-v0"]
+    env = os.environ | {"PYTHONUNBUFFERED": "1", "MINARI_DATASETS_PATH": minari_root}
+    child = subprocess.Popen(generate, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+    seen = ""
+    while "1/40" not in seen:  # the pool is up and has recorded an episode
+        assert child.poll() is None, seen
+        seen += child.stderr.read(1)
+    child.send_signal(signal.SIGTERM)
+    _, err = child.communicate(timeout=120)
+    assert child.returncode == 143, seen + err
+    assert (
+        err.strip()
+        .splitlines()[-1]
+        .endswith("stopped by SIGTERM; finished outputs are kept, unfinished ones are not")
+    )
+    deadline = time.monotonic() + 20
+    while _session_processes(child.pid) and time.monotonic() < deadline:
+        time.sleep(1)
+    assert _session_processes(child.pid) == []  # Ray's raylet, GCS and agents ended with it
+
+
+def _session_processes(session: int) -> list[str]:
+    listing = subprocess.run(["ps", "-eo", "sid=,stat=,args="], capture_output=True, text=True).stdout
+    rows = (line.split(None, 2) for line in listing.splitlines())
+    return [row[2] for row in rows if len(row) == 3 and int(row[0]) == session and not row[1].startswith("Z")]
