@@ -67,19 +67,23 @@ def _skill_id(value) -> int:
     return value
 
 
-def _one_torch_thread_after_fork() -> None:
-    """A process forked after torch ran a parallel op inherits its OpenMP pool without the
-    pool's threads, and its next parallel op (loading a library, a policy step) waits for
-    them for ever; a forked child of a process with a library therefore runs torch on one
-    thread (the parent is untouched; spawned processes start afresh)."""
+def _one_thread_after_fork() -> None:
+    """A process forked after torch or scikit-learn ran a parallel op inherits their OpenMP
+    pools without the pools' threads, and its next parallel op (loading a library, a policy
+    step, a nearest-start query) waits for them for ever; a forked child of a process with a
+    library therefore runs those pools on one thread (the parent is untouched; spawned
+    processes start afresh)."""
     import sys
 
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
     torch = sys.modules.get("torch")
     if torch is not None:
         torch.set_num_threads(1)
 
 
-os.register_at_fork(after_in_child=_one_torch_thread_after_fork)
+os.register_at_fork(after_in_child=_one_thread_after_fork)
 
 
 class LibraryError(SavedFileError):

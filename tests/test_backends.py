@@ -98,6 +98,19 @@ def test_a_killed_local_worker_is_named_by_its_pid_and_signal():
     assert re.search(named, str(died.value))
 
 
+def test_a_worker_killed_before_the_jobs_are_handed_out_is_named():
+    with Backend(workers=2).pool() as pool:
+        list(pool.map(abs, [1, 2]))  # the workers are up
+        victim = next(iter(pool._processes))
+        os.kill(victim, signal.SIGKILL)
+        for _ in range(100):  # the pool notices the loss on its own thread
+            if pool._broken:
+                break
+            time.sleep(0.05)
+        with pytest.raises(WorkerDied, match=rf"worker process {victim} \(SIGKILL\) .*died after 0 jobs"):
+            list(pool.map(abs, [1, 2]))
+
+
 _KILLED_PARENT = """
 import sys, time
 from functools import partial

@@ -167,6 +167,27 @@ def test_connect_to_no_viewer_is_refused_before_playing(tiny_library, capsys):
     assert "is not a rerun viewer address" in capsys.readouterr().err
 
 
+def test_connect_to_a_listener_that_is_no_viewer_is_refused_before_playing(tiny_library, capsys):
+    import http.server
+    import threading
+
+    class Quiet(http.server.SimpleHTTPRequestHandler):
+        def log_message(self, *args) -> None:
+            pass
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Quiet)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        url = f"rerun+http://127.0.0.1:{server.server_address[1]}/proxy"
+        play = ["compose", "light switch", "--library", str(tiny_library.path), "--connect", "--url", url]
+        assert main(play) == 1
+        error = capsys.readouterr().err
+        assert error.count("\n") == 1 and f"what listens at {url} is not a rerun viewer" in error
+    finally:
+        server.shutdown()
+        server.server_close()
+
+
 @pytest.mark.parametrize(
     ("signum", "name", "code"), [(signal.SIGINT, "Ctrl-C", 130), (signal.SIGTERM, "SIGTERM", 143)]
 )

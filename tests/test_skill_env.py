@@ -383,3 +383,40 @@ def test_a_chosen_mujoco_gl_is_never_overridden(monkeypatch):
     assert _headless_backend() in ("egl", "osmesa", None)
     monkeypatch.setenv("DISPLAY", ":0")
     assert _headless_backend() is None
+
+
+def test_render_without_a_render_mode_says_how_to_get_one(env):
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"render\(\) needs a render mode: make the env with render_mode in"):
+        env.unwrapped.render()
+
+
+def test_a_copy_is_refused_rather_than_drifting(env):
+    env.reset(seed=0)
+    with pytest.raises(TypeError, match="cannot be copied faithfully"):
+        copy.deepcopy(env.unwrapped)
+    with pytest.raises(TypeError, match="cannot be copied faithfully"):
+        copy.deepcopy(env.unwrapped.task_env)
+
+
+def test_async_vector_envs_run_with_fork_after_torch_ran_in_parallel(tiny_library):
+    """Forked workers inherit torch's thread pool without its threads; they must not wait on it."""
+    import multiprocessing
+
+    import torch
+
+    torch.randn(512, 512) @ torch.randn(512, 512)  # the parent's thread pool is up
+    make = functools.partial(
+        gym.make, "LokiKitchenSkills-v0", library=tiny_library.path, tasks_to_complete=TASK, max_skill_steps=5
+    )
+    vec = gym.vector.AsyncVectorEnv([make] * 2, context="fork")
+    try:
+        vec.reset_async(seed=0)
+        observations, _ = vec.reset_wait(timeout=120)
+        vec.step_async(np.zeros(2, dtype=np.int64))
+        observations, *_ = vec.step_wait(timeout=120)
+    except multiprocessing.TimeoutError:
+        pytest.fail("a forked SkillEnv worker hung")
+    finally:
+        vec.close(terminate=True)
+    assert observations.shape == (2, 66) and np.isfinite(observations).all()

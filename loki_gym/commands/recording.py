@@ -81,16 +81,30 @@ def viewer_address(url: str) -> tuple[str, int]:
     return host, port
 
 
+#: The start of an HTTP/2 connection, and an empty SETTINGS frame: a gRPC server (as rerun's
+#: viewer is) answers with a SETTINGS frame of its own.
+HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])
+SETTINGS_FRAME = 4
+
+
 def _check_viewer(url: str) -> None:
-    """Refuse `--connect` to a viewer that does not listen: rerun would wait for it forever."""
+    """Refuse `--connect` to a viewer that does not listen (rerun would wait for it forever)
+    or to a listener that is not one (rerun would fail after the work)."""
     host, port = viewer_address(url)
     try:
-        socket.create_connection((host, port), timeout=3).close()
+        with socket.create_connection((host, port), timeout=3) as connection:
+            connection.sendall(HTTP2_PREFACE)
+            answer = connection.recv(9)
     except OSError as error:
         raise ValueError(
             f"no rerun viewer listens at {url} ({error.strerror or error}): start one with `rerun`, "
             "or use --save FILE.rrd or --serve"
         ) from None
+    if len(answer) < 4 or answer[3] != SETTINGS_FRAME:
+        raise ValueError(
+            f"what listens at {url} is not a rerun viewer (it does not answer gRPC); give the address "
+            "`rerun` prints, or use --save FILE.rrd or --serve"
+        )
 
 
 def teardown(args: argparse.Namespace) -> None:

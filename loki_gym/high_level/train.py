@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import tempfile
 import time
 from dataclasses import asdict
 from functools import partial
@@ -30,7 +29,7 @@ from loki_gym.high_level.tasks import TaskSampler, split_tasks
 from loki_gym.players import MAX_SKILLS, fan_out, worker_pool
 from loki_gym.protocol import PROTOCOL
 from loki_gym.writing import claim, write_folder
-from skills.saving import SavedFileError
+from skills.saving import SavedFileError, staging_path
 
 #: What the output folder holds; `curve.json` (the results) marks it as one.
 MARKER = "curve.json"
@@ -102,7 +101,10 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
     model = _dqn(config, envs)
     curve: list[dict] = []
     started = time.perf_counter()
-    scratch = Path(tempfile.mkdtemp(prefix="loki-policy-"))  # the policy the evaluations read
+    # The policy the evaluations read, beside `out` so that a killed run's copy is cleaned by
+    # the next write of `out`.
+    scratch = staging_path(out)
+    scratch.mkdir()
 
     def score(episodes: int) -> dict:
         HighLevelPolicy.from_dqn(model, library, train_tasks).save(scratch / "policy")

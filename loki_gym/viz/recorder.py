@@ -226,7 +226,7 @@ class KitchenRecorder:
             self.rec.disconnect()
             if self._files is None:
                 if stopped is not None:
-                    raise stopped
+                    raise ConnectionError(f"the recording could not be sent whole to its viewer ({stopped})")
                 return
             staging, target = self._files
             self._files = None
