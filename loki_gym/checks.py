@@ -8,6 +8,9 @@ from collections.abc import Iterable
 
 import numpy as np
 
+#: The largest seed every generator the pipeline seeds takes (scikit-learn's, NumPy's legacy one).
+MAX_SEED = 2**32 - 1
+
 
 def check_counts(unit: str = "", **settings: tuple) -> None:
     """Each `name=(value, least)` or `name=(value, least, most)` must be an integer (not a

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -152,8 +153,6 @@ def test_a_policy_that_does_not_fit_the_library_is_refused_before_playing(tiny_l
 def test_training_writes_a_policy_and_its_curve(tiny_library, tmp_path, monkeypatch):
     """A few skill steps of the real loop: the outputs, an output folder refused up front, and
     nothing of the run left outside its output (a killed run's scratch is cleaned by the next)."""
-    import tempfile
-
     from loki_gym.high_level.policy import HighLevelPolicy
     from loki_gym.high_level.train import TrainConfig, train
     from skills.saving import SavedFileError
@@ -174,13 +173,15 @@ def test_training_writes_a_policy_and_its_curve(tiny_library, tmp_path, monkeypa
     (foreign / "mine.txt").write_text("keep")
     with pytest.raises(SavedFileError, match="mine.txt"):
         train(config, foreign, progress=False)
-    system_temp = tmp_path / "system-temp"
-    system_temp.mkdir()
-    monkeypatch.setattr(tempfile, "tempdir", str(system_temp))
+    saved_in = []  # where every policy of the run is written, the evaluations' copies too
+    save = HighLevelPolicy.save
+    monkeypatch.setattr(HighLevelPolicy, "save", lambda self, path: saved_in.append(path) or save(self, path))
     killed_runs_scratch = tmp_path / ".hl.staging-0123abcd"
     (killed_runs_scratch / "policy").mkdir(parents=True)
     result = train(config, tmp_path / "hl", progress=False)
-    assert not killed_runs_scratch.exists() and not list(system_temp.iterdir())
+    # a kill leaves nothing elsewhere
+    assert saved_in and all(Path(p).parent.parent == tmp_path for p in saved_in)
+    assert not killed_runs_scratch.exists()
     assert [p["skill_steps"] for p in result["curve"]] == [0, 4, 8]
     assert result["low_level_steps"] == result["curve"][-1]["low_level_steps"] >= 8
     assert len(result["final"]["tasks"]) == 2 and 0.0 <= result["final"]["all"] <= 1.0

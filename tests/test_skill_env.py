@@ -416,7 +416,8 @@ def test_async_vector_envs_run_with_fork_after_torch_ran_in_parallel(tiny_librar
         vec.step_async(np.zeros(2, dtype=np.int64))
         observations, *_ = vec.step_wait(timeout=120)
     except multiprocessing.TimeoutError:
+        for worker in vec.processes:  # closing would wait for the hung call first
+            worker.kill()
         pytest.fail("a forked SkillEnv worker hung")
-    finally:
-        vec.close(terminate=True)
+    vec.close()
     assert observations.shape == (2, 66) and np.isfinite(observations).all()

@@ -11,7 +11,7 @@ import textwrap
 from collections.abc import Iterator
 
 from loki_gym.backends import BACKENDS, Backend
-from loki_gym.checks import as_option
+from loki_gym.checks import MAX_SEED, as_option
 from loki_gym.defaults import DEFAULT_DATASET_ID, EPISODE_STEPS
 from loki_gym.worker import import_robotics_quietly
 
@@ -130,10 +130,6 @@ def add_dataset(parser: argparse.ArgumentParser) -> None:
         help=f"a Minari kitchen dataset id (default {DEFAULT_DATASET_ID}); MINARI_DATASETS_PATH "
         "says where datasets live",
     )
-
-
-#: The largest seed every generator the pipeline seeds takes (scikit-learn's, NumPy's legacy one).
-MAX_SEED = 2**32 - 1
 
 
 def add_seed(parser: argparse.ArgumentParser, helptext: str) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
-from loki_gym.checks import check_amounts, check_counts
+from loki_gym.checks import MAX_SEED, check_amounts, check_counts
 from loki_gym.defaults import EPISODE_STEPS
 from loki_gym.protocol import PROTOCOL
 
@@ -14,7 +14,6 @@ from loki_gym.protocol import PROTOCOL
 MAX_ENVS = 32
 MAX_BUFFER = 2_000_000
 MAX_SKILL_STEPS = 10_000_000
-MAX_SEED = 2**32 - 1
 
 
 @dataclass(frozen=True)
