@@ -55,34 +55,36 @@ class LocalPool(ProcessPoolExecutor):
     def map(self, fn: Callable, *iterables, timeout=None, chunksize: int = 1):
         def checked():
             done = 0
+            workers = dict(self._processes or {})  # the pool forgets them as it breaks
             try:  # a worker lost before the jobs are handed out breaks the pool at `map` already
                 results = super(LocalPool, self).map(fn, *iterables, timeout=timeout, chunksize=chunksize)
+                workers.update(self._processes or {})  # those started for these jobs
                 for result in results:
                     yield result
                     done += 1
             except BrokenProcessPool:
                 raise WorkerDied(
-                    f"{self._lost_worker()} of the local back end died after {done} jobs had finished "
+                    f"{_lost_worker(workers)} of the local back end died after {done} jobs had finished "
                     f"(killed, or out of memory); {LOST}"
                 ) from None
 
         return checked()
 
-    def _lost_worker(self) -> str:
-        """The worker that was lost, as "worker process PID (SIGNAL)": the one that did not
-        end by the SIGTERM the pool sends the others once one is lost."""
-        processes = dict(self._processes or {})
-        for process in processes.values():  # the pool ends the others as it breaks
-            process.join(timeout=2)
-        ended = {pid: p.exitcode for pid, p in processes.items() if p.exitcode}
-        lost = [pid for pid, code in ended.items() if code != -signal.SIGTERM] or list(ended)
-        if not lost:
-            return "a worker process"
-        code = ended[lost[0]]
-        how = f"exit status {code}"
-        if code < 0:
-            how = signal.Signals(-code).name if -code in signal.valid_signals() else f"signal {-code}"
-        return f"worker process {lost[0]} ({how})"
+
+def _lost_worker(processes: dict) -> str:
+    """The worker of `processes` (pid -> process) that was lost, as "worker process PID
+    (SIGNAL)": the one that did not end by the SIGTERM the pool sends the others."""
+    for process in processes.values():  # the pool ends the others as it breaks
+        process.join(timeout=2)
+    ended = {pid: p.exitcode for pid, p in processes.items() if p.exitcode}
+    lost = [pid for pid, code in ended.items() if code != -signal.SIGTERM] or list(ended)
+    if not lost:
+        return "a worker process"
+    code = ended[lost[0]]
+    how = f"exit status {code}"
+    if code < 0:
+        how = signal.Signals(-code).name if -code in signal.valid_signals() else f"signal {-code}"
+    return f"worker process {lost[0]} ({how})"
 
 
 class RayPool(Executor):

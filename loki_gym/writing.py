@@ -235,6 +235,18 @@ def recover(out: Path) -> None:
             leftover.unlink(missing_ok=True)
 
 
+@contextmanager
+def scratch_beside(out: Path) -> Iterator[Path]:
+    """A hidden folder beside `out` for work files, removed after the block; one a kill left
+    is removed by the next write of `out` (`recover`), so nothing outlives a run elsewhere."""
+    scratch = staging_path(out)
+    scratch.mkdir()
+    try:
+        yield scratch
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
 def check_file_writable(
     out: Path, kind: str, magic: bytes | None = None, error: type[ValueError] = SavedFileError
 ) -> Path:

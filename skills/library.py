@@ -288,33 +288,10 @@ class SkillLibrary:
     @classmethod
     def _from_manifest(cls, m: dict, root: Path) -> SkillLibrary:
         scaler = TransitionScaler.from_dict(m["normalisation"])
-        names = [s["name"] for s in sorted(m["skills"], key=lambda s: s["id"])]
+        names = _skill_names(m)
         n_skills, n_state = len(names), len(scaler.keep_)
-        if sorted(s["id"] for s in m["skills"]) != list(range(n_skills)):
-            raise ValueError(f"skill ids must be 0..{n_skills - 1}, each once")
-        repeated = sorted({n for n in names if names.count(n) > 1})
-        if repeated or not all(isinstance(n, str) and n for n in names):
-            raise ValueError(f"skill names must be distinct, non-empty strings; {repeated or names} are not")
-        sequences = {t: [_skill_id(s) for s in seq] for t, seq in _object(m, "canonical_sequences").items()}
-        bad = sorted({s for seq in sequences.values() for s in seq if not 0 <= s < n_skills})
-        if bad:
-            raise ValueError(f"canonical sequences name skills {bad}; the library has 0..{n_skills - 1}")
-        empty = sorted(t for t, seq in sequences.items() if not seq)
-        if empty:
-            raise ValueError(f"canonical sequences of {empty} are empty; every task needs one skill at least")
-        components = _object(m, "components")
-        expected = {"termination": TERMINATION, "policy": POLICY, "initiation": INITIATION}
-        for name, entry in components.items():
-            if not isinstance(entry, dict):
-                raise TypeError(f"component {name!r} is a JSON {type(entry).__name__}, not an object")
-            if expected.get(name) != entry.get("file"):
-                found = entry.get("file")
-                raise ValueError(f"component {name!r} names file {found!r}; a library has {expected}")
-            if not isinstance(entry.get("sha256"), str):
-                raise ValueError(f"component {name!r} has no sha256 string")
-        missing = sorted({"termination", "policy"} - set(components))
-        if missing:
-            raise ValueError(f"components lack {missing}")
+        sequences = _canonical_sequences(m, n_skills)
+        components = _components(m)
 
         def tensors(name: str) -> dict:
             entry = components[name]
@@ -358,3 +335,45 @@ class SkillLibrary:
             initiation=initiation,
             effects=effects,
         )
+
+
+def _skill_names(m: dict) -> list[str]:
+    """The manifest's skill names in id order: ids 0..K-1 each once, names distinct."""
+    names = [s["name"] for s in sorted(m["skills"], key=lambda s: s["id"])]
+    if sorted(s["id"] for s in m["skills"]) != list(range(len(names))):
+        raise ValueError(f"skill ids must be 0..{len(names) - 1}, each once")
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated or not all(isinstance(n, str) and n for n in names):
+        raise ValueError(f"skill names must be distinct, non-empty strings; {repeated or names} are not")
+    return names
+
+
+def _canonical_sequences(m: dict, n_skills: int) -> dict[str, list[int]]:
+    """Every task's sequence: known skill ids, one at least."""
+    sequences = {t: [_skill_id(s) for s in seq] for t, seq in _object(m, "canonical_sequences").items()}
+    bad = sorted({s for seq in sequences.values() for s in seq if not 0 <= s < n_skills})
+    if bad:
+        raise ValueError(f"canonical sequences name skills {bad}; the library has 0..{n_skills - 1}")
+    empty = sorted(t for t, seq in sequences.items() if not seq)
+    if empty:
+        raise ValueError(f"canonical sequences of {empty} are empty; every task needs one skill at least")
+    return sequences
+
+
+def _components(m: dict) -> dict[str, dict]:
+    """The manifest's component entries: each names its format's file and a SHA-256; beta
+    and the policy are there."""
+    components = _object(m, "components")
+    expected = {"termination": TERMINATION, "policy": POLICY, "initiation": INITIATION}
+    for name, entry in components.items():
+        if not isinstance(entry, dict):
+            raise TypeError(f"component {name!r} is a JSON {type(entry).__name__}, not an object")
+        if expected.get(name) != entry.get("file"):
+            found = entry.get("file")
+            raise ValueError(f"component {name!r} names file {found!r}; a library has {expected}")
+        if not isinstance(entry.get("sha256"), str):
+            raise ValueError(f"component {name!r} has no sha256 string")
+    missing = sorted({"termination", "policy"} - set(components))
+    if missing:
+        raise ValueError(f"components lack {missing}")
+    return components

@@ -70,8 +70,8 @@ class TerminationConfig:
             raise ValueError(f"lr must be a finite number > 0; got {self.lr}")
         if self.positives not in ("end", "after"):
             raise ValueError(f"positives must be 'end' or 'after'; got {self.positives!r}")
-        if not 0.0 <= self.threshold <= 1.0:  # False for NaN too
-            raise ValueError(f"threshold is compared with beta, in [0, 1]; got {self.threshold}")
+        if not np.isfinite(self.threshold):  # above 1 never fires, below 0 always does
+            raise ValueError(f"threshold is compared with beta and must be finite; got {self.threshold}")
         if not (np.isfinite(self.min_effect) and self.min_effect >= 0):
             raise ValueError(f"min_effect is a share of a move, finite and >= 0; got {self.min_effect}")
 

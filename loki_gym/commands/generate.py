@@ -41,7 +41,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
         default=EPISODES_PER_TASK,
         help=f"episodes per task (default {EPISODES_PER_TASK})",
     )
-    options.add_seed(parser, "base seed of the episodes' resets (default 0)")
+    options.add_seed(parser, "base seed of the episodes' resets (default 0)", most=None)
     options.add_dataset(parser)
     parser.add_argument(
         "--force",

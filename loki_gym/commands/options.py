@@ -132,8 +132,10 @@ def add_dataset(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def add_seed(parser: argparse.ArgumentParser, helptext: str) -> None:
-    parser.add_argument("--seed", type=count(0, MAX_SEED), default=0, help=helptext)
+def add_seed(parser: argparse.ArgumentParser, helptext: str, most: int | None = MAX_SEED) -> None:
+    """`--seed`, bounded by `most` at parse time (None: the command's settings bound it, with
+    the other settings it depends on, before any work)."""
+    parser.add_argument("--seed", type=count(0, most), default=0, help=helptext)
 
 
 def add_quiet(parser: argparse.ArgumentParser) -> None:

@@ -27,7 +27,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
         default="out/run",
         help="output folder: new, empty or an earlier run's (default out/run)",
     )
-    options.add_seed(parser, "seeds the split, every model and the evaluation (default 0)")
+    options.add_seed(parser, "seeds the split, every model and the evaluation (default 0)", most=None)
     parser.add_argument(
         "--quick",
         action="store_true",

@@ -14,7 +14,6 @@ writes the policy (`policy/`, loadable without unpickling), the learning curve
 from __future__ import annotations
 
 import json
-import shutil
 import time
 from dataclasses import asdict
 from functools import partial
@@ -28,8 +27,8 @@ from loki_gym.high_level.config import TrainConfig
 from loki_gym.high_level.tasks import TaskSampler, split_tasks
 from loki_gym.players import MAX_SKILLS, fan_out, worker_pool
 from loki_gym.protocol import PROTOCOL
-from loki_gym.writing import claim, write_folder
-from skills.saving import SavedFileError, staging_path
+from loki_gym.writing import claim, scratch_beside, write_folder
+from skills.saving import SavedFileError
 
 #: What the output folder holds; `curve.json` (the results) marks it as one.
 MARKER = "curve.json"
@@ -101,10 +100,6 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
     model = _dqn(config, envs)
     curve: list[dict] = []
     started = time.perf_counter()
-    # The policy the evaluations read, beside `out` so that a killed run's copy is cleaned by
-    # the next write of `out`.
-    scratch = staging_path(out)
-    scratch.mkdir()
 
     def score(episodes: int) -> dict:
         HighLevelPolicy.from_dqn(model, library, train_tasks).save(scratch / "policy")
@@ -139,18 +134,13 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
                 self.rollout_started += took  # not the rollout's
             return True
 
-    try:
-        with worker_pool() as pool:
-            curve.append(
-                {"skill_steps": 0, "low_level_steps": 0, "seconds": 0.0} | score(config.eval_episodes)
-            )
-            seconds_in["evaluation"] += time.perf_counter() - started
-            model.learn(config.skill_steps, callback=Evaluate(), progress_bar=progress)
-            envs.close()
-            seconds = time.perf_counter() - started
-            final = score(config.final_eval_episodes)
-    finally:
-        shutil.rmtree(scratch, ignore_errors=True)
+    with worker_pool() as pool, scratch_beside(out) as scratch:  # scratch: the policy evaluations read
+        curve.append({"skill_steps": 0, "low_level_steps": 0, "seconds": 0.0} | score(config.eval_episodes))
+        seconds_in["evaluation"] += time.perf_counter() - started
+        model.learn(config.skill_steps, callback=Evaluate(), progress_bar=progress)
+        envs.close()
+        seconds = time.perf_counter() - started
+        final = score(config.final_eval_episodes)
     policy = HighLevelPolicy.from_dqn(model, library, train_tasks, config=asdict(config))
     result = {
         "config": asdict(config),
