@@ -21,6 +21,7 @@ import os
 import signal
 import socket
 import threading
+import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -74,8 +75,11 @@ class LocalPool(ProcessPoolExecutor):
 def _lost_worker(processes: dict) -> str:
     """The worker of `processes` (pid -> process) that was lost, as "worker process PID
     (SIGNAL)": the one that did not end by the SIGTERM the pool sends the others."""
+    deadline = time.monotonic() + 2
     for process in processes.values():  # the pool ends the others as it breaks
-        process.join(timeout=2)
+        process.join(timeout=max(0.0, deadline - time.monotonic()))
+    while any(p.exitcode is None for p in processes.values()) and time.monotonic() < deadline:
+        time.sleep(0.05)  # the pool's thread reaped it and has yet to record its exit code
     ended = {pid: p.exitcode for pid, p in processes.items() if p.exitcode}
     lost = [pid for pid, code in ended.items() if code != -signal.SIGTERM] or list(ended)
     if not lost:
