@@ -24,12 +24,12 @@ from loki_gym.defaults import DEFAULT_DATASET_ID, TEST_FRACTION
 from loki_gym.kitchen import ENV_ID, KITCHEN_ACTIONS, OBJECT_POSITIONS
 from loki_gym.kitchen_naming import kitchen_segment_name
 from loki_gym.recipe import KITCHEN, Recipe, recipe_for
-from loki_gym.writing import claim, write_folder
+from loki_gym.writing import claim, package_version, write_folder
 from skills import library as library_format
 from skills import references as references_format
 from skills.discovery import Segmentation, SkillDiscovery
 from skills.hierarchy_training import fit_hierarchy
-from skills.library import SkillLibrary, package_version
+from skills.library import SkillLibrary
 from skills.naming import name_skills
 from skills.references import PolicyReferences
 from skills.saving import SavedFileError, check_file, read_arrays, read_json, sha256
@@ -198,6 +198,7 @@ def make_library(
         action_positions=KITCHEN_ACTIONS,
         initiation=parts.initiation,
         effects=parts.effects,
+        written_by=package_version(),
         metadata={
             "dataset_id": config.dataset_id,
             "seed": config.seed,

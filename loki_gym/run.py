@@ -42,8 +42,7 @@ from loki_gym.data.load import (
 from loki_gym.defaults import DEFAULT_DATASET_ID, DEFAULT_TASKS, QUICK_DATASET_ID
 from loki_gym.kitchen import EPISODE_STEPS, SUBTASKS
 from loki_gym.protocol import PROTOCOL
-from loki_gym.writing import check_writable, exclusive, staged_file
-from skills.library import package_version
+from loki_gym.writing import check_writable, exclusive, package_version, staged_file
 from skills.saving import SavedFileError, read_json, sha256, target_path
 
 #: The paper's figures (Table I and section IV) for the report.

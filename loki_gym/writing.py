@@ -4,7 +4,8 @@ The toolkit writes a folder beside its target and renames it into place (`skills
 the commands add what a shared machine needs: a lock beside the target that refuses a second
 writer at once (`exclusive`), clean-up of what a killed writer left (`recover`), a free-space
 check before long work (`claim`), an atomic exchange of an old folder with the new one
-(`exchange`), and a guard that never replaces the working directory or the home folder.
+(`exchange`), a guard that never replaces what the project did not write, and the stamp
+every output carries (`package_version`).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import os
 import shutil
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from skills.saving import (
@@ -32,6 +34,14 @@ from skills.saving import (
 #: Free space a write must find before it starts (the kitchen's largest output is ~10 MB).
 MIN_FREE_BYTES = 64 * 2**20
 _held_locks: set[Path] = set()
+
+
+def package_version() -> str:
+    """The writer's stamp every output carries ("loki-gym X.Y.Z")."""
+    try:
+        return f"loki-gym {version('loki-gym')}"
+    except PackageNotFoundError:
+        return "loki-gym (not installed)"
 
 
 #: System folders that a write never replaces, nor anything inside them.

@@ -132,11 +132,11 @@ class TransitionScaler:
 class ActionPositions:
     """Actions that move position targets: the env sets target = obs[dims] + scale * action.
 
-    Position-controlled robots commanded by increments (the kitchen's joint-velocity actions)
-    have this form. Knowing it lets an action-chunking policy predict each chunk as targets
-    relative to the chunk's first state, which can be ensembled over time as absolute targets
-    (`skills.policy.ChunkedActor`) instead of as increments that assume the arm went where an
-    older prediction meant it to.
+    Position-controlled robots commanded by increments (joint-velocity actions integrated
+    into position targets) have this form. Knowing it lets an action-chunking policy predict
+    each chunk as targets relative to the chunk's first state, which can be ensembled over
+    time as absolute targets (`skills.policy.ChunkedActor`) instead of as increments that
+    assume the arm went where an older prediction meant it to.
     """
 
     dims: tuple[int, ...]

@@ -30,8 +30,8 @@ from skills.features import ActionPositions
 #: How typical a start is: its mean distance to this many other starts of its skill (fewer
 #: when the skill has fewer).
 GOAL_NEIGHBOURS = 10
-#: The most starts a saved set may hold (one per demonstrated segment: a kitchen library
-#: has several hundred), so that a tampered file cannot make loading search for ever.
+#: The most starts a saved set may hold (one per demonstrated segment), so that a tampered
+#: file cannot make loading search for ever.
 MAX_SAVED_STARTS = 100_000
 
 
@@ -46,7 +46,7 @@ class InitiationSets:
     n_skills: int
     usable: np.ndarray | None = None
     """(n,) whether an approach may head for the row (None: every row). Rows a skill was
-    found not to work from (`loki_gym.verify`) stay in the set for `distance` and count
+    found not to work from (by a verification in the simulator) stay in the set for `distance` and count
     towards how typical the others are."""
     contexts: np.ndarray | None = None
     """(n,) the skill that ran before each start in its demonstration, -1 at a trajectory's

@@ -27,7 +27,6 @@ import json
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 import numpy as np
@@ -90,13 +89,6 @@ class LibraryError(SavedFileError):
     """A skill-library folder that cannot be used; the message names the file."""
 
 
-def package_version() -> str:
-    try:
-        return f"loki-gym {version('loki-gym')}"
-    except PackageNotFoundError:
-        return "loki-gym (not installed)"
-
-
 @dataclass
 class SkillLibrary:
     """Discovered skills, their termination function and low-level policy."""
@@ -120,6 +112,8 @@ class SkillLibrary:
     effects: np.ndarray | None = None
     """(K, d) how far skill k moves each normalised state dimension it moves, on average over
     its training segments (0 for the rest); None: unknown, beta alone ends skills."""
+    written_by: str = "unnamed"
+    """The application and version that made the library, stamped into its manifest."""
 
     @property
     def n_skills(self) -> int:
@@ -250,7 +244,7 @@ class SkillLibrary:
     def _manifest(self, components: dict) -> dict:
         return {
             "format_version": FORMAT_VERSION,
-            "written_by": package_version(),
+            "written_by": self.written_by,
             "env_id": self.env_id,
             "tasks": list(self.tasks),
             "skills": [{"id": i, "name": n} for i, n in enumerate(self.skill_names)],
@@ -273,9 +267,8 @@ class SkillLibrary:
         found = m.get("format_version")
         if found != FORMAT_VERSION:
             raise LibraryError(
-                f"{manifest_path}: format version {found!r}; this loki-gym reads version {FORMAT_VERSION}: "
-                "remake the library with `loki discover`, or use the loki-gym that wrote it "
-                f"({m.get('written_by', 'unknown')})"
+                f"{manifest_path}: format version {found!r}, but version {FORMAT_VERSION} is read here: "
+                f"remake the library, or read it with what wrote it ({m.get('written_by', 'unknown')})"
             )
         try:
             library = cls._from_manifest(m, root)
@@ -334,6 +327,7 @@ class SkillLibrary:
             action_positions=action_positions,
             initiation=initiation,
             effects=effects,
+            written_by=str(m.get("written_by", "unknown")),
         )
 
 

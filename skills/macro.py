@@ -237,9 +237,8 @@ def change_points(signal: np.ndarray, penalty: float, min_size: int) -> list[int
     """Pelt (RBF cost) change points of a 1-D signal, as segment starts (0 and len excluded).
 
     ruptures' C Pelt for kernel costs (`KernelCPD`), with `Pelt(model="rbf")`'s bandwidth
-    (1 / the median squared distance between steps): on kitchen entropies about 100 times
-    faster than the pure-Python `Pelt`, whose only other difference is that it clips the
-    scaled distances to [0.01, 100]."""
+    (1 / the median squared distance between steps): much faster than the pure-Python
+    `Pelt`, whose only other difference is that it clips the scaled distances to [0.01, 100]."""
     x = np.asarray(signal, dtype=float).reshape(-1, 1)
     if len(x) < 2 * min_size:
         return []

@@ -1,15 +1,13 @@
 """Independent trainings side by side: `fit_all`.
 
 Stage 3 trains beta and several policies that share their data and nothing else. A small
-MLP's training step does not keep two cores busy (a kitchen-sized LOKI-O epoch takes 2.5 s
-with two torch threads, 2.6 s with one): on a 2-core machine four such trainings side by
-side, one thread each, finish 1.45x sooner than one after the other
-(`benchmarks/parallel_fits.py`, worker start-up included). With `n_jobs` > 1 the fits run in joblib's worker
+MLP's training step does not keep two cores busy, so such trainings side by side, one
+thread each, finish sooner than one after the other (`benchmarks/parallel_fits.py` measures
+it, worker start-up included). With `n_jobs` > 1 the fits run in joblib's worker
 processes, each with its share of the cores as torch threads; every fit seeds itself, so
 the result does not depend on where it ran. `n_jobs=-1` starts every fit at once, sharing
-the cores: three equal fits on two cores then end together, 1.22x sooner than two at a
-time, which leaves one core idle while the third runs (`benchmarks/parallel_fits.py
---fits 3 --epochs 6`).
+the cores: three equal fits on two cores then end together, sooner than two at a time,
+which leaves one core idle while the third runs (`benchmarks/parallel_fits.py --fits 3`).
 """
 
 from __future__ import annotations

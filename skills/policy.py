@@ -400,8 +400,8 @@ class ConditionedPolicy(BaseEstimator):
         torch.manual_seed(seed)
         rng = np.random.default_rng(seed)
         net = GaussianPolicyNet(st.shape[1], ct.shape[1], at.shape[-1], self.config).to(st.device)
-        # fused: the update of every weight in one kernel (on the kitchen's policy a tenth
-        # less time a minibatch than the default's per-tensor loop; the same update)
+        # fused: the update of every weight in one kernel (less time a minibatch than the
+        # default's per-tensor loop; the same update)
         opt = torch.optim.AdamW(
             net.parameters(), lr=self.config.lr, weight_decay=self.config.weight_decay, fused=True
         )

@@ -71,9 +71,7 @@ class PolicyReferences:
     def paper_library(self, library):
         """`library` with the paper's policy in place of its own (same skills, beta, starts)."""
         if self.paper_policy is None:
-            raise SavedFileError(
-                "these references hold no paper's policy (`loki run` does not train it; `loki discover` does)"
-            )
+            raise SavedFileError("these references hold no paper's policy (they were made without it)")
         return dataclasses.replace(library, policy=self.paper_policy)
 
     def save(self, path: str | os.PathLike) -> Path:

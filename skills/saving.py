@@ -6,8 +6,7 @@ values) plus a file of tensors (`torch.save` of a flat dict of tensors, read bac
 `allow_pickle=False`). Every file's SHA-256 is kept in the JSON entry and checked on load.
 A folder is built beside its target and renamed into place whole (`write_folder`), and
 never replaces anything that is not a folder of the same kind. (Locks against a second
-writer, clean-up after a killed one and disk-space checks are the application's:
-`loki_gym.writing`.)
+writer, clean-up after a killed one and disk-space checks are the application's.)
 """
 
 from __future__ import annotations
@@ -34,7 +33,7 @@ class SavedFileError(ValueError):
     """A saved file or folder that cannot be used; the message names the file."""
 
 
-#: The largest file a saved folder may hold (a kitchen library's largest is a few MB):
+#: The largest file a saved folder may hold (a library's largest is a few MB):
 #: a bigger one is refused by its size, before it is hashed or read.
 MAX_FILE_BYTES = 256 * 2**20
 

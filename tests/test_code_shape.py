@@ -4,6 +4,7 @@ in the toolkit and the Gymnasium side."""
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -72,3 +73,14 @@ def test_the_house_has_no_import_loop_hidden_or_not_and_the_toolkit_no_kitchen()
     for module in sorted(graph):
         if module not in state:
             walk(module, [module])
+
+
+def test_the_toolkit_never_names_the_application():
+    """skills/ is arrays in, arrays out: its writer's stamp and its messages come from its caller."""
+    named = [
+        f"{path.relative_to(ROOT)}:{number}"
+        for path in sorted((ROOT / "skills").glob("*.py"))
+        for number, line in enumerate(path.read_text().splitlines(), 1)
+        if re.search(r"loki[-_]gym|`loki |kitchen", line, re.IGNORECASE)
+    ]
+    assert not named, named

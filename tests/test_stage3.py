@@ -114,6 +114,7 @@ def _library(tmp_path):
         termination=parts.termination,
         policy=parts.policy,
         metadata={"note": "test"},
+        written_by="an-app 1.0",
     )
     library.save(tmp_path / "lib")
     references = PolicyReferences(parts.tasks, emb, parts.embedding_policy, parts.flat_bc)
@@ -124,6 +125,7 @@ def _library(tmp_path):
 def test_library_round_trip_gives_identical_actions(tmp_path):
     library, obs = _library(tmp_path)
     loaded = SkillLibrary.load(tmp_path / "lib")
+    assert loaded.written_by == "an-app 1.0"  # the caller's stamp, kept by a re-save
     refs, refs_loaded = (PolicyReferences.load(tmp_path / "refs") for _ in range(2))
     for o in obs[0][:5]:
         for k in (0, 1):
@@ -162,7 +164,7 @@ def test_library_errors_name_the_file(tmp_path):
             SkillLibrary.load(lib)
         (lib / "manifest.json").write_text(json.dumps(manifest))
 
-    broken(lambda m: m.update(format_version=99), r"manifest.json: format version 99; this loki-gym reads")
+    broken(lambda m: m.update(format_version=99), r"manifest.json: format version 99, but version \d+ is")
     broken(lambda m: m.update(format_version=0), r"format version 0")
     broken(lambda m: m["components"]["termination"]["config"].update(later=1), r"has no settings \['later'\]")
     broken(lambda m: m.update(format_version=-1), r"format version -1")
