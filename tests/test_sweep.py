@@ -130,7 +130,7 @@ def datasets(minari_root: Path, good_id: str) -> None:
     for name in ("bad-space", "success-no", "wild-actions"):
         content = json.loads(meta(name).read_text()) | {"dataset_id": f"loki/{name}-v0"}
         if name == "bad-space":
-            content["observation_space"] = "not a space"
+            content["observation_space"] = 5  # not a serialised space at all
         meta(name).write_text(json.dumps(content))
     meta("list-metadata").write_text("[1, 2]")
     with h5py.File(minari_root / "loki" / "success-no-v0" / "data" / "main_data.hdf5", "r+") as f:
@@ -253,7 +253,7 @@ def cases(world: Path) -> dict[str, tuple[list[str], int, str]]:
         "a bad observation_space": (
             ["discover", "--dataset-id", "loki/bad-space-v0", "--out", out],
             1,
-            "cannot be read",
+            "has observation_space 5, expected a str",
         ),
         "success 'no'": (
             ["discover", "--dataset-id", "loki/success-no-v0", "--out", out],
