@@ -26,6 +26,7 @@ from skills.saving import (
     beside,
     build_beside,
     check_kind,
+    refuse_link,
     staging_path,
     swap_in,
     target_path,
@@ -95,9 +96,9 @@ def _never_replaced(out: Path) -> str:
         return "the working directory or a parent of it"
     if out == Path.home().resolve():
         return "the home folder"
-    for tree in SYSTEM_TREES:
-        if _under(out, tree):
-            return f"the system folder {tree} or inside it"
+    tree = _system_tree(out)
+    if tree:
+        return f"the system folder {tree} or inside it"
     if any(out == _real(folder) for folder in SYSTEM_FOLDERS):
         return "a system folder"
     return ""
@@ -125,8 +126,9 @@ def _real(folder: str) -> Path:
     return Path(folder).resolve()
 
 
-def _under(out: Path, tree: str) -> bool:
-    return out.is_relative_to(_real(tree)) or out.is_relative_to(tree)
+def _system_tree(path: Path) -> str:
+    """The system tree (`SYSTEM_TREES`) `path` is or lies in, or ""."""
+    return next((t for t in SYSTEM_TREES if path.is_relative_to(_real(t)) or path.is_relative_to(t)), "")
 
 
 #: The longest sibling a write makes beside its target (`.NAME.staging-0123abcd`).
@@ -264,16 +266,10 @@ def check_file_writable(
     (it starts with `magic`, when given). Never a link, a folder or a file inside a system
     folder. Returns the path, its folders' links resolved."""
     out = target_path(out, error)
-    for tree in SYSTEM_TREES:
-        if _under(out.parent, tree):
-            raise error(
-                f"{out}: is inside the system folder {tree}, where nothing is written; give another path"
-            )
-    if out.is_symlink():
-        raise error(
-            f"{out}: is a symbolic link (to {os.readlink(out)}); a write never replaces a link or what it "
-            "points at; give the real path, or remove the link"
-        )
+    tree = _system_tree(out.parent)
+    if tree:
+        raise error(f"{out}: is inside the system folder {tree}, where nothing is written; give another path")
+    refuse_link(out, error)
     if out.is_dir():
         raise error(f"{out}: is a folder; give the path of a {kind} file")
     if out.exists() and magic is not None:

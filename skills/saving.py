@@ -156,35 +156,34 @@ def config_from(kind: type, values: dict, where: str, error: type[ValueError] = 
             "was this written by a newer version?"
         )
     for name, value in values.items():
-        expected = _saved_type(known[name].default)
-        if expected is not None and not _is_saved(value, expected):
-            raise error(f"{where}: {name} must be {expected}, got {value!r}")
+        wrong = _saved_type_error(known[name].default, value)
+        if wrong:
+            raise error(f"{where}: {name} must be {wrong}, got {value!r}")
     try:
         return kind(**values)
     except (TypeError, ValueError) as problem:
         raise error(f"{where}: {problem}") from None
 
 
-def _saved_type(default) -> str | None:
-    if isinstance(default, bool):
-        return "true or false"
-    if isinstance(default, int):
-        return "an integer"
-    if isinstance(default, float):
-        return "a finite number"
-    if isinstance(default, str):
-        return "a string"
-    return None
+def _is_number(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and bool(np.isfinite(value))
 
 
-def _is_saved(value, expected: str) -> bool:
-    if expected == "true or false":
-        return isinstance(value, bool)
-    if expected == "an integer":
-        return isinstance(value, int) and not isinstance(value, bool)
-    if expected == "a finite number":
-        return isinstance(value, int | float) and not isinstance(value, bool) and bool(np.isfinite(value))
-    return isinstance(value, str)
+#: A saved setting's type, from its field's default (bool before int: a bool is an int).
+_SAVED_TYPES = (
+    (bool, "true or false", lambda v: isinstance(v, bool)),
+    (int, "an integer", lambda v: isinstance(v, int) and not isinstance(v, bool)),
+    (float, "a finite number", _is_number),
+    (str, "a string", lambda v: isinstance(v, str)),
+)
+
+
+def _saved_type_error(default, value) -> str:
+    """What `value` should be, if it is not of its field's `default`'s type; else ""."""
+    for kind, described, matches in _SAVED_TYPES:
+        if isinstance(default, kind):
+            return "" if matches(value) else described
+    return ""
 
 
 #: The hidden siblings a write makes beside its target (`beside`): lock, staging, old copy.
@@ -215,6 +214,15 @@ def target_path(out: str | os.PathLike, error: type[ValueError] = SavedFileError
         ) from None
 
 
+def refuse_link(out: Path, error: type[ValueError] = SavedFileError) -> None:
+    """Raise if `out` is a symbolic link: a write never replaces a link or what it points at."""
+    if out.is_symlink():
+        raise error(
+            f"{out}: is a symbolic link (to {os.readlink(out)}); a write never replaces a link or what it "
+            "points at; give the real path, or remove the link"
+        )
+
+
 def check_kind(
     out: Path,
     marker: str,
@@ -227,11 +235,7 @@ def check_kind(
     `marker`, nothing outside `contents` when given, and passes `is_own` when given):
     anything else there is the user's. A link is never followed, so never replaced."""
     out = target_path(out, error)
-    if out.is_symlink():
-        raise error(
-            f"{out}: is a symbolic link (to {os.readlink(out)}); a write never replaces a link or what it "
-            "points at; give the real path, or remove the link"
-        )
+    refuse_link(out, error)
     if not out.exists():
         return
     if not out.is_dir():
