@@ -3,13 +3,14 @@
     python benchmarks/data_styles.py [--styles rest direct] [--seeds 0 1 2] [--episodes 10]
         [--orders 20] [--out out/data_styles] [--libraries out/data_styles/libraries]
 
-For every hand-over style and training seed, `loki discover`'s pipeline (stages 1-3, the
-kitchen recipe for the style, `loki_gym.recipe.recipe_for`) is fitted on the style's
-dataset (`STYLE_DATASETS`: the main job's for "rest", `loki/kitchen-direct-v1` for
-"direct"; either is generated if missing), and the library is scored as `skill_env_success.py`, `handovers.py`
-and `random_orders.py` do: canonical playback of the three tasks, hand-over cells at or
-above 90% and the random unseen orders' mean, judged strictly, `--episodes` episodes a
-cell and an order (twice as many a task for canonical playback), on the evaluation seeds.
+For every recording style (`loki_gym.recording_styles`) and training seed, `loki discover`'s
+pipeline (stages 1-3, the kitchen recipe set for the style by `discover`) is fitted on the
+style's dataset (`RecordingStyle.dataset_id`: the main job's for "rest",
+`loki/kitchen-direct-v1` for "direct"; generated if missing), and the library is scored as
+`skill_env_success.py`, `handovers.py` and `random_orders.py` do: canonical playback of the
+three tasks, hand-over cells at or above 90% and the random unseen orders' mean, judged
+strictly, `--episodes` episodes a cell and an order (twice as many a task for canonical
+playback), on the evaluation seeds.
 Prints a row per fit and the spread over seeds per style; writes `data_styles.json` to
 `--out`. Each fit's row is kept beside its library, and a run started again with the same
 settings, recipe and dataset takes the rows already there; a library folder that already
@@ -34,16 +35,15 @@ def main() -> None:
     from loki_gym.composition import handover_matrix, random_orders
     from loki_gym.data.generate import generate, style_config
     from loki_gym.data.load import DatasetError, open_dataset
-    from loki_gym.defaults import HANDOVER_STYLES, STYLE_DATASETS
     from loki_gym.kitchen_discovery import DiscoverConfig, discover
     from loki_gym.players import worker_pool
-    from loki_gym.recipe import recipe_for
-    from skills.library import SkillLibrary
+    from loki_gym.recipe import KITCHEN
+    from loki_gym.recording_styles import STYLES
 
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--styles", nargs="+", choices=HANDOVER_STYLES, default=list(HANDOVER_STYLES))
+    parser.add_argument("--styles", nargs="+", choices=list(STYLES), default=list(STYLES))
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds")
     parser.add_argument("--episodes", type=int, default=10, help="episodes per hand-over cell and per order")
     parser.add_argument("--orders", type=int, default=20, help="random unseen orders")
@@ -56,18 +56,14 @@ def main() -> None:
     rows = []
     with worker_pool() as pool:
         for style in args.styles:
-            dataset_id = STYLE_DATASETS[style]
+            dataset_id = STYLES[style].dataset_id
             try:
                 open_dataset(dataset_id)
             except DatasetError:
-                generate(style_config(style))
-            recipe = recipe_for(style)
-            settings = {
-                "dataset_id": dataset_id,
-                "episodes": args.episodes,
-                "orders": args.orders,
-                "recipe": recipe.to_dict(),
-            }
+                generate(style_config(STYLES[style]))
+            recipe = KITCHEN.for_style(STYLES[style]).to_dict()  # what `discover` records
+            settings = {"dataset_id": dataset_id, "episodes": args.episodes, "orders": args.orders}
+            settings["recipe"] = recipe
             for seed in args.seeds:
                 folder = libraries / f"{style}_s{seed}"
                 row_file = folder.with_name(f"{folder.name}.json")
@@ -76,12 +72,10 @@ def main() -> None:
                     print(f"{style}, seed {seed}: measured before ({row_file})", flush=True)
                     continue
                 t = time.perf_counter()
-                if _fitted(folder, dataset_id, seed, recipe.to_dict()):
-                    library = SkillLibrary.load(folder / "library")
-                else:
-                    config = DiscoverConfig(dataset_id=dataset_id, seed=seed)
+                config = DiscoverConfig(dataset_id=dataset_id, seed=seed)
+                if (library := _fitted(folder, config, recipe)) is None:
                     # the library alone: the reference policies are `stage3_scores.py`'s
-                    _, _, library = discover(config, folder, False, recipe, force=True, references=())
+                    _, _, library = discover(config, folder, False, force=True, references=())
                 fit = time.perf_counter() - t
                 played = evaluate.closed_loop(library, 2 * args.episodes, pool=pool)
                 canonical = {name: row["all"] for name, row in played["rows"].items()}
@@ -120,16 +114,18 @@ def main() -> None:
     print(f"wrote {path} (the rows took {seconds:.0f} s)")
 
 
-def _fitted(folder: Path, dataset_id: str, seed: int, recipe: dict) -> bool:
-    """Whether `folder` holds a discovery of `dataset_id` with `seed` and `recipe`."""
-    from skills.saving import read_json
+def _fitted(folder: Path, config, recipe: dict):
+    """The library of the discovery `folder` holds if it was made with `config` and `recipe`
+    and its files are as written, else None."""
+    from loki_gym.kitchen_discovery import DiscoveryOutput
+    from skills.saving import SavedFileError
 
-    made = folder / "discovery.json"
-    if not made.is_file() or not (folder / "library" / "manifest.json").is_file():
-        return False
-    found = read_json(made)
-    same = (found.get("dataset_id"), found.get("seed"), found.get("recipe"))
-    return same == (dataset_id, seed, recipe)
+    try:
+        output = DiscoveryOutput.open(folder, config.dataset_id)
+        made = (output.manifest.get("seed"), output.manifest.get("recipe"))
+        return output.verified() if made == (config.seed, recipe) else None
+    except SavedFileError:
+        return None
 
 
 def describe(row: dict) -> str:

@@ -20,10 +20,10 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine  # noqa: E402
 
-from loki_gym.defaults import HANDOVER_STYLES
 from loki_gym.experts.task import DemoConfig, check_feasible, run_episode
 from loki_gym.kitchen import SUBTASKS, make_kitchen, parse_task, task_label
 from loki_gym.protocol import PROTOCOL  # noqa: E402
+from loki_gym.recording_styles import STYLES
 
 TASKS = [
     "MKSH",
@@ -72,7 +72,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument(
         "--handover",
-        choices=HANDOVER_STYLES,
+        choices=list(STYLES),
         default="rest",
         help="how the experts go from one subtask to the next",
     )

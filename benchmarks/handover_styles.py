@@ -24,12 +24,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine, write_record  # noqa: E402
 
-from loki_gym.data.generate import HANDOVER  # noqa: E402
 from loki_gym.data.load import load_trajectories, load_truth, open_dataset  # noqa: E402
-from loki_gym.defaults import DEFAULT_DATASET_ID  # noqa: E402
 from loki_gym.experts.base import start_posture_distance  # noqa: E402
+from loki_gym.recording_styles import METADATA_KEY, STYLES  # noqa: E402
 
-DIRECT_DATASET_ID = "loki/kitchen-direct-v1"
+STYLE_DATASETS = [s.dataset_id for s in STYLES.values()]
 #: A hand-over passes through the start posture when every arm joint comes this near it.
 AT_REST = 0.25
 
@@ -58,7 +57,7 @@ def measure(dataset_id: str) -> dict:
     metadata = open_dataset(dataset_id).storage.metadata
     return {
         "dataset_id": dataset_id,
-        "handover": metadata.get(HANDOVER, "not recorded"),
+        "handover": metadata.get(METADATA_KEY, "not recorded"),
         "episodes": len(trajectories),
         "steps_per_episode": float(np.median([len(t) for t in trajectories])),
         "handovers": len(nearest),
@@ -73,9 +72,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument(
-        "--dataset-id", action="append", help=f"default: {DEFAULT_DATASET_ID} and {DIRECT_DATASET_ID}"
-    )
+    parser.add_argument("--dataset-id", action="append", help=f"default: {', '.join(STYLE_DATASETS)}")
     parser.add_argument(
         "--record", type=int, default=0, metavar="N", help="rerun recordings of the first N episodes"
     )
@@ -84,7 +81,7 @@ def main() -> None:
     if args.record and args.out is None:
         parser.error("--record needs --out")
     start = time.perf_counter()
-    rows = [measure(d) for d in args.dataset_id or [DEFAULT_DATASET_ID, DIRECT_DATASET_ID]]
+    rows = [measure(d) for d in args.dataset_id or STYLE_DATASETS]
     print(f"machine: {machine()}")
     print(
         f"{'dataset':28s} {'handover':9s} {'episodes':>8s} {'steps':>6s}  through the start posture"

@@ -341,7 +341,7 @@ def data_styles(record: dict) -> str:
         "The same pipeline on demonstrations that go back to the kitchen's start posture after "
         "every subtask (`rest`, the main job's data) and on demonstrations recorded straight on, "
         "as people record (`direct`: `loki generate --handover direct --episodes 100 --dataset-id "
-        "loki/kitchen-direct-v1`), each with the kitchen recipe for its style (`recipe_for`), for "
+        "loki/kitchen-direct-v1`), each with the kitchen recipe for its style (`Recipe.for_style`), for "
         f"several training seeds; canonical playback {2 * r['episodes']} episodes a task, every "
         f"hand-over and {r['orders']} random unseen orders {r['episodes']} episodes each, judged "
         f"strictly. {provenance(record)}",

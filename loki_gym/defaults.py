@@ -19,14 +19,6 @@ PERTURB_START = 8
 PERTURB_ACTIONS = 0.1
 #: Noise on the experts' own actions (recorded as they are).
 EXPERT_ACTION_NOISE = 0.02
-#: How one subtask hands over to the next in a demonstration: back through the kitchen's
-#: start posture, or straight on to the next object (as people record).
-HANDOVER_STYLES = ("rest", "direct")
-#: Demonstrations recorded straight on (`loki generate --handover direct`), 100 a task.
-DIRECT_DATASET_ID = "loki/kitchen-direct-v1"
-DIRECT_EPISODES_PER_TASK = 100
-#: The dataset of each hand-over style the benchmarks compare.
-STYLE_DATASETS = {"rest": DEFAULT_DATASET_ID, "direct": DIRECT_DATASET_ID}
 #: Low-level steps of an episode (the kitchen's own limit is 280; four subtasks need more).
 EPISODE_STEPS = 800
 #: Share of each task's episodes `loki discover` and `loki run` hold out for evaluation.

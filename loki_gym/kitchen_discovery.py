@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from loki_gym.checks import check_counts
-from loki_gym.data.load import Trajectory, check_dataset_id, load_trajectories, recorded_handover
+from loki_gym.data.load import Trajectory, check_dataset_id, load_trajectories, recorded_style
 from loki_gym.defaults import DEFAULT_DATASET_ID, TEST_FRACTION
 from loki_gym.kitchen import ENV_ID, KITCHEN_ACTIONS, OBJECT_POSITIONS
 from loki_gym.kitchen_naming import kitchen_segment_name
-from loki_gym.recipe import KITCHEN, Recipe, recipe_for
+from loki_gym.recipe import KITCHEN, Recipe
 from loki_gym.writing import claim, package_version, write_folder
 from skills import library as library_format
 from skills import references as references_format
@@ -111,8 +111,9 @@ def discover(
     force: bool = False,
     references: Collection[str] = REFERENCE_POLICIES,
 ) -> tuple[SkillDiscovery, dict, SkillLibrary]:
-    """Stages 1-3 on the training split with `recipe` (default: the kitchen recipe for how the
-    dataset was recorded, `recipe_for(recorded_handover(...))`; `discovery`, if given,
+    """Stages 1-3 on the training split with `recipe` (default: the kitchen recipe) set for
+    the dataset's recording style (`Recipe.for_style`, the style its metadata names; the
+    recipe used is kept in `discovery.json`); `discovery`, if given,
     replaces its stages 1 and 2, for ablations; stage 3's trainings run `n_jobs` at a time,
     default one per core); writes a discovery output folder to `out`:
 
@@ -128,7 +129,7 @@ def discover(
     _reference_switches(references)  # a wrong name is refused before the training, too
     with claim(out, OUTPUT_MANIFEST, "discovery output", DiscoveryError, OUTPUT_FILES, force) as out:
         trajectories = load_trajectories(config.dataset_id)
-        recipe = recipe or recipe_for(recorded_handover(config.dataset_id))
+        recipe = (recipe or KITCHEN).for_style(recorded_style(config.dataset_id))
         train, test = split_episodes(trajectories, config.test_fraction, config.seed)
         train = at_most_per_task(train, config.train_per_task)
         model = discovery or recipe.discovery(config.seed, progress)
@@ -277,6 +278,14 @@ class DiscoveryOutput:
         """The path of one of `CHECKED_FILES`, after checking it against `discovery.json`."""
         check_file(self.root / name, self._recorded(name), DiscoveryError)
         return self.root / name
+
+    def verified(self) -> SkillLibrary:
+        """The library, after checking every file `discovery.json` keeps a SHA-256 of and
+        loading the references: what a stage that reuses this output relies on."""
+        for name in CHECKED_FILES:
+            self.checked(name)
+        self.references()
+        return self.library()
 
     def library(self) -> SkillLibrary:
         self.checked(LIBRARY_MANIFEST)

@@ -19,6 +19,7 @@ import json
 from dataclasses import asdict, dataclass, field
 
 from loki_gym.kitchen import OBJECT_POSITIONS, ROBOT_FEATURES, ROBOT_POSITIONS
+from loki_gym.recording_styles import RecordingStyle
 from skills.discovery import SkillDiscovery
 from skills.hierarchy_training import HierarchyConfig
 from skills.macro import EVQVAESegmenter
@@ -61,8 +62,8 @@ class Refinement:
     split_features: tuple[int, ...] = ROBOT_POSITIONS
     """Where the hand is decides where one skill hands over to the next."""
     handover: str = "rest"
-    """The main job's experts go back to the start posture after every subtask: skills hand
-    over there (`recipe_for` gives the rule for data recorded another way)."""
+    """Where one skill hands over to the next: set by the data's recording style
+    (`Recipe.for_style`)."""
     n_skills: int = 7
     """The paper's set-up: 3 shared + 4 task-specific."""
     phases_per_skill: int = 2
@@ -130,6 +131,12 @@ class Recipe:
         r = self.refinement
         return KMeansRefiner(n_skills=r.n_skills, phases_per_skill=r.phases_per_skill, random_state=seed)
 
+    def for_style(self, style: RecordingStyle) -> Recipe:
+        """This recipe with the rules for data recorded in `style` (`RecordingStyle.rules`)."""
+        refinement = dataclasses.replace(self.refinement, handover=style.rules.split_at)
+        policy = dataclasses.replace(self.policy, position_noise=style.rules.position_noise)
+        return dataclasses.replace(self, refinement=refinement, policy=policy)
+
     def hierarchy(self) -> HierarchyConfig:
         return HierarchyConfig(termination=self.termination, policy=self.policy)
 
@@ -140,42 +147,6 @@ class Recipe:
 #: The kitchen recipe (`loki run`, `loki discover`); each library's manifest keeps the recipe
 #: that made it.
 KITCHEN = Recipe()
-
-
-@dataclass(frozen=True)
-class StyleRules:
-    """What the kitchen recipe changes for one way of recording demonstrations."""
-
-    handover: str
-    """The refinement's hand-over rule: where the experts go back to the start posture,
-    skills hand over there; recorded straight on, where the next skill's approach begins."""
-    position_noise: float
-    """`BCConfig.position_noise`. Recorded straight on, a skill was shown starting from
-    wherever the one before left the arm, each context a narrow band of starts, and the
-    approach's goal is one of them: trained on arm positions moved by 3% of each joint's
-    spread (0.015 to 0.03 rad) with the targets kept, the policies of the training seed
-    that stalled on a hinge door after the light switch (canonical MKSH 80%) and of the one
-    that left the switch short next to a turned knob (random orders 80%) compose every
-    canonical task and 96.5-99.5% of random orders (docs/method.md); at 10% the microwave
-    policy holds still at the kitchen's start. On the rest-posture data the same 3% made
-    80.5% of random orders (seed 0; 100% without): the skills after the hinge cabinet."""
-
-
-#: The recipe's rules for each way of recording (`HANDOVER_STYLES`).
-STYLE_RULES = {
-    "rest": StyleRules(handover="rest", position_noise=0.0),
-    "direct": StyleRules(handover="approach", position_noise=0.03),
-}
-
-
-def recipe_for(handover: str, base: Recipe = KITCHEN) -> Recipe:
-    """`base` with the rules for demonstrations recorded with `handover` (`STYLE_RULES`)."""
-    if handover not in STYLE_RULES:
-        raise ValueError(f"hand-over style {handover!r} is not one of {sorted(STYLE_RULES)}")
-    rules = STYLE_RULES[handover]
-    refinement = dataclasses.replace(base.refinement, handover=rules.handover)
-    policy = dataclasses.replace(base.policy, position_noise=rules.position_noise)
-    return dataclasses.replace(base, refinement=refinement, policy=policy)
 
 
 #: A small run in minutes (`loki run --quick`): the same recipe, fewer epochs.

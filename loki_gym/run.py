@@ -253,12 +253,11 @@ def _demonstrations(stages: Stages, config: RunConfig, progress: bool) -> tuple[
 
 def _skill_library(stages: Stages, config: RunConfig, data: dict, discovery_dir: Path, progress: bool):
     """Stage 2: `loki discover` on the dataset (the library and its references)."""
-    from loki_gym.data.load import recorded_handover
-    from loki_gym.kitchen_discovery import CHECKED_FILES, DiscoveryOutput, discover
-    from loki_gym.recipe import KITCHEN, QUICK, recipe_for
+    from loki_gym.kitchen_discovery import DiscoveryOutput, discover
+    from loki_gym.recipe import KITCHEN, QUICK
 
     discover_config = config.discovery()
-    recipe = recipe_for(recorded_handover(discover_config.dataset_id), QUICK if config.quick else KITCHEN)
+    recipe = QUICK if config.quick else KITCHEN  # `discover` sets it for the data's style
 
     def build_library() -> dict:
         t = time.perf_counter()
@@ -275,9 +274,7 @@ def _skill_library(stages: Stages, config: RunConfig, data: dict, discovery_dir:
     def library_still_there(result: dict) -> bool:
         try:
             output = DiscoveryOutput.open(discovery_dir, config.dataset_id)
-            for name in CHECKED_FILES:
-                output.checked(name)
-            output.library(), output.references()
+            output.verified()
             return result.get("discovery") == sha256(output.root / "discovery.json")
         except SavedFileError:
             return False

@@ -113,23 +113,58 @@ def test_a_dart_dataset_replays_from_its_actions_and_trains_on_the_expert_labels
 
 
 def test_discovery_takes_the_hand_over_rule_from_how_the_data_was_recorded(dart_dataset, small_dataset):
-    from loki_gym.data.generate import style_config
-    from loki_gym.data.load import recorded_handover
-    from loki_gym.defaults import DIRECT_DATASET_ID
-    from loki_gym.recipe import KITCHEN, recipe_for
+    from loki_gym.data.generate import GenerateConfig, style_config
+    from loki_gym.data.load import recorded_style
+    from loki_gym.experts.task import DemoConfig
+    from loki_gym.recipe import KITCHEN
+    from loki_gym.recording_styles import DIRECT, REST, recording_style
 
-    assert recorded_handover(dart_dataset) == "direct" and recorded_handover(small_dataset) == "rest"
-    assert recipe_for("rest") == KITCHEN  # the main job's recipe is the kitchen recipe
-    assert recipe_for("direct").refinement.handover == "approach"
-    assert recipe_for("direct").policy.position_noise > 0
-    assert recipe_for("rest").policy.position_noise == 0
-    assert recipe_for("direct").stage1 == KITCHEN.stage1  # nothing else changes
-    direct = style_config("direct")
-    assert (direct.dataset_id, direct.demo.handover) == (DIRECT_DATASET_ID, "direct")
+    assert recorded_style(dart_dataset) is DIRECT and recorded_style(small_dataset) is REST
+    assert KITCHEN.for_style(REST) == KITCHEN  # the main job's recipe is the kitchen recipe
+    assert KITCHEN.for_style(DIRECT).refinement.handover == "approach"
+    assert KITCHEN.for_style(DIRECT).policy.position_noise > 0
+    assert KITCHEN.for_style(DIRECT).stage1 == KITCHEN.stage1  # nothing else changes
+    assert style_config(REST) == GenerateConfig()  # the main job's data
+    direct = style_config(DIRECT)
+    assert (direct.dataset_id, direct.demo.handover) == (DIRECT.dataset_id, "direct")
     with pytest.raises(ValueError, match=r"'sideways' is not one of \['direct', 'rest'\]"):
-        recipe_for("sideways")
+        recording_style("sideways")
     with pytest.raises(ValueError, match="'sideways' is not one of"):
-        style_config("sideways")
+        DemoConfig(handover="sideways")
+
+
+def test_a_new_recording_style_is_one_class_and_its_registration(monkeypatch):
+    """A toy style (hold the hand still after every subtask) reaches the experts, the
+    dataset's description and the recipe without another module knowing its name."""
+    from loki_gym.data.generate import GenerateConfig, describe
+    from loki_gym.experts.base import hold
+    from loki_gym.experts.task import DemoConfig, run_episode
+    from loki_gym.kitchen import make_kitchen
+    from loki_gym.recipe import KITCHEN
+    from loki_gym.recording_styles import STYLES, RecipeRules, RecordingStyle, register
+
+    class Linger(RecordingStyle):
+        def after_subtask(self, scene, motion, rng):
+            return hold(scene, 30, 1.0)
+
+    monkeypatch.setattr("loki_gym.recording_styles.STYLES", dict(STYLES))
+    rules = RecipeRules(split_at="approach", position_noise=0.01)
+    linger = register(Linger("linger", "loki/linger-v1", 2, "The hand lingers.", rules))
+    with pytest.raises(ValueError, match="registered already"):
+        register(linger)
+    demo = DemoConfig(handover="linger")
+    assert "The hand lingers." in describe(GenerateConfig(episodes=1, demo=demo))
+    assert KITCHEN.for_style(linger).policy.position_noise == 0.01
+    env = make_kitchen()
+    try:
+        lingered = run_episode(env, ["microwave"], 0, demo)
+        rested = run_episode(env, ["microwave"], 0, DemoConfig())
+    finally:
+        env.close()
+    assert lingered.success and len(lingered.actions) > 0
+    tail = np.asarray([o["observation"][:9] for o in lingered.observations[-20:]])
+    assert np.abs(np.diff(tail, axis=0)).max() < 0.02  # it held still at the end
+    assert len(lingered.actions) != len(rested.actions)
 
 
 def test_a_dataset_of_the_earlier_layout_is_read_as_it_was_written(dart_dataset):

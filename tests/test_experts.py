@@ -108,7 +108,8 @@ def test_direct_handovers_go_straight_on_without_the_start_posture(env):
 
 
 def test_a_handover_style_other_than_rest_or_direct_is_refused():
-    with pytest.raises(ValueError, match=r"handover must be one of \('rest', 'direct'\), got 'home'"):
+    refused = r"handover: recording style 'home' is not one of \['direct', 'rest'\]"
+    with pytest.raises(ValueError, match=refused):
         DemoConfig(handover="home")
 
 

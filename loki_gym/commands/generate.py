@@ -11,11 +11,11 @@ from loki_gym.defaults import (
     DEFAULT_TASKS,
     EPISODES_PER_TASK,
     EXPERT_ACTION_NOISE,
-    HANDOVER_STYLES,
     PERTURB_ACTIONS,
     PERTURB_START,
     TASK_CODES,
 )
+from loki_gym.recording_styles import STYLES
 
 HELP = "scripted demonstrations -> a Minari dataset (~5 min for the default 150)"
 
@@ -73,7 +73,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--handover",
-        choices=HANDOVER_STYLES,
+        choices=list(STYLES),
         default="rest",
         help="how one subtask hands over to the next: back to the start posture (rest, the default, "
         "what the shipped skills learn from) or straight on to the next object, as people record "

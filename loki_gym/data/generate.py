@@ -16,9 +16,9 @@ Each kept episode becomes one Minari episode with
   `actions` only with `perturb_actions` (DART), whose noise is on what was sent. The
   dataset's metadata names it (`action_labels`: "infos/expert_action"), and so does its
   description;
-- metadata `handover`: "rest" (the arm back at the kitchen's start posture after every
-  subtask) or "direct" (straight on to the next object, as people record), also in the
-  description.
+- metadata `handover`: the recording style's name (`loki_gym.recording_styles`: "rest",
+  the arm back at the kitchen's start posture after every subtask, or "direct", straight on
+  to the next object as people record), also in the description.
 Discovery reads only observations, the labels and the task label (`loki_gym.data.load`);
 the annotations are there for evaluation, through `loki_gym.data.truth`.
 """
@@ -49,7 +49,6 @@ from loki_gym.checks import check_counts
 from loki_gym.data.load import (
     ACTION_LABELS,
     EXPERT_ACTION,
-    HANDOVER,
     DatasetError,
     check_dataset_id,
     dataset_path,
@@ -58,25 +57,19 @@ from loki_gym.data.truth import completion_matrix
 from loki_gym.defaults import (
     DEFAULT_DATASET_ID,
     DEFAULT_TASKS,
-    DIRECT_EPISODES_PER_TASK,
     EPISODES_PER_TASK,
     PERTURB_ACTIONS,
     PERTURB_START,
-    STYLE_DATASETS,
 )
 from loki_gym.experts.task import EXPERTS_REVISION, DemoConfig, Episode, check_feasible, run_episode
 from loki_gym.kitchen import SUBTASKS, completed, make_kitchen, parse_task, qpos_from_observation, task_label
 from loki_gym.protocol import PROTOCOL
+from loki_gym.recording_styles import METADATA_KEY, RecordingStyle, recording_style
 from loki_gym.writing import claim, write_folder
 
 #: Seeds of task i, attempt j are `seed + SEED_STRIDE * i + j`; evaluation uses seeds from
 #: `PROTOCOL.seeds_from` on, so it never meets a demonstration's start.
 SEED_STRIDE = 1000
-HANDOVER_DESCRIPTIONS = {
-    "rest": "After every subtask the arm goes back to the kitchen's start posture (handover rest).",
-    "direct": "Each subtask goes straight on to the next, from where the last left the arm, with "
-    "random pauses and detours (handover direct).",
-}
 #: What a Minari dataset's folder holds (its marker) and what it is, for the write guards.
 DATASET_FOLDER = ("data", "Minari dataset")
 #: What a dataset folder this project wrote holds (Minari's own layout).
@@ -140,16 +133,11 @@ class GenerateConfig:
             ) from None
 
 
-def style_config(handover: str) -> GenerateConfig:
-    """How the dataset of a hand-over style (`STYLE_DATASETS`) is generated: the main job's
-    for "rest", `loki generate --handover direct --episodes 100 --dataset-id
-    loki/kitchen-direct-v1` for "direct"."""
-    if handover not in STYLE_DATASETS:
-        raise ValueError(f"hand-over style {handover!r} is not one of {sorted(STYLE_DATASETS)}")
-    if handover == "rest":
-        return GenerateConfig()
-    demo = DemoConfig(perturb_start=PERTURB_START, perturb_actions=PERTURB_ACTIONS, handover=handover)
-    return GenerateConfig(episodes=DIRECT_EPISODES_PER_TASK, dataset_id=STYLE_DATASETS[handover], demo=demo)
+def style_config(style: RecordingStyle) -> GenerateConfig:
+    """How the benchmarks' dataset of `style` is generated (`loki generate --handover NAME
+    --episodes N --dataset-id ID`; the "rest" one is the main job's)."""
+    demo = DemoConfig(perturb_start=PERTURB_START, perturb_actions=PERTURB_ACTIONS, handover=style.name)
+    return GenerateConfig(episodes=style.episodes_per_task, dataset_id=style.dataset_id, demo=demo)
 
 
 @dataclass
@@ -373,7 +361,7 @@ def _write_dataset(
                 [{"success": bool(ok)} for ok in successes], range(len(buffers))
             )
             dataset.storage.update_metadata(
-                {ACTION_LABELS: f"infos/{EXPERT_ACTION}", HANDOVER: config.demo.handover}
+                {ACTION_LABELS: f"infos/{EXPERT_ACTION}", METADATA_KEY: config.demo.handover}
             )
     finally:
         env.close()
@@ -392,7 +380,7 @@ def describe(config: GenerateConfig) -> str:
         f"{config.episodes} per task of {tasks}; "
         f"seed {config.seed}; perturb_start {demo.perturb_start}; action_noise {demo.action_noise}; "
         f"perturb_actions {demo.perturb_actions}. "
-        f"{HANDOVER_DESCRIPTIONS[demo.handover]} "
+        f"{recording_style(demo.handover).description} "
         "`actions` are the actions sent to the env; the expert's own action for each step (the "
         f"behaviour-cloning label) is in infos['{EXPERT_ACTION}'] (row t+1 for action t). "
         "Weak task label in each episode's options; "

@@ -27,15 +27,13 @@ import minari
 import numpy as np
 
 from loki_gym.data.truth import EpisodeTruth, completion_matrix, order_of_completion, truth_from_arrays
-from loki_gym.defaults import HANDOVER_STYLES
 from loki_gym.kitchen import KITCHEN_ACTIONS, OBS_DIM, TASK_CODES, parse_task, task_label
+from loki_gym.recording_styles import METADATA_KEY, STYLES, RecordingStyle
 
 KITCHEN_ENV_PREFIX = "FrankaKitchen"
 #: Dataset metadata naming where the behaviour-cloning labels are ("infos/<key>"), and the
 #: infos key `loki generate` keeps the expert's own actions under.
 ACTION_LABELS, EXPERT_ACTION = "action_labels", "expert_action"
-#: The metadata key naming how the experts handed one subtask over to the next.
-HANDOVER = "handover"
 #: The infos key of loki-gym's datasets written before `actions` were the actions taken.
 EARLIER_EXECUTED = "executed_action"
 ACTION_DIM = len(KITCHEN_ACTIONS.dims)
@@ -265,16 +263,16 @@ def labels_location(dataset: minari.MinariDataset) -> str | None:
     return where
 
 
-def recorded_handover(dataset_id: str) -> str:
-    """How `dataset_id`'s demonstrations hand one subtask over to the next, as its metadata
-    records it (`HANDOVER_STYLES`); "rest" for datasets that do not say (loki-gym's own
+def recorded_style(dataset_id: str) -> RecordingStyle:
+    """How `dataset_id`'s demonstrations were recorded, as its metadata says
+    (`loki_gym.recording_styles`); "rest" for datasets that do not say (loki-gym's own
     before the key existed went back to the start posture)."""
-    style = open_dataset(dataset_id).storage.metadata.get(HANDOVER, "rest")
-    if style not in HANDOVER_STYLES:
+    name = open_dataset(dataset_id).storage.metadata.get(METADATA_KEY, "rest")
+    if not isinstance(name, str) or name not in STYLES:
         raise DatasetError(
-            f"dataset {dataset_id!r}: metadata {HANDOVER} is {style!r}, not one of {list(HANDOVER_STYLES)}"
+            f"dataset {dataset_id!r}: metadata {METADATA_KEY} is {name!r}, not one of {sorted(STYLES)}"
         )
-    return style
+    return STYLES[name]
 
 
 def load_trajectories(

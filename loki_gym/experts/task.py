@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from loki_gym.checks import check_amounts, check_counts
-from loki_gym.defaults import EPISODE_STEPS, EXPERT_ACTION_NOISE, HANDOVER_STYLES
+from loki_gym.defaults import EPISODE_STEPS, EXPERT_ACTION_NOISE
 from loki_gym.experts import (
     bottom_burner,
     hinge_cabinet,
@@ -26,8 +26,9 @@ from loki_gym.experts import (
     slide_cabinet,
     top_burner,
 )
-from loki_gym.experts.base import MoveOn, Plan, Scene, Style, go_home, move_on
+from loki_gym.experts.base import Plan, Scene, Style
 from loki_gym.kitchen import completed, parse_task, random_start_action, task_label
+from loki_gym.recording_styles import recording_style
 
 EXPERTS: dict[str, ModuleType] = {
     m.NAME: m
@@ -67,13 +68,14 @@ class DemoConfig:
     max_steps: int = EPISODE_STEPS
     """Hard cap on an episode's length."""
     handover: str = "rest"
-    """"rest": after every subtask the arm goes back to the kitchen's start posture;
-    "direct": it goes on from where the subtask left it to the next object, as people
-    record (D4RL's kitchen), pausing and detouring at random on the way."""
+    """The recording style's name (`loki_gym.recording_styles`): what the experts do after
+    every subtask."""
 
     def __post_init__(self) -> None:
-        if self.handover not in HANDOVER_STYLES:
-            raise ValueError(f"handover must be one of {HANDOVER_STYLES}, got {self.handover!r}")
+        try:
+            recording_style(self.handover)
+        except ValueError as error:
+            raise ValueError(f"handover: {error}") from None
         check_counts("steps", max_steps=(self.max_steps, 1))
         check_counts("random actions", perturb_start=(self.perturb_start, 0, self.max_steps - 1))
         check_amounts(action_noise=(self.action_noise, 0.0), perturb_actions=(self.perturb_actions, 0.0))
@@ -173,10 +175,7 @@ def run_episode(
             break
         episode.subtask_index[-1] = index  # the observation the expert first acts on
         style = Style.sample(rng)
-        if config.handover == "rest":
-            after = go_home(scene, style)
-        else:  # the last subtask too: the episode ends where a person would stop
-            after = move_on(scene, style, MoveOn.sample(rng))
+        after = recording_style(config.handover).after_subtask(scene, style, rng)
         plan: Plan = itertools.chain(EXPERTS[name].plan(scene, style), after)
         for target in plan:
             action = scene.ctrl.action(target, obs["observation"])
