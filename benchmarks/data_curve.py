@@ -19,24 +19,24 @@ record's time is the rows' own (fit and evaluation), however many runs measured 
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _kept_rows import keep_row, kept_row  # noqa: E402
 from _machine import machine, write_record  # noqa: E402
 
 
 def main() -> None:
-    from loki_gym.composition import handover_matrix, random_orders
     from loki_gym.data.generate import GenerateConfig, generate
     from loki_gym.data.load import DatasetError, open_dataset
     from loki_gym.defaults import DEFAULT_DATASET_ID
-    from loki_gym.kitchen_discovery import DiscoverConfig, discover
+    from loki_gym.kitchen_discovery import DiscoverConfig
     from loki_gym.players import worker_pool
     from loki_gym.recipe import KITCHEN
+    from loki_gym.scorecard import Scorecard, spread_by
+    from loki_gym.stages import Stages
     from loki_gym.viz.figures import data_curve
     from loki_gym.writing import staged_file
 
@@ -69,52 +69,23 @@ def main() -> None:
         "orders": args.orders,
         "recipe": KITCHEN.to_dict(),
     }
+    stages = Stages(libraries)  # a row measured before with the same settings is taken again
     with worker_pool() as pool:
         for budget in args.budgets:
             for seed in args.seeds:
-                folder = libraries / f"b{budget}_s{seed}"
-                row_file = folder.with_name(f"{folder.name}.json")
-                if (earlier := kept_row(row_file, settings)) is not None:
-                    rows.append(earlier)
-                    print(f"{budget:3d} per task, seed {seed}: measured before ({row_file})", flush=True)
-                    continue
                 config = DiscoverConfig(dataset_id=args.dataset_id, seed=seed, train_per_task=budget)
-                t = time.perf_counter()
-                # the library alone: the reference policies are `stage3_scores.py`'s
-                _, _, library = discover(config, folder, progress=False, force=True, references=())
-                fit = time.perf_counter() - t
-                # the skills alone (the experts' ceiling is handovers.py's and random_orders.py's)
-                hand = handover_matrix(library, args.episodes, pool=pool, experts=False)
-                hand = hand["summary"]["skills"]
-                orders = random_orders(library, args.orders, args.episodes, pool=pool, experts=False)
-                orders = orders["summary"]
-                row = {
-                    "budget": budget,
-                    "seed": seed,
-                    "cells_at_least_90": hand["at_least_90"],
-                    "cells": hand["measurable"],
-                    "orders_mean": orders["mean"],
-                    "orders_at_least_80": orders["at_least_80"],
-                    "orders_kitchen_mean": orders["kitchen_mean"],
-                    "fit_seconds": round(fit, 1),
-                    "seconds": round(time.perf_counter() - t, 1),
-                }
+                folder = libraries / f"b{budget}_s{seed}"
+                measure = partial(_measure, folder, config, args.episodes, args.orders, pool)
+                row = stages.run(folder.name, settings, measure)
                 rows.append(row)
-                keep_row(row_file, settings, row)
-                print(
-                    f"{budget:3d} per task, seed {seed}: hand-overs {hand['at_least_90']} of "
-                    f"{hand['measurable']} at or above 90%; random orders mean {orders['mean']:.1%} "
-                    f"({orders['at_least_80']} of {orders['orders']} at or above 80%; "
-                    f"the kitchen's count {orders['kitchen_mean']:.1%}); "
-                    f"fitted in {fit:.0f} s",
-                    flush=True,
-                )
+                line = Scorecard.from_row(row).line()
+                print(f"{budget:3d} per task, seed {seed}: {line}; fitted in {row['fit_seconds']:.0f} s")
     print("\nper budget, over the seeds (median, lowest-highest):")
-    for b in spread(rows):
+    for b in spread_by(sorted(rows, key=lambda r: r["budget"]), "budget"):
         print(
             f"{b['budget']:3d} per task: random orders mean {b['orders_mean'][0]:.1%} "
             f"({b['orders_mean'][1]:.1%}-{b['orders_mean'][2]:.1%}); hand-over cells at or above 90% "
-            f"{b['cells_at_least_90'][0]:.0f} ({b['cells_at_least_90'][1]}-{b['cells_at_least_90'][2]}) "
+            f"{b['cells_passed'][0]:.0f} ({b['cells_passed'][1]}-{b['cells_passed'][2]}) "
             f"of {b['cells']}"
         )
     seconds = sum(r["seconds"] for r in rows)
@@ -127,19 +98,18 @@ def main() -> None:
     print(f"wrote {path} and {out / 'data_curve.png'} (the rows took {seconds:.0f} s)")
 
 
-def spread(rows: list[dict]) -> list[dict]:
-    """Per budget, over its training seeds: (median, lowest, highest) of the random orders'
-    mean and of the hand-over cells at or above 90%, and the cells measurable."""
-    out = []
-    for budget in sorted({r["budget"] for r in rows}):
-        mine = [r for r in rows if r["budget"] == budget]
-        figures = {
-            key: (statistics.median(v), min(v), max(v))
-            for key in ("orders_mean", "cells_at_least_90")
-            for v in [[r[key] for r in mine]]
-        }
-        out.append({"budget": budget, "cells": mine[0]["cells"]} | figures)
-    return out
+def _measure(folder: Path, config, episodes: int, orders: int, pool) -> dict:
+    """Fit one library on `config`'s budget into `folder` and score it."""
+    from loki_gym.kitchen_discovery import discover
+    from loki_gym.scorecard import Scorecard, score
+
+    t = time.perf_counter()
+    # the library alone: the reference policies are `stage3_scores.py`'s
+    _, _, library = discover(config, folder, progress=False, force=True, references=())
+    fit = time.perf_counter() - t
+    card = Scorecard.from_results(score(library, 0, episodes, orders, pool=pool))
+    seconds = {"fit_seconds": round(fit, 1), "seconds": round(time.perf_counter() - t, 1)}
+    return {"budget": config.train_per_task, "seed": config.seed} | card.to_row() | seconds
 
 
 if __name__ == "__main__":

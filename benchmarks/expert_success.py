@@ -37,13 +37,15 @@ TASKS = [
 
 
 def _attempt(job: tuple[str, int, int, str]) -> tuple[str, int, int, bool, int]:
-    task, seed, perturb, handover = job
+    task, seed, perturb_start, handover = job
     env = make_kitchen()
     try:
-        ep = run_episode(env, parse_task(task), seed, DemoConfig(perturb_start=perturb, handover=handover))
+        ep = run_episode(
+            env, parse_task(task), seed, DemoConfig(perturb_start=perturb_start, handover=handover)
+        )
     finally:
         env.close()
-    return task, perturb, seed, ep.success, len(ep)
+    return task, perturb_start, seed, ep.success, len(ep)
 
 
 def random_orders(n: int, seed: int = 1) -> list[str]:
@@ -67,7 +69,7 @@ def main() -> None:
     )
     parser.add_argument("--seeds", type=int, default=30)
     parser.add_argument(
-        "--perturb", type=int, default=PROTOCOL.perturb_start, help="random actions before the expert"
+        "--perturb-start", type=int, default=PROTOCOL.perturb_start, help="random actions before the expert"
     )
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument(
@@ -82,20 +84,24 @@ def main() -> None:
     )
     args = parser.parse_args()
     rows = TASKS + ([] if args.no_subtasks else list(SUBTASKS)) + random_orders(args.random_orders)
-    jobs = [(t, s, p, args.handover) for t in rows for p in (0, args.perturb) for s in range(args.seeds)]
+    jobs = [
+        (t, s, p, args.handover) for t in rows for p in (0, args.perturb_start) for s in range(args.seeds)
+    ]
     start = time.perf_counter()
     with mp.Pool(args.workers) as pool:
         results = pool.map(_attempt, jobs, chunksize=1)
     wall = time.perf_counter() - start
     print(f"machine: {machine()}")
     print(f"hand-overs: {args.handover}")
-    print(f"seeds 0..{args.seeds - 1}, perturbed start = {args.perturb} random actions, {wall:.0f} s wall")
+    print(
+        f"seeds 0..{args.seeds - 1}, perturbed start = {args.perturb_start} random actions, {wall:.0f} s wall"
+    )
     print(f"{'task':52s} {'plain':>12s} {'perturbed':>12s} {'mean steps':>11s}")
     worst = 1.0
     for task in rows:
         cells = []
         steps = []
-        for p in (0, args.perturb):
+        for p in (0, args.perturb_start):
             r = [x for x in results if x[0] == task and x[1] == p]
             ok = sum(x[3] for x in r)
             worst = min(worst, ok / len(r))

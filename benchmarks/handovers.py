@@ -16,6 +16,7 @@ from the demonstration seeds. Prints both tables and a summary, and writes `hand
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -51,15 +52,16 @@ def summary(matrix: dict, who: str) -> str:
     failing = sorted(
         (r, a, b)
         for (a, b), (r, _) in zip(matrix["cells"], matrix[who], strict=True)
-        if r is not None and r < 0.9
+        if r is not None and r < s["pass_mark"]
     )
     where = ", ".join(
         f"{b} {'from the start' if a == 'start' else f'after {a}'} {100 * r:.0f}%" for r, a, b in failing
     )
     return (
-        f"{s['at_least_90']} of {s['measurable']} measurable cells at or above 90% "
+        f"{s['passed']} of {s['measurable']} measurable cells at or above {s['pass_mark']:.0%} "
         f"({s['cells'] - s['measurable']} not measurable: A never succeeded), median "
-        f"{100 * s['median']:.0f}%, lowest {100 * s['lowest']:.0f}%\n  below 90%: {where or 'none'}"
+        f"{100 * s['median']:.0f}%, lowest {100 * s['lowest']:.0f}%\n"
+        f"  below {s['pass_mark']:.0%}: {where or 'none'}"
     )
 
 
@@ -89,9 +91,8 @@ def main() -> None:
     library = SkillLibrary.load(args.library)
     start = time.perf_counter()
     with worker_pool(backend=backend_from_options(args)) as pool:
-        matrix = handover_matrix(
-            library, args.episodes, args.perturb_start, pool=pool, experts=not args.no_experts
-        )
+        protocol = dataclasses.replace(PROTOCOL, perturb_start=args.perturb_start)
+        matrix = handover_matrix(library, args.episodes, protocol, pool=pool, experts=not args.no_experts)
     seconds = time.perf_counter() - start
     first, last = matrix["seeds"]
     print(

@@ -37,30 +37,35 @@ from _machine import machine, write_record  # noqa: E402
 from loki_gym.protocol import PROTOCOL  # noqa: E402
 
 
-def best_orders(pool, library_path, tasks, episodes: int, perturb: int, select_episodes: int = 2) -> dict:
+def best_orders(
+    pool, library_path, tasks, episodes: int, perturb_start: int, select_episodes: int = 2
+) -> dict:
     """Per task, the order of its subtasks (of those the experts can do) whose skills do best
     on the selection seeds, then measured on the evaluation seeds."""
     from loki_gym.composition import _feasible
     from loki_gym.high_level.train import summarise
-    from loki_gym.players import fan_out
+    from loki_gym.players import Setting, fan_out
 
+    setting = Setting(dataclasses.replace(PROTOCOL, perturb_start=perturb_start))
     orders = {task: [o for o in itertools.permutations(task) if _feasible(o)] for task in tasks}
     flat = [list(o) for task in tasks for o in orders[task]]
     selection = PROTOCOL.seeds(select_episodes, PROTOCOL.selection_seeds_from)
-    runs = iter(fan_out(pool, "skills", library_path, flat, selection, perturb))
+    runs = iter(fan_out(pool, "skills", library_path, flat, selection, setting))
     best = {}
     for task in tasks:
         scores = [np.mean([len(r["completed"]) == 4 for r in next(runs)]) for _ in orders[task]]
         best[task] = list(orders[task][int(np.argmax(scores))])
     seeds = PROTOCOL.seeds(episodes, PROTOCOL.high_level_seeds_from)
-    measured = fan_out(pool, "skills", library_path, [best[t] for t in tasks], seeds, perturb)
+    measured = fan_out(pool, "skills", library_path, [best[t] for t in tasks], seeds, setting)
     result = summarise(tasks, [[len(r["completed"]) for r in m] for m in measured])
     for row in result["tasks"]:
         row["order"] = best[tuple(row["task"])]
     return result
 
 
-def flat_ppo(train_tasks, held_out, low_level_steps: int, episodes: int, perturb: int, seed: int) -> dict:
+def flat_ppo(
+    train_tasks, held_out, low_level_steps: int, episodes: int, perturb_start: int, seed: int
+) -> dict:
     """PPO on raw actions for `low_level_steps`, then its deterministic policy on `held_out`."""
     from functools import partial
 
@@ -72,7 +77,7 @@ def flat_ppo(train_tasks, held_out, low_level_steps: int, episodes: int, perturb
     from loki_gym.high_level.train import silent_logger, summarise
 
     def make(tasks):
-        return TaskSampler(KitchenTaskEnv(tasks[0], perturb_start=perturb), tasks)
+        return TaskSampler(KitchenTaskEnv(tasks[0], perturb_start=perturb_start), tasks)
 
     started = time.perf_counter()
     envs = SubprocVecEnv([partial(make, train_tasks) for _ in range(2)], "spawn")

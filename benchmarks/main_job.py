@@ -29,6 +29,8 @@ from _machine import ROOT, machine, write_record  # noqa: E402
 
 
 def main() -> None:
+    from loki_gym.scorecard import Scorecard
+
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -57,9 +59,7 @@ def main() -> None:
     cpu = usage.ru_utime + usage.ru_stime
     busy = cpu / (wall * (os.cpu_count() or 1))
     stages = {name: round(seconds, 1) for name, seconds in results["stage_seconds"].items()}
-    loop = results["closed_loop"]
-    canonical = {k.split()[0]: v["all"] for k, v in loop["rows"].items() if k.endswith("canonical")}
-    hand, orders = loop["handovers"]["summary"]["skills"], loop["random_orders"]["summary"]
+    card = Scorecard.from_results(results["closed_loop"])
     summary = {
         "seed": args.seed,
         "quick": args.quick,
@@ -70,9 +70,7 @@ def main() -> None:
         "peak_memory_mib": round(usage.ru_maxrss / 1024),
         "demonstrations": results["data"]["episodes"],
         "trained_on": results["evaluation"]["trained_on"],
-        "canonical": canonical,
-        "handovers": hand,
-        "random_orders": orders,
+        "scorecard": card.to_row(),
         "f1_10": results["evaluation"]["segmentation"]["rows"]["LOKI (stages 1-2)"]["f1_10"],
         "transcript": done.stdout.splitlines(),  # what the user's terminal shows, bars aside
     }
@@ -82,12 +80,7 @@ def main() -> None:
         f"CPU {cpu:.0f} s over {wall:.0f} s on {os.cpu_count()} cores: {busy:.0%} of the cores busy; "
         f"peak memory {summary['peak_memory_mib']} MiB (largest process)"
     )
-    print(
-        f"its report: canonical {', '.join(f'{t} {v:.0%}' for t, v in canonical.items())}; hand-overs "
-        f"{hand['at_least_90']} of {hand['measurable']} cells at or above 90%; {orders['orders']} random "
-        f"orders mean {orders['mean']:.0%}, {orders['at_least_80']} at or above 80% (strict; the kitchen's "
-        f"count {orders.get('kitchen_mean', float('nan')):.0%})"
-    )
+    print(f"its report (strict): {card.line()}")
     path = write_record(Path(args.out) / "main_job.json", "main_job", summary, wall)
     print(f"wrote {path}")
     if not args.keep:

@@ -26,6 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine  # noqa: E402
 
 from loki_gym.recipe import KITCHEN
+from skills.bc_training import BCData
 from skills.parallel import fit_all
 from skills.policy import ConditionedPolicy
 
@@ -48,7 +49,8 @@ def main() -> None:
     config = replace(KITCHEN.policy, epochs=args.epochs, members=1)  # stage 3 fits one member each
     data = kitchen_sized(args.steps, np.random.default_rng(0))
     fits = {
-        f"fit {i}": partial(ConditionedPolicy(config, random_state=i).fit, *data) for i in range(args.fits)
+        f"fit {i}": partial(ConditionedPolicy(config, random_state=i).fit, BCData(*data))
+        for i in range(args.fits)
     }
     print(machine())
     cores = os.cpu_count() or 1

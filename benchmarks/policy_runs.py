@@ -71,10 +71,11 @@ def main() -> None:
             rows[name] = {
                 "orders": shares,
                 "mean": float(np.mean(shares)),
-                "at_least_80": sum(s >= 0.8 for s in shares),
+                "passed": sum(s >= PROTOCOL.order_pass for s in shares),
             }
             print(
-                f"{name:14s} {rows[name]['at_least_80']} of {len(orders)} orders at 80% or more, "
+                f"{name:14s} {rows[name]['passed']} of {len(orders)} orders at or above "
+                f"{PROTOCOL.order_pass:.0%}, "
                 f"mean all-four {100 * rows[name]['mean']:.1f}%",
                 flush=True,
             )

@@ -20,6 +20,7 @@ and writes the record `random_orders.json` (`benchmarks/results_page.py` reads i
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -72,8 +73,7 @@ def main() -> None:
             library,
             args.orders,
             args.episodes,
-            args.perturb_start,
-            args.draw_seed,
+            dataclasses.replace(PROTOCOL, perturb_start=args.perturb_start, order_draw_seed=args.draw_seed),
             references=args.references,
             pool=pool,
             experts=not args.no_experts,
@@ -107,7 +107,7 @@ def main() -> None:
         else f"experts mean {100 * m['experts_mean']:.1f}%; ratio of the means {ratio}"
     )
     print(
-        f"\nlearned skills: {m['at_least_80']} of {m['orders']} orders at or above 80%, mean "
+        f"\nlearned skills: {m['passed']} of {m['orders']} orders at or above {m['pass_mark']:.0%}, mean "
         f"{100 * m['mean']:.1f}% (the kitchen's own count {100 * m['kitchen_mean']:.1f}%); {ceiling}"
     )
     for who in refs:

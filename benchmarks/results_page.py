@@ -101,18 +101,19 @@ def handovers(record: dict, image: Path | None) -> str:
             lines.append(f"- {label}: no cell measurable.")
             continue
         lines.append(
-            f"- {label}: **{s['at_least_90']} of {s['measurable']}** measurable cells at or above 90% "
-            f"(of {s['cells']}), median {pct(s['median'])}, lowest {pct(s['lowest'])}."
+            f"- {label}: **{s['passed']} of {s['measurable']}** measurable cells at or above "
+            f"{pct(s['pass_mark'])} (of {s['cells']}), median {pct(s['median'])}, lowest {pct(s['lowest'])}."
         )
+    mark = r["summary"]["skills"]["pass_mark"]
     failing = sorted(
         (rate, a, b)
         for (a, b), (rate, _) in zip(r["cells"], r["skills"], strict=True)
-        if rate is not None and rate < 0.9
+        if rate is not None and rate < mark
     )
     if failing:
         lines += [
             "",
-            "Cells below 90%:",
+            f"Cells below {pct(mark)}:",
             "",
             "| skill | after | success | experts |",
             "| --- | --- | --- | --- |",
@@ -159,7 +160,7 @@ def random_orders(record: dict) -> str:
     )
     lines += [
         "",
-        f"**{s['at_least_80']} of {s['orders']} orders at or above 80%; mean all-four success "
+        f"**{s['passed']} of {s['orders']} orders at or above {pct(s['pass_mark'])}; mean all-four success "
         f"{100 * s['mean']:.1f}%{ceiling}.**"
         + (f" The kitchen's own count: {100 * s['kitchen_mean']:.1f}%." if strict else ""),
     ]
@@ -294,11 +295,12 @@ def high_level(record: dict, image: Path | None) -> str:
 
 
 def data_curve(record: dict, image: Path | None) -> str:
-    from data_curve import spread  # beside this script
+    from loki_gym.scorecard import spread_by
 
     r = record["results"]
     rows = sorted(r["rows"], key=lambda x: (x["budget"], x["seed"]))
     seeds = sorted({x["seed"] for x in rows})
+    cell, order = pct(rows[0]["cell_pass"]), pct(rows[0]["order_pass"])
     lines = [
         "## How much data the skills need",
         "",
@@ -308,22 +310,22 @@ def data_curve(record: dict, image: Path | None) -> str:
         f"{r['orders']} random unseen orders, {r['episodes']} episodes a cell and an order. "
         f"{provenance(record)}",
         "",
-        "| demonstrations per task | training seed | hand-over cells at or above 90% | random orders, mean "
-        "| orders at or above 80% | random orders, the kitchen's count |",
+        f"| demonstrations per task | training seed | hand-over cells at or above {cell} | random orders, "
+        f"mean | orders at or above {order} | random orders, the kitchen's count |",
         "| --- | --- | --- | --- | --- | --- |",
     ]
     for x in rows:
         lines.append(
-            f"| {x['budget']} | {x['seed']} | {x['cells_at_least_90']} of {x['cells']} | "
-            f"{pct(x['orders_mean'])} | {x['orders_at_least_80']} of {r['orders']} | "
+            f"| {x['budget']} | {x['seed']} | {x['cells_passed']} of {x['cells']} | "
+            f"{pct(x['orders_mean'])} | {x['orders_passed']} of {r['orders']} | "
             f"{pct(x['orders_kitchen_mean'])} |"
         )
     lines += ["", "Per budget, over the training seeds (median, lowest-highest):", ""]
-    for b in spread(rows):
-        (mean, low, high), (cells, fewest, most) = b["orders_mean"], b["cells_at_least_90"]
+    for b in spread_by(rows, "budget"):
+        (mean, low, high), (cells, fewest, most) = b["orders_mean"], b["cells_passed"]
         lines.append(
             f"- {b['budget']} per task: random orders {pct(mean)} ({pct(low)}-{pct(high)}); hand-over "
-            f"cells at or above 90% {cells:.0f} ({fewest}-{most}) of {b['cells']}."
+            f"cells at or above {cell} {cells:.0f} ({fewest}-{most}) of {b['cells']}."
         )
     if image is not None:
         lines += ["", f"![composition against demonstrations per task](results/{image.name})"]
@@ -331,10 +333,11 @@ def data_curve(record: dict, image: Path | None) -> str:
 
 
 def data_styles(record: dict) -> str:
-    from data_styles import spread  # beside this script
+    from loki_gym.scorecard import spread_by
 
     r = record["results"]
     rows = sorted(r["rows"], key=lambda x: (x["style"] != "rest", x["seed"]))
+    cell, order = pct(rows[0]["cell_pass"]), pct(rows[0]["order_pass"])
     lines = [
         "## Two ways of recording",
         "",
@@ -346,24 +349,24 @@ def data_styles(record: dict) -> str:
         f"hand-over and {r['orders']} random unseen orders {r['episodes']} episodes each, judged "
         f"strictly. {provenance(record)}",
         "",
-        "| data | training seed | canonical MBTH, MKSH, MSSH | hand-over cells at or above 90% "
-        "| random orders, mean | orders at or above 80% | random orders, the kitchen's count |",
+        f"| data | training seed | canonical MBTH, MKSH, MSSH | hand-over cells at or above {cell} "
+        f"| random orders, mean | orders at or above {order} | random orders, the kitchen's count |",
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for x in rows:
         canonical = ", ".join(pct(x["canonical"][k]) for k in sorted(x["canonical"]))
         lines.append(
-            f"| {x['style']} | {x['seed']} | {canonical} | {x['cells_at_least_90']} of {x['cells']} | "
-            f"{pct(x['orders_mean'])} | {x['orders_at_least_80']} of {r['orders']} | "
+            f"| {x['style']} | {x['seed']} | {canonical} | {x['cells_passed']} of {x['cells']} | "
+            f"{pct(x['orders_mean'])} | {x['orders_passed']} of {r['orders']} | "
             f"{pct(x['orders_kitchen_mean'])} |"
         )
     lines += ["", "Per style, over the training seeds (median, lowest-highest):", ""]
-    for s in spread(rows):
-        (mean, low, high), (cells, fewest, most) = s["orders_mean"], s["cells_at_least_90"]
+    for s in spread_by(rows, "style"):
+        (mean, low, high), (cells, fewest, most) = s["orders_mean"], s["cells_passed"]
         canonical, worst, best = s["canonical_lowest"]
         lines.append(
             f"- {s['style']}: random orders {pct(mean)} ({pct(low)}-{pct(high)}); hand-over cells at or "
-            f"above 90% {cells:.0f} ({fewest}-{most}) of {s['cells']}; the lowest canonical task "
+            f"above {cell} {cells:.0f} ({fewest}-{most}) of {s['cells']}; the lowest canonical task "
             f"{pct(canonical)} ({pct(worst)}-{pct(best)})."
         )
     return "\n".join(lines)

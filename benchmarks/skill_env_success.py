@@ -19,6 +19,7 @@ the record `skill_env_success.json` to `--out`.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -69,7 +70,7 @@ def main() -> None:
         result = evaluate.closed_loop(
             library,
             args.episodes,
-            args.perturb_start,
+            dataclasses.replace(PROTOCOL, perturb_start=args.perturb_start),
             references=args.references,
             unseen=args.orders,
             approach=approach,

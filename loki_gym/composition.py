@@ -9,14 +9,16 @@ the benchmarks), the scripted experts from the very same starts, as the ceiling.
   success counts over the episodes in which A completed its subtask. Pairs the experts
   cannot do in that order are left out.
 - Random unseen orders: every order of four distinct subtasks the experts can do and that
-  is none of the library's tasks is equally likely; `n_orders` are drawn with `draw_seed`,
+  is none of the library's tasks is equally likely; `n_orders` are drawn with the
+  protocol's `order_draw_seed`,
   never picked, and scored by all-four success. Given the discovery output's references,
   the same orders and starts are also played by the paper's execution (the library's skills
   with the paper's one-step policy, no approach) and by flat BC (conditioned on the library's
   task that begins most like the order), as references.
 
 Every player runs in worker processes (`loki_gym.players`); give `pool` to share one pool
-between several measurements.
+between several measurements. `protocol` (default: `PROTOCOL`) says where episodes start,
+their seeds, the draw and what a cell and an order pass at.
 
     from loki_gym.composition import handover_matrix, random_orders
     matrix = handover_matrix(library, episodes=20)
@@ -35,8 +37,8 @@ import numpy as np
 
 from loki_gym.experts.task import check_feasible
 from loki_gym.kitchen import SUBTASKS, parse_task
-from loki_gym.players import fan_out, worker_pool
-from loki_gym.protocol import PROTOCOL
+from loki_gym.players import Setting, fan_out, worker_pool
+from loki_gym.protocol import PROTOCOL, EvaluationProtocol
 
 #: The hand-over matrix's column for a skill played first.
 START = "start"
@@ -77,42 +79,50 @@ def draw_orders(
 def handover_matrix(
     library,
     episodes: int,
-    perturb: int = PROTOCOL.perturb_start,
+    protocol: EvaluationProtocol = PROTOCOL,
     on_episode: Callable[[], None] | None = None,
     n_cells: int | None = None,
     pool: Executor | None = None,
     experts: bool = True,
 ) -> dict:
     """Success of every skill B after every skill A (and from the start), skills and (with
-    `experts`) experts; with `n_cells`, of that many cells drawn at random (`PROTOCOL.order_draw_seed`), for
-    a quick look.
+    `experts`) experts; with `n_cells`, of that many cells drawn at random (the protocol's
+    `order_draw_seed`), for a quick look.
 
     Returns {"cells": [[A, B], ...], "skills"/"experts": [[rate or None, n], ...] in the
     cells' order, "seeds": [first, last], "summary": {"skills": ..., "experts": ...}}."""
     names = [n for n in SUBTASKS if n in library.skill_names]
     cells = handover_cells(names)
     if n_cells is not None and n_cells < len(cells):
-        cells = draw_orders(cells, n_cells)
-    seeds = PROTOCOL.seeds(episodes)
+        cells = draw_orders(cells, n_cells, protocol.order_draw_seed)
+    seeds = protocol.seeds(episodes)
     orders = [[b] if a == START else [a, b] for a, b in cells]
-    runs = _play(library, orders, seeds, perturb, on_episode, pool=pool, experts=experts)
-    result = {"cells": [list(c) for c in cells], "seeds": [seeds[0], seeds[-1]], "perturb_start": perturb}
+    runs = _play(library, orders, seeds, protocol, on_episode, pool=pool, experts=experts)
+    result = {
+        "cells": [list(c) for c in cells],
+        "seeds": [seeds[0], seeds[-1]],
+        "perturb_start": protocol.perturb_start,
+    }
     for who, played in runs.items():
         result[who] = [_handover_rate(a, b, r) for (a, b), r in zip(cells, played, strict=True)]
     result["skills_kitchen"] = [
         _kitchen_handover_rate(a, b, r) for (a, b), r in zip(cells, runs["skills"], strict=True)
     ]
-    result["summary"] = {who: handover_summary(result[who]) for who in (*runs, "skills_kitchen")}
+    result["summary"] = {
+        who: handover_summary(result[who], protocol.cell_pass) for who in (*runs, "skills_kitchen")
+    }
     return result
 
 
-def handover_summary(rates: Sequence[Sequence]) -> dict:
-    """Cells at or above 90% of the measurable ones (A succeeded at least once), median, lowest."""
+def handover_summary(rates: Sequence[Sequence], cell_pass: float = PROTOCOL.cell_pass) -> dict:
+    """Cells at or above `cell_pass` of the measurable ones (A succeeded at least once),
+    median, lowest."""
     values = [r for r, _ in rates if r is not None]
     return {
         "cells": len(rates),
         "measurable": len(values),
-        "at_least_90": sum(v >= 0.9 for v in values),
+        "passed": sum(v >= cell_pass for v in values),
+        "pass_mark": cell_pass,
         "median": statistics.median(values) if values else None,
         "lowest": min(values) if values else None,
     }
@@ -122,8 +132,7 @@ def random_orders(
     library,
     n_orders: int,
     episodes: int,
-    perturb: int = PROTOCOL.perturb_start,
-    draw_seed: int = PROTOCOL.order_draw_seed,
+    protocol: EvaluationProtocol = PROTOCOL,
     on_episode: Callable[[], None] | None = None,
     references: str | os.PathLike | None = None,
     pool: Executor | None = None,
@@ -138,10 +147,11 @@ def random_orders(
     unseen orders there were, "summary": {...}}."""
     names = [n for n in SUBTASKS if n in library.skill_names]
     candidates = unseen_orders(names, [parse_task(t) for t in library.tasks], min(4, len(names)))
-    picked = draw_orders(candidates, min(n_orders, len(candidates)), draw_seed) if candidates else []
-    seeds = PROTOCOL.seeds(episodes)
+    n = min(n_orders, len(candidates))
+    picked = draw_orders(candidates, n, protocol.order_draw_seed) if candidates else []
+    seeds = protocol.seeds(episodes)
     orders = [list(o) for o in picked]
-    runs = _play(library, orders, seeds, perturb, on_episode, references, pool, experts)
+    runs = _play(library, orders, seeds, protocol, on_episode, references, pool, experts)
     rows = []
     for i, order in enumerate(picked):
         counts = {who: [len(r["completed"]) for r in played[i]] for who, played in runs.items()}
@@ -152,23 +162,31 @@ def random_orders(
     return {
         "orders": rows,
         "pool": len(candidates),
-        "draw_seed": draw_seed,
+        "draw_seed": protocol.order_draw_seed,
         "seeds": [seeds[0], seeds[-1]],
-        "perturb_start": perturb,
-        "summary": orders_summary(rows),
+        "perturb_start": protocol.perturb_start,
+        "summary": orders_summary(rows, protocol.order_pass),
     }
 
 
-def orders_summary(rows: Sequence[dict]) -> dict:
-    """Orders at or above 80% all-four, the mean all-four success and its ratio to the
+def orders_summary(rows: Sequence[dict], order_pass: float = PROTOCOL.order_pass) -> dict:
+    """Orders at or above `order_pass` all-four, the mean all-four success and its ratio to the
     experts' (None where they did not play), and the references' means (`paper_mean`,
     `flat_bc_mean`) where they played."""
     if not rows:
-        return {"orders": 0, "at_least_80": 0, "mean": None, "experts_mean": None, "ratio": None}
+        return {
+            "orders": 0,
+            "passed": 0,
+            "pass_mark": order_pass,
+            "mean": None,
+            "experts_mean": None,
+            "ratio": None,
+        }
     skills = np.array([_all_done(r["order"], r["skills"]) for r in rows])
     out = {
         "orders": len(rows),
-        "at_least_80": int((skills >= 0.8).sum()),
+        "passed": int((skills >= order_pass).sum()),
+        "pass_mark": order_pass,
         "mean": float(skills.mean()),
         "experts_mean": None,
         "ratio": None,
@@ -216,7 +234,7 @@ def _play(
     library,
     orders: list,
     seeds: list[int],
-    perturb: int,
+    protocol: EvaluationProtocol,
     on_episode: Callable | None = None,
     references: str | os.PathLike | None = None,
     pool: Executor | None = None,
@@ -227,8 +245,9 @@ def _play(
     of its own; `on_episode` is called once per episode played."""
     players = ("skills",) + (("experts",) if experts else ())
     players += REFERENCE_PLAYERS if references is not None else ()
+    setting = Setting(protocol)
     with worker_pool(pool) as pool:
         return {
-            who: fan_out(pool, who, library.path, orders, seeds, perturb, references, on_episode=on_episode)
+            who: fan_out(pool, who, library.path, orders, seeds, setting, references, on_episode=on_episode)
             for who in players
         }

@@ -19,8 +19,8 @@ from loki_gym.envs.programs import compose_program
 from loki_gym.envs.skill_env import DEFAULT_APPROACH, Approach
 from loki_gym.kitchen import ROBOT_FEATURES, parse_task
 from loki_gym.kitchen_discovery import DiscoveryOutput
-from loki_gym.players import fan_out, worker_pool
-from loki_gym.protocol import PROTOCOL
+from loki_gym.players import Setting, fan_out, worker_pool
+from loki_gym.protocol import PROTOCOL, EvaluationProtocol
 from skills.align import edges, step_skills
 from skills.execution import first_stop
 from skills.macro import EVQVAESegmenter
@@ -263,7 +263,7 @@ def _p_levels(counts: Sequence[int], n: int) -> dict:
 def closed_loop(
     library,
     episodes: int,
-    perturb_start: int = PROTOCOL.perturb_start,
+    protocol: EvaluationProtocol = PROTOCOL,
     references=None,
     unseen: Sequence[str] = (),
     on_episode: Callable[[], None] | None = None,
@@ -271,10 +271,10 @@ def closed_loop(
     pool: Executor | None = None,
 ) -> dict:
     """Canonical playback per task (with flat BC from the `references` folder, if given, on
-    the same starts) and the `unseen` compositions, on seeds from `PROTOCOL.seeds_from`; p1..p4 and
-    each skill's own success. Episodes run in `pool` (default: a pool of its own, one
-    process per core)."""
-    seeds = PROTOCOL.seeds(episodes)
+    the same starts) and the `unseen` compositions, from the `protocol`'s starts and seeds;
+    p1..p4 and each skill's own success. Episodes run in `pool` (default: a pool of its own,
+    one process per core)."""
+    seeds = protocol.seeds(episodes)
     errors, composable = {}, {}
     for order in unseen:
         try:
@@ -282,17 +282,22 @@ def closed_loop(
             composable[order] = list(parse_task(order))
         except ValueError as error:
             errors[order] = {"error": str(error)}
-    play = partial(
-        fan_out, library_path=library.path, seeds=seeds, perturb=perturb_start, on_episode=on_episode
-    )
+    skills = Setting(protocol, approach)
+    play = partial(fan_out, library_path=library.path, seeds=seeds, on_episode=on_episode)
     with worker_pool(pool) as pool:
-        canonical = play(pool, "canonical", orders=list(library.tasks), approach=approach)
+        canonical = play(pool, "canonical", orders=list(library.tasks), setting=skills)
         flat = (
             []
             if references is None
-            else play(pool, "flat_bc", orders=[parse_task(t) for t in library.tasks], references=references)
+            else play(
+                pool,
+                "flat_bc",
+                orders=[parse_task(t) for t in library.tasks],
+                setting=Setting(protocol),
+                references=references,
+            )
         )
-        composed = play(pool, "skills", orders=list(composable.values()), approach=approach)
+        composed = play(pool, "skills", orders=list(composable.values()), setting=skills)
 
     def levels(runs: list[dict], order) -> dict:
         n = len(parse_task(order))
@@ -318,8 +323,8 @@ def closed_loop(
     }
     return {
         "episodes": episodes,
-        "perturb_start": perturb_start,
-        "seeds_from": PROTOCOL.seeds_from,
+        "perturb_start": protocol.perturb_start,
+        "seeds_from": protocol.seeds_from,
         "rows": rows,
         "skills": skills,
     }

@@ -33,6 +33,10 @@ class EvaluationProtocol:
     """`loki verify`'s runs from each group of demonstrated starts."""
     order_draw_seed: int = 2026
     """The generator that draws random unseen orders and sampled hand-over cells."""
+    cell_pass: float = 0.9
+    """A hand-over cell passes when B succeeds in at least this share of its episodes."""
+    order_pass: float = 0.8
+    """A random order passes when all of it is done in at least this share of its episodes."""
     run_composition_episodes: int = 2
     """Episodes per hand-over cell and per random order in `loki run`'s report (the
     benchmarks measure more)."""

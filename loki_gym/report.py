@@ -215,7 +215,7 @@ def _composition(hand: dict, orders: dict) -> list[str]:
         f"Hand-overs ({hand['seeds'][1] - hand['seeds'][0] + 1} episodes per cell; success of skill B "
         f"right after skill A, or from the start, where A succeeded; {ceiling}):",
         "",
-        "| | cells at or above 90% | median | lowest |",
+        f"| | cells at or above {hand['summary']['skills']['pass_mark']:.0%} | median | lowest |",
         "| --- | --- | --- | --- |",
     ]
     for who in ("skills", "experts", "skills_kitchen"):
@@ -224,7 +224,7 @@ def _composition(hand: dict, orders: dict) -> list[str]:
             continue
         label = "skills, the kitchen's count" if who == "skills_kitchen" else who
         lines.append(
-            f"| {label} | {h['at_least_90']} of {h['measurable']} measurable ({h['cells']}) | "
+            f"| {label} | {h['passed']} of {h['measurable']} measurable ({h['cells']}) | "
             f"{_pct(h['median'])} | {_pct(h['lowest'])} |"
         )
     m = orders["summary"]
@@ -239,8 +239,8 @@ def _composition(hand: dict, orders: dict) -> list[str]:
         "",
         f"{m['orders']} random orders of four subtasks that no demonstration had (of {orders['pool']}, "
         f"drawn with seed {orders['draw_seed']}; {per_order} episodes each): all four done in "
-        f"{_pct(m['mean'])} of episodes on average ({ceiling}), {m['at_least_80']} orders at or "
-        f"above 80%; by the kitchen's own count {_pct(m.get('kitchen_mean'))}.",
+        f"{_pct(m['mean'])} of episodes on average ({ceiling}), {m['passed']} orders at or "
+        f"above {m['pass_mark']:.0%}; by the kitchen's own count {_pct(m.get('kitchen_mean'))}.",
         "",
         "| order | skills, all four |"
         + (" experts, all four |" if played else "")

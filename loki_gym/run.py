@@ -15,13 +15,10 @@ Stages, each written atomically and reused when its inputs and settings are unch
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import os
 import platform
 import sys
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from importlib.metadata import version
 from pathlib import Path
@@ -42,8 +39,9 @@ from loki_gym.data.load import (
 from loki_gym.defaults import DEFAULT_DATASET_ID, DEFAULT_TASKS, QUICK_DATASET_ID
 from loki_gym.kitchen import EPISODE_STEPS, SUBTASKS
 from loki_gym.protocol import PROTOCOL
-from loki_gym.writing import check_writable, exclusive, package_version, staged_file
-from skills.saving import SavedFileError, read_json, sha256, target_path
+from loki_gym.stages import Stages, digest
+from loki_gym.writing import check_writable, exclusive
+from skills.saving import SavedFileError, sha256, target_path
 
 #: The paper's figures (Table I and section IV) for the report.
 PAPER = {
@@ -111,65 +109,6 @@ class RunConfig:
         )
 
 
-def _atomic_json(path: Path, content: dict) -> None:
-    """Write `path` whole (beside it, then renamed), with the user's umask."""
-    with staged_file(path, SavedFileError) as staging:
-        staging.write_text(json.dumps(content, indent=1))
-
-
-def _digest(obj) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
-
-
-class Stages:
-    """Stamps: a stage is reused when its stamp (a digest of its inputs, the recipe among
-    them, and of the package version) is unchanged and what it wrote is still there."""
-
-    def __init__(self, out: Path):
-        self.dir = out / "stages"
-        self.seconds: dict[str, float] = {}
-        """Each stage's time (a reused stage's from when it ran)."""
-
-    def run(self, name: str, inputs: dict, work: Callable[[], dict], still_there=None) -> dict:
-        """`work()`'s result, or the stamped one when `inputs` (and its output) are unchanged."""
-        t = time.perf_counter()
-        cached = self.done(name, inputs, still_there)
-        if cached is not None:
-            self.seconds[name] = cached.get("seconds", 0.0)
-            print(f"[{name}] reused (inputs unchanged; it took {self.seconds[name]:.0f} s)")
-            return cached["result"]
-        result = work()
-        self.seconds[name] = time.perf_counter() - t
-        self.finish(name, inputs, result, self.seconds[name])
-        print(f"[{name}] done in {self.seconds[name]:.0f} s")
-        return result
-
-    def done(self, name: str, inputs: dict, still_there: Callable[[dict], bool] | None = None) -> dict | None:
-        stamp = self.dir / f"{name}.json"
-        if not stamp.is_file():
-            return None
-        try:
-            content = read_json(stamp)
-        except SavedFileError as problem:
-            print(f"[{name}] {problem}: running the stage again")
-            return None
-        if content.get("inputs") != self._digest(inputs) or "result" not in content:
-            return None
-        if still_there is not None and not still_there(content["result"]):
-            print(f"[{name}] its output is missing or changed since it ran: running it again")
-            return None
-        return content
-
-    def finish(self, name: str, inputs: dict, result: dict, seconds: float) -> None:
-        stamp = {"inputs": self._digest(inputs), "result": result, "seconds": seconds}
-        _atomic_json(self.dir / f"{name}.json", stamp)
-
-    @staticmethod
-    def _digest(inputs: dict) -> str:
-        """A stage's inputs and the package that ran it: another version never reuses it."""
-        return _digest(inputs | {"written_by": package_version()})
-
-
 #: What a `loki run` output folder holds (besides the hidden files of writes under way).
 RUN_FILES = {"stages", "discovery", "report"}
 
@@ -194,7 +133,7 @@ def _run(config: RunConfig, progress: bool = True) -> dict:
     library, references = output.library(), output.references()
     print(f"[library] {library.n_skills} skills: {', '.join(library.skill_names)}")
     # what the later stages read: the split, the recipe and every file's SHA-256 (not timings)
-    manifest_digest = _digest({k: v for k, v in output.manifest.items() if k != "seconds"})
+    manifest_digest = digest({k: v for k, v in output.manifest.items() if k != "seconds"})
     models = (library, references)
     results = _evaluation(stages, config, output, models, trajectories, manifest_digest, progress)
     loop = _closed_loop(stages, config, library, manifest_digest, progress)
@@ -328,71 +267,51 @@ def _evaluation(
 
 
 def _closed_loop(stages: Stages, config: RunConfig, library, digest: str, progress: bool) -> dict:
-    """Stage 4: canonical playback per task, the hand-over matrix and random unseen orders."""
-    from loki_gym import composition, evaluate
+    """Stage 4: canonical playback per task, the hand-over matrix and random unseen orders,
+    the skills alone (the experts' ceiling on the same starts is the composition benchmarks')."""
+    from loki_gym import composition
     from loki_gym.players import worker_pool
+    from loki_gym.scorecard import Scorecard, score
 
     n_cells = len(composition.handover_cells([n for n in SUBTASKS if n in library.skill_names]))
     n_cells = min(n_cells, config.handover_cells or n_cells)
-    # Canonical playback per task; the skills per cell and per order (the experts' ceiling on
-    # the same starts is the composition benchmarks', not the main job's).
     n_runs = config.episodes * len(library.tasks) + config.composition_episodes * (n_cells + config.orders)
     bar = tqdm(total=n_runs, desc="closed loop", unit="ep", disable=not progress)
-    shared = {"on_episode": bar.update, "experts": False}
+    protocol = dataclasses.replace(PROTOCOL, perturb_start=config.perturb_start)
 
     def closed_loop() -> dict:
         with worker_pool(backend=config.backend) as pool:  # its processes start once for the stage
-            result = evaluate.closed_loop(
-                library, config.episodes, config.perturb_start, on_episode=bar.update, pool=pool
+            return score(
+                library,
+                config.episodes,
+                config.composition_episodes,
+                config.orders,
+                protocol,
+                pool,
+                bar.update,
+                config.handover_cells,
             )
-            return result | {
-                "handovers": composition.handover_matrix(
-                    library,
-                    config.composition_episodes,
-                    config.perturb_start,
-                    n_cells=config.handover_cells,
-                    pool=pool,
-                    **shared,
-                ),
-                "random_orders": composition.random_orders(
-                    library,
-                    config.orders,
-                    config.composition_episodes,
-                    config.perturb_start,
-                    pool=pool,
-                    **shared,
-                ),
-            }
 
     inputs = {
         "library": digest,
         "episodes": config.episodes,
         "composition": [config.composition_episodes, config.orders, config.handover_cells],
-        "perturb": config.perturb_start,
+        "perturb_start": config.perturb_start,
     }
     loop = stages.run("closed_loop", inputs, closed_loop)
     bar.close()
     for name, row in loop["rows"].items():
         if "all" in row:
             print(f"[closed loop] {name}: all {row['all']:.0%}, p1 {row['p1']:.0%}")
-    hand, orders = loop["handovers"]["summary"]["skills"], loop["random_orders"]["summary"]
-    print(
-        f"[closed loop] hand-overs: {hand['at_least_90']} of {hand['measurable']} cells at or above 90%; "
-        f"{orders['orders']} random unseen orders: mean all-four {_share(orders['mean'])}, "
-        f"{orders['at_least_80']} at or above 80% (the kitchen's count {_share(orders.get('kitchen_mean'))})"
-    )
+    print(f"[closed loop] {Scorecard.from_results(loop).line()}")
     return loop
-
-
-def _share(x: float | None) -> str:
-    return "-" if x is None else f"{x:.0%}"
 
 
 def _fingerprint(dataset_id: str) -> str | None:
     """A cheap digest of a dataset as stored (its metadata and the size of its data file)."""
     data = dataset_path(dataset_id) / "data"
     try:
-        return _digest([(data / "metadata.json").read_text(), (data / "main_data.hdf5").stat().st_size])
+        return digest([(data / "metadata.json").read_text(), (data / "main_data.hdf5").stat().st_size])
     except OSError:
         return None
 

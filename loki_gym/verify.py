@@ -51,7 +51,7 @@ def start_groups(library: SkillLibrary, skill: int) -> np.ndarray:
     return KMeans(n_clusters=k, n_init=10, random_state=0).fit_predict(rows)
 
 
-def works_from(library: SkillLibrary, skill: int, goals: np.ndarray, seeds, perturb: int) -> float:
+def works_from(library: SkillLibrary, skill: int, goals: np.ndarray, seeds, perturb_start: int) -> float:
     """Share of runs from perturbed starts in which `skill`, approaching the nearest of
     `goals` first, ends by the run-time rule."""
     sets = library.initiation
@@ -64,7 +64,7 @@ def works_from(library: SkillLibrary, skill: int, goals: np.ndarray, seeds, pert
         ),
     )
     # Every subtask to do: the episode does not end when the skill completes one.
-    env = SkillEnv(trial, tasks_to_complete=list(SUBTASKS), perturb_start=perturb, approach=Approach())
+    env = SkillEnv(trial, tasks_to_complete=list(SUBTASKS), perturb_start=perturb_start, approach=Approach())
     ended = []
     for seed in seeds:
         env.reset(seed=int(seed))
@@ -74,7 +74,7 @@ def works_from(library: SkillLibrary, skill: int, goals: np.ndarray, seeds, pert
 
 
 def verify_initiation(
-    library: SkillLibrary, episodes: int = 6, perturb: int = PROTOCOL.perturb_start, log=print
+    library: SkillLibrary, episodes: int = 6, perturb_start: int = PROTOCOL.perturb_start, log=print
 ) -> SkillLibrary:
     """A copy of `library` whose initiation sets mark the starts each skill does not work from."""
     sets = library.initiation
@@ -88,7 +88,7 @@ def verify_initiation(
         if groups.max() == 0:
             continue
         rates = [
-            works_from(library, skill, sets.positions[index[groups == g]], seeds, perturb)
+            works_from(library, skill, sets.positions[index[groups == g]], seeds, perturb_start)
             for g in range(groups.max() + 1)
         ]
         keep = [r >= max(rates) - MARGIN for r in rates]
@@ -103,7 +103,7 @@ def verify_initiation(
     metadata = library.metadata | {
         "verified_initiation": {
             "episodes": episodes,
-            "perturb_start": perturb,
+            "perturb_start": perturb_start,
             "seeds_from": PROTOCOL.verify_seeds_from,
         }
     }

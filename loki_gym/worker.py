@@ -3,7 +3,7 @@ end with its parent.
 
 gymnasium-robotics prints a notice about its Adroit envs to stderr when first imported. In
 a process of the user's, loki-gym leaves that alone; in the worker processes it starts to
-play episodes in parallel (`loki_gym.envs.programs.play_many`, `loki_gym.backends`) the
+play episodes in parallel (`loki_gym.players`, `loki_gym.backends`) the
 notice would repeat once a worker, so a worker imports it silently first. This module
 imports nothing of the kitchen, so unpickling a factory in a fresh worker prints nothing.
 A worker also ends within a second of its parent's death (`skills.parallel.exit_with_parent`),
@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import contextlib
 import io
-from collections.abc import Callable
 
 
 def import_robotics_quietly() -> None:
@@ -29,14 +28,3 @@ def start_worker() -> None:
 
     exit_with_parent()
     import_robotics_quietly()
-
-
-class QuietFactory:
-    """`make()` after importing gymnasium-robotics with its stderr notice kept out."""
-
-    def __init__(self, make: Callable):
-        self.make = make
-
-    def __call__(self):
-        start_worker()
-        return self.make()

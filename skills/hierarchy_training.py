@@ -15,6 +15,7 @@ from functools import partial
 import numpy as np
 
 from skills.align import edges, step_skills
+from skills.bc_training import BCData
 from skills.features import ActionPositions, TransitionScaler
 from skills.initiation import InitiationSets
 from skills.parallel import fit_all
@@ -224,8 +225,8 @@ def fit_hierarchy(
         bc: BCConfig, conditions, desc: str, swap=None, masks=None, seed: int = random_state
     ) -> Callable[[], ConditionedPolicy]:
         unfit = ConditionedPolicy(bc, random_state=seed, progress=inner)
-        keywords = {"context": swap, "input_masks": masks, "position_columns": columns}
-        return partial(unfit.fit, inputs, acts, conditions, positions, desc=desc, **keywords)
+        data = BCData(inputs, acts, conditions, positions, swap, masks, columns)
+        return partial(unfit.fit, data, desc)
 
     # One network each: LOKI-O's members train as fits of their own, side by side, and the
     # references are one network of the same settings (the members are the library's own).

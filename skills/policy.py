@@ -4,7 +4,7 @@ One estimator serves every conditioned policy of the paper's Table I: LOKI-O (on
 id), LOKI-E (the skill's continuous embedding) and flat BC (one-hot task). The condition is
 an array with one row per step, so the estimator does not care what it means.
 
-    policy = ConditionedPolicy().fit(states, actions, conditions)   # lists of (T_i, .) arrays
+    policy = ConditionedPolicy().fit(BCData(states, actions, conditions))   # lists of (T_i, .) arrays
     action = policy.act(state, condition)                            # the Gaussian's mean
 
 With action chunking and `positions` (what each action increments, `ActionPositions`), a
@@ -21,19 +21,9 @@ import numpy as np
 import torch
 from sklearn.base import BaseEstimator
 from torch import nn
-from tqdm.auto import trange
 
-from skills.nets import (
-    SMALL_BATCH,
-    NumpyMLP,
-    NumpyMLPMean,
-    descend,
-    from_tensors,
-    minibatches,
-    mlp,
-    mlp_tensors,
-    training_device,
-)
+from skills.bc_training import BCData, TrainingSteps, augmentations, train_network
+from skills.nets import SMALL_BATCH, NumpyMLP, NumpyMLPMean, from_tensors, mlp, mlp_tensors
 from skills.saving import SavedFileError, config_from
 
 
@@ -174,64 +164,6 @@ def _checked_masks(masks, shape: tuple[int, int], error: type[Exception]) -> np.
     return out
 
 
-def gaussian_nll(
-    mean: torch.Tensor,
-    log_std: torch.Tensor,
-    target: torch.Tensor,
-    mask: torch.Tensor | None = None,
-    weight: torch.Tensor | None = None,
-) -> torch.Tensor:
-    """-log N(target | mean, exp(log_std)^2), summed over action dims (and chunk steps, weighted
-    by `mask`), averaged over the batch (each sample weighted by `weight`)."""
-    z = (target - mean) * torch.exp(-log_std)
-    nll = (0.5 * z**2 + log_std + 0.5 * np.log(2 * np.pi)).sum(dim=-1)
-    if mask is not None:
-        nll = (nll * mask).sum(dim=-1)
-    if weight is not None:
-        nll = nll * weight
-    return nll.mean()
-
-
-#: A step is an event when some action dimension (normalised) moves by more than this many
-#: standard deviations from the step before ...
-EVENT_JUMP = 2.0
-#: ... and the event weighs on it and the steps after, this many in all.
-EVENT_SPAN = 3
-
-
-def event_weights(actions: np.ndarray, weight: float) -> np.ndarray:
-    """(T,) 1 + `weight` at the steps of one trajectory's normalised actions (T, A) where an
-    action dimension jumps by more than `EVENT_JUMP` from the step before, and the
-    `EVENT_SPAN` - 1 steps after; 1 elsewhere."""
-    actions = np.asarray(actions, dtype=np.float32)
-    jump = np.zeros(len(actions), dtype=bool)
-    jump[1:] = np.abs(np.diff(actions, axis=0)).max(axis=1) > EVENT_JUMP
-    near = jump.copy()
-    for k in range(1, EVENT_SPAN):
-        near[k:] |= jump[:-k]
-    return (1.0 + weight * near).astype(np.float32)
-
-
-def _future(actions: np.ndarray, chunk: int, positions: np.ndarray | None = None) -> np.ndarray:
-    """(T, A) -> (T, chunk, A) with row t holding actions t..t+chunk-1 (the last repeated past
-    the end); chunk 1 keeps (T, A). With `positions` (T, A), entry i of row t is step t+i's
-    target relative to step t's position: actions[t+i] + positions[t+i] - positions[t]."""
-    actions = np.asarray(actions, dtype=np.float32)
-    if chunk == 1:
-        return actions
-    idx = np.minimum(np.arange(len(actions))[:, None] + np.arange(chunk)[None, :], len(actions) - 1)
-    if positions is None:
-        return actions[idx]
-    positions = np.asarray(positions, dtype=np.float32)
-    return actions[idx] + positions[idx] - positions[:, None, :]
-
-
-def _future_mask(n: int, chunk: int) -> np.ndarray:
-    if chunk == 1:
-        return np.ones(n, dtype=np.float32)
-    return (np.arange(n)[:, None] + np.arange(chunk)[None, :] < n).astype(np.float32)
-
-
 class ChunkedActor:
     """Runs a chunking policy step by step with temporal ensembling (as ACT does): the action
     for now is the weighted mean of every stored prediction for now, newest weighted most.
@@ -295,67 +227,30 @@ class ConditionedPolicy(BaseEstimator):
         self.random_state = random_state
         self.progress = progress
 
-    def fit(
-        self,
-        states: Sequence[np.ndarray],
-        actions: Sequence[np.ndarray],
-        conditions: Sequence[np.ndarray],
-        positions: Sequence[np.ndarray] | None = None,
-        desc: str = "behaviour cloning",
-        context: Sequence[np.ndarray] | None = None,
-        input_masks: np.ndarray | None = None,
-        position_columns: Sequence[int] | None = None,
-    ) -> ConditionedPolicy:
-        """Lists of (T_i, .) arrays; `positions` (T_i, A) are what each action increments, in
-        the actions' units (`ActionPositions.normalised`), for relative chunks; `context`
-        (T_i, d) 0/1 marks the state dimensions `config.context_swap` may replace;
-        `input_masks` (n_condition, d) 0/1, for one-hot conditions, the state dimensions
-        each condition's policy reads (with `config.mask_context`); `position_columns` (A,)
-        the state column of each position (with `config.position_noise`)."""
-        chunk = self.config.chunk
-        s, c = (np.concatenate(x).astype(np.float32) for x in (states, conditions))
+    def fit(self, data: BCData, desc: str = "behaviour cloning") -> ConditionedPolicy:
+        """Train on `data` (`BCData`: states, actions and conditions, and what reads them);
+        `config.members` networks, each a training run of its own seed."""
+        n_state, n_condition = data.states[0].shape[1], data.conditions[0].shape[1]
         self.input_masks_ = None
-        if input_masks is not None and self.config.mask_context:
-            self.input_masks_ = masks = _checked_masks(input_masks, (c.shape[1], s.shape[1]), ValueError)
-            s = s * (c @ masks)  # one-hot conditions: each step keeps its own condition's row
-        self.relative_ = positions is not None
-        if positions is None:
-            positions = [None] * len(actions)
-        elif len(positions) != len(actions) or any(
-            np.shape(p) != np.shape(x) for p, x in zip(positions, actions, strict=True)
-        ):
-            raise ValueError("positions must have one (T_i, A) array per trajectory, shaped like its actions")
-        # With chunking the target of step t is actions t .. t+chunk-1 of its own trajectory;
-        # past the end, the mask drops the missing ones from the likelihood.
-        a = np.concatenate([_future(x, chunk, p) for x, p in zip(actions, positions, strict=True)])
-        m = np.concatenate([_future_mask(len(x), chunk) for x in actions])
-        if not (len(s) == len(a) == len(c)):
-            raise ValueError(f"states, actions and conditions differ in length: {len(s)}, {len(a)}, {len(c)}")
-        swap = None
-        if context is not None and self.config.context_swap > 0:
-            swap = np.concatenate(context).astype(np.float32)
-            if swap.shape != s.shape:
-                raise ValueError(f"context must be shaped like the states {s.shape}, got {swap.shape}")
-        noise = None
-        if self.config.position_noise > 0:
-            p = np.concatenate([np.asarray(x) for x in positions]) if self.relative_ else None
-            noise = self._noise_scales(s, p, position_columns)
-        self.n_state_ = s.shape[1]
-        wt = None
-        if self.config.event_weight > 0:
-            wt = np.concatenate([event_weights(x, self.config.event_weight) for x in actions])
-        device = training_device()
-        st, at, ct, mt, wt, swap = (
-            None if x is None else torch.from_numpy(x).to(device) for x in (s, a, c, m, wt, swap)
-        )
+        if data.input_masks is not None and self.config.mask_context:
+            self.input_masks_ = _checked_masks(data.input_masks, (n_condition, n_state), ValueError)
+        self.relative_ = data.positions is not None
+        steps = TrainingSteps.build(data, self.config, self.input_masks_)
+        augment = augmentations(self.config, steps, data)
+        self.n_state_ = n_state
+        n_action = steps.targets.shape[-1]
+
+        def make_net() -> GaussianPolicyNet:
+            return GaussianPolicyNet(n_state, n_condition, n_action, self.config)
+
         nets, self.losses_ = [], []
         for i in range(self.config.members):  # each member a training run of its own
             name = desc if self.config.members == 1 else f"{desc}, member {i + 1} of {self.config.members}"
             seed = member_seed(self.random_state, i)
-            net, losses = self._fit_net(st, at, ct, mt, wt, swap, seed, name, noise)
+            net, losses = train_network(make_net, steps, augment, self.config, seed, name, self.progress)
             nets.append(net)
             self.losses_.append(losses)
-        self.net_ = PolicyMembers(nets, s.shape[1] + c.shape[1])
+        self.net_ = PolicyMembers(nets, n_state + n_condition)
         return self
 
     @classmethod
@@ -380,72 +275,6 @@ class ConditionedPolicy(BaseEstimator):
         policy.losses_ = [loss for run in runs for loss in run.losses_]
         policy.net_ = PolicyMembers([run.net_.members[0] for run in runs], first.net_.n_input)
         return policy
-
-    def _noise_scales(self, s: np.ndarray, p: np.ndarray | None, columns) -> tuple:
-        """(columns, the state units of one position unit per column, the noise's standard
-        deviation per position in position units) for `config.position_noise`."""
-        if p is None or columns is None:
-            raise ValueError("position_noise needs positions (relative chunks) and position_columns")
-        columns = np.asarray(columns, dtype=int)
-        if columns.shape != (p.shape[1],) or not (0 <= columns.min() and columns.max() < s.shape[1]):
-            raise ValueError(f"position_columns must hold one state column per position, got {columns}")
-        spread = np.maximum(p.std(axis=0), 1e-8)
-        per_unit = s[:, columns].std(axis=0) / spread
-        return columns, per_unit.astype(np.float32), (self.config.position_noise * spread).astype(np.float32)
-
-    def _fit_net(
-        self, st, at, ct, mt, wt, swap, seed: int, desc: str, noise=None
-    ) -> tuple[GaussianPolicyNet, list[float]]:
-        """One network trained by maximum likelihood from `seed`; its loss per epoch."""
-        torch.manual_seed(seed)
-        rng = np.random.default_rng(seed)
-        net = GaussianPolicyNet(st.shape[1], ct.shape[1], at.shape[-1], self.config).to(st.device)
-        # fused: the update of every weight in one kernel (less time a minibatch than the
-        # default's per-tensor loop; the same update)
-        opt = torch.optim.AdamW(
-            net.parameters(), lr=self.config.lr, weight_decay=self.config.weight_decay, fused=True
-        )
-        schedule = None
-        if self.config.cosine:
-            schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=self.config.epochs)
-        chunked = self.config.chunk > 1
-        losses = []
-        for _ in trange(self.config.epochs, desc=desc, disable=not self.progress, leave=False):
-            total = 0.0
-            for idx in minibatches(len(st), self.config.batch_size, rng, st.device):
-                x = st[idx] if swap is None else self._swapped(st, swap, idx, rng)
-                target = at[idx]
-                if noise is not None:
-                    x, target = self._perturbed(x, target, noise, rng)
-                mask, weight = mt[idx] if chunked else None, None if wt is None else wt[idx]
-                loss = gaussian_nll(*net(x, ct[idx]), target, mask, weight)
-                descend(opt, loss)
-                total += loss.item() * len(idx)
-            losses.append(total / len(st))
-            if schedule is not None:
-                schedule.step()
-        return net.cpu().eval(), losses
-
-    @staticmethod
-    def _perturbed(x: torch.Tensor, target: torch.Tensor, noise: tuple, rng: np.random.Generator):
-        """States with their positions moved by a random offset, and the targets relative to
-        them moved back by it (they still point where the demonstration went)."""
-        columns, per_unit, std = noise
-        draw = rng.standard_normal((len(x), len(std))).astype(np.float32) * std
-        offset = torch.from_numpy(draw).to(x.device)
-        x = x.clone()
-        x[:, columns] += offset * torch.from_numpy(per_unit).to(x.device)
-        shift = offset[:, None, :] if target.ndim == 3 else offset
-        return x, target - shift
-
-    def _swapped(
-        self, states: torch.Tensor, context: torch.Tensor, idx: torch.Tensor, rng: np.random.Generator
-    ) -> torch.Tensor:
-        """States `idx` with the context of a `context_swap` share taken from random steps."""
-        chosen = torch.from_numpy(rng.random(len(idx)) < self.config.context_swap).to(states.device)
-        donors = torch.from_numpy(rng.integers(0, len(states), len(idx))).to(states.device)
-        m = context[idx] * chosen[:, None]
-        return states[idx] * (1 - m) + states[donors] * m
 
     def act_chunk(self, state: np.ndarray, condition: np.ndarray) -> np.ndarray:
         """Mean actions (n, chunk, A) for states (n, d) with matching condition rows."""

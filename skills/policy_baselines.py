@@ -24,8 +24,9 @@ from sklearn.cluster import KMeans
 from torch import nn
 from tqdm.auto import trange
 
+from skills.bc_training import BCData, gaussian_nll
 from skills.nets import descend, gaussian_kl, minibatches, mlp, training_device
-from skills.policy import BCConfig, ConditionedPolicy, GaussianPolicyNet, gaussian_nll
+from skills.policy import BCConfig, ConditionedPolicy, GaussianPolicyNet
 
 
 def chunk_starts(n_steps: int, horizon: int) -> np.ndarray:
@@ -192,8 +193,9 @@ class SkillDynamicsPrimitives(BaseEstimator):
             labels = self._most_predictive(s)
         self.dynamics_ = self.dynamics_.cpu().eval()
         onehots = [self.conditions(st, ac) for st, ac in zip(states, actions, strict=True)]
+        data = BCData([st[:-1] for st in states], actions, onehots)
         self.policy_ = ConditionedPolicy(self.bc_, random_state=self.random_state).fit(
-            [st[:-1] for st in states], actions, onehots, desc="DADS-style policy"
+            data, "DADS-style policy"
         )
         return self
 

@@ -7,6 +7,10 @@ import pytest
 
 from loki_gym import composition, players, success
 from loki_gym.kitchen import SUBTASKS, TASK_CODES, parse_task
+from loki_gym.protocol import EvaluationProtocol
+
+#: Four random actions before the first skill: short episodes for the tests.
+FOUR = players.Setting(EvaluationProtocol(perturb_start=4))
 
 
 def test_every_pair_the_experts_can_do_is_a_cell():
@@ -47,7 +51,15 @@ def test_a_handover_counts_only_where_the_first_skill_succeeded():
     assert composition._handover_rate(composition.START, "microwave", runs) == [pytest.approx(2 / 3), 3]
     assert composition._handover_rate("kettle", "microwave", runs[2:]) == [None, 0]
     summary = composition.handover_summary([[1.0, 5], [0.8, 5], [None, 0]])
-    assert summary == {"cells": 3, "measurable": 2, "at_least_90": 1, "median": 0.9, "lowest": 0.8}
+    assert summary == {
+        "cells": 3,
+        "measurable": 2,
+        "passed": 1,
+        "pass_mark": 0.9,
+        "median": 0.9,
+        "lowest": 0.8,
+    }
+    assert composition.handover_summary([[1.0, 5], [0.8, 5]], cell_pass=0.8)["passed"] == 2
 
 
 def test_orders_summary_scores_all_four_against_the_experts():
@@ -57,7 +69,8 @@ def test_orders_summary_scores_all_four_against_the_experts():
         {"order": order, "skills": [2, 4, 4, 4], "experts": [4, 4, 4, 2]},
     ]
     s = composition.orders_summary(rows)
-    assert s["at_least_80"] == 0 and s["mean"] == pytest.approx(0.75)
+    assert s["passed"] == 0 and s["pass_mark"] == 0.8 and s["mean"] == pytest.approx(0.75)
+    assert composition.orders_summary(rows, order_pass=0.75)["passed"] == 2
     assert s["experts_mean"] == pytest.approx(0.875) and s["ratio"] == pytest.approx(0.75 / 0.875)
 
 
@@ -70,8 +83,8 @@ def test_without_the_experts_there_is_no_ceiling_to_compare_with():
 def test_skills_and_experts_play_the_same_starts(tiny_library):
     """One order from two seeds: the experts from SkillEnv's start, the skills in SkillEnv."""
     order = ["light switch"]
-    experts = players.expert_runs(order, [1_000_000, 1_000_001], perturb=4)
-    skills = players.skill_runs(tiny_library, order, [1_000_000, 1_000_001], perturb=4)
+    experts = players.expert_runs(order, [1_000_000, 1_000_001], perturb_start=4)
+    skills = players.skill_runs(tiny_library, order, [1_000_000, 1_000_001], perturb_start=4)
     assert [set(r) for r in experts] == [{"completed", "kitchen", "first"}] * 2
     assert all(r["completed"] == ["light switch"] for r in experts)  # the expert's ceiling
     assert len(skills) == 2 and all(set(r["completed"]) <= {"light switch"} for r in skills)
@@ -90,7 +103,7 @@ def test_the_references_play_the_same_orders(tiny_discovery):
     order, seeds = ["light switch", "slide cabinet"], [1_000_000]
     library, references = str(tiny_discovery / "library"), str(tiny_discovery / "references")
     for player in ("skills", "experts", *composition.REFERENCE_PLAYERS):
-        runs = players.play_in_worker(player, library, references, order, seeds, 4)
+        runs = players.play_in_worker(player, library, references, order, seeds, FOUR)
         assert len(runs) == 1 and set(runs[0]["completed"]) <= set(order)
     rows = [{"order": order, "skills": [2], "experts": [2], "paper": [1], "flat_bc": [0]}]
     summary = composition.orders_summary(rows)
@@ -104,11 +117,11 @@ def test_one_pool_plays_every_player_in_the_seeds_order(tiny_discovery, tiny_lib
     ticks = []
     with players.worker_pool() as pool:
         canonical = players.fan_out(
-            pool, "canonical", library, [task], seeds, 4, on_episode=lambda: ticks.append(1)
+            pool, "canonical", library, [task], seeds, FOUR, on_episode=lambda: ticks.append(1)
         )
-        flat = players.fan_out(pool, "flat_bc", library, [parse_task(task)], seeds, 4, references)
+        flat = players.fan_out(pool, "flat_bc", library, [parse_task(task)], seeds, FOUR, references)
     assert len(ticks) == 3 and [len(r) for r in canonical + flat] == [3, 3]
-    one_by_one = [players.play_in_worker("canonical", str(library), None, task, [s], 4)[0] for s in seeds]
+    one_by_one = [players.play_in_worker("canonical", str(library), None, task, [s], FOUR)[0] for s in seeds]
     assert canonical[0] == one_by_one
     assert all(set(name for name, _ in r["skills"]) <= set(tiny_library.skill_names) for r in canonical[0])
     with pytest.raises(ValueError, match="player must be one of"):
@@ -162,3 +175,27 @@ def test_the_split_holds_out_a_tenth_and_a_budget_keeps_the_first_per_task():
     assert at_most_per_task(train, None) == train
     with pytest.raises(ValueError, match="train_per_task must be None or a positive int"):
         DiscoverConfig(train_per_task=0)
+
+
+def test_one_scorecard_reads_what_a_library_scored_and_spreads_it_over_seeds():
+    from loki_gym.scorecard import Scorecard, spread_by
+
+    def skills(passed, measurable):
+        return {"passed": passed, "measurable": measurable, "pass_mark": 0.9}
+
+    results = {
+        "rows": {"MKSH canonical": {"all": 1.0}, "MKSH flat BC": {"all": 0.0}},
+        "handovers": {"summary": {"skills": skills(40, 48), "skills_kitchen": skills(41, 48)}},
+        "random_orders": {"summary": {"orders": 20, "passed": 18, "pass_mark": 0.8, "mean": 0.9}},
+    }
+    card = Scorecard.from_results(results)
+    assert card.canonical == {"MKSH": 1.0} and (card.cells_passed, card.cells) == (40, 48)
+    assert card.orders_kitchen_mean is None and Scorecard.from_row({"seed": 3} | card.to_row()) == card
+    assert "40 of 48 cells at or above 90%" in card.line() and "18 at or above 80%" in card.line()
+    rows = [
+        {"style": "a", "seed": s} | card.to_row() | {"orders_mean": m}
+        for s, m in ((0, 0.5), (1, 0.7), (2, 0.6))
+    ]
+    (spread,) = spread_by(rows, "style")
+    assert spread["orders_mean"] == (0.6, 0.5, 0.7) and spread["seeds"] == [0, 1, 2]
+    assert spread["canonical_lowest"] == (1.0, 1.0, 1.0)

@@ -14,7 +14,7 @@ from gymnasium.utils.env_checker import check_env
 
 import loki_gym  # noqa: F401
 from loki_gym.envs import Approach, SkillEnv
-from loki_gym.envs.programs import canonical_program, compose_program, play, play_many
+from loki_gym.envs.programs import canonical_program, compose_program, play
 from loki_gym.kitchen import SUBTASKS
 from skills.execution import SkillRun
 
@@ -273,26 +273,6 @@ def test_the_reward_and_the_end_follow_the_episode_s_task():
     _, reward, terminated, _, info = env.step(microwave)
     assert info["completed"] == [] and reward == 0.0 and not terminated
     env.close()
-
-
-def test_play_many_matches_play_seed_for_seed(env, tiny_library):
-    u = env.unwrapped
-    program = list(next(iter(u.canonical_sequences.values())))
-    make = functools.partial(
-        gym.make,
-        "loki_gym:LokiKitchenSkills-v0",
-        library=str(tiny_library.path),
-        tasks_to_complete=TASK,
-        max_skill_steps=15,
-        perturb_start=3,
-    )
-    seeds = [5, 6, 7]
-    seen = []
-    many = play_many(make, program, seeds, n_envs=2, on_episode=seen.append)
-    one_by_one = [play(make(), program, seed=s) for s in seeds]
-    assert len(many) == len(seen) == 3
-    for a, b in zip(many, one_by_one, strict=True):
-        assert (a.completed, a.low_level_steps, a.skills) == (b.completed, b.low_level_steps, b.skills)
 
 
 def test_offline_rule_ends_a_skill_where_the_env_ends_it(tiny_library):

@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from skills.align import step_skills
+from skills.bc_training import BCData, chunk_targets
 from skills.features import ActionPositions, TransitionScaler
 from skills.hierarchy_training import (
     HierarchyConfig,
@@ -26,7 +27,7 @@ from skills.library import SkillLibrary
 from skills.naming import name_skills
 from skills.nets import NumpyMLP, NumpyMLPMean, mlp, training_device
 from skills.parallel import fit_all
-from skills.policy import BCConfig, ChunkedActor, ConditionedPolicy, _future, member_seed
+from skills.policy import BCConfig, ChunkedActor, ConditionedPolicy, member_seed
 from skills.policy_baselines import FixedHorizonPrimitives, SkillDynamicsPrimitives
 from skills.references import PolicyReferences
 from skills.termination import TerminationConfig, TerminationFunction
@@ -234,14 +235,14 @@ def test_the_training_device_is_the_gpu_torch_sees_else_the_cpu(monkeypatch):
 def test_every_fit_trains_on_the_training_device_and_hands_back_cpu_nets(monkeypatch):
     """One code path: each estimator asks `training_device` where to train; what it hands
     back lives on the CPU (the numpy copies and the saved files read it there)."""
+    import skills.bc_training
     import skills.macro
     import skills.micro
-    import skills.policy
     import skills.policy_baselines
     import skills.termination
 
     asked = []
-    modules = (skills.macro, skills.micro, skills.policy, skills.policy_baselines, skills.termination)
+    modules = (skills.macro, skills.micro, skills.bc_training, skills.policy_baselines, skills.termination)
     for module in modules:
         monkeypatch.setattr(
             module, "training_device", lambda m=module: asked.append(m) or torch.device("cpu")
@@ -253,7 +254,7 @@ def test_every_fit_trains_on_the_training_device_and_hands_back_cpu_nets(monkeyp
     nets = [
         skills.macro.EVQVAESegmenter(epochs=1, hidden=8, min_size=5).fit(obs, act, tasks).model_,
         skills.micro.SequenceVAESegmenter(epochs=1, hidden=8, window=8).fit(obs, act, tasks).model_,
-        ConditionedPolicy(small).fit([s[:-1] for s in states], act, conditions).net_,
+        ConditionedPolicy(small).fit(BCData([s[:-1] for s in states], act, conditions)).net_,
         FixedHorizonPrimitives(latent=2, hidden=8, config=small).fit(states, act).net_,
         SkillDynamicsPrimitives(n_skills=2, hidden=8, em_rounds=1, dynamics_epochs=1, config=small)
         .fit(states, act)
@@ -275,7 +276,7 @@ def test_numpy_forward_matches_torch_for_single_steps():
     cond = np.vstack(conditions)[:20]
     for members in (1, 2):
         policy = ConditionedPolicy(BCConfig(epochs=2, hidden=32, layers=2, chunk=3, members=members))
-        policy.fit([s[:-1] for s in states], act, conditions)
+        policy.fit(BCData([s[:-1] for s in states], act, conditions))
         one_by_one = np.stack([policy.act_chunk(x, c)[0] for x, c in zip(batch, cond, strict=True)])
         np.testing.assert_allclose(one_by_one, policy.act_chunk(batch, cond), rtol=1e-4, atol=1e-5)
     beta = TerminationFunction(TerminationConfig(epochs=2, hidden=16))
@@ -290,7 +291,7 @@ def test_chunk_for_a_fixed_condition_matches_act_chunk():
     conds = [np.tile(np.eye(3, dtype=np.float32)[[i]], (len(a), 1)) for i, a in enumerate(act)]
     for chunk, members in ((1, 1), (4, 1), (4, 3)):
         config = BCConfig(epochs=2, hidden=16, chunk=chunk, members=members)
-        policy = ConditionedPolicy(config).fit(states, act, conds)
+        policy = ConditionedPolicy(config).fit(BCData(states, act, conds))
         probe = np.random.default_rng(1).normal(size=(5, 2)).astype(np.float32)
         for k in range(3):
             forward = policy.chunk_for(np.eye(3)[k])
@@ -315,7 +316,7 @@ def test_members_train_apart_and_the_policy_acts_on_their_mean():
     states = [np.asarray(o[:-1], dtype=np.float32) for o in obs]
     conds = [np.tile(np.eye(2, dtype=np.float32)[[i % 2]], (len(a), 1)) for i, a in enumerate(act)]
     config = BCConfig(epochs=3, hidden=16, chunk=2, members=3)
-    policy = ConditionedPolicy(config, random_state=4).fit(states, act, conds)
+    policy = ConditionedPolicy(config, random_state=4).fit(BCData(states, act, conds))
     probe, cond = np.vstack(states)[:30], np.vstack(conds)[:30]
     with torch.no_grad():
         s, c = torch.as_tensor(probe), torch.as_tensor(cond)
@@ -324,7 +325,7 @@ def test_members_train_apart_and_the_policy_acts_on_their_mean():
     np.testing.assert_allclose(policy.act_chunk(probe, cond), each.mean(axis=0), rtol=1e-5, atol=1e-6)
     for i in range(3):
         np.testing.assert_array_equal(policy.member(i).act_chunk(probe, cond), each[i])
-    again = ConditionedPolicy(config, random_state=4).fit(states, act, conds)
+    again = ConditionedPolicy(config, random_state=4).fit(BCData(states, act, conds))
     np.testing.assert_array_equal(again.act_chunk(probe, cond), policy.act_chunk(probe, cond))
     entry, tensors = policy.to_saved()
     back = ConditionedPolicy.from_saved(json.loads(json.dumps(entry)), tensors)
@@ -362,10 +363,10 @@ def test_relative_chunks_are_targets_from_the_chunk_start():
     """Entry i of step t's chunk is where step t+i's action sends the target, seen from step t."""
     actions = np.array([[1.0], [2.0], [3.0]])
     positions = np.array([[0.0], [10.0], [30.0]])
-    chunks = _future(actions, 2, positions)
+    chunks = chunk_targets(actions, 2, positions)
     # t=0: a0 + p0 - p0, a1 + p1 - p0;  t=2: past the end the last step repeats
     np.testing.assert_array_equal(chunks[:, :, 0], [[1, 12], [2, 23], [3, 3]])
-    np.testing.assert_array_equal(_future(actions, 2)[:, :, 0], [[1, 2], [2, 3], [3, 3]])
+    np.testing.assert_array_equal(chunk_targets(actions, 2)[:, :, 0], [[1, 2], [2, 3], [3, 3]])
 
 
 def test_chunked_actor_with_positions_ensembles_absolute_targets():
@@ -469,14 +470,14 @@ def test_context_swap_teaches_the_policy_to_ignore_the_context():
 
     def slope(swap: float) -> float:
         config = BCConfig(epochs=40, hidden=32, chunk=1, context_swap=swap, cosine=False)
-        policy = ConditionedPolicy(config).fit([states], [actions], [cond], context=[context])
+        policy = ConditionedPolicy(config).fit(BCData([states], [actions], [cond], context=[context]))
         out = policy.act(probe, np.ones((2, 1)))[:, 0]
         return float(out[1] - out[0]) / 2
 
     assert slope(0.0) > 0.8 and abs(slope(1.0)) < 0.2
     with pytest.raises(ValueError, match="context must be shaped like the states"):
         bad = BCConfig(epochs=1, hidden=8, chunk=1, context_swap=0.5)
-        ConditionedPolicy(bad).fit([states], [actions], [cond], context=[context[:, :1]])
+        ConditionedPolicy(bad).fit(BCData([states], [actions], [cond], context=[context[:, :1]]))
     with pytest.raises(ValueError, match=r"context_swap is a share .* in \[0, 1\]"):
         BCConfig(context_swap=1.5)
 
@@ -491,7 +492,7 @@ def test_a_masked_condition_cannot_follow_what_it_does_not_read():
     cond = np.eye(2, dtype=np.float32)[np.repeat([0, 1], 400)]
     masks = np.array([[1, 1], [1, 0]], dtype=np.float32)
     config = BCConfig(epochs=40, hidden=32, chunk=1, cosine=False, mask_context=True)
-    policy = ConditionedPolicy(config).fit([states], [actions], [cond], input_masks=masks)
+    policy = ConditionedPolicy(config).fit(BCData([states], [actions], [cond], input_masks=masks))
     probe = np.array([[0.0, -1.0], [0.0, 1.0]], dtype=np.float32)
 
     def slope(p: ConditionedPolicy, k: int) -> float:
@@ -505,9 +506,9 @@ def test_a_masked_condition_cannot_follow_what_it_does_not_read():
     for p in (policy, back, policy.member(0)):
         assert slope(p, 0) > 0.8 and abs(slope(p, 1)) < 1e-6
     with pytest.raises(ValueError, match="input_masks must be 0/1"):
-        ConditionedPolicy(config).fit([states], [actions], [cond], input_masks=masks[:1])
+        ConditionedPolicy(config).fit(BCData([states], [actions], [cond], input_masks=masks[:1]))
     unmasked = ConditionedPolicy(replace(config, mask_context=False)).fit(
-        [states], [actions], [cond], input_masks=masks
+        BCData([states], [actions], [cond], input_masks=masks)
     )
     assert slope(unmasked, 1) > 0.8  # masks act only with mask_context
 
@@ -652,9 +653,11 @@ def test_members_fitted_apart_make_the_policy_fit_makes():
     states, acts = [scaler.states(o)[:-1] for o in obs], [scaler.actions(a) for a in act]
     cond = [np.eye(2, dtype=np.float32)[np.repeat([0, 1], [30, len(a) - 30])] for a in act]
     config = BCConfig(epochs=2, hidden=16, members=3)
-    together = ConditionedPolicy(config, random_state=5).fit(states, acts, cond)
+    together = ConditionedPolicy(config, random_state=5).fit(BCData(states, acts, cond))
     runs = [
-        ConditionedPolicy(replace(config, members=1), random_state=member_seed(5, i)).fit(states, acts, cond)
+        ConditionedPolicy(replace(config, members=1), random_state=member_seed(5, i)).fit(
+            BCData(states, acts, cond)
+        )
         for i in range(3)
     ]
     apart = ConditionedPolicy.from_members(runs, config, random_state=5)
@@ -664,7 +667,7 @@ def test_members_fitted_apart_make_the_policy_fit_makes():
 
 
 def test_event_weights_mark_the_jumps_and_the_steps_after():
-    from skills.policy import EVENT_SPAN, event_weights
+    from skills.bc_training import EVENT_SPAN, event_weights
 
     actions = np.zeros((10, 2), dtype=np.float32)
     actions[5:, 1] = 3.0  # one dimension jumps by 3 standard deviations at step 5
@@ -685,7 +688,7 @@ def test_weighted_events_are_learnt_where_the_plain_likelihood_smooths_them_away
     predicted = {}
     for weight in (0.0, 30.0):
         policy = ConditionedPolicy(replace(config, event_weight=weight), random_state=0)
-        policy.fit(states, actions, conditions)
+        policy.fit(BCData(states, actions, conditions))
         predicted[weight] = float(policy.act(states[0][30:31], conditions[0][30:31])[0, 0])
     assert predicted[30.0] > predicted[0.0] + 0.3, predicted
     with pytest.raises(ValueError, match="event_weight"):
@@ -709,7 +712,7 @@ def test_position_noise_teaches_the_policy_to_steer_back_to_the_demonstrations()
 
     def steer(noise: float) -> np.ndarray:
         config = BCConfig(epochs=100, hidden=32, batch_size=64, chunk=1, cosine=True, position_noise=noise)
-        policy = ConditionedPolicy(config).fit(states, actions, cond, states, position_columns=[0, 1])
+        policy = ConditionedPolicy(config).fit(BCData(states, actions, cond, states, position_columns=[0, 1]))
         return policy.act(probe, np.ones((2, 1)))[:, 1]
 
     assert np.abs(steer(0.0)).max() < 0.03
@@ -717,11 +720,11 @@ def test_position_noise_teaches_the_policy_to_steer_back_to_the_demonstrations()
     assert back[0] < -0.06 and back[1] > 0.06
     with pytest.raises(ValueError, match="position_noise needs positions"):
         ConditionedPolicy(BCConfig(epochs=1, hidden=8, chunk=1, position_noise=0.5)).fit(
-            states, actions, cond
+            BCData(states, actions, cond)
         )
     with pytest.raises(ValueError, match="one state column per position"):
         bad = BCConfig(epochs=1, hidden=8, chunk=1, position_noise=0.5)
-        ConditionedPolicy(bad).fit(states, actions, cond, states, position_columns=[0])
+        ConditionedPolicy(bad).fit(BCData(states, actions, cond, states, position_columns=[0]))
     with pytest.raises(ValueError, match="position_noise is a share"):
         BCConfig(position_noise=-0.1)
 
@@ -729,10 +732,17 @@ def test_position_noise_teaches_the_policy_to_steer_back_to_the_demonstrations()
 def test_position_noise_keeps_the_targets_where_the_demonstration_went():
     """A perturbed state's relative targets move back by the offset: state + target, the
     absolute target, is unchanged (state units per position unit: 2)."""
+    from skills.bc_training import Batch, PositionNoise
+
     x = torch.zeros((5, 3))
     target = torch.ones((5, 4, 2))
-    noise = (np.array([0, 2]), np.array([2.0, 2.0], dtype=np.float32), np.array([0.5, 0.5], dtype=np.float32))
-    moved, corrected = ConditionedPolicy._perturbed(x, target, noise, np.random.default_rng(0))
+    noise = PositionNoise(
+        np.array([0, 2]), np.array([2.0, 2.0], dtype=np.float32), np.array([0.5, 0.5], dtype=np.float32)
+    )
+    batch = noise(
+        Batch(x, target, torch.ones((5, 1)), None, None), None, torch.arange(5), np.random.default_rng(0)
+    )
+    moved, corrected = batch.states, batch.targets
     offset = moved[:, [0, 2]] / 2
     assert offset.abs().min() > 0 and torch.all(moved[:, 1] == 0)
     torch.testing.assert_close(corrected + offset[:, None, :], target)

@@ -3,23 +3,21 @@
 program = canonical_program(env.unwrapped, "MKSH")          # the library's own sequence
 program = compose_program(env.unwrapped, ["kettle", "microwave"])   # an order never seen
 result = play(env, program, seed=0)
-results = play_many(partial(gym.make, "loki_gym:LokiKitchenSkills-v0"), program, seeds=range(50))
+
+Many seeds at once, on one pool of worker processes: `loki_gym.players.fan_out`.
 """
 
 from __future__ import annotations
 
-import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.vector import AsyncVectorEnv, AutoresetMode
 
 from loki_gym.envs.skill_env import SkillEnv
 from loki_gym.kitchen import parse_task
 from loki_gym.success import strictly_done
-from loki_gym.worker import QuietFactory
 
 
 def canonical_program(env: SkillEnv, task: str) -> list[int]:
@@ -121,63 +119,3 @@ def _play(
         if terminated or truncated:
             break
     return _playback(record, info, reward, ordered)
-
-
-def play_many(
-    make_env: Callable[[], gym.Env],
-    program: Sequence[int],
-    seeds: Iterable[int],
-    n_envs: int | None = None,
-    on_episode: Callable[[Playback], None] | None = None,
-) -> list[Playback]:
-    """`play` for many seeds at once, in `n_envs` worker processes (default: one per core).
-
-    The envs run in a `gymnasium.vector.AsyncVectorEnv` without autoreset: an env whose
-    episode ended (or whose program ran out) is reset with the next seed while the others
-    carry on. `make_env` must be picklable, and the workers are fresh processes: name the env
-    with its module, `partial(gym.make, "loki_gym:LokiKitchenSkills-v0", ...)`. Returns
-    one `Playback` per seed, in the order of `seeds`; the same seed gives the same result as
-    `play`.
-    """
-    seeds = [int(s) for s in seeds]
-    if not seeds or not program:
-        return []
-    queue = list(range(len(seeds)))  # episodes still to start, by position in `seeds`
-    n = max(1, min(n_envs or os.cpu_count() or 1, len(queue)))
-    results: list[Playback | None] = [None] * len(seeds)
-    factory = QuietFactory(make_env)
-    envs = AsyncVectorEnv([factory] * n, autoreset_mode=AutoresetMode.DISABLED, context="spawn")
-    try:
-        current: list[int | None] = [queue.pop(0) for _ in range(n)]
-        step = [0] * n
-        records: list[list[dict]] = [[] for _ in range(n)]
-        rewards = [0.0] * n
-        envs.reset(seed=[seeds[c] for c in current])
-        while any(c is not None for c in current):
-            # An idle env (no seeds left) replays the program's first skill; its result is dropped.
-            actions = np.array([program[step[i]] if current[i] is not None else program[0] for i in range(n)])
-            _, reward, terminated, truncated, info = envs.step(actions)
-            done = np.zeros(n, dtype=bool)
-            for i in range(n):
-                over = bool(terminated[i] or truncated[i])
-                if current[i] is None:
-                    done[i] = over
-                    continue
-                rewards[i] += float(reward[i])
-                mine = {key: value[i] for key, value in info.items() if not key.startswith("_")}
-                records[i].append(_skill_record(mine))
-                step[i] += 1
-                if over or step[i] >= len(program):
-                    playback = _playback(records[i], mine, rewards[i], ordered=True)
-                    results[current[i]] = playback
-                    if on_episode:
-                        on_episode(playback)
-                    current[i] = queue.pop(0) if queue else None
-                    step[i], records[i], rewards[i] = 0, [], 0.0
-                    done[i] = True
-            if done.any():
-                reset_seeds = [seeds[c] if c is not None else 0 for c in current]
-                envs.reset(seed=reset_seeds, options={"reset_mask": done})
-    finally:
-        envs.close()
-    return [r for r in results if r is not None]

@@ -67,7 +67,8 @@ class SkillEnv(gym.Env):
         Not `max_episode_steps`: `gym.make` takes that name for itself and wraps the env in a
         `TimeLimit` counting skills.
     max_skill_steps : low-level steps after which a skill ends even if beta never fired.
-    perturb_start : random low-level actions, drawn from the reset seed, before the first skill.
+    perturb_start : random low-level actions, drawn from the reset seed, before the first skill;
+        0 (the kitchen's own start) unless asked: the figures use `PROTOCOL.perturb_start`.
     approach : how a skill first gets to where it was demonstrated to start (`Approach`,
         the hand carried by `HandTransit` first), or None to run every skill from wherever
         the arm is.

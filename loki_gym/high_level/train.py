@@ -13,6 +13,7 @@ writes the policy (`policy/`, loadable without unpickling), the learning curve
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import asdict
@@ -25,7 +26,7 @@ import numpy as np
 from loki_gym.envs.skill_env import DEFAULT_LIBRARY
 from loki_gym.high_level.config import TrainConfig
 from loki_gym.high_level.tasks import TaskSampler, split_tasks
-from loki_gym.players import MAX_SKILLS, fan_out, worker_pool
+from loki_gym.players import MAX_SKILLS, Player, Setting, WorkerFiles, chooser_runs, fan_out, worker_pool
 from loki_gym.protocol import PROTOCOL
 from loki_gym.writing import claim, scratch_beside, write_folder
 from skills.saving import SavedFileError
@@ -49,11 +50,23 @@ def make_env(config: TrainConfig, tasks, rank: int = 0) -> gym.Env:
     return TaskSampler(env, tasks)
 
 
-def evaluate(pool, player: str, library_path, tasks, episodes: int, perturb: int, policy=None) -> dict:
-    """All-four success and subtasks done per episode of `player` ("high_level" with the
+def high_level_runs(files: WorkerFiles, order, seeds, setting: Setting) -> list[dict]:
+    """The player of a saved high-level policy (the folder `files.references_path`) picking
+    the skills for the task `order` (the policy chooses their order)."""
+    from loki_gym.high_level.policy import HighLevelPolicy
+
+    policy = HighLevelPolicy.load(files.references_path)  # afresh: a training rewrites it between calls
+    return chooser_runs(files.library(), lambda obs, _: policy.act(obs), order, seeds, setting.perturb_start)
+
+
+def evaluate(
+    pool, player: str | Player, library_path, tasks, episodes: int, perturb_start: int, policy=None
+) -> dict:
+    """All-four success and subtasks done per episode of `player` (`high_level_runs` with the
     `policy` folder, or "random_skills") on every task, on seeds from `PROTOCOL.high_level_seeds_from`."""
     seeds = PROTOCOL.seeds(episodes, PROTOCOL.high_level_seeds_from)
-    runs = fan_out(pool, player, library_path, [list(t) for t in tasks], seeds, perturb, references=policy)
+    setting = Setting(dataclasses.replace(PROTOCOL, perturb_start=perturb_start))
+    runs = fan_out(pool, player, library_path, [list(t) for t in tasks], seeds, setting, references=policy)
     return summarise(tasks, [[len(r["completed"]) for r in played] for played in runs])
 
 
@@ -104,7 +117,7 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
     def score(episodes: int) -> dict:
         HighLevelPolicy.from_dqn(model, library, train_tasks).save(scratch / "policy")
         return evaluate(
-            pool, "high_level", library.path, held_out, episodes, config.perturb_start, scratch / "policy"
+            pool, high_level_runs, library.path, held_out, episodes, config.perturb_start, scratch / "policy"
         )
 
     low_level_steps = [0]

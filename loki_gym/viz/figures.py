@@ -212,7 +212,7 @@ def data_curve(rows: list[dict], path: str | Path) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     for ax, key, label, scale in (
         (axes[0], "orders_mean", "random unseen orders, mean all-four success (%)", 100),
-        (axes[1], "cells_at_least_90", "hand-over cells at or above 90% (of 48)", 1),
+        (axes[1], "cells_passed", "hand-over cells at or above 90% (of 48)", 1),
     ):
         for r in rows:
             ax.scatter(r["budget"], r[key] * scale, color="tab:blue", alpha=0.6, s=18)
