@@ -26,6 +26,7 @@ from _machine import machine  # noqa: E402
 from loki_gym import evaluate
 from loki_gym.data.load import load_trajectories, load_truth
 from loki_gym.kitchen_discovery import DiscoverConfig, DiscoveryOutput, discover, split_episodes
+from skills.segments import Segments
 from skills.termination import TerminationFunction
 
 
@@ -66,9 +67,7 @@ def main() -> None:
     train_segs = [stored[t.episode_id] for t in train]
     beta_other = TerminationFunction(config_other, random_state=args.seed).fit(
         [library.scaler.states(t.observations) for t in train],
-        [s.boundaries for s in train_segs],
-        [s.skills for s in train_segs],
-        library.n_skills,
+        Segments([s.boundaries for s in train_segs], [s.skills for s in train_segs], library.n_skills),
     )
     alt = evaluate.termination_scores(dataclasses.replace(library, termination=beta_other), test, segs, truth)
     true_alt = "-" if alt["true_ends"] is None else f"{alt['true_ends']:.1%}"

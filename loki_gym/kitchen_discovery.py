@@ -187,7 +187,7 @@ def make_library(
     )
     stage_3 = dataclasses.replace(recipe.hierarchy(), **switches)
     parts = fit_hierarchy(data, stage_3, random_state=config.seed, progress=progress, n_jobs=n_jobs)
-    names = name_skills(data.observations, data.boundaries, data.skills, data.n_skills, kitchen_segment_name)
+    names = name_skills(data.observations, data.segments, kitchen_segment_name)
     library = SkillLibrary(
         env_id=ENV_ID,
         tasks=list(parts.tasks),

@@ -20,11 +20,11 @@ from dataclasses import asdict, dataclass, field
 
 from loki_gym.kitchen import OBJECT_POSITIONS, ROBOT_FEATURES, ROBOT_POSITIONS
 from loki_gym.recording_styles import RecordingStyle
+from skills.bc_training import BCConfig
 from skills.discovery import SkillDiscovery
 from skills.hierarchy_training import HierarchyConfig
 from skills.macro import EVQVAESegmenter
 from skills.micro import SequenceVAESegmenter
-from skills.policy import BCConfig
 from skills.refiners import EffectRefiner, KMeansRefiner, Refiner
 from skills.termination import TerminationConfig
 

@@ -99,7 +99,7 @@ def verify_initiation(
             + ", ".join(f"{100 * r:.0f}%" for r in rates)
             + f" of {episodes} runs; kept {sum(keep)} of {len(keep)}"
         )
-    verified = InitiationSets(sets.positions, sets.skills, sets.n_skills, usable, sets.contexts)
+    verified = InitiationSets(sets.positions, sets.skills, sets.n_skills, usable, sets.predecessors)
     metadata = library.metadata | {
         "verified_initiation": {
             "episodes": episodes,

@@ -1,19 +1,20 @@
-"""How a conditioned policy's networks learn: the data, the training steps, the augmentations.
+"""How a conditioned policy's networks learn: the settings, the data, the steps, the augmentations.
 
-`BCData` is what behaviour cloning is given (lists of per-trajectory arrays and what reads
-them); `TrainingSteps` is every step made ready for the loss (the state, the chunk of
-targets with its mask, the condition, the step's weight) on the training device;
-`train_network` runs the minibatch loop. A deviation from plain behaviour cloning that
-changes what a minibatch shows the network is an `Augmentation`: a small class that
-`build`s itself from the settings and the steps (None: off) and turns a minibatch into
-another. `AUGMENTATIONS` lists them in the order they act; a new one is a new class there.
+`BCConfig` holds the settings; `BCData` is what behaviour cloning is given (lists of
+per-trajectory arrays and what reads them); `TrainingSteps` is every step made ready for
+the loss (the state, the chunk of targets with its mask, the condition, the step's weight)
+on the training device; `train_network` runs the minibatch loop. A deviation from plain
+behaviour cloning that changes what a minibatch shows the network is an `Augmentation`: a
+small class that `build`s itself from the settings and the steps (None: off) and turns a
+minibatch into another. `AUGMENTATIONS` lists them in the order they act; a new one is a
+new class there.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Protocol
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -21,8 +22,83 @@ from tqdm.auto import trange
 
 from skills.nets import descend, minibatches, training_device
 
-if TYPE_CHECKING:
-    from skills.policy import BCConfig, GaussianPolicyNet
+
+@dataclass(frozen=True)
+class BCConfig:
+    """Hyper-parameters of behaviour cloning. The defaults are the paper's one-step policy
+    (network sizes fit a laptop CPU); chunking, the schedule and the context swap are
+    deviations a recipe turns on."""
+
+    hidden: int = 256
+    layers: int = 3
+    epochs: int = 60
+    batch_size: int = 256
+    lr: float = 1e-3
+    weight_decay: float = 1e-5
+    min_log_std: float = -5.0
+    max_log_std: float = 1.0
+    chunk: int = 1
+    """Actions predicted per state (the current and the next chunk-1); >1 is action chunking,
+    executed with temporal ensembling (`ChunkedActor`), against compounding errors and the
+    demonstrations' pauses. 1: the paper's one-step policy."""
+    ensemble_decay: float = 0.1
+    """Temporal ensembling weight exp(-decay * age) of older predictions of the same step."""
+    cosine: bool = False
+    """Decay the learning rate to 0 along a cosine over the epochs, so that the last
+    minibatches' noise does not decide what the policy ends up doing."""
+    members: int = 1
+    """Networks trained on the same steps, each a training run of its own seed
+    (`member_seed`); the policy acts on the mean of their predictions. Which unseen
+    compositions one network gets right moves with its training run; the mean of a few
+    does not depend on one run's luck. 1: one network, as the paper."""
+    context_swap: float = 0.0
+    """Share of training steps whose context dimensions (`fit`'s `context`: in `fit_hierarchy`
+    the world dimensions other skills move, `context_masks`) are replaced by those of a random
+    training step, so a skill's policy meets object states its demonstrations never showed
+    it (the kettle with the microwave closed) and learns to rely on its own objects without
+    losing the context entirely. Acts only where a context is given; 0: off."""
+
+    event_weight: float = 0.0
+    """Extra weight, in the likelihood, of the steps where the demonstrated action jumps
+    (`event_weights`): a release or a grasp is one step among hundreds, and a likelihood
+    averaged over steps smooths it into "keep doing what you did". 0: every step weighs
+    the same, as the paper."""
+
+    mask_context: bool = False
+    """Each condition's policy reads only its own state dimensions (`fit`'s `input_masks`:
+    in `fit_hierarchy` every dimension but the world dimensions other skills move), the
+    rest held at 0, the training mean: an object another skill left in a state no
+    demonstration of this skill showed cannot sway it. Acts only where masks are given."""
+
+    position_noise: float = 0.0
+    """Standard deviation of a perturbation of every training state's positions (`fit`'s
+    `position_columns`), as a share of each position's spread over the training steps, with
+    the step's chunk targets kept on the demonstrated targets (noise injection with
+    corrective labels, as DART): the policy is shown how to get back to where the
+    demonstrations went from a little beside it. Needs relative chunks; 0: off."""
+
+    def __post_init__(self) -> None:
+        for name in ("hidden", "layers", "epochs", "batch_size", "chunk"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1; got {getattr(self, name)}")
+        if not (np.isfinite(self.lr) and self.lr > 0):
+            raise ValueError(f"lr must be a finite number > 0; got {self.lr}")
+        if not self.min_log_std <= self.max_log_std:  # False for NaN too
+            raise ValueError(
+                f"min_log_std must be <= max_log_std; got {self.min_log_std}, {self.max_log_std}"
+            )
+        if not (np.isfinite(self.ensemble_decay) and self.ensemble_decay >= 0):
+            raise ValueError(f"ensemble_decay is a rate, finite and >= 0; got {self.ensemble_decay}")
+        if not (np.isfinite(self.position_noise) and self.position_noise >= 0):
+            raise ValueError(
+                f"position_noise is a share of a spread, finite and >= 0; got {self.position_noise}"
+            )
+        if self.members < 1:
+            raise ValueError(f"members is a number of networks, at least 1; got {self.members}")
+        if not (np.isfinite(self.event_weight) and self.event_weight >= 0):
+            raise ValueError(f"event_weight is an extra weight, finite and >= 0; got {self.event_weight}")
+        if not 0.0 <= self.context_swap <= 1.0:
+            raise ValueError(f"context_swap is a share of training steps, in [0, 1]; got {self.context_swap}")
 
 
 def gaussian_nll(
@@ -260,7 +336,7 @@ def train_network(
     seed: int,
     desc: str,
     progress: bool = False,
-) -> tuple[GaussianPolicyNet, list[float]]:
+) -> tuple[torch.nn.Module, list[float]]:
     """One network (`make_net()`) trained by maximum likelihood from `seed`; its loss per epoch."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)

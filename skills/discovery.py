@@ -27,6 +27,7 @@ from skills.hierarchy_training import SegmentedDemonstrations, skill_embeddings
 from skills.macro import EVQVAESegmenter, MacroSegments
 from skills.micro import SequenceVAESegmenter
 from skills.refiners import KMeansRefiner, Refiner, TrajectorySignals
+from skills.segments import Segments
 
 
 @dataclass(frozen=True)
@@ -118,19 +119,14 @@ class SkillDiscovery(BaseEstimator):
                 signals, refiner.boundaries_, tasks, refiner.refined_boundaries_, strict=True
             )
         ]
-        boundaries = [s.boundaries for s in self.segmentations_]
-        skills = [s.skills for s in self.segmentations_]
-        n_skills = len(refiner.centroids_)
+        segments = Segments(
+            [s.boundaries for s in self.segmentations_],
+            [s.skills for s in self.segmentations_],
+            len(refiner.centroids_),
+        )
         codes = [self.description_.code(s.embeddings) for s in self.segmentations_]
         self.demonstrations_ = SegmentedDemonstrations(
-            observations,
-            actions,
-            tasks,
-            boundaries,
-            skills,
-            n_skills,
-            skill_embeddings(codes, skills, n_skills),
-            self.scaler_,
+            observations, actions, tasks, segments, skill_embeddings(codes, segments), self.scaler_
         )
         return self
 

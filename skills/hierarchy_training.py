@@ -14,12 +14,12 @@ from functools import partial
 
 import numpy as np
 
-from skills.align import edges, step_skills
-from skills.bc_training import BCData
+from skills.bc_training import BCConfig, BCData
 from skills.features import ActionPositions, TransitionScaler
 from skills.initiation import InitiationSets
 from skills.parallel import fit_all
-from skills.policy import BCConfig, ConditionedPolicy, member_seed
+from skills.policy import ConditionedPolicy, member_seed
+from skills.segments import Segments
 from skills.termination import TerminationConfig, TerminationFunction
 
 
@@ -43,41 +43,30 @@ class HierarchyConfig:
 OWN_SHARE = 0.25
 
 
-def skill_effects(
-    states: Sequence[np.ndarray],
-    boundaries: Sequence[Sequence[int]],
-    skills: Sequence[Sequence[int]],
-    n_skills: int,
-    world: Sequence[int],
-) -> np.ndarray:
+def skill_effects(states: Sequence[np.ndarray], segments: Segments, world: Sequence[int]) -> np.ndarray:
     """(K, d) how far each skill moves each world dimension: mean |end - start| over its
     segments (indices `world` into the states' columns; 0 elsewhere and for a skill
     without segments)."""
-    d = states[0].shape[1]
+    d, n_skills = states[0].shape[1], segments.n_skills
     world = np.asarray(world, dtype=int)
     moved, counts = np.zeros((n_skills, len(world))), np.zeros(n_skills)
-    for s, bounds, ids in zip(states, boundaries, skills, strict=True):
-        for (a, b), k in zip(edges(bounds, len(s) - 1), ids, strict=True):
-            moved[k] += np.abs(s[b, world] - s[a, world])
-            counts[k] += 1
+    for seg in segments.walk([len(s) - 1 for s in states]):
+        s = states[seg.trajectory]
+        moved[seg.skill] += np.abs(s[seg.end, world] - s[seg.start, world])
+        counts[seg.skill] += 1
     effects = np.zeros((n_skills, d))
     effects[:, world] = moved / np.maximum(counts, 1)[:, None]
     return effects
 
 
 def skill_inputs(
-    states: Sequence[np.ndarray],
-    boundaries: Sequence[Sequence[int]],
-    skills: Sequence[Sequence[int]],
-    n_skills: int,
-    world: Sequence[int],
-    share: float = OWN_SHARE,
+    states: Sequence[np.ndarray], segments: Segments, world: Sequence[int], share: float = OWN_SHARE
 ) -> np.ndarray:
     """(K, d) 0/1 mask of the state dimensions each skill depends on: every dimension outside
     `world` (indices into the states' columns), and the world dimensions the skill's segments
     move by at least `share` of the most they move any (`skill_effects`). A skill without
     segments sees everything."""
-    return effect_masks(skill_effects(states, boundaries, skills, n_skills, world), world, share)
+    return effect_masks(skill_effects(states, segments, world), world, share)
 
 
 def effect_masks(effects: np.ndarray, world: Sequence[int], share: float = OWN_SHARE) -> np.ndarray:
@@ -101,13 +90,12 @@ def context_masks(effects: np.ndarray) -> np.ndarray:
     return (owned_by_others & ~own).astype(np.float32)
 
 
-def skill_embeddings(
-    segment_embeddings: Sequence[np.ndarray], skills: Sequence[Sequence[int]], n_skills: int
-) -> np.ndarray:
-    """(K, d) mean embedding of every skill's segments (zeros for a skill with none)."""
-    d = segment_embeddings[0].shape[1]
+def skill_embeddings(segment_embeddings: Sequence[np.ndarray], segments: Segments) -> np.ndarray:
+    """(K, d) mean embedding of every skill's segments (one row a segment, per trajectory;
+    zeros for a skill with none)."""
+    d, n_skills = segment_embeddings[0].shape[1], segments.n_skills
     sums, counts = np.zeros((n_skills, d)), np.zeros(n_skills)
-    for emb, ids in zip(segment_embeddings, skills, strict=True):
+    for emb, ids in zip(segment_embeddings, segments.skills, strict=True):
         for e, k in zip(emb, ids, strict=True):
             sums[k] += e
             counts[k] += 1
@@ -141,11 +129,8 @@ class SegmentedDemonstrations:
     """(T_i, A) its actions."""
     tasks: Sequence[Hashable]
     """One weak task label per trajectory."""
-    boundaries: Sequence[Sequence[int]]
-    """Each trajectory's segment starts (0 excluded)."""
-    skills: Sequence[Sequence[int]]
-    """One skill id per segment."""
-    n_skills: int
+    segments: Segments
+    """Each trajectory's segments and their skills."""
     embeddings: np.ndarray
     """(n_skills, d) each skill's embedding (`skill_embeddings`), LOKI-E's condition."""
     scaler: TransitionScaler
@@ -159,8 +144,7 @@ class SegmentedDemonstrations:
 
     def __post_init__(self) -> None:
         n = len(self.observations)
-        counts = {"actions": len(self.actions), "tasks": len(self.tasks), "boundaries": len(self.boundaries)}
-        counts["skills"] = len(self.skills)
+        counts = {"actions": len(self.actions), "tasks": len(self.tasks), "segments": len(self.segments)}
         wrong = {name: c for name, c in counts.items() if c != n}
         if wrong:
             raise ValueError(f"{n} trajectories, but {wrong}: one of each per trajectory")
@@ -171,7 +155,7 @@ def _own_objects(data: SegmentedDemonstrations, states: list[np.ndarray]):
     if data.world_features is None:
         return None, None
     world = data.scaler.kept_index(data.world_features)
-    moves = skill_effects(states, data.boundaries, data.skills, data.n_skills, world)
+    moves = skill_effects(states, data.segments, world)
     masks = effect_masks(moves, world)
     return masks, np.where(masks > 0, moves, 0.0)
 
@@ -203,35 +187,74 @@ def fit_hierarchy(
     (`BCConfig.context_swap`), or LOKI-O's skills not reading them at all
     (`BCConfig.mask_context`). The trainings are independent: `n_jobs` runs them side by
     side (`skills.parallel`)."""
-    observations, actions, tasks, scaler = data.observations, data.actions, data.tasks, data.scaler
-    boundaries, skills, n_skills, embeddings = data.boundaries, data.skills, data.n_skills, data.embeddings
-    action_positions = data.action_positions
     config = config or HierarchyConfig()
-    states = [scaler.states(o) for o in observations]
-    acts = [scaler.actions(a) for a in actions]
-    inputs = [s[:-1] for s in states]
-    positions = None
-    if action_positions is not None:
-        positions = [action_positions.normalised(o[:-1], scaler) for o in observations]
-    columns = _position_columns(scaler, action_positions)
-    ids = [step_skills(b, k, len(a)) for b, k, a in zip(boundaries, skills, actions, strict=True)]
-    onehot = np.eye(n_skills, dtype=np.float32)
-    masks, effects = _own_objects(data, states)
+    steps = _Steps.of(data)
     inner = progress and n_jobs in (None, 1)  # a worker's own bars would interleave
-    onehot_ids = [onehot[i] for i in ids]
-    context, reads = _contexts(effects, ids, config.policy)
-
-    def policy(
-        bc: BCConfig, conditions, desc: str, swap=None, masks=None, seed: int = random_state
-    ) -> Callable[[], ConditionedPolicy]:
-        unfit = ConditionedPolicy(bc, random_state=seed, progress=inner)
-        data = BCData(inputs, acts, conditions, positions, swap, masks, columns)
-        return partial(unfit.fit, data, desc)
-
-    # One network each: LOKI-O's members train as fits of their own, side by side, and the
-    # references are one network of the same settings (the members are the library's own).
-    one = replace(config.policy, members=1)
+    fits = _policy_fits(data, steps, config, random_state, inner)
+    termination = TerminationFunction(config.termination, random_state=random_state, progress=inner)
+    done = None if steps.effects is None else last_done(steps.states, data.segments, steps.effects)
+    fits["termination"] = partial(termination.fit, steps.states, data.segments, steps.masks, done)
+    fitted = fit_all(fits, n_jobs, desc="stage 3", progress=progress)
     n = config.policy.members
+    members = [fitted.pop(f"policy {i}") for i in range(n)]
+    fitted["policy"] = ConditionedPolicy.from_members(members, config.policy, random_state)
+    return Hierarchy(
+        fitted["termination"],
+        fitted["policy"],
+        fitted.get("embedding_policy"),
+        fitted.get("flat_bc"),
+        sorted(set(data.tasks), key=str),
+        _initiation(data),
+        steps.effects,
+        fitted.get("paper_policy"),
+    )
+
+
+@dataclass(frozen=True)
+class _Steps:
+    """The demonstrations normalised as every stage-3 fit reads them."""
+
+    states: list[np.ndarray]
+    """(T_i + 1, d) normalised states."""
+    actions: list[np.ndarray]
+    positions: list[np.ndarray] | None
+    """(T_i, A) what each action increments (with `action_positions`)."""
+    columns: list[int] | None
+    skill_ids: list[np.ndarray]
+    """(T_i,) the skill of every step."""
+    masks: np.ndarray | None
+    effects: np.ndarray | None
+
+    @classmethod
+    def of(cls, data: SegmentedDemonstrations) -> _Steps:
+        scaler, positions = data.scaler, data.action_positions
+        states = [scaler.states(o) for o in data.observations]
+        normalised = None
+        if positions is not None:
+            normalised = [positions.normalised(o[:-1], scaler) for o in data.observations]
+        ids = [data.segments.step_skills(i, len(a)) for i, a in enumerate(data.actions)]
+        masks, effects = _own_objects(data, states)
+        acts = [scaler.actions(a) for a in data.actions]
+        return cls(states, acts, normalised, _position_columns(scaler, positions), ids, masks, effects)
+
+
+def _policy_fits(
+    data: SegmentedDemonstrations, steps: _Steps, config: HierarchyConfig, random_state: int, inner: bool
+) -> dict[str, Callable[[], ConditionedPolicy]]:
+    """The policy trainings: LOKI-O's members (each a fit of its own, side by side) and the
+    references asked for, each one network of the same settings (the members are the
+    library's own)."""
+    inputs = [s[:-1] for s in steps.states]
+    onehot = np.eye(data.segments.n_skills, dtype=np.float32)
+    onehot_ids = [onehot[i] for i in steps.skill_ids]
+    context, reads = _contexts(steps.effects, steps.skill_ids, config.policy)
+
+    def policy(bc: BCConfig, conditions, desc: str, swap=None, masks=None, seed: int = random_state):
+        unfit = ConditionedPolicy(bc, random_state=seed, progress=inner)
+        bc_data = BCData(inputs, steps.actions, conditions, steps.positions, swap, masks, steps.columns)
+        return partial(unfit.fit, bc_data, desc)
+
+    one, n = replace(config.policy, members=1), config.policy.members
     fits = {
         f"policy {i}": policy(
             one,
@@ -244,29 +267,15 @@ def fit_hierarchy(
         for i in range(n)
     }
     if config.embedding_policy:
-        fits["embedding_policy"] = policy(one, [embeddings[i] for i in ids], "LOKI-E policy", context)
-    task_list = sorted(set(tasks), key=str)
+        conditions = [data.embeddings[i] for i in steps.skill_ids]
+        fits["embedding_policy"] = policy(one, conditions, "LOKI-E policy", context)
     if config.flat_bc:
-        fits["flat_bc"] = policy(one, _task_conditions(tasks, acts, task_list), "flat BC")
+        task_list = sorted(set(data.tasks), key=str)
+        fits["flat_bc"] = policy(one, _task_conditions(data.tasks, steps.actions, task_list), "flat BC")
     if config.paper_policy:
         paper_config = replace(BCConfig(), epochs=config.policy.epochs)
         fits["paper_policy"] = policy(paper_config, onehot_ids, "LOKI-O, the paper's policy")
-    termination = TerminationFunction(config.termination, random_state=random_state, progress=inner)
-    done = None if effects is None else last_done(states, boundaries, skills, effects)
-    fits["termination"] = partial(termination.fit, states, boundaries, skills, n_skills, masks, done)
-    fitted = fit_all(fits, n_jobs, desc="stage 3", progress=progress)
-    members = [fitted.pop(f"policy {i}") for i in range(n)]
-    fitted["policy"] = ConditionedPolicy.from_members(members, config.policy, random_state)
-    return Hierarchy(
-        fitted["termination"],
-        fitted["policy"],
-        fitted.get("embedding_policy"),
-        fitted.get("flat_bc"),
-        task_list,
-        _initiation(data),
-        effects,
-        fitted.get("paper_policy"),
-    )
+    return fits
 
 
 #: A skill's objects have settled once they stay this near, as a share of the skill's usual
@@ -274,26 +283,20 @@ def fit_hierarchy(
 SETTLED = 0.1
 
 
-def last_done(
-    states: Sequence[np.ndarray],
-    boundaries: Sequence[Sequence[int]],
-    skills: Sequence[Sequence[int]],
-    effects: np.ndarray,
-) -> list[int | None]:
+def last_done(states: Sequence[np.ndarray], segments: Segments, effects: np.ndarray) -> list[int | None]:
     """Per trajectory, the step from which its last skill counts as done: as many steps after
     its objects settle as the demonstrations' other skills end after theirs (their median),
     since the end of a recording is no hand-over (a demonstrator may stop anywhere, or go on
     moving). None where the last skill moves nothing."""
     tails, settles = [], []
-    for s, bounds, ids in zip(states, boundaries, skills, strict=True):
-        spans = edges(bounds, len(s) - 1)
-        for j, ((a, b), k) in enumerate(zip(spans, ids, strict=True)):
-            settle = _settled(s[a : b + 1], effects[k])
-            if j < len(spans) - 1:
-                if settle is not None:
-                    tails.append(b - (a + settle))
-            else:
-                settles.append(None if settle is None else a + settle)
+    for seg in segments.walk([len(s) - 1 for s in states]):
+        a, b = seg.start, seg.end
+        settle = _settled(states[seg.trajectory][a : b + 1], effects[seg.skill])
+        if not seg.last:
+            if settle is not None:
+                tails.append(b - (a + settle))
+        else:
+            settles.append(None if settle is None else a + settle)
     tail = int(np.median(tails)) if tails else 0
     return [None if t is None else min(t + tail, len(s) - 1) for t, s in zip(settles, states, strict=True)]
 
@@ -322,9 +325,7 @@ def _initiation(data: SegmentedDemonstrations) -> InitiationSets | None:
     """Each skill's demonstrated start positions, where the actions are positions."""
     if data.action_positions is None:
         return None
-    return InitiationSets.from_segments(
-        data.observations, data.boundaries, data.skills, data.n_skills, data.action_positions.dims
-    )
+    return InitiationSets.from_segments(data.observations, data.segments, data.action_positions.dims)
 
 
 def _position_columns(scaler: TransitionScaler, positions: ActionPositions | None) -> list[int] | None:

@@ -6,7 +6,7 @@ starts of k's training segments. Behaviour cloning only knows the states it was 
 skill composed after a skill it never followed starts from a position no demonstration
 started it from; `approach_action` first brings the robot to the skill's approach goal.
 
-    starts = InitiationSets.from_segments(observations, boundaries, skills, n_skills, dims)
+    starts = InitiationSets.from_segments(observations, segments, dims)
     goal = starts.goal(k)
     action = approach_action(obs, goal, action_positions, speed=0.5)
 
@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from sklearn.neighbors import NearestNeighbors
 
-from skills.align import edges
 from skills.features import ActionPositions
+from skills.segments import Segments
 
 #: How typical a start is: its mean distance to this many other starts of its skill (fewer
 #: when the skill has fewer).
@@ -48,9 +48,9 @@ class InitiationSets:
     """(n,) whether an approach may head for the row (None: every row). Rows a skill was
     found not to work from (by a verification in the simulator) stay in the set for `distance` and count
     towards how typical the others are."""
-    contexts: np.ndarray | None = None
+    predecessors: np.ndarray | None = None
     """(n,) the skill that ran before each start in its demonstration, -1 at a trajectory's
-    start (None: one context). Each context has its own typical start."""
+    start (None: one predecessor for all). Each predecessor has its own typical start."""
 
     def __post_init__(self) -> None:
         self.positions = np.asarray(self.positions, dtype=np.float64)
@@ -72,45 +72,38 @@ class InitiationSets:
                 f"every skill 0..{self.n_skills - 1} needs at least one start and no other id may "
                 f"appear; skills without a start: {missing}"
             )
-        if self.contexts is not None:
-            self.contexts = np.asarray(self.contexts, dtype=np.int64)
-            if self.contexts.shape != self.skills.shape:
-                raise ValueError(f"contexts must hold one skill id per start, got {self.contexts.shape}")
-            if len(self.contexts) and not -1 <= self.contexts.min() <= self.contexts.max() < self.n_skills:
+        if self.predecessors is not None:
+            self.predecessors = before = np.asarray(self.predecessors, dtype=np.int64)
+            if before.shape != self.skills.shape:
+                raise ValueError(f"predecessors must hold one skill id per start, got {before.shape}")
+            if len(before) and not -1 <= before.min() <= before.max() < self.n_skills:
                 raise ValueError(
-                    f"contexts must be skill ids 0..{self.n_skills - 1} or -1 (a trajectory's start), "
-                    f"got {sorted(set(self.contexts.tolist()))}"
+                    f"predecessors must be skill ids 0..{self.n_skills - 1} or -1 (a trajectory's start), "
+                    f"got {sorted(set(before.tolist()))}"
                 )
-        contexts = np.full(len(self.skills), -1) if self.contexts is None else self.contexts
+        before = np.full(len(self.skills), -1) if self.predecessors is None else self.predecessors
         self._rows = [self.positions[self.skills == k] for k in range(self.n_skills)]
         self._goals = []
         for k in range(self.n_skills):
             goals = []
-            for c in np.unique(contexts[self.skills == k]):
-                mine = (self.skills == k) & (contexts == c)
+            for c in np.unique(before[self.skills == k]):
+                mine = (self.skills == k) & (before == c)
                 allowed = self.usable[mine] if self.usable[mine].any() else np.ones(mine.sum(), dtype=bool)
                 goals.append(self.positions[mine][typical_start(self.positions[mine], allowed)])
             self._goals.append(np.array(goals))
 
     @classmethod
     def from_segments(
-        cls,
-        observations: Sequence[np.ndarray],
-        boundaries: Sequence[Sequence[int]],
-        skills: Sequence[Sequence[int]],
-        n_skills: int,
-        dims: Sequence[int],
+        cls, observations: Sequence[np.ndarray], segments: Segments, dims: Sequence[int]
     ) -> InitiationSets:
-        """The `dims` of each raw observation sequence at the first step of each segment."""
+        """The `dims` of each raw observation sequence (T_i + 1, D) at the first step of each
+        segment, and the skill before it."""
         rows, ids, before = [], [], []
-        for obs, bounds, ks in zip(observations, boundaries, skills, strict=True):
-            if len(bounds) + 1 != len(ks):
-                raise ValueError(f"{len(bounds)} boundaries need {len(bounds) + 1} skills, got {len(ks)}")
-            for j, ((t, _), k) in enumerate(zip(edges(bounds, len(obs)), ks, strict=True)):
-                rows.append(np.asarray(obs[t])[list(dims)])
-                ids.append(int(k))
-                before.append(int(ks[j - 1]) if j else -1)
-        return cls(np.array(rows), np.array(ids), n_skills, contexts=np.array(before))
+        for seg in segments.walk([len(obs) - 1 for obs in observations]):
+            rows.append(np.asarray(observations[seg.trajectory][seg.start])[list(dims)])
+            ids.append(seg.skill)
+            before.append(seg.before)
+        return cls(np.array(rows), np.array(ids), segments.n_skills, predecessors=np.array(before))
 
     def _check(self, skill: int) -> np.ndarray:
         if not 0 <= int(skill) < self.n_skills:
@@ -126,10 +119,10 @@ class InitiationSets:
 
     def goal(self, skill: int, position: np.ndarray | None = None) -> np.ndarray:
         """Where an approach brings the robot before `skill` (P,): the most typical usable
-        start (every start when none is usable) of the demonstrated context whose typical
-        start is nearest `position` (None: of the first context). Demonstrations recorded
+        start (every start when none is usable) after the demonstrated predecessor whose
+        typical start is nearest `position` (None: of the first). Demonstrations recorded
         straight on start a skill wherever the skill before it left the arm; heading for the
-        nearest context's start keeps the approach short and the start one the policy knows."""
+        nearest such start keeps the approach short and the start one the policy knows."""
         self._check(skill)
         goals = self._goals[int(skill)]
         if position is None or len(goals) == 1:
@@ -140,8 +133,8 @@ class InitiationSets:
         arrays = {"positions": self.positions, "skills": self.skills}
         if not self.usable.all():
             arrays["usable"] = self.usable
-        if self.contexts is not None:
-            arrays["contexts"] = self.contexts
+        if self.predecessors is not None:
+            arrays["contexts"] = self.predecessors  # the file's key
         return arrays
 
     @classmethod
@@ -152,8 +145,8 @@ class InitiationSets:
         if rows > MAX_SAVED_STARTS:
             raise ValueError(f"{rows} starts, more than the {MAX_SAVED_STARTS} an initiation file may hold")
         usable = np.asarray(arrays["usable"]) if "usable" in arrays else None
-        contexts = np.asarray(arrays["contexts"]) if "contexts" in arrays else None
-        return cls(np.asarray(arrays["positions"]), np.asarray(arrays["skills"]), n_skills, usable, contexts)
+        before = np.asarray(arrays["contexts"]) if "contexts" in arrays else None
+        return cls(np.asarray(arrays["positions"]), np.asarray(arrays["skills"]), n_skills, usable, before)
 
 
 def typical_start(positions: np.ndarray, allowed: np.ndarray, neighbours: int = GOAL_NEIGHBOURS) -> int:

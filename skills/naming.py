@@ -12,26 +12,21 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from skills.align import edges
+from skills.segments import Segments
 
 SegmentNamer = Callable[[np.ndarray], str | None]
 
 
 def name_skills(
-    observations: Sequence[np.ndarray],
-    boundaries: Sequence[Sequence[int]],
-    skills: Sequence[Sequence[int]],
-    n_skills: int,
-    namer: SegmentNamer | None = None,
+    observations: Sequence[np.ndarray], segments: Segments, namer: SegmentNamer | None = None
 ) -> list[str]:
     """One name per skill id; `skill k` where no namer is given or no segment is named."""
-    votes: list[Counter] = [Counter() for _ in range(n_skills)]
+    votes: list[Counter] = [Counter() for _ in range(segments.n_skills)]
     if namer is not None:
-        for obs, bounds, ids in zip(observations, boundaries, skills, strict=True):
-            for (a, b), k in zip(edges(bounds, len(obs) - 1), ids, strict=True):
-                name = namer(obs[a : b + 1])
-                if name is not None:
-                    votes[k][name] += 1
+        for seg in segments.walk([len(obs) - 1 for obs in observations]):
+            name = namer(observations[seg.trajectory][seg.start : seg.end + 1])
+            if name is not None:
+                votes[seg.skill][name] += 1
     names = [v.most_common(1)[0][0] if v else f"skill {k}" for k, v in enumerate(votes)]
     seen: Counter = Counter()
     unique = []

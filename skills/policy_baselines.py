@@ -24,9 +24,9 @@ from sklearn.cluster import KMeans
 from torch import nn
 from tqdm.auto import trange
 
-from skills.bc_training import BCData, gaussian_nll
+from skills.bc_training import BCConfig, BCData, gaussian_nll
 from skills.nets import descend, gaussian_kl, minibatches, mlp, training_device
-from skills.policy import BCConfig, ConditionedPolicy, GaussianPolicyNet
+from skills.policy import ConditionedPolicy, GaussianPolicyNet
 
 
 def chunk_starts(n_steps: int, horizon: int) -> np.ndarray:

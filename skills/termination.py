@@ -23,7 +23,6 @@ from sklearn.base import BaseEstimator
 from torch import nn
 from tqdm.auto import trange
 
-from skills.align import edges
 from skills.nets import (
     SMALL_BATCH,
     NumpyMLP,
@@ -35,6 +34,7 @@ from skills.nets import (
     training_device,
 )
 from skills.saving import config_from
+from skills.segments import Segments
 
 
 @dataclass(frozen=True)
@@ -101,33 +101,31 @@ class TerminationFunction(BaseEstimator):
     def fit(
         self,
         states: Sequence[np.ndarray],
-        boundaries: Sequence[Sequence[int]],
-        skills: Sequence[Sequence[int]],
-        n_skills: int,
+        segments: Segments,
         input_masks: np.ndarray | None = None,
         last_done: Sequence[int | None] | None = None,
     ) -> TerminationFunction:
-        """states: (T_i+1, d) per trajectory; boundaries/skills: its discovered segments;
+        """states: (T_i+1, d) per trajectory; `segments`: its discovered segments;
         `input_masks` (n_skills, d): which state dimensions beta sees for each skill;
         `last_done` (one per trajectory, None: its final state only): the step from which the
         trajectory's last skill counts as done ("after" positives; no next skill marks it)."""
         if self.config.positives not in ("end", "after"):
             raise ValueError(f"positives must be 'end' or 'after', got {self.config.positives!r}")
-        self.n_skills_ = int(n_skills)
+        self.n_skills_ = int(segments.n_skills)
         self.input_masks_ = None if input_masks is None else np.asarray(input_masks, dtype=np.float32)
         x, k, y = [], [], []
         last_done = [None] * len(states) if last_done is None else last_done
-        for s, bounds, ids, done in zip(states, boundaries, skills, last_done, strict=True):
+        for seg in segments.walk([len(s) - 1 for s in states]):
+            s, done, a, b = states[seg.trajectory], last_done[seg.trajectory], seg.start, seg.end
             n = len(s) - 1
-            for (a, b), skill in zip(edges(bounds, n), ids, strict=True):
-                # States a+1 .. b of the segment; s_b, reached by its last action, is where it ends.
-                last = n if self.config.positives == "after" else b
-                label = np.zeros(last - a, dtype=np.float32)
-                first = b if done is None or b < n or self.config.positives != "after" else max(done, a + 1)
-                label[first - a - 1 :] = 1.0
-                x.append(s[a + 1 : last + 1])
-                k.append(np.full(last - a, skill))
-                y.append(label)
+            # States a+1 .. b of the segment; s_b, reached by its last action, is where it ends.
+            last = n if self.config.positives == "after" else b
+            label = np.zeros(last - a, dtype=np.float32)
+            first = b if done is None or b < n or self.config.positives != "after" else max(done, a + 1)
+            label[first - a - 1 :] = 1.0
+            x.append(s[a + 1 : last + 1])
+            k.append(np.full(last - a, seg.skill))
+            y.append(label)
         inputs = self._inputs(np.concatenate(x), np.concatenate(k))
         target = torch.from_numpy(np.concatenate(y))
         positives = float(target.sum())

@@ -6,8 +6,8 @@ from contextlib import contextmanager
 
 import numpy as np
 
+from skills.bc_training import BCConfig
 from skills.hierarchy_training import HierarchyConfig
-from skills.policy import BCConfig
 from skills.termination import TerminationConfig
 
 #: Stage-3 settings small enough to train in a second.

@@ -11,6 +11,7 @@ import pytest
 from skills.features import ActionPositions
 from skills.initiation import InitiationSets, approach_action, typical_start
 from skills.library import LibraryError, SkillLibrary
+from skills.segments import Segments
 
 
 def two_trajectories():
@@ -21,7 +22,7 @@ def two_trajectories():
 
 def test_starts_are_the_positions_at_each_segment_start():
     obs, bounds, skills = two_trajectories()
-    sets = InitiationSets.from_segments(obs, bounds, skills, n_skills=2, dims=(0, 1))
+    sets = InitiationSets.from_segments(obs, Segments(bounds, skills, 2), dims=(0, 1))
     np.testing.assert_array_equal(sets.positions, [[0, 0], [5, 50], [100, 1000], [112, 1120]])
     np.testing.assert_array_equal(sets.skills, [0, 1, 0, 1])
     assert sets.distance(np.array([3.0, 46.0]), 1) == pytest.approx(np.hypot(2, 4))
@@ -37,25 +38,25 @@ def test_each_demonstrated_context_has_its_own_start_and_the_nearest_is_the_goal
     positions = np.vstack([after_0, after_1, [[9.0, 9.0], [-9.0, 0.0]]])
     skills = np.r_[np.full(24, 2), 0, 1]
     contexts = np.r_[np.zeros(12, int), np.ones(12, int), -1, -1]
-    sets = InitiationSets(positions, skills, 3, contexts=contexts)
+    sets = InitiationSets(positions, skills, 3, predecessors=contexts)
     assert np.abs(sets.goal(2, np.array([4.0, 4.5])) - 5.0).max() < 0.2
     assert np.abs(sets.goal(2, np.array([-1.0, 0.5]))).max() < 0.2
     again = InitiationSets.from_arrays(sets.to_arrays(), 3)
-    np.testing.assert_array_equal(again.contexts, contexts)
+    np.testing.assert_array_equal(again.predecessors, contexts)
     np.testing.assert_array_equal(again.goal(2, np.array([4.0, 4.5])), sets.goal(2, np.array([4.0, 4.5])))
     obs, bounds, skill_ids = two_trajectories()
-    found = InitiationSets.from_segments(obs, bounds, skill_ids, n_skills=2, dims=(0, 1))
-    np.testing.assert_array_equal(found.contexts, [-1, 0, -1, 0])  # skill 1 always after skill 0
+    found = InitiationSets.from_segments(obs, Segments(bounds, skill_ids, 2), dims=(0, 1))
+    np.testing.assert_array_equal(found.predecessors, [-1, 0, -1, 0])  # skill 1 always after skill 0
 
 
-def test_contexts_are_optional_and_checked():
+def test_predecessors_are_optional_and_checked():
     obs, bounds, skill_ids = two_trajectories()
-    found = InitiationSets.from_segments(obs, bounds, skill_ids, n_skills=2, dims=(0, 1))
+    found = InitiationSets.from_segments(obs, Segments(bounds, skill_ids, 2), dims=(0, 1))
     unknown = InitiationSets(found.positions, found.skills, 2)  # no contexts recorded
-    assert unknown.contexts is None and "contexts" not in unknown.to_arrays()
+    assert unknown.predecessors is None and "contexts" not in unknown.to_arrays()
     np.testing.assert_array_equal(unknown.goal(1, np.zeros(2)), unknown.goal(1))  # one context
-    with pytest.raises(ValueError, match=r"contexts must be skill ids 0..1 or -1 .* got \[-1, 0, 5\]"):
-        InitiationSets(found.positions, found.skills, 2, contexts=[-1, 0, -1, 5])
+    with pytest.raises(ValueError, match=r"predecessors must be skill ids 0..1 or -1 .* got \[-1, 0, 5\]"):
+        InitiationSets(found.positions, found.skills, 2, predecessors=[-1, 0, -1, 5])
 
 
 def test_a_start_unlike_the_others_is_no_approach_goal():
@@ -68,7 +69,7 @@ def test_a_start_unlike_the_others_is_no_approach_goal():
         obs.append(o)
         bounds.append([10])
         skills.append([0, 1])
-    sets = InitiationSets.from_segments(obs, bounds, skills, n_skills=2, dims=(0, 1))
+    sets = InitiationSets.from_segments(obs, Segments(bounds, skills, 2), dims=(0, 1))
     assert sets.distance(np.array([4.9, 5.0]), 1) == pytest.approx(0.1)  # still in the set ...
     assert np.abs(sets.goal(1) - 1.0).max() < 0.3  # ... but not a goal, however near the arm is
 
@@ -93,12 +94,12 @@ def test_the_approach_heads_for_the_most_typical_start():
 def test_bad_initiation_input_is_named():
     obs, bounds, skills = two_trajectories()
     with pytest.raises(ValueError, match="needs at least one start.*\\[2\\]"):
-        InitiationSets.from_segments(obs, bounds, skills, n_skills=3, dims=(0,))
+        InitiationSets.from_segments(obs, Segments(bounds, skills, 3), dims=(0,))
     with pytest.raises(ValueError, match="boundaries need"):
-        InitiationSets.from_segments(obs, [[5, 9], [12]], skills, n_skills=2, dims=(0,))
+        Segments([[5, 9], [12]], skills, 2)
     with pytest.raises(ValueError, match="one skill id per row"):
         InitiationSets(np.zeros((3, 2)), np.zeros(2), 1)
-    sets = InitiationSets.from_segments(obs, bounds, skills, n_skills=2, dims=(0,))
+    sets = InitiationSets.from_segments(obs, Segments(bounds, skills, 2), dims=(0,))
     with pytest.raises(ValueError, match="valid ids are 0..1"):
         sets.distance(np.zeros(1), 5)
 

@@ -199,8 +199,8 @@ def test_discovery_is_a_scikit_learn_estimator_that_leaves_its_parts_untouched()
     assert again.canonical_sequences_ == model.canonical_sequences_
     assert [s.boundaries for s in again.segmentations_] == [s.boundaries for s in model.segmentations_]
     data = model.demonstrations_
-    assert data.boundaries == [s.boundaries for s in model.segmentations_]
-    assert data.embeddings.shape == (data.n_skills, model.micro_.latent_dim)
+    assert data.segments.boundaries == [s.boundaries for s in model.segmentations_]
+    assert data.embeddings.shape == (data.segments.n_skills, model.micro_.latent_dim)
 
 
 def test_effect_refinement_splits_between_what_moves():

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from skills.align import step_skills
-from skills.bc_training import BCData, chunk_targets
+from skills.bc_training import BCConfig, BCData, chunk_targets
 from skills.features import ActionPositions, TransitionScaler
 from skills.hierarchy_training import (
     HierarchyConfig,
@@ -27,9 +27,10 @@ from skills.library import SkillLibrary
 from skills.naming import name_skills
 from skills.nets import NumpyMLP, NumpyMLPMean, mlp, training_device
 from skills.parallel import fit_all
-from skills.policy import BCConfig, ChunkedActor, ConditionedPolicy, member_seed
+from skills.policy import ChunkedActor, ConditionedPolicy, member_seed
 from skills.policy_baselines import FixedHorizonPrimitives, SkillDynamicsPrimitives
 from skills.references import PolicyReferences
+from skills.segments import Segments
 from skills.termination import TerminationConfig, TerminationFunction
 from tests.helpers import FAST, synthetic
 
@@ -54,7 +55,7 @@ def test_beta_fires_at_the_end_of_a_hand_made_skill():
     # The paper's end-state form: the states themselves come back, so "done from here on"
     # (the default) is not a function of the state in this 1-D walk.
     config = TerminationConfig(epochs=150, hidden=32, min_steps=5, positives="end")
-    beta = TerminationFunction(config).fit(states, bounds, skills, 2)
+    beta = TerminationFunction(config).fit(states, Segments(bounds, skills, 2))
     test = np.concatenate([up, up[::-1][1:]])[:, None]
     assert first_fire(beta, test, 0, 0) in range(16, 25)  # within the +-4 of the metric
     assert first_fire(beta, test, 1, 20) in range(36, 41)
@@ -75,12 +76,14 @@ def test_beta_after_form_says_done_from_the_end_on():
     walk = np.stack([hand, thing], axis=1)
     states = [walk + rng.normal(0, 0.005, walk.shape) for _ in range(8)]
     config = TerminationConfig(epochs=150, hidden=32, min_steps=5, positives="after")
-    beta = TerminationFunction(config).fit(states, [[20]] * 8, [[0, 1]] * 8, 2)
+    beta = TerminationFunction(config).fit(states, Segments([[20]] * 8, [[0, 1]] * 8, 2))
     assert first_fire(beta, walk, 0, 0) in range(16, 25)
     assert (beta.probability(walk[24:], 0) > 0.5).all()  # on the way back, skill 0 is done
     assert (beta.probability(walk[:15], 0) < 0.5).all()
     with pytest.raises(ValueError, match="positives must be"):
-        TerminationFunction(TerminationConfig(positives="late")).fit(states, [[20]] * 8, [[0, 1]] * 8, 2)
+        TerminationFunction(TerminationConfig(positives="late")).fit(
+            states, Segments([[20]] * 8, [[0, 1]] * 8, 2)
+        )
 
 
 def test_the_last_skill_is_done_a_usual_tail_after_its_objects_settle():
@@ -90,12 +93,12 @@ def test_the_last_skill_is_done_a_usual_tail_after_its_objects_settle():
     t = np.arange(41.0)
     walk = np.stack([np.clip(t / 10, 0, 1), np.clip((t - 15) / 10, 0, 1)], axis=1)
     effects = np.eye(2)
-    assert last_done([walk, walk], [[15], [15]], [[0, 1], [0, 1]], effects) == [30, 30]
-    assert last_done([walk], [[15]], [[1, 0]], np.array([[0.0, 0.0], [1.0, 0.0]])) == [None]
+    assert last_done([walk, walk], Segments([[15], [15]], [[0, 1], [0, 1]], 2), effects) == [30, 30]
+    assert last_done([walk], Segments([[15]], [[1, 0]], 2), np.array([[0.0, 0.0], [1.0, 0.0]])) == [None]
     rng = np.random.default_rng(2)
     states = [walk + rng.normal(0, 0.005, walk.shape) for _ in range(8)]
     config = TerminationConfig(epochs=150, hidden=32, min_steps=5, positives="after")
-    beta = TerminationFunction(config).fit(states, [[15]] * 8, [[0, 1]] * 8, 2, last_done=[30] * 8)
+    beta = TerminationFunction(config).fit(states, Segments([[15]] * 8, [[0, 1]] * 8, 2), last_done=[30] * 8)
     assert (beta.probability(walk[32:], 1) > 0.5).all()  # the tail counts as done ...
     assert (beta.probability(walk[16:24], 1) < 0.5).all()  # ... the move itself does not
 
@@ -104,8 +107,9 @@ def _library(tmp_path):
     obs, act, tasks = synthetic(n=6)
     scaler = TransitionScaler().fit(obs, act)
     bounds, skills = [[30]] * 6, [[0, 1]] * 6
-    emb = skill_embeddings([np.eye(2)] * 6, skills, 2)
-    parts = fit_hierarchy(SegmentedDemonstrations(obs, act, tasks, bounds, skills, 2, emb, scaler), FAST)
+    segments = Segments(bounds, skills, 2)
+    emb = skill_embeddings([np.eye(2)] * 6, segments)
+    parts = fit_hierarchy(SegmentedDemonstrations(obs, act, tasks, segments, emb, scaler), FAST)
     library = SkillLibrary(
         env_id="Test-v0",
         tasks=parts.tasks,
@@ -206,9 +210,9 @@ def test_library_errors_name_the_file(tmp_path):
 def test_names_come_from_the_callback_and_stay_unique():
     obs = [np.arange(11.0)[:, None]] * 3
     namer = lambda seg: "up" if seg[-1, 0] > seg[0, 0] else None  # noqa: E731
-    names = name_skills(obs, [[5]] * 3, [[0, 1]] * 3, 3, namer)
+    names = name_skills(obs, Segments([[5]] * 3, [[0, 1]] * 3, 3), namer)
     assert names == ["up", "up (2)", "skill 2"]
-    assert name_skills(obs, [[5]] * 3, [[0, 1]] * 3, 2) == ["skill 0", "skill 1"]
+    assert name_skills(obs, Segments([[5]] * 3, [[0, 1]] * 3, 2)) == ["skill 0", "skill 1"]
 
 
 def test_step_skills_and_baselines_fit():
@@ -260,7 +264,7 @@ def test_every_fit_trains_on_the_training_device_and_hands_back_cpu_nets(monkeyp
         .fit(states, act)
         .dynamics_,
         TerminationFunction(TerminationConfig(epochs=1, hidden=8))
-        .fit(states, [[30]] * 4, [[0, 1]] * 4, 2)
+        .fit(states, Segments([[30]] * 4, [[0, 1]] * 4, 2))
         .net_,
     ]
     assert set(asked) == set(modules)
@@ -280,7 +284,7 @@ def test_numpy_forward_matches_torch_for_single_steps():
         one_by_one = np.stack([policy.act_chunk(x, c)[0] for x, c in zip(batch, cond, strict=True)])
         np.testing.assert_allclose(one_by_one, policy.act_chunk(batch, cond), rtol=1e-4, atol=1e-5)
     beta = TerminationFunction(TerminationConfig(epochs=2, hidden=16))
-    beta.fit(states, [[30]] * 4, [[0, 1]] * 4, 2)
+    beta.fit(states, Segments([[30]] * 4, [[0, 1]] * 4, 2))
     single = np.array([beta.probability(x, 1)[0] for x in batch])
     np.testing.assert_allclose(single, beta.probability(batch, 1), rtol=1e-4, atol=1e-6)
 
@@ -393,9 +397,10 @@ def test_library_with_action_positions_round_trips(tmp_path):
     scaler = TransitionScaler().fit(obs, act)
     moves = ActionPositions(dims=tuple(range(act[0].shape[1])), scale=0.5)
     bounds, skills = [[30]] * 6, [[0, 1]] * 6
-    emb = skill_embeddings([np.eye(2)] * 6, skills, 2)
+    segments = Segments(bounds, skills, 2)
+    emb = skill_embeddings([np.eye(2)] * 6, segments)
     data = SegmentedDemonstrations(
-        obs, act, tasks, bounds, skills, 2, emb, scaler, action_positions=moves, world_features=[1]
+        obs, act, tasks, segments, emb, scaler, action_positions=moves, world_features=[1]
     )
     parts = fit_hierarchy(data, FAST)
     assert parts.policy.relative_ and parts.flat_bc.relative_
@@ -438,14 +443,16 @@ def test_skill_inputs_keep_the_robot_and_what_each_skill_moves():
     first = np.clip(t / 20, 0, 1)  # moves during steps 0-20
     second = np.clip((t - 20) / 20, 0, 1)
     states = [np.stack([robot, first, second + 0.001 * np.cos(t)], axis=1)] * 3
-    masks = skill_inputs(states, [[20]] * 3, [[0, 1]] * 3, 3, world=[1, 2])
+    masks = skill_inputs(states, Segments([[20]] * 3, [[0, 1]] * 3, 3), world=[1, 2])
     np.testing.assert_array_equal(masks, [[1, 1, 0], [1, 0, 1], [1, 1, 1]])  # skill 2 has no segment
-    effects = skill_effects(states, [[20]] * 3, [[0, 1]] * 3, 3, world=[1, 2])
+    effects = skill_effects(states, Segments([[20]] * 3, [[0, 1]] * 3, 3), world=[1, 2])
     np.testing.assert_allclose(effects[:, :2], [[0, 1], [0, 0], [0, 0]])  # the robot is not an effect
     assert effects[1, 2] == pytest.approx(1.0, abs=0.01) and effects[0, 2] < 0.01
     obs, act, tasks = synthetic(n=2)
     scaler = TransitionScaler().fit(obs, act)
-    data = SegmentedDemonstrations(obs, act, tasks, [[30]] * 2, [[0, 1]] * 2, 2, np.zeros((2, 2)), scaler)
+    data = SegmentedDemonstrations(
+        obs, act, tasks, Segments([[30]] * 2, [[0, 1]] * 2, 2), np.zeros((2, 2)), scaler
+    )
     parts = fit_hierarchy(data, FAST)
     assert parts.termination.input_masks_ is None  # no world named
     parts = fit_hierarchy(replace(data, world_features=[1]), FAST)  # beta: the robot and its own objects
@@ -518,7 +525,7 @@ def test_fit_hierarchy_swaps_context_for_the_skill_policies_only():
     changes LOKI-O and LOKI-E, not flat BC (no skill), and not at all without a world."""
     obs, act, tasks = synthetic(n=2)
     scaler = TransitionScaler().fit(obs, act)
-    data = SegmentedDemonstrations(obs, act, tasks, [[30]] * 2, [[0, 1]] * 2, 2, np.eye(2), scaler)
+    data = SegmentedDemonstrations(obs, act, tasks, Segments([[30]] * 2, [[0, 1]] * 2, 2), np.eye(2), scaler)
     probe, cond = scaler.states(obs[0][:-1]), np.eye(2)[np.repeat([0, 1], 30)]
 
     def fitted(swap: float, world=(0, 1)):
@@ -587,10 +594,11 @@ def test_each_component_restores_itself_from_its_saved_entry():
     """to_saved -> JSON -> from_saved gives the same estimator, without the library around it."""
     obs, act, tasks = synthetic(n=4)
     scaler = TransitionScaler().fit(obs, act)
-    emb = skill_embeddings([np.eye(2)] * 4, [[0, 1]] * 4, 2)
+    segments = Segments([[30]] * 4, [[0, 1]] * 4, 2)
+    emb = skill_embeddings([np.eye(2)] * 4, segments)
     moves = ActionPositions(dims=(0, 1), scale=0.5)
     data = SegmentedDemonstrations(
-        obs, act, tasks, [[30]] * 4, [[0, 1]] * 4, 2, emb, scaler, action_positions=moves, world_features=[1]
+        obs, act, tasks, segments, emb, scaler, action_positions=moves, world_features=[1]
     )
     parts = fit_hierarchy(data, FAST)
     states = scaler.states(obs[0])
@@ -612,8 +620,9 @@ def test_stage_3_trained_side_by_side_matches_one_after_the_other():
     to torch's thread count changing the order of float sums)."""
     obs, act, tasks = synthetic(n=4)
     scaler = TransitionScaler().fit(obs, act)
-    emb = skill_embeddings([np.eye(2)] * 4, [[0, 1]] * 4, 2)
-    data = SegmentedDemonstrations(obs, act, tasks, [[30]] * 4, [[0, 1]] * 4, 2, emb, scaler)
+    segments = Segments([[30]] * 4, [[0, 1]] * 4, 2)
+    emb = skill_embeddings([np.eye(2)] * 4, segments)
+    data = SegmentedDemonstrations(obs, act, tasks, segments, emb, scaler)
     here, side_by_side = fit_hierarchy(data, FAST), fit_hierarchy(data, FAST, n_jobs=2)
     states = scaler.states(obs[0])
     cond = np.eye(2, dtype=np.float32)[[1] * len(states)]
@@ -638,7 +647,7 @@ def test_fit_hierarchy_masks_what_other_skills_move_for_loki_o_only():
     policy = BCConfig(epochs=2, hidden=16, mask_context=True)
     config = HierarchyConfig(termination=FAST.termination, policy=policy)
     data = SegmentedDemonstrations(
-        obs, act, tasks, [[30]] * 2, [[0, 1]] * 2, 2, np.eye(2), scaler, world_features=(0, 1)
+        obs, act, tasks, Segments([[30]] * 2, [[0, 1]] * 2, 2), np.eye(2), scaler, world_features=(0, 1)
     )
     parts = fit_hierarchy(data, config)
     np.testing.assert_array_equal(parts.policy.input_masks_, 1 - context_masks(parts.effects))
@@ -746,3 +755,35 @@ def test_position_noise_keeps_the_targets_where_the_demonstration_went():
     offset = moved[:, [0, 2]] / 2
     assert offset.abs().min() > 0 and torch.all(moved[:, 1] == 0)
     torch.testing.assert_close(corrected + offset[:, None, :], target)
+
+
+def test_a_new_augmentation_is_one_class_and_its_registration(monkeypatch):
+    """A toy augmentation (every minibatch's first state dimension blanked) acts once it is
+    in `AUGMENTATIONS`, without a branch in the training loop."""
+    import skills.bc_training as bc
+
+    class BlankFirst:
+        calls = 0
+
+        @classmethod
+        def build(cls, config, steps, data):
+            return cls()
+
+        def __call__(self, batch, steps, idx, rng):
+            BlankFirst.calls += 1
+            states = batch.states.clone()
+            states[:, 0] = 0.0
+            return replace(batch, states=states)
+
+    rng = np.random.default_rng(0)
+    states = [rng.normal(size=(30, 3)).astype(np.float32) for _ in range(4)]
+    actions = [s[:, :2] * 0.5 for s in states]  # the action reads the first dimension
+    conds = [np.ones((30, 1), dtype=np.float32)] * 4
+    config = BCConfig(epochs=20, hidden=16, layers=1, batch_size=32)
+    plain = ConditionedPolicy(config).fit(BCData(states, actions, conds))
+    monkeypatch.setattr(bc, "AUGMENTATIONS", [*bc.AUGMENTATIONS, BlankFirst])
+    blanked = ConditionedPolicy(config).fit(BCData(states, actions, conds))
+    assert BlankFirst.calls == 20 * 4  # every minibatch of every epoch
+    probe = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]], dtype=np.float32)
+    one = np.ones((2, 1))
+    assert np.ptp(plain.act(probe, one)[:, 0]) > 0.5 and np.ptp(blanked.act(probe, one)[:, 0]) < 0.2
