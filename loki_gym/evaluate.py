@@ -209,21 +209,7 @@ def policy_table(
 
     errors: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
     for t, seg in zip(test, segs, strict=True):
-        full = scaler.states(t.observations)
-        s, a_n = full[:-1], scaler.actions(t.actions)
-        ids = step_skills(seg.boundaries, seg.skills, len(t.actions))
-        condition = library.skill_condition(ids)
-        predictions = {
-            "LOKI-O": library.policy.member(0).act(s, condition),
-            f"LOKI-O, mean of {library.policy.config.members} members": library.policy.act(s, condition),
-        }
-        if references.embedding_policy is not None:  # `loki run` trains no references
-            predictions["LOKI-E"] = references.embedding_actions(library, s, ids)
-        if references.flat_bc is not None:
-            predictions["flat BC"] = references.flat_bc.act(s, references.flat_bc_condition(t.task, len(ids)))
-        for name, primitives in fitted.items():
-            predictions[name] = primitives.act(s, primitives.conditions(full, a_n))
-        for method, pred in predictions.items():
+        for method, pred in _predictions(library, references, fitted, t, seg).items():
             errors[method][t.task].append(((library.env_action(pred) - t.actions) ** 2).mean(axis=1) * 1e3)
     table = {}
     for method, per_task in errors.items():
@@ -234,6 +220,27 @@ def policy_table(
         }
     ratio = table["LOKI-O"]["average"][0] / table["flat BC"]["average"][0] if "flat BC" in table else None
     return {"unit": "x 1e-3", "table": table, "loki_o_over_flat_bc": ratio}
+
+
+def _predictions(library, references, fitted: dict, t: Trajectory, seg) -> dict[str, np.ndarray]:
+    """Every compared policy's normalised actions on the held-out trajectory `t`, each
+    skill-conditioned one told the skills of its discovered segments `seg`."""
+    scaler = library.scaler
+    full = scaler.states(t.observations)
+    s, a_n = full[:-1], scaler.actions(t.actions)
+    ids = step_skills(seg.boundaries, seg.skills, len(t.actions))
+    condition = library.skill_condition(ids)
+    predictions = {
+        "LOKI-O": library.policy.member(0).act(s, condition),
+        f"LOKI-O, mean of {library.policy.config.members} members": library.policy.act(s, condition),
+    }
+    if references.embedding_policy is not None:  # `loki run` trains no references
+        predictions["LOKI-E"] = references.embedding_actions(library, s, ids)
+    if references.flat_bc is not None:
+        predictions["flat BC"] = references.flat_bc.act(s, references.flat_bc_condition(t.task, len(ids)))
+    for name, primitives in fitted.items():
+        predictions[name] = primitives.act(s, primitives.conditions(full, a_n))
+    return predictions
 
 
 def naming_agreement(library, stored, train: Sequence[Trajectory], truth) -> dict:
@@ -251,6 +258,23 @@ def naming_agreement(library, stored, train: Sequence[Trajectory], truth) -> dic
         majority = votes[k].most_common(1)[0][0] if votes[k] else None
         rows.append({"id": k, "name": name, "true_majority": majority, "agrees": name == majority})
     return {"skills": rows, "agree": sum(r["agrees"] for r in rows), "of": len(rows)}
+
+
+def _each_skill(played: list[list[dict]]) -> dict:
+    """Per skill name, the share of its executions that did its own subtask, and how many."""
+    hits: dict[str, list[bool]] = defaultdict(list)
+    for runs in played:
+        for run in runs:
+            for name, done in run["skills"]:
+                hits[name].append(done)
+    return {name: {"success": float(np.mean(h)), "executions": len(h)} for name, h in sorted(hits.items())}
+
+
+def _levels(runs: list[dict], order) -> dict:
+    """p1..pn, all, and all by the kitchen's count, of one order's runs."""
+    n = len(parse_task(order))
+    kitchen = float(np.mean([len(r["kitchen"]) == n for r in runs]))
+    return _p_levels([len(r["completed"]) for r in runs], n) | {"kitchen_all": kitchen}
 
 
 def _p_levels(counts: Sequence[int], n: int) -> dict:
@@ -299,28 +323,16 @@ def closed_loop(
         )
         composed = play(pool, "skills", orders=list(composable.values()), setting=skills)
 
-    def levels(runs: list[dict], order) -> dict:
-        n = len(parse_task(order))
-        kitchen = float(np.mean([len(r["kitchen"]) == n for r in runs]))
-        return _p_levels([len(r["completed"]) for r in runs], n) | {"kitchen_all": kitchen}
-
     rows = {
-        f"{task} canonical": levels(runs, task) for task, runs in zip(library.tasks, canonical, strict=True)
+        f"{task} canonical": _levels(runs, task) for task, runs in zip(library.tasks, canonical, strict=True)
     }
-    rows |= {f"{task} flat BC": levels(runs, task) for task, runs in zip(library.tasks, flat, strict=False)}
+    rows |= {f"{task} flat BC": _levels(runs, task) for task, runs in zip(library.tasks, flat, strict=False)}
     composed_rows = dict(zip(composable, composed, strict=True))
     for order in unseen:
         rows[f"{order} (unseen)"] = (
-            levels(composed_rows[order], order) if order in composed_rows else errors[order]
+            _levels(composed_rows[order], order) if order in composed_rows else errors[order]
         )
-    skill_hits: dict[str, list[bool]] = defaultdict(list)
-    for runs in canonical + composed:
-        for run in runs:
-            for name, done in run["skills"]:
-                skill_hits[name].append(done)
-    skills = {
-        name: {"success": float(np.mean(h)), "executions": len(h)} for name, h in sorted(skill_hits.items())
-    }
+    skills = _each_skill(canonical + composed)
     return {
         "episodes": episodes,
         "perturb_start": protocol.perturb_start,

@@ -13,7 +13,7 @@ import os
 import time
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, partial
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +21,7 @@ import numpy as np
 from loki_gym.checks import check_counts
 from loki_gym.data.load import Trajectory, check_dataset_id, load_trajectories, recorded_style
 from loki_gym.defaults import DEFAULT_DATASET_ID, TEST_FRACTION
-from loki_gym.kitchen import ENV_ID, KITCHEN_ACTIONS, OBJECT_POSITIONS
+from loki_gym.kitchen import ENV_ID
 from loki_gym.kitchen_naming import kitchen_segment_name
 from loki_gym.recipe import KITCHEN, Recipe
 from loki_gym.writing import claim, package_version, write_folder
@@ -136,39 +136,47 @@ def discover(
         start = time.perf_counter()
         model.fit([t.observations for t in train], [t.actions for t in train], [t.task for t in train])
         fit_seconds = time.perf_counter() - start
-        found = [(t, "train", seg) for t, seg in zip(train, model.segmentations_, strict=True)]
-        found += [(t, "test", model.segment(t.observations, t.actions, t.task)) for t in test]
-        segments, signals = {}, {}
-        for t, split, seg in found:
-            segments[str(t.episode_id)] = _entry(t.task, split, seg)
-            signals |= _signals(t.episode_id, seg)
-        segments = dict(sorted(segments.items(), key=lambda kv: int(kv[0])))
+        segments, signals = _segments_and_signals(model, train, test)
         start = time.perf_counter()
         library, references = make_library(model, config, recipe, progress, n_jobs, references)
         seconds = {"stages_1_2": round(fit_seconds, 1), "stage_3": round(time.perf_counter() - start, 1)}
-
-        def build(folder: Path) -> None:
-            library.save(folder / LIBRARY)
-            references.save(folder / REFERENCES)
-            (folder / SEGMENTS).write_text(json.dumps(segments))
-            np.savez_compressed(folder / SIGNALS, **signals)
-            manifest = {
-                "dataset_id": config.dataset_id,
-                "seed": config.seed,
-                "test_fraction": config.test_fraction,
-                "train_per_task": config.train_per_task,
-                "train_episodes": [t.episode_id for t in train],
-                "test_episodes": [t.episode_id for t in test],
-                "seconds": seconds,
-                "written_by": package_version(),
-                "recipe": recipe.to_dict(),
-                "files": {name: sha256(folder / name) for name in CHECKED_FILES},
-            }
-            (folder / OUTPUT_MANIFEST).write_text(json.dumps(manifest, indent=1))
-
+        manifest = {
+            "dataset_id": config.dataset_id,
+            "seed": config.seed,
+            "test_fraction": config.test_fraction,
+            "train_per_task": config.train_per_task,
+            "train_episodes": [t.episode_id for t in train],
+            "test_episodes": [t.episode_id for t in test],
+            "seconds": seconds,
+            "written_by": package_version(),
+            "recipe": recipe.to_dict(),
+        }
+        build = partial(_write_output, library, references, segments, signals, manifest)
         write_folder(out, build, OUTPUT_MANIFEST, "discovery output", DiscoveryError, OUTPUT_FILES, force)
     library.path = out / LIBRARY
     return model, segments, library
+
+
+def _segments_and_signals(model: SkillDiscovery, train, test) -> tuple[dict, dict]:
+    """Every episode's segments (training ones as fitted, held-out ones segmented) by
+    episode id, and their discovery signals."""
+    found = [(t, "train", seg) for t, seg in zip(train, model.segmentations_, strict=True)]
+    found += [(t, "test", model.segment(t.observations, t.actions, t.task)) for t in test]
+    segments, signals = {}, {}
+    for t, split, seg in found:
+        segments[str(t.episode_id)] = _entry(t.task, split, seg)
+        signals |= _signals(t.episode_id, seg)
+    return dict(sorted(segments.items(), key=lambda kv: int(kv[0]))), signals
+
+
+def _write_output(library, references, segments: dict, signals: dict, manifest: dict, folder: Path) -> None:
+    """The discovery output's files into `folder`, `discovery.json` last with their SHA-256."""
+    library.save(folder / LIBRARY)
+    references.save(folder / REFERENCES)
+    (folder / SEGMENTS).write_text(json.dumps(segments))
+    np.savez_compressed(folder / SIGNALS, **signals)
+    files = {name: sha256(folder / name) for name in CHECKED_FILES}
+    (folder / OUTPUT_MANIFEST).write_text(json.dumps(manifest | {"files": files}, indent=1))
 
 
 def make_library(
@@ -182,9 +190,7 @@ def make_library(
     """Stage 3 on a fitted discovery: beta, LOKI-O and skill names (the library) and the
     `references` among `REFERENCE_POLICIES`; `n_jobs` trainings at a time."""
     switches = _reference_switches(references)
-    data = dataclasses.replace(
-        model.demonstrations_, action_positions=KITCHEN_ACTIONS, world_features=OBJECT_POSITIONS
-    )
+    data = recipe.stage3_data(model.demonstrations_)
     stage_3 = dataclasses.replace(recipe.hierarchy(), **switches)
     parts = fit_hierarchy(data, stage_3, random_state=config.seed, progress=progress, n_jobs=n_jobs)
     names = name_skills(data.observations, data.segments, kitchen_segment_name)
@@ -196,7 +202,7 @@ def make_library(
         scaler=data.scaler,
         termination=parts.termination,
         policy=parts.policy,
-        action_positions=KITCHEN_ACTIONS,
+        action_positions=data.action_positions,
         initiation=parts.initiation,
         effects=parts.effects,
         written_by=package_version(),

@@ -17,12 +17,14 @@ import dataclasses
 import inspect
 import json
 from dataclasses import asdict, dataclass, field
+from typing import ClassVar
 
-from loki_gym.kitchen import OBJECT_POSITIONS, ROBOT_FEATURES, ROBOT_POSITIONS
+from loki_gym.kitchen import KITCHEN_ACTIONS, OBJECT_POSITIONS, ROBOT_FEATURES, ROBOT_POSITIONS
 from loki_gym.recording_styles import RecordingStyle
 from skills.bc_training import BCConfig
 from skills.discovery import SkillDiscovery
-from skills.hierarchy_training import HierarchyConfig
+from skills.features import ActionPositions
+from skills.hierarchy_training import HierarchyConfig, SegmentedDemonstrations
 from skills.macro import EVQVAESegmenter
 from skills.micro import SequenceVAESegmenter
 from skills.refiners import EffectRefiner, KMeansRefiner, Refiner
@@ -136,6 +138,19 @@ class Recipe:
         refinement = dataclasses.replace(self.refinement, handover=style.rules.split_at)
         policy = dataclasses.replace(self.policy, position_noise=style.rules.position_noise)
         return dataclasses.replace(self, refinement=refinement, policy=policy)
+
+    #: What the kitchen's actions increment (its arm and finger joints), and the raw
+    #: observation dimensions of its objects: stage 3's reading of the observations.
+    ACTION_POSITIONS: ClassVar[ActionPositions] = KITCHEN_ACTIONS
+    WORLD_FEATURES: ClassVar[tuple[int, ...]] = OBJECT_POSITIONS
+
+    def stage3_data(self, demonstrations: SegmentedDemonstrations) -> SegmentedDemonstrations:
+        """Stages 1 and 2's demonstrations as stage 3 reads them: which actions are
+        positions (relative chunks, the skills' starts) and which dimensions are objects
+        (what each skill moves)."""
+        return dataclasses.replace(
+            demonstrations, action_positions=self.ACTION_POSITIONS, world_features=self.WORLD_FEATURES
+        )
 
     def hierarchy(self) -> HierarchyConfig:
         return HierarchyConfig(termination=self.termination, policy=self.policy)

@@ -236,25 +236,10 @@ class SkillLibrary:
             if self.initiation is not None:
                 digest = write_arrays(folder / INITIATION, self.initiation.to_arrays())
                 components["initiation"] = {"file": INITIATION, "sha256": digest}
-            (folder / MANIFEST).write_text(json.dumps(self._manifest(components), indent=1))
+            (folder / MANIFEST).write_text(json.dumps(_manifest(self, components), indent=1))
 
         self.path = write_folder(Path(path), build, MANIFEST, "skill library", LibraryError, LIBRARY_FILES)
         return self.path
-
-    def _manifest(self, components: dict) -> dict:
-        return {
-            "format_version": FORMAT_VERSION,
-            "written_by": self.written_by,
-            "env_id": self.env_id,
-            "tasks": list(self.tasks),
-            "skills": [{"id": i, "name": n} for i, n in enumerate(self.skill_names)],
-            "canonical_sequences": {t: [int(s) for s in seq] for t, seq in self.canonical_sequences.items()},
-            "normalisation": self.scaler.to_dict(),
-            "action_positions": None if self.action_positions is None else self.action_positions.to_dict(),
-            "skill_effects": None if self.effects is None else np.asarray(self.effects).tolist(),
-            "components": components,
-            "metadata": self.metadata,
-        }
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> SkillLibrary:
@@ -271,64 +256,78 @@ class SkillLibrary:
                 f"remake the library, or read it with what wrote it ({m.get('written_by', 'unknown')})"
             )
         try:
-            library = cls._from_manifest(m, root)
+            library = _from_manifest(m, root)
         except LibraryError:
             raise
         except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as error:
             raise LibraryError(f"{manifest_path}: malformed ({type(error).__name__}: {error})") from None
         return library
 
-    @classmethod
-    def _from_manifest(cls, m: dict, root: Path) -> SkillLibrary:
-        scaler = TransitionScaler.from_dict(m["normalisation"])
-        names = _skill_names(m)
-        n_skills, n_state = len(names), len(scaler.keep_)
-        sequences = _canonical_sequences(m, n_skills)
-        components = _components(m)
 
-        def tensors(name: str) -> dict:
-            entry = components[name]
-            return read_tensors(root / entry["file"], entry["sha256"], LibraryError)
+def _manifest(library: SkillLibrary, components: dict) -> dict:
+    """The manifest of `library` whose saved components are `components`."""
+    return {
+        "format_version": FORMAT_VERSION,
+        "written_by": library.written_by,
+        "env_id": library.env_id,
+        "tasks": list(library.tasks),
+        "skills": [{"id": i, "name": n} for i, n in enumerate(library.skill_names)],
+        "canonical_sequences": {t: [int(s) for s in seq] for t, seq in library.canonical_sequences.items()},
+        "normalisation": library.scaler.to_dict(),
+        "action_positions": None if library.action_positions is None else library.action_positions.to_dict(),
+        "skill_effects": None if library.effects is None else np.asarray(library.effects).tolist(),
+        "components": components,
+        "metadata": library.metadata,
+    }
 
-        termination = TerminationFunction.from_saved(components["termination"], tensors("termination"))
-        policy = ConditionedPolicy.from_saved(components["policy"], tensors("policy"))
-        if termination.n_skills_ != n_skills or policy.net_.n_input != n_state + n_skills:
-            raise ValueError(
-                f"beta and the policy are not sized for {n_skills} skills of {n_state} state dims"
-            )
-        initiation = None
-        if "initiation" in components:
-            entry = components["initiation"]
-            arrays = read_arrays(root / entry["file"], entry["sha256"], LibraryError)
-            initiation = InitiationSets.from_arrays(arrays, n_skills)
-        positions = m.get("action_positions")
-        action_positions = None if positions is None else ActionPositions.from_dict(positions)
-        if initiation is not None and (
-            action_positions is None or initiation.positions.shape[1] != len(action_positions.dims)
-        ):
-            raise ValueError(f"{INITIATION} needs action_positions with one dim per position column")
-        effects = None if m.get("skill_effects") is None else np.asarray(m["skill_effects"], dtype=np.float32)
-        if effects is not None and effects.shape != (n_skills, n_state):
-            raise ValueError(
-                f"skill_effects is {effects.shape}, not (skills, state dims) {(n_skills, n_state)}"
-            )
-        if effects is not None and not (np.isfinite(effects).all() and (effects >= 0).all()):
-            raise ValueError("skill_effects must be finite and >= 0")
-        return cls(
-            env_id=m["env_id"],
-            tasks=list(m["tasks"]),
-            skill_names=names,
-            canonical_sequences=sequences,
-            scaler=scaler,
-            termination=termination,
-            policy=policy,
-            metadata=dict(m.get("metadata", {})),
-            path=root.resolve(),
-            action_positions=action_positions,
-            initiation=initiation,
-            effects=effects,
-            written_by=str(m.get("written_by", "unknown")),
-        )
+
+def _from_manifest(m: dict, root: Path) -> SkillLibrary:
+    """The library a manifest `m` read from the folder `root` describes, its files checked."""
+    scaler = TransitionScaler.from_dict(m["normalisation"])
+    names = _skill_names(m)
+    n_skills, n_state = len(names), len(scaler.keep_)
+    sequences = _canonical_sequences(m, n_skills)
+    components = _components(m)
+
+    def tensors(name: str) -> dict:
+        entry = components[name]
+        return read_tensors(root / entry["file"], entry["sha256"], LibraryError)
+
+    termination = TerminationFunction.from_saved(components["termination"], tensors("termination"))
+    policy = ConditionedPolicy.from_saved(components["policy"], tensors("policy"))
+    if termination.n_skills_ != n_skills or policy.net_.n_input != n_state + n_skills:
+        raise ValueError(f"beta and the policy are not sized for {n_skills} skills of {n_state} state dims")
+    initiation = None
+    if "initiation" in components:
+        entry = components["initiation"]
+        arrays = read_arrays(root / entry["file"], entry["sha256"], LibraryError)
+        initiation = InitiationSets.from_arrays(arrays, n_skills)
+    positions = m.get("action_positions")
+    action_positions = None if positions is None else ActionPositions.from_dict(positions)
+    if initiation is not None and (
+        action_positions is None or initiation.positions.shape[1] != len(action_positions.dims)
+    ):
+        raise ValueError(f"{INITIATION} needs action_positions with one dim per position column")
+    effects = None if m.get("skill_effects") is None else np.asarray(m["skill_effects"], dtype=np.float32)
+    if effects is not None and effects.shape != (n_skills, n_state):
+        raise ValueError(f"skill_effects is {effects.shape}, not (skills, state dims) {(n_skills, n_state)}")
+    if effects is not None and not (np.isfinite(effects).all() and (effects >= 0).all()):
+        raise ValueError("skill_effects must be finite and >= 0")
+    return SkillLibrary(
+        env_id=m["env_id"],
+        tasks=list(m["tasks"]),
+        skill_names=names,
+        canonical_sequences=sequences,
+        scaler=scaler,
+        termination=termination,
+        policy=policy,
+        metadata=dict(m.get("metadata", {})),
+        path=root.resolve(),
+        action_positions=action_positions,
+        initiation=initiation,
+        effects=effects,
+        written_by=str(m.get("written_by", "unknown")),
+    )
 
 
 def _skill_names(m: dict) -> list[str]:

@@ -138,13 +138,7 @@ class EVQVAESegmenter(BaseEstimator):
             raise ValueError(f"encoder_features {self.encoder_features} keeps no usable dimension")
         torch.manual_seed(self.random_state)
         rng = np.random.default_rng(self.random_state)
-        parts = [self._inputs(o, a) for o, a in zip(observations, actions, strict=True)]
-        enc = torch.tensor(np.concatenate([p[0] for p in parts]), dtype=torch.float32)
-        state = torch.tensor(np.concatenate([p[1] for p in parts]), dtype=torch.float32)
-        target = torch.tensor(np.concatenate([p[2] for p in parts]), dtype=torch.float32)
-        task_idx = torch.tensor(
-            np.concatenate([[self.tasks_.index(t)] * len(p[0]) for t, p in zip(tasks, parts, strict=True)])
-        )
+        enc, state, target, task_idx = self._training_steps(observations, actions, tasks)
         n_tasks = len(self.tasks_)
         n_codes = n_tasks * self.codes_per_task
         self.code_task_ = np.repeat(np.arange(n_tasks), self.codes_per_task)
@@ -154,20 +148,35 @@ class EVQVAESegmenter(BaseEstimator):
             if self.enforce
             else np.ones((n_tasks, n_codes), dtype=bool)
         )
-        onehot = torch.eye(n_tasks)
         device = training_device()
         self.model_ = EVQVAE(
             enc.shape[1], state.shape[1], target.shape[1], n_tasks, n_codes, self.latent_dim, self.hidden
         ).to(device)
-        enc, state, target, task_idx, allowed_by_task, onehot = (
-            x.to(device) for x in (enc, state, target, task_idx, allowed_by_task, onehot)
+        steps = tuple(x.to(device) for x in (enc, state, target, task_idx, allowed_by_task))
+        self._train(*steps, rng)
+        self._calibrate(steps[0], steps[3], steps[4], observations, actions)
+        return self
+
+    def _training_steps(self, observations, actions, tasks) -> tuple[torch.Tensor, ...]:
+        """(encoder input, state, reconstruction target, task index) of every step."""
+        parts = [self._inputs(o, a) for o, a in zip(observations, actions, strict=True)]
+        enc = torch.tensor(np.concatenate([p[0] for p in parts]), dtype=torch.float32)
+        state = torch.tensor(np.concatenate([p[1] for p in parts]), dtype=torch.float32)
+        target = torch.tensor(np.concatenate([p[2] for p in parts]), dtype=torch.float32)
+        task_idx = torch.tensor(
+            np.concatenate([[self.tasks_.index(t)] * len(p[0]) for t, p in zip(tasks, parts, strict=True)])
         )
+        return enc, state, target, task_idx
+
+    def _train(self, enc, state, target, task_idx, allowed_by_task, rng: np.random.Generator) -> None:
+        """The codebook and the networks by minibatch descent; the loss parts per epoch in `history_`."""
+        onehot = torch.eye(len(self.tasks_)).to(enc.device)
         optimiser = torch.optim.Adam(self.model_.parameters(), lr=self.lr)
         n = len(enc)
         self.history_ = []
         for _ in tqdm(range(self.epochs), desc="stage 1 EVQ-VAE", disable=not self.progress):
             totals = np.zeros(4)
-            for b in minibatches(n, self.batch_size, rng, device):
+            for b in minibatches(n, self.batch_size, rng, enc.device):
                 loss, parts = self._losses(
                     enc[b], state[b], target[b], allowed_by_task[task_idx[b]], onehot[task_idx[b]]
                 )
@@ -176,6 +185,9 @@ class EVQVAESegmenter(BaseEstimator):
                 optimiser.step()
                 totals += np.array([part.item() for part in parts]) * len(b)
             self.history_.append(dict(zip(LOSSES, (totals / n).tolist(), strict=True)))
+
+    def _calibrate(self, enc, task_idx, allowed_by_task, observations, actions) -> None:
+        """The softmax temperature and the intrinsic/extrinsic entropy threshold."""
         with torch.no_grad():
             z_e = self.model_.encoder(enc)
             _, idx = self.model_.quantise(z_e, allowed_by_task[task_idx])
@@ -185,8 +197,9 @@ class EVQVAESegmenter(BaseEstimator):
         # of 1 the softmax is flat or saturated depending on the latent's scale.
         self.tau_ = float(max(d_assigned.median().item(), 1e-6))
         entropies = np.concatenate([self.entropy(o, a) for o, a in zip(observations, actions, strict=True)])
-        self.threshold_ = _lowest_level_threshold(entropies, n_levels=n_tasks, seed=self.random_state)
-        return self
+        self.threshold_ = _lowest_level_threshold(
+            entropies, n_levels=len(self.tasks_), seed=self.random_state
+        )
 
     def _losses(self, enc, state, target, allowed, task) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
         """A minibatch's loss and its `LOSSES` parts: reconstruction through the quantised

@@ -96,26 +96,10 @@ class SequenceVAESegmenter(BaseEstimator):
         self.tasks_ = sorted(set(tasks), key=str)
         torch.manual_seed(self.random_state)
         rng = np.random.default_rng(self.random_state)
-        steps, firsts, targets, task_idx = [], [], [], []
-        for i, (obs, act, task) in enumerate(zip(observations, actions, tasks, strict=True)):
-            st, s, tg = self._steps(obs, act)
-            edges = [0, *(macro_boundaries[i] if macro_boundaries else []), len(act)]
-            starts = np.concatenate(
-                [np.arange(a, b - self.window + 1) for a, b in zip(edges[:-1], edges[1:], strict=True)]
-                + [np.zeros(0, dtype=int)]
-            ).astype(int)
-            if len(starts) == 0:
-                continue
-            steps.append(self._windows(st, starts))
-            targets.append(self._windows(tg, starts))
-            firsts.append(s[starts])
-            task_idx.append(np.full(len(starts), self.tasks_.index(task)))
-        steps_t = torch.tensor(np.concatenate(steps), dtype=torch.float32)
-        targets_t = torch.tensor(np.concatenate(targets), dtype=torch.float32)
-        firsts_t = torch.tensor(np.concatenate(firsts), dtype=torch.float32)
-        onehot = torch.eye(len(self.tasks_))[torch.tensor(np.concatenate(task_idx))]
         device = training_device()
-        steps_t, targets_t, firsts_t, onehot = (x.to(device) for x in (steps_t, targets_t, firsts_t, onehot))
+        steps_t, targets_t, firsts_t, onehot = (
+            x.to(device) for x in self._training_windows(observations, actions, tasks, macro_boundaries)
+        )
         model = SequenceVAE(
             steps_t.shape[2],
             firsts_t.shape[1],
@@ -144,6 +128,29 @@ class SequenceVAESegmenter(BaseEstimator):
             self.history_.append(dict(zip(("loss/recon", "loss/kl"), (totals / n).tolist(), strict=True)))
         self.model_ = model.cpu()
         return self
+
+    def _training_windows(self, observations, actions, tasks, macro_boundaries) -> tuple[torch.Tensor, ...]:
+        """(window steps, window targets, first states, one-hot tasks) of every window that
+        fits inside one macro segment."""
+        steps, firsts, targets, task_idx = [], [], [], []
+        for i, (obs, act, task) in enumerate(zip(observations, actions, tasks, strict=True)):
+            st, s, tg = self._steps(obs, act)
+            edges = [0, *(macro_boundaries[i] if macro_boundaries else []), len(act)]
+            starts = np.concatenate(
+                [np.arange(a, b - self.window + 1) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+                + [np.zeros(0, dtype=int)]
+            ).astype(int)
+            if len(starts) == 0:
+                continue
+            steps.append(self._windows(st, starts))
+            targets.append(self._windows(tg, starts))
+            firsts.append(s[starts])
+            task_idx.append(np.full(len(starts), self.tasks_.index(task)))
+        steps_t = torch.tensor(np.concatenate(steps), dtype=torch.float32)
+        targets_t = torch.tensor(np.concatenate(targets), dtype=torch.float32)
+        firsts_t = torch.tensor(np.concatenate(firsts), dtype=torch.float32)
+        onehot = torch.eye(len(self.tasks_))[torch.tensor(np.concatenate(task_idx))]
+        return steps_t, targets_t, firsts_t, onehot
 
     # -- signals along a trajectory -------------------------------------------------------------
     def _centred(self, obs: np.ndarray, act: np.ndarray):

@@ -1,4 +1,4 @@
-"""The code stays readable in one screen: no function over 80 lines, no class over 250,
+"""The code stays readable in one screen: no function over 60 lines, no class over 200,
 in the toolkit and the Gymnasium side."""
 
 from __future__ import annotations
@@ -10,11 +10,11 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-MOST = {ast.FunctionDef: 80, ast.AsyncFunctionDef: 80, ast.ClassDef: 250}
+MOST = {ast.FunctionDef: 60, ast.AsyncFunctionDef: 60, ast.ClassDef: 200}
 
 
 @pytest.mark.parametrize("package", ["skills", "loki_gym"])
-def test_no_function_over_80_lines_and_no_class_over_250(package):
+def test_no_function_over_60_lines_and_no_class_over_200(package):
     long = []
     for path in sorted((ROOT / package).rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text())):

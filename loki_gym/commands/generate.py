@@ -15,7 +15,7 @@ from loki_gym.defaults import (
     PERTURB_START,
     TASK_CODES,
 )
-from loki_gym.recording_styles import STYLES
+from loki_gym.recording_styles import REST, STYLES
 
 HELP = "scripted demonstrations -> a Minari dataset (~5 min for the default 150)"
 
@@ -49,6 +49,15 @@ def add_parser(sub) -> argparse.ArgumentParser:
         help="replace the dataset if it exists (a folder there that is not one of ours, too, unless it is "
         "a system folder, inside a dot-folder of home or holds a source checkout)",
     )
+    _add_demonstration_options(parser)
+    parser.add_argument("--keep-failures", action="store_true", help="keep failed episodes, marked failed")
+    options.add_backend(parser)
+    options.add_quiet(parser)
+    return parser
+
+
+def _add_demonstration_options(parser: argparse.ArgumentParser) -> None:
+    """How each demonstration is perturbed and recorded."""
     parser.add_argument(
         "--perturb-start",
         type=options.perturb_start,
@@ -71,18 +80,14 @@ def add_parser(sub) -> argparse.ArgumentParser:
         metavar="SIGMA",
         help=f"noise on the expert's own actions, label and sent alike (default {EXPERT_ACTION_NOISE})",
     )
+    styles = "; ".join(f"{name}: {style.description}" for name, style in STYLES.items())
     parser.add_argument(
         "--handover",
         choices=list(STYLES),
-        default="rest",
-        help="how one subtask hands over to the next: back to the start posture (rest, the default, "
-        "what the shipped skills learn from) or straight on to the next object, as people record "
-        "(direct)",
+        default=REST.name,
+        help=f"how one subtask hands over to the next, the recording style (default {REST.name}, what "
+        f"the shipped skills learn from). {styles}",
     )
-    parser.add_argument("--keep-failures", action="store_true", help="keep failed episodes, marked failed")
-    options.add_backend(parser)
-    options.add_quiet(parser)
-    return parser
 
 
 def main(args: argparse.Namespace) -> None:

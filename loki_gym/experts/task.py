@@ -132,43 +132,17 @@ def run_episode(
     check_feasible(subtasks)
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
-    obs = _copy_observation(obs)
     unwrapped = env.unwrapped
     scene = Scene(unwrapped.model, unwrapped.data)
     episode = Episode(seed=seed, subtasks=tuple(subtasks))
-    episode.observations.append(obs)
+    recording = _Recording(env, episode, config, rng, on_step, _copy_observation(obs))
     episode.subtask_index.append(-1 if config.perturb_start or len(start_actions) else 0)
     noise = config.action_noise * rng.uniform(0.5, 1.5)
-
-    def step(recorded: np.ndarray, index: int) -> bool:
-        nonlocal obs
-        executed = recorded
-        if config.perturb_actions:
-            executed = recorded.copy()
-            executed[:7] += rng.normal(0.0, config.perturb_actions, size=7)
-        executed = np.clip(executed, -1.0, 1.0)
-        obs, reward, _, truncated, info = env.step(executed)
-        obs = _copy_observation(obs)
-        episode.actions.append(np.asarray(recorded, dtype=np.float64))
-        episode.executed.append(np.asarray(executed, dtype=np.float64))
-        episode.rewards.append(float(reward))
-        episode.observations.append(obs)
-        episode.subtask_index.append(index)
-        episode.env_completions.append(list(info["episode_task_completions"]))
-        t = len(episode.actions)
-        for name in subtasks:
-            if name not in episode.completion_steps and completed(unwrapped.data.qpos, name):
-                episode.completion_steps[name] = t
-        if on_step is not None:
-            on_step(t)
-        episode.truncated = bool(truncated) or t >= config.max_steps
-        return not episode.truncated
-
     for action in start_actions:
-        if not step(np.asarray(action, dtype=np.float64), -1):
+        if not recording.step(np.asarray(action, dtype=np.float64), -1):
             break
     for _ in range(config.perturb_start):
-        if episode.truncated or not step(random_start_action(rng), -1):
+        if episode.truncated or not recording.step(random_start_action(rng), -1):
             break
     for index, name in enumerate(subtasks):
         if episode.truncated:
@@ -178,12 +152,48 @@ def run_episode(
         after = recording_style(config.handover).after_subtask(scene, style, rng)
         plan: Plan = itertools.chain(EXPERTS[name].plan(scene, style), after)
         for target in plan:
-            action = scene.ctrl.action(target, obs["observation"])
+            action = scene.ctrl.action(target, recording.obs["observation"])
             action[:7] += rng.normal(0.0, noise, size=7)
-            if not step(np.clip(action, -1.0, 1.0), index):
+            if not recording.step(np.clip(action, -1.0, 1.0), index):
                 break
     episode.success = _in_order(episode) and all(completed(unwrapped.data.qpos, n) for n in subtasks)
     return episode
+
+
+class _Recording:
+    """One episode being recorded: each step sent to the env (with the executed actions'
+    extra noise) and written down, the subtasks' completions noted."""
+
+    def __init__(self, env: gym.Env, episode: Episode, config: DemoConfig, rng, on_step, obs: dict):
+        self.env, self.episode, self.config, self.rng, self.on_step = env, episode, config, rng, on_step
+        self.obs = obs
+        episode.observations.append(obs)
+
+    def step(self, recorded: np.ndarray, index: int) -> bool:
+        """Send `recorded` (what the expert of subtask `index` asked for); False once the
+        episode is over."""
+        config, episode = self.config, self.episode
+        executed = recorded
+        if config.perturb_actions:
+            executed = recorded.copy()
+            executed[:7] += self.rng.normal(0.0, config.perturb_actions, size=7)
+        executed = np.clip(executed, -1.0, 1.0)
+        obs, reward, _, truncated, info = self.env.step(executed)
+        self.obs = obs = _copy_observation(obs)
+        episode.actions.append(np.asarray(recorded, dtype=np.float64))
+        episode.executed.append(np.asarray(executed, dtype=np.float64))
+        episode.rewards.append(float(reward))
+        episode.observations.append(obs)
+        episode.subtask_index.append(index)
+        episode.env_completions.append(list(info["episode_task_completions"]))
+        t = len(episode.actions)
+        for name in episode.subtasks:
+            if name not in episode.completion_steps and completed(self.env.unwrapped.data.qpos, name):
+                episode.completion_steps[name] = t
+        if self.on_step is not None:
+            self.on_step(t)
+        episode.truncated = bool(truncated) or t >= config.max_steps
+        return not episode.truncated
 
 
 def _copy_observation(obs: dict) -> dict:

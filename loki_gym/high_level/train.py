@@ -155,23 +155,29 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> dict:
         seconds = time.perf_counter() - started
         final = score(config.final_eval_episodes)
     policy = HighLevelPolicy.from_dqn(model, library, train_tasks, config=asdict(config))
-    result = {
+    result = _result(config, held_out, curve, final, seconds, seconds_in, low_level_steps[0])
+    _write(out, policy, result)
+    return result
+
+
+def _result(
+    config: TrainConfig, held_out, curve, final, seconds, seconds_in: dict, low_level_steps: int
+) -> dict:
+    """What a training reports: its curve, the final held-out score and where the time went
+    (the simulator: the kitchen stepped by the skills' policies and the learner's choices)."""
+    return {
         "config": asdict(config),
         "held_out": held_out,
         "curve": curve,
         "final": final,
         "seconds": seconds,
-        # the simulator: the kitchen stepped by the skills' policies (and the learner's choices)
         "seconds_split": {
             "simulator": seconds_in["rollouts"],
             "learner": seconds - seconds_in["rollouts"] - seconds_in["evaluation"],
             "evaluation": seconds_in["evaluation"],
         },
-        "low_level_steps": low_level_steps[0],
+        "low_level_steps": low_level_steps,
     }
-
-    _write(out, policy, result)
-    return result
 
 
 def _dqn(config: TrainConfig, envs):

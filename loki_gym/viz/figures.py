@@ -62,22 +62,28 @@ def paper_figures(discovery: str | Path, dataset_id: str, episode_id: int, out_d
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     segments = output.segments()
-    names = output.library().skill_names
     truth = load_truth(dataset_id)
-    lengths = {str(t.episode_id): len(t) for t in load_trajectories(dataset_id)}
     key = str(episode_id)
-    written = []
-    sig = output.signals()
-    entropy, logp = sig[f"{key}/entropy"], sig[f"{key}/code_log_probs"]
-    macro, error = sig[f"{key}/macro_boundaries"], sig[f"{key}/error"]
-    cand = sig[f"{key}/candidates"]
-    refined = sig.get(f"{key}/refined_boundaries")
-    n = len(entropy)
+    signals = {name: value for name, value in output.signals().items() if name.startswith(f"{key}/")}
+    signals = {name.split("/", 1)[1]: value for name, value in signals.items()}
     episode_truth = truth.get(episode_id)
+    title = f"Fig. 3: macro-segmentation, episode {episode_id} ({segments[key]['task']}); red: change points"
+    written = [
+        _entropy_figure(signals, episode_truth, title, out_dir / "fig3_entropy.png"),
+        _error_figure(signals, segments[key]["boundaries"], episode_truth, out_dir / "fig4_error.png"),
+    ]
+    lengths = {str(t.episode_id): len(t) for t in load_trajectories(dataset_id)}
+    points = segment_points(segments, truth, lengths)
+    written.append(_embedding_figure(*points, output.library().skill_names, out_dir / "fig5_pca.png"))
+    return written
 
+
+def _entropy_figure(signals: dict, episode_truth, title: str, path: Path) -> Path:
+    """Fig. 3: the code distribution's entropy with its change points, and the codes' log p."""
+    entropy, logp = signals["entropy"], signals["code_log_probs"]
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 4.5), sharex=True)
     top.plot(entropy, color="k", lw=1.2, label="entropy of p(k)")
-    for b in macro:
+    for b in signals["macro_boundaries"]:
         top.axvline(b, color="r", ls="--", lw=0.8)
     top.set_ylabel("entropy")
     top.legend(loc="upper right", fontsize=7)
@@ -87,34 +93,38 @@ def paper_figures(discovery: str | Path, dataset_id: str, episode_id: int, out_d
     bottom.set_xlabel("step")
     bottom.legend(loc="lower right", fontsize=7, ncol=3)
     if episode_truth is not None:
-        _true_spans(top, episode_truth, n)
-    fig.suptitle(
-        f"Fig. 3: macro-segmentation, episode {episode_id} ({segments[key]['task']}); red: change points"
-    )
+        _true_spans(top, episode_truth, len(entropy))
+    fig.suptitle(title)
     fig.tight_layout()
-    written.append(out_dir / "fig3_entropy.png")
-    fig.savefig(written[-1], dpi=110)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
+    return path
 
+
+def _error_figure(signals: dict, boundaries, episode_truth, path: Path) -> Path:
+    """Fig. 4: the sequence VAE's reconstruction error, its candidate splits and the final boundaries."""
+    error, cand, refined = signals["error"], signals["candidates"], signals.get("refined_boundaries")
     fig, ax = plt.subplots(figsize=(9, 3.2))
     ax.plot(error, color="k", lw=1.0, label="reconstruction error")
     ax.scatter(cand, error[cand], marker="v", color="orange", zorder=3, label="candidate splits")
     if refined is not None and len(refined):
         ax.scatter(refined, error[refined], marker="o", color="tab:blue", zorder=3, label="after refinement")
-    for b in segments[key]["boundaries"]:
+    for b in boundaries:
         ax.axvline(b, color="g", lw=1.2)
     ax.plot([], [], color="g", label="final boundaries")
     if episode_truth is not None:
-        _true_spans(ax, episode_truth, n)
+        _true_spans(ax, episode_truth, len(signals["entropy"]))
     ax.set_xlabel("step")
     ax.legend(loc="upper right", fontsize=7)
     ax.set_title("Fig. 4: micro-segmentation (shaded: true subtasks)", fontsize=10, pad=14)
     fig.tight_layout()
-    written.append(out_dir / "fig4_error.png")
-    fig.savefig(written[-1], dpi=110)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
+    return path
 
-    points, skills, labels = segment_points(segments, truth, lengths)
+
+def _embedding_figure(points, skills, labels, names, path: Path) -> Path:
+    """Fig. 5: the segments' embeddings in two principal components, coloured by true subtask."""
     xy = PCA(n_components=2).fit_transform(points)
     fig, ax = plt.subplots(figsize=(6, 5))
     for i, name in enumerate(sorted(set(labels))):
@@ -127,10 +137,9 @@ def paper_figures(discovery: str | Path, dataset_id: str, episode_id: int, out_d
     ax.legend(fontsize=7, loc="best")
     ax.set_title("Fig. 5: PCA of segment embeddings (colour: true subtask; stars: skills)", fontsize=9)
     fig.tight_layout()
-    written.append(out_dir / "fig5_pca.png")
-    fig.savefig(written[-1], dpi=110)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
-    return written
+    return path
 
 
 def success_bars(
