@@ -3,7 +3,7 @@
 Skill k of a library is an option: an initiation set (where the demonstrations started
 it), a policy pi(a | s, k), a termination beta(s, k) and an effect check. Started at
 observation s_0, `SkillRun` first brings the arm to the most typical start of the initiation
-set (`Approach`), then acts with pi until the skill ends, at the first step at which
+set, then acts with pi until the skill ends, at the first step at which
 
 1. at least `min_steps` policy steps have run,
 2. the world dimensions k moves have moved, since s_0, by at least `min_effect` of their
@@ -15,6 +15,11 @@ network), or after `max_steps` policy steps. `SkillEnv` runs every skill this wa
 offline termination score replays recorded trajectories through the same class
 (`first_stop`), so the score measures the rule the env runs.
 
+What moves the arm before the policy is a list of `Mover`s, each acting until it is done,
+the last one the joint-space `Approach`, which ends the approach once the arm has settled
+at the start or its `max_steps` (every mover's steps counted) have passed. A scene can put
+movers of its own before it (`movers=`); a new one is a class with a `begin` method.
+
     run = SkillRun(library, skill, observation, approach=Approach(), max_steps=200)
     while not run.ended:
         observation = env_step(run.action(observation))
@@ -23,8 +28,9 @@ offline termination score replays recorded trajectories through the same class
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -32,6 +38,20 @@ from skills.initiation import approach_action
 
 if TYPE_CHECKING:
     from skills.library import SkillLibrary
+
+
+class Move(Protocol):
+    """One mover's work towards a skill's start, begun at one observation."""
+
+    def action(self, observation: np.ndarray) -> np.ndarray | None:
+        """The low-level action for the raw `observation`, or None once this move is done."""
+
+
+class Mover(Protocol):
+    """What moves the arm before a skill's policy acts, towards `run.goal`."""
+
+    def begin(self, run: SkillRun, observation: np.ndarray) -> Move:
+        """This mover's move for `run`, begun at the raw `observation`."""
 
 
 @dataclass(frozen=True)
@@ -63,11 +83,26 @@ class Approach:
                 f"Approach needs 0 < speed <= 1, tolerance > 0, settle >= 0 and max_steps >= 1, got {self}"
             )
 
+    def begin(self, run: SkillRun, observation: np.ndarray) -> Move:
+        return _JointSpaceMove(run, self.speed)
+
+
+@dataclass
+class _JointSpaceMove:
+    """Joint-space steps straight to the goal; the run decides when the approach is over."""
+
+    run: SkillRun
+    speed: float
+
+    def action(self, observation: np.ndarray) -> np.ndarray:
+        return approach_action(observation, self.run.goal, self.run.library.action_positions, self.speed)
+
 
 class SkillRun:
     """One execution of `skill` from the raw observation `start`.
 
-    `approach` (None: none) brings the arm to the skill's most typical demonstrated start first;
+    `approach` (None: none) brings the arm to the skill's most typical demonstrated start first,
+    after the `movers` (each until it is done; every step within `approach.max_steps`);
     `max_steps` (None: no cap) ends the skill after that many policy steps."""
 
     def __init__(
@@ -77,6 +112,7 @@ class SkillRun:
         start: np.ndarray,
         approach: Approach | None = None,
         max_steps: int | None = None,
+        movers: Sequence[Mover] = (),
     ):
         library._check_skill(skill)
         self.library = library
@@ -88,6 +124,8 @@ class SkillRun:
         self.max_steps = max_steps
         self.approach = approach
         self.goal = None if approach is None else library.approach_goal(skill, self.start)
+        self.movers = (*movers, approach) if approach is not None else ()
+        self._moves: list[Move] | None = None
         self.approach_steps = 0
         self.settled_steps = 0
         """Approach steps that ended within `Approach.tolerance` of the goal."""
@@ -110,8 +148,11 @@ class SkillRun:
     def action(self, observation: np.ndarray) -> np.ndarray:
         """The next low-level action for the raw `observation`."""
         if self.approaching:
-            positions = self.library.action_positions
-            return approach_action(observation, self.goal, positions, self.approach.speed)
+            if self._moves is None:
+                self._moves = [mover.begin(self, observation) for mover in self.movers]
+            while (action := self._moves[0].action(observation)) is None:
+                self._moves.pop(0)  # the approach itself never is done: the run ends it
+            return action
         if self._control is None:  # the policy's chunks are ensembled from its first step on
             self._control = self.library.actor(self.skill)
         action = self._control(observation)

@@ -275,6 +275,40 @@ def test_the_reward_and_the_end_follow_the_episode_s_task():
     env.close()
 
 
+def test_a_new_mover_is_one_class_given_to_the_run(tiny_library):
+    """A toy mover (hold the arm still for three steps) acts before the joint-space approach,
+    its steps within the approach's one budget."""
+    from loki_gym.kitchen import make_kitchen
+
+    class HoldStill:
+        actions = 0
+
+        def begin(self, run, observation):
+            mover = self
+
+            class Hold:
+                def action(self, observation):
+                    if mover.actions == 3:
+                        return None
+                    mover.actions += 1
+                    return np.zeros(9)
+
+            return Hold()
+
+    env = make_kitchen()
+    obs = env.reset(seed=0)[0]["observation"]
+    hold = HoldStill()
+    run = SkillRun(tiny_library, 0, obs, Approach(max_steps=8, tolerance=1e-6), 5, movers=[hold])
+    played = []
+    while run.approaching:
+        played.append(run.action(obs))
+        obs = env.step(played[-1])[0]["observation"]
+        run.advance(obs)
+    env.close()
+    assert hold.actions == 3 and run.approach_steps == len(played) == 8  # 3 held, 5 approaching
+    assert not np.any(played[:3]) and np.abs(played[3]).max() > 0
+
+
 def test_offline_rule_ends_a_skill_where_the_env_ends_it(tiny_library):
     """`skills.execution.first_stop` replayed on the observations SkillEnv saw gives the step
     at which the env ended the skill: the offline termination score runs the env's rule."""

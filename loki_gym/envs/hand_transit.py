@@ -18,6 +18,8 @@ line instead (`loki_gym.experts.base.transit`); so does this, in four phases:
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from loki_gym.experts.base import Plan, Scene, Style, reach
@@ -27,6 +29,17 @@ from loki_gym.kitchen import N_ROBOT
 #: A remaining hand turn (rad) above which the orientation is left to the posture pull: a
 #: near half-turn has no clear direction and can wind the wrist into its limit.
 FREE_TURN = 1.0
+
+
+@dataclass(frozen=True)
+class StraightHandMove:
+    """The `skills.execution.Mover` that starts every approach in the kitchen: a
+    `HandTransit` to the run's goal."""
+
+    scene: Scene
+
+    def begin(self, run, observation: np.ndarray) -> HandTransit:
+        return HandTransit(self.scene, run.goal)
 
 
 class HandTransit:

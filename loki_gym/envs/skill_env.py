@@ -41,7 +41,7 @@ from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
 from loki_gym.checks import check_counts
-from loki_gym.envs.hand_transit import HandTransit
+from loki_gym.envs.hand_transit import StraightHandMove
 from loki_gym.envs.kitchen_task import NOT_COPYABLE, KitchenTaskEnv
 from loki_gym.experts.base import Scene
 from loki_gym.kitchen import ENV_ID, EPISODE_STEPS, OBS_DIM
@@ -176,13 +176,11 @@ class SkillEnv(gym.Env):
             raise ResetNeeded("the episode is over (terminated or truncated); call reset() first")
         reward, during = 0.0, []
         trace = LowLevelTrace() if self.trace else None
-        run = SkillRun(self.library, skill, self._kitchen_obs, self.approach, self.max_skill_steps)
-        transit = self._transit(run)
+        movers = self._movers()
+        run = SkillRun(self.library, skill, self._kitchen_obs, self.approach, self.max_skill_steps, movers)
         while not run.ended:
             approaching = run.approaching
-            action = transit.action(self._kitchen_obs) if approaching and transit is not None else None
-            if action is None:
-                action = run.action(self._kitchen_obs)
+            action = run.action(self._kitchen_obs)
             # The task env's own end (its subtasks done, by the kitchen's count) does not cut
             # the skill short; the episode's end is judged when the skill ends.
             obs, r, _, truncated, task_info = self.task_env.step(action)
@@ -216,14 +214,14 @@ class SkillEnv(gym.Env):
             info["low_level"] = trace.arrays()
         return obs, reward, terminated, truncated, info
 
-    def _transit(self, run: SkillRun) -> HandTransit | None:
-        """The straight-line hand move that starts every approach (None: no approach)."""
-        if not run.approaching:
-            return None
+    def _movers(self) -> tuple[StraightHandMove, ...]:
+        """What moves the arm before the joint-space approach: the straight hand move."""
+        if self.approach is None:
+            return ()
         model, data = self.kitchen.unwrapped.model, self.kitchen.unwrapped.data
         if self._scene is None or self._scene.data is not data:
             self._scene = Scene(model, data)
-        return HandTransit(self._scene, run.goal)
+        return (StraightHandMove(self._scene),)
 
     def _check_action(self, action) -> int:
         value = np.asarray(action)
