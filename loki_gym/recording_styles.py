@@ -12,14 +12,9 @@ This module imports nothing heavy: `loki --help` lists the styles from here.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from types import ModuleType
 
 from loki_gym.defaults import DEFAULT_DATASET_ID, EPISODES_PER_TASK
-
-if TYPE_CHECKING:
-    import numpy as np
-
-    from loki_gym.experts.base import Plan, Scene, Style
 
 #: The dataset metadata key that names a dataset's recording style.
 METADATA_KEY = "handover"
@@ -48,8 +43,11 @@ class RecordingStyle:
     """The sentence a dataset's description gives the style."""
     rules: RecipeRules
 
-    def after_subtask(self, scene: Scene, motion: Style, rng: np.random.Generator) -> Plan:
-        """The expert's motion from a finished subtask towards the next one."""
+    def after_subtask(self, experts: ModuleType, scene, motion, rng):
+        """The expert's motion (a plan of targets) from a finished subtask towards the next
+        one, made of `experts`' motions (`loki_gym.experts.base`, handed in by the episode
+        that runs it, so that the styles sit below the experts) in `scene`, with the
+        subtask's `motion` style and the episode's `rng`."""
         raise NotImplementedError
 
 
@@ -57,10 +55,8 @@ class RecordingStyle:
 class BackToRest(RecordingStyle):
     """After every subtask the arm goes back to the kitchen's start posture."""
 
-    def after_subtask(self, scene: Scene, motion: Style, rng: np.random.Generator) -> Plan:
-        from loki_gym.experts.base import go_home
-
-        return go_home(scene, motion)
+    def after_subtask(self, experts: ModuleType, scene, motion, rng):
+        return experts.go_home(scene, motion)
 
 
 @dataclass(frozen=True)
@@ -69,10 +65,8 @@ class StraightOn(RecordingStyle):
     kitchen), pausing and detouring at random; the last one too: the episode ends where a
     person would stop."""
 
-    def after_subtask(self, scene: Scene, motion: Style, rng: np.random.Generator) -> Plan:
-        from loki_gym.experts.base import MoveOn, move_on
-
-        return move_on(scene, motion, MoveOn.sample(rng))
+    def after_subtask(self, experts: ModuleType, scene, motion, rng):
+        return experts.move_on(scene, motion, experts.MoveOn.sample(rng))
 
 
 #: Every recording style, by name.

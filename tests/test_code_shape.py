@@ -84,3 +84,76 @@ def test_the_toolkit_never_names_the_application():
         if re.search(r"loki[-_]gym|`loki |kitchen", line, re.IGNORECASE)
     ]
     assert not named, named
+
+
+#: Sub-packages drawn as one box in the import graph.
+GROUPS = (
+    "loki_gym.commands",
+    "loki_gym.experts",
+    "loki_gym.envs",
+    "loki_gym.data",
+    "loki_gym.viz",
+    "loki_gym.high_level",
+    "skills.refiners",
+)
+
+
+def _group(module: str, toolkit_as_one: bool) -> str:
+    if toolkit_as_one and module.startswith("skills"):
+        return "skills"
+    return next((g for g in GROUPS if module == g or module.startswith(f"{g}.")), module)
+
+
+def import_graph(toolkit_as_one: bool) -> dict[str, set[str]]:
+    """The import graph between the boxes (`GROUPS`, every other module its own box)."""
+    boxes: dict[str, set[str]] = {}
+    for module, targets in _imports().items():
+        if not toolkit_as_one and not module.startswith("skills"):
+            continue
+        box = _group(module, toolkit_as_one)
+        boxes.setdefault(box, set()).update(_group(t, toolkit_as_one) for t in targets)
+        boxes[box].discard(box)
+    return boxes
+
+
+def draw(graph: dict[str, set[str]]) -> str:
+    """One line a box that imports something, from the top (imported by none) down."""
+    depth: dict[str, int] = {}
+
+    def height(box: str) -> int:  # the longest way down from `box`
+        if box not in depth:
+            depth[box] = 1 + max((height(t) for t in graph.get(box, ())), default=-1)
+        return depth[box]
+
+    def short(box: str) -> str:
+        return box.removeprefix("loki_gym.")
+
+    order = sorted(graph, key=lambda b: (-height(b), b))
+    return "\n".join(f"{short(b)} -> {', '.join(sorted(map(short, graph[b])))}" for b in order if graph[b])
+
+
+def test_the_boxes_import_downwards_only():
+    """No loop between sub-packages either: an arrow back up would make one."""
+    for toolkit_as_one in (True, False):
+        graph = import_graph(toolkit_as_one)
+        state: dict[str, int] = {}
+
+        def walk(box: str, path: list[str], graph=graph, state=state) -> None:
+            state[box] = 1
+            for target in sorted(graph.get(box, ())):
+                assert state.get(target) != 1, f"import loop: {' -> '.join([*path, target])}"
+                if target not in state:
+                    walk(target, [*path, target])
+            state[box] = 2
+
+        for box in sorted(graph):
+            if box not in state:
+                walk(box, [box])
+
+
+def test_the_design_notes_draw_the_import_graph_as_it_is():
+    text = (ROOT / "docs" / "design.md").read_text()
+    for name, toolkit_as_one in (("loki_gym", True), ("skills", False)):
+        drawn = draw(import_graph(toolkit_as_one))
+        block = f"<!-- import graph: {name} -->\n```text\n{drawn}\n```"
+        assert block in text, f"docs/design.md's {name} import graph is stale; it is now:\n{block}"

@@ -137,15 +137,14 @@ def test_a_new_recording_style_is_one_class_and_its_registration(monkeypatch):
     """A toy style (hold the hand still after every subtask) reaches the experts, the
     dataset's description and the recipe without another module knowing its name."""
     from loki_gym.data.generate import GenerateConfig, describe
-    from loki_gym.experts.base import hold
     from loki_gym.experts.task import DemoConfig, run_episode
     from loki_gym.kitchen import make_kitchen
     from loki_gym.recipe import KITCHEN
     from loki_gym.recording_styles import STYLES, RecipeRules, RecordingStyle, register
 
     class Linger(RecordingStyle):
-        def after_subtask(self, scene, motion, rng):
-            return hold(scene, 30, 1.0)
+        def after_subtask(self, experts, scene, motion, rng):
+            return experts.hold(scene, 30, 1.0)
 
     monkeypatch.setattr("loki_gym.recording_styles.STYLES", dict(STYLES))
     rules = RecipeRules(split_at="approach", position_noise=0.01)

@@ -18,6 +18,7 @@ import numpy as np
 from loki_gym.checks import check_amounts, check_counts
 from loki_gym.defaults import EPISODE_STEPS, EXPERT_ACTION_NOISE
 from loki_gym.experts import (
+    base,
     bottom_burner,
     hinge_cabinet,
     kettle,
@@ -149,7 +150,7 @@ def run_episode(
             break
         episode.subtask_index[-1] = index  # the observation the expert first acts on
         style = Style.sample(rng)
-        after = recording_style(config.handover).after_subtask(scene, style, rng)
+        after = recording_style(config.handover).after_subtask(base, scene, style, rng)
         plan: Plan = itertools.chain(EXPERTS[name].plan(scene, style), after)
         for target in plan:
             action = scene.ctrl.action(target, recording.obs["observation"])
