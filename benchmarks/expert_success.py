@@ -23,7 +23,7 @@ from _machine import machine  # noqa: E402
 from loki_gym.experts.task import DemoConfig, check_feasible, run_episode
 from loki_gym.kitchen import SUBTASKS, make_kitchen, parse_task, task_label
 from loki_gym.protocol import PROTOCOL  # noqa: E402
-from loki_gym.recording_styles import STYLES
+from loki_gym.recording_styles import REST, STYLES
 
 TASKS = [
     "MKSH",
@@ -75,7 +75,7 @@ def main() -> None:
     parser.add_argument(
         "--handover",
         choices=list(STYLES),
-        default="rest",
+        default=REST.name,
         help="how the experts go from one subtask to the next",
     )
     parser.add_argument("--no-subtasks", action="store_true", help="skip the single-subtask rows")

@@ -336,7 +336,9 @@ def data_styles(record: dict) -> str:
     from loki_gym.scorecard import spread_by
 
     r = record["results"]
-    rows = sorted(r["rows"], key=lambda x: (x["style"] != "rest", x["seed"]))
+    from loki_gym.recording_styles import STYLES
+
+    rows = sorted(r["rows"], key=lambda x: (list(STYLES).index(x["style"]), x["seed"]))
     cell, order = pct(rows[0]["cell_pass"]), pct(rows[0]["order_pass"])
     lines = [
         "## Two ways of recording",

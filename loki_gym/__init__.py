@@ -12,13 +12,13 @@ import ctypes.util as _ctypes_util
 import os as _os
 import sys as _sys
 
+from loki_gym.display import has_display as _has_display
+
 
 def _headless_backend() -> str | None:
     """The offscreen OpenGL backend to use: None where there is a display, the user chose one,
     or neither EGL nor OSMesa is installed (MuJoCo then reports what is missing)."""
-    if "MUJOCO_GL" in _os.environ or not _sys.platform.startswith("linux"):
-        return None
-    if _os.environ.get("DISPLAY") or _os.environ.get("WAYLAND_DISPLAY"):
+    if "MUJOCO_GL" in _os.environ or _has_display():
         return None
     for backend, library in (("egl", "EGL"), ("osmesa", "OSMesa")):
         if _ctypes_util.find_library(library):

@@ -28,7 +28,7 @@ import numpy as np
 
 from loki_gym.data.truth import EpisodeTruth, completion_matrix, order_of_completion, truth_from_arrays
 from loki_gym.kitchen import KITCHEN_ACTIONS, OBS_DIM, TASK_CODES, parse_task, task_label
-from loki_gym.recording_styles import METADATA_KEY, STYLES, RecordingStyle
+from loki_gym.recording_styles import METADATA_KEY, REST, STYLES, RecordingStyle
 
 KITCHEN_ENV_PREFIX = "FrankaKitchen"
 #: Dataset metadata naming where the behaviour-cloning labels are ("infos/<key>"), and the
@@ -265,9 +265,9 @@ def labels_location(dataset: minari.MinariDataset) -> str | None:
 
 def recorded_style(dataset_id: str) -> RecordingStyle:
     """How `dataset_id`'s demonstrations were recorded, as its metadata says
-    (`loki_gym.recording_styles`); "rest" for datasets that do not say (loki-gym's own
+    (`loki_gym.recording_styles`); `REST` for datasets that do not say (loki-gym's own
     before the key existed went back to the start posture)."""
-    name = open_dataset(dataset_id).storage.metadata.get(METADATA_KEY, "rest")
+    name = open_dataset(dataset_id).storage.metadata.get(METADATA_KEY, REST.name)
     if not isinstance(name, str) or name not in STYLES:
         raise DatasetError(
             f"dataset {dataset_id!r}: metadata {METADATA_KEY} is {name!r}, not one of {sorted(STYLES)}"

@@ -29,7 +29,7 @@ from loki_gym.experts import (
 )
 from loki_gym.experts.base import Plan, Scene, Style
 from loki_gym.kitchen import completed, parse_task, random_start_action, task_label
-from loki_gym.recording_styles import recording_style
+from loki_gym.recording_styles import REST, recording_style
 
 EXPERTS: dict[str, ModuleType] = {
     m.NAME: m
@@ -68,7 +68,7 @@ class DemoConfig:
     """Std of extra noise on the *executed* action only; the recorded action stays clean."""
     max_steps: int = EPISODE_STEPS
     """Hard cap on an episode's length."""
-    handover: str = "rest"
+    handover: str = REST.name
     """The recording style's name (`loki_gym.recording_styles`): what the experts do after
     every subtask."""
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 import colorsys
 import contextlib
 import os
-import sys
 from pathlib import Path
 
 import mujoco
@@ -23,6 +22,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from loki_gym.display import has_display
 from loki_gym.viz.scene import PoseBuffer, log_model
 from loki_gym.writing import check_file_writable, exclusive, recover
 from skills.saving import staging_path
@@ -245,9 +245,7 @@ class KitchenRecorder:
 
 def check_display() -> None:
     """Refuse to spawn a viewer where there is no screen to show it (it would wait for ever)."""
-    if sys.platform.startswith("linux") and not (
-        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
-    ):
+    if not has_display():
         raise ValueError(
             "rerun target 'viewer' spawns a viewer window, but there is no display here (DISPLAY and "
             "WAYLAND_DISPLAY are unset); give a path ending in .rrd and open it with `rerun FILE.rrd`"
