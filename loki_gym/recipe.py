@@ -47,8 +47,8 @@ class Stage2:
     """The sequential VAE (`skills.micro.SequenceVAESegmenter`)."""
 
     epochs: int = 5
-    """Its error spikes are candidates the effect refinement checks: on the main job's data
-    2, 5 and 10 epochs give the same boundaries but in one trajectory of 135."""
+    """Its error spikes are candidates the effect refinement checks; more epochs do not move
+    them (docs/decisions.md)."""
     hidden: int = 64
     window: int = 15
 
@@ -83,25 +83,20 @@ class Recipe:
         default_factory=lambda: TerminationConfig(positives="after", min_steps=10, min_effect=0.25)
     )
     """Beta learns "is this skill's work done?" (every state from a segment's end on is
-    positive), may end a skill after 10 steps and once its objects moved a quarter of their
-    usual move (a kettle set down short of its usual place, still on its burner, has moved
-    about a third of it)."""
+    positive), and may end a skill after 10 steps once its objects moved a quarter of their
+    usual move (a kettle set down short of its usual place has still made its move)."""
     policy: BCConfig = field(
         default_factory=lambda: BCConfig(
             chunk=10, ensemble_decay=0.3, cosine=True, mask_context=True, members=4, event_weight=10.0
         )
     )
-    """Chunks of 10 actions ensembled over time (an older prediction weighs exp(-0.3) times
-    less a step: with the toolkit's 0.1 the predictions made before a kettle's release still
-    pull the hand up as it lets go, and it hooks the kettle back), a cosine learning-rate
-    decay, each skill's
-    policy blind to the objects other skills move (a kettle skill trained with the microwave
-    always open then sees the same input with it closed), four networks whose chunks are
-    averaged (which unseen orders one network composes moves with its training run; with
-    three, one main-job seed in three still held its kettle in some orders), and the
-    steps where the demonstrated action jumps weighing 11 times as much (on 45
-    demonstrations a task, the kettle's release otherwise comes out as a wide Gaussian whose
-    mean holds on)."""
+    """Chunks of 10 actions ensembled over time, older predictions fading fast enough that a
+    release gets through; a cosine learning-rate decay; each skill's policy blind to the
+    objects other skills move (so an object left as no demonstration of the skill showed it
+    cannot sway it); four networks whose chunks are averaged (which unseen orders one
+    network composes moves with its training run); and the steps where the demonstrated
+    action jumps (a release, a grasp) weighing 11 times as much. The measured reasons:
+    docs/decisions.md."""
 
     def discovery(
         self, seed: int = 0, progress: bool = False, refiner: Refiner | None = None

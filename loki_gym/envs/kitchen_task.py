@@ -85,7 +85,7 @@ class KitchenTaskEnv(gym.Env):
         self.perturb_start = int(perturb_start)
         self.render_mode = render_mode
         # The task can change at every reset, so reward and termination are counted here and
-        # the kitchen tracks no subtask (checking all seven cost it about 1.5% of each step).
+        # the kitchen tracks no subtask (checking all seven costs it a share of each step).
         self.kitchen = make_kitchen(int(max_kitchen_steps), render_mode=render_mode, tasks_to_complete=[])
         self.action_space = self.kitchen.action_space
         inner = self.kitchen.observation_space["observation"]

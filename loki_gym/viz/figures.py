@@ -215,13 +215,18 @@ def learning_curves(curves: dict[str, list[dict]], path: str | Path) -> Path:
 
 
 def data_curve(rows: list[dict], path: str | Path) -> Path:
-    """Random orders' mean and hand-over cells at or above 90% against demonstrations per task,
+    """Random orders' mean and hand-over cells passed against demonstrations per task,
     a point per training seed and the median through them."""
     budgets = sorted({r["budget"] for r in rows})
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     for ax, key, label, scale in (
         (axes[0], "orders_mean", "random unseen orders, mean all-four success (%)", 100),
-        (axes[1], "cells_passed", "hand-over cells at or above 90% (of 48)", 1),
+        (
+            axes[1],
+            "cells_passed",
+            f"hand-over cells at or above {rows[0]['cell_pass']:.0%} (of {rows[0]['cells']})",
+            1,
+        ),
     ):
         for r in rows:
             ax.scatter(r["budget"], r[key] * scale, color="tab:blue", alpha=0.6, s=18)
