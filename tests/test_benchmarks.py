@@ -51,6 +51,11 @@ def test_the_results_page_is_what_the_records_make(tmp_path):
         text=True,
     )
     assert result.returncode == 1 and "is not what" in result.stderr
+    readme = tmp_path / "README.md"  # nor a README whose table is not the records'
+    readme.write_text((ROOT / "README.md").read_text().replace("%", " percent", 1))
+    command = [sys.executable, str(BENCHMARKS / "results_page.py"), "--check", "--readme", str(readme)]
+    result = subprocess.run(command, capture_output=True, text=True)
+    assert result.returncode == 1 and "README.md: is not what" in result.stderr
 
 
 def test_the_results_page_reads_records_made_without_the_experts(monkeypatch):
