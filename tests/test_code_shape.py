@@ -89,6 +89,7 @@ def test_the_toolkit_never_names_the_application():
 #: Sub-packages drawn as one box in the import graph.
 GROUPS = (
     "loki_gym.commands",
+    "loki_gym.motion",
     "loki_gym.experts",
     "loki_gym.envs",
     "loki_gym.data",
@@ -157,3 +158,11 @@ def test_the_design_notes_draw_the_import_graph_as_it_is():
         drawn = draw(import_graph(toolkit_as_one))
         block = f"<!-- import graph: {name} -->\n```text\n{drawn}\n```"
         assert block in text, f"docs/design.md's {name} import graph is stale; it is now:\n{block}"
+
+
+def test_the_envs_move_the_arm_without_the_demonstrators():
+    """The skills' movers and the experts share `loki_gym.motion`; the envs never import the
+    experts (what demonstrates is not what runs the skills)."""
+    graph = import_graph(toolkit_as_one=True)
+    assert "loki_gym.experts" not in graph["loki_gym.envs"]
+    assert "loki_gym.motion" in graph["loki_gym.experts"]

@@ -82,7 +82,7 @@ def test_the_one_blocked_order_is_refused_with_a_reason(env):
 
 def test_every_subtask_hands_over_at_the_start_posture(env):
     """Each expert brings the arm home, the last one too: every subtask starts from one place."""
-    from loki_gym.experts.base import KITCHEN_START_POSTURE
+    from loki_gym.motion.scene import KITCHEN_START_POSTURE
 
     episode = run_episode(env, ["microwave", "slide cabinet"], 8, DemoConfig(perturb_start=4))
     assert episode.success
@@ -95,7 +95,7 @@ def test_every_subtask_hands_over_at_the_start_posture(env):
 def test_direct_handovers_go_straight_on_without_the_start_posture(env):
     """Recorded as people record, the arm goes from one object to the next: between the first
     subtask's completion and the second's it never comes near the start posture."""
-    from loki_gym.experts.base import KITCHEN_START_POSTURE
+    from loki_gym.motion.scene import KITCHEN_START_POSTURE
 
     direct = DemoConfig(perturb_start=4, handover="direct")
     episode = run_episode(env, ["microwave", "slide cabinet"], 8, direct)

@@ -6,8 +6,8 @@ import numpy as np
 
 from loki_gym.envs.hand_transit import HandTransit
 from loki_gym.envs.skill_env import SkillEnv
-from loki_gym.experts.base import KITCHEN_START_POSTURE, Scene
 from loki_gym.kitchen import make_kitchen
+from loki_gym.motion.scene import KITCHEN_START_POSTURE, Scene
 from skills.execution import Approach, SkillRun
 
 #: A posture across the kitchen from the start one, fingers open.

@@ -3,7 +3,7 @@
 `Approach` moves the arm in joint space, which is right for short moves. A move across the
 kitchen on a joint-space line swings the hand through what the skills before left open (the
 microwave door, the hinge door) or into the kettle. The experts carry the hand in a straight
-line instead (`loki_gym.experts.base.transit`); so does this, in four phases:
+line instead (`loki_gym.motion.scene.transit`); so does this, with the same motion code, in four phases:
 
 1. back off `back_off` metres along the hand's own axis with the fingers opening, to let go
    of whatever the last skill held (a hinge door dragged sideways closes again);
@@ -22,13 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from loki_gym.experts.base import Plan, Scene, Style, reach
-from loki_gym.experts.controller import Target, rotation_error
 from loki_gym.kitchen import N_ROBOT
-
-#: A remaining hand turn (rad) above which the orientation is left to the posture pull: a
-#: near half-turn has no clear direction and can wind the wrist into its limit.
-FREE_TURN = 1.0
+from loki_gym.motion.controller import Target
+from loki_gym.motion.scene import Plan, Scene, Style, reach, steady_aim
 
 
 @dataclass(frozen=True)
@@ -80,8 +76,7 @@ class HandTransit:
             self.done = True
             return None
         pos, rot = self._pose
-        turn = float(np.linalg.norm(rotation_error(rot, ctrl.ee_rot)))
-        aim = rot if turn < FREE_TURN else None
+        aim = steady_aim(self.scene, rot)
         return ctrl.action(Target(pos=pos, rot=aim, grip=self._grip, posture=self._posture), observation)
 
     def _leave(self, back_off: float, back_off_steps: int, drop_steps: int) -> Plan:

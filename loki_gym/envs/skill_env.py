@@ -43,8 +43,8 @@ from gymnasium.error import ResetNeeded
 from loki_gym.checks import check_counts
 from loki_gym.envs.hand_transit import StraightHandMove
 from loki_gym.envs.kitchen_task import NOT_COPYABLE, KitchenTaskEnv
-from loki_gym.experts.base import Scene
 from loki_gym.kitchen import ENV_ID, EPISODE_STEPS, OBS_DIM
+from loki_gym.motion.scene import Scene
 from skills.execution import Approach, SkillRun
 from skills.library import SkillLibrary
 

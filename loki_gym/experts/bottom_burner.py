@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from loki_gym.experts.base import Plan, Scene, Style
 from loki_gym.experts.knob import turn_knob
+from loki_gym.motion.scene import Plan, Scene, Style
 
 NAME = "bottom burner"
 

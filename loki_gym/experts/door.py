@@ -5,19 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from loki_gym.experts.base import (
-    SIDE_GRASP,
-    Plan,
-    Progress,
-    Scene,
-    Style,
-    arc_point,
-    hold,
-    open_fingers,
-    reach,
-    transit,
-)
-from loki_gym.experts.controller import Target, rot_z
+from loki_gym.experts.base import SIDE_GRASP, Progress, arc_point, open_fingers
+from loki_gym.motion.controller import Target, rot_z
+from loki_gym.motion.scene import Plan, Scene, Style, hold, reach, transit
 
 #: The pull target runs this far (rad) ahead of the door, so the grip never slips.
 LEAD = 0.12

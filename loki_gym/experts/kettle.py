@@ -9,17 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from loki_gym.experts.base import (
-    SIDE_GRASP,
-    Plan,
-    Scene,
-    Style,
-    hold,
-    open_fingers,
-    reach,
-    transit,
-)
-from loki_gym.experts.controller import Target
+from loki_gym.experts.base import SIDE_GRASP, open_fingers
+from loki_gym.motion.controller import Target
+from loki_gym.motion.scene import Plan, Scene, Style, hold, reach, transit
 
 NAME = "kettle"
 GOAL = np.array([-0.23, 0.75, 1.62])  # resting position of the kettle body the env asks for

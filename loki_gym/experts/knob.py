@@ -8,19 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from loki_gym.experts.base import (
-    SIDE_GRASP,
-    Plan,
-    Progress,
-    Scene,
-    Style,
-    back_off,
-    hold,
-    open_fingers,
-    reach,
-    transit,
-)
-from loki_gym.experts.controller import Target, rot_y
+from loki_gym.experts.base import SIDE_GRASP, Progress, back_off, open_fingers
+from loki_gym.motion.controller import Target, rot_y
+from loki_gym.motion.scene import Plan, Scene, Style, hold, reach, transit
 
 GOAL = -0.88  # knob angle the env's goal asks for
 LEAD = 0.25  # the wrist roll runs this far (rad) ahead of the knob

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from loki_gym.experts.base import SIDE_GRASP, Plan, Progress, Scene, Style, hold, reach, transit
-from loki_gym.experts.controller import Target
+from loki_gym.experts.base import SIDE_GRASP, Progress
+from loki_gym.motion.controller import Target
+from loki_gym.motion.scene import Plan, Scene, Style, hold, reach, transit
 
 NAME = "light switch"
 JOINT = "light_switch"

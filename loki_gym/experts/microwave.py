@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from loki_gym.experts.base import SIDE_GRASP, Plan, Scene, Style, back_off, hold, reach
+from loki_gym.experts.base import SIDE_GRASP, back_off
 from loki_gym.experts.door import grasp_handle, pull_round
+from loki_gym.motion.scene import Plan, Scene, Style, hold, reach
 
 NAME = "microwave"
 JOINT = "microwave"

@@ -27,8 +27,8 @@ from loki_gym.experts import (
     slide_cabinet,
     top_burner,
 )
-from loki_gym.experts.base import Plan, Scene, Style
 from loki_gym.kitchen import completed, parse_task, random_start_action, task_label
+from loki_gym.motion.scene import Plan, Scene, Style
 from loki_gym.recording_styles import REST, recording_style
 
 EXPERTS: dict[str, ModuleType] = {
