@@ -30,7 +30,7 @@ def test_it_backs_off_along_the_hand_then_carries_it_to_the_goal():
             break
         obs, *_ = env.step(action)
     assert action is None and transit.done, "no hand-over to the joint-space approach in 150 steps"
-    assert np.abs(obs["observation"][:9] - FAR_GOAL).max() <= transit.handover
+    assert np.abs(obs["observation"][:9] - FAR_GOAL).max() <= transit.done_within
     assert transit.action(obs["observation"]) is None  # it stays handed over
     env.close()
 

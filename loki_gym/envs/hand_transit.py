@@ -12,7 +12,7 @@ line instead (`loki_gym.motion.scene.transit`); so does this, with the same moti
    down from its handle catches the door's lower edge and shuts it;
 3. carry the hand straight to where the goal posture puts it, the arm drifting into that
    posture on the way (the Cartesian controller's posture pull);
-4. once every joint is within `handover` rad of the goal, leave the rest to `Approach`
+4. once every joint is within `done_within` rad of the goal, leave the rest to `Approach`
    (`action` returns None from then on).
 """
 
@@ -53,11 +53,11 @@ class HandTransit:
         drop: float = 0.1,
         max_drop: float = 0.22,
         drop_steps: int = 25,
-        handover: float = 0.1,
+        done_within: float = 0.1,
     ):
         self.scene = scene
         self.goal = np.asarray(goal, dtype=np.float64)
-        self.handover = handover
+        self.done_within = done_within
         self._posture = np.clip(self.goal[:7], scene.ctrl.lo, scene.ctrl.hi)
         self._pose = scene.hand_pose(self._posture)
         self._grip = float(np.clip(self.goal[7:N_ROBOT].sum() / 0.08, 0.0, 1.0))
@@ -72,7 +72,7 @@ class HandTransit:
         ctrl = self.scene.ctrl
         if (target := next(self._leaving, None)) is not None:
             return ctrl.action(target, observation)
-        if np.abs(np.asarray(observation)[:N_ROBOT] - self.goal).max() <= self.handover:
+        if np.abs(np.asarray(observation)[:N_ROBOT] - self.goal).max() <= self.done_within:
             self.done = True
             return None
         pos, rot = self._pose
