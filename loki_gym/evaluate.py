@@ -21,13 +21,14 @@ from loki_gym.kitchen import ROBOT_FEATURES, parse_task
 from loki_gym.kitchen_discovery import DiscoveryOutput
 from loki_gym.players import Setting, fan_out, worker_pool
 from loki_gym.protocol import PROTOCOL, EvaluationProtocol
-from skills.align import edges, step_skills
+from skills.align import step_skills
 from skills.execution import first_stop
 from skills.macro import EVQVAESegmenter
 from skills.metrics import boundary_scores, canonical_correct, hungarian_accuracy
 from skills.parallel import fit_all
 from skills.policy_baselines import FixedHorizonPrimitives, SkillDynamicsPrimitives
 from skills.segmentation_baselines import FixedChunkBaseline, PeltBaseline
+from skills.segments import Segments
 
 TOLERANCE = 4
 
@@ -151,11 +152,12 @@ def termination_scores(library, test: Sequence[Trajectory], segs, truth) -> dict
     held-out segments and against the true subtask switches."""
 
     def hits(observations, bounds, skills) -> list[bool]:
-        out = []
-        for (a, b), k in zip(edges(bounds, len(observations) - 1), skills, strict=True):
-            stop = first_stop(library, observations, k, a)
-            out.append(stop is not None and abs(stop - b) <= TOLERANCE)
-        return out
+        segments = Segments([bounds], [skills], library.n_skills)
+        return [
+            (stop := first_stop(library, observations, seg.skill, seg.start)) is not None
+            and abs(stop - seg.end) <= TOLERANCE
+            for seg in segments.walk([len(observations) - 1])
+        ]
 
     found, true_hits = [], []
     for t, seg in zip(test, segs, strict=True):
@@ -246,13 +248,17 @@ def _predictions(library, references, fitted: dict, t: Trajectory, seg) -> dict[
 def naming_agreement(library, stored, train: Sequence[Trajectory], truth) -> dict:
     """Each skill's name against the majority true subtask of its training steps."""
     votes = [Counter() for _ in range(library.n_skills)]
-    for t in train:
-        bounds, skills = stored[t.episode_id].boundaries, stored[t.episode_id].skills
-        tr = truth[t.episode_id]
-        labels = tr.labels(len(t.actions))
-        for (a, b), k in zip(edges(bounds, len(t.actions)), skills, strict=True):
-            for j in labels[a:b]:
-                votes[k][tr.subtasks[j] if j >= 0 else "start"] += 1
+    segments = Segments(
+        [stored[t.episode_id].boundaries for t in train],
+        [stored[t.episode_id].skills for t in train],
+        len(votes),
+    )
+    true = [truth[t.episode_id] for t in train]
+    labels = [tr.labels(len(t.actions)) for tr, t in zip(true, train, strict=True)]
+    for seg in segments.walk([len(t.actions) for t in train]):
+        subtasks = true[seg.trajectory].subtasks
+        for j in labels[seg.trajectory][seg.start : seg.end]:
+            votes[seg.skill][subtasks[j] if j >= 0 else "start"] += 1
     rows = []
     for k, name in enumerate(library.skill_names):
         majority = votes[k].most_common(1)[0][0] if votes[k] else None
