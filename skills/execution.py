@@ -73,9 +73,10 @@ class Approach:
     settle: int = 10
     """Low-level steps the arm then holds at the goal ..."""
     max_steps: int = 100
-    """... or the approach ends after this many low-level steps (the position servo's
-    steady-state error under gravity can exceed `tolerance`; the arm then holds still at the
-    goal until this)."""
+    """... or the approach ends after this many low-level steps, the movers' before it
+    included: the one budget of everything that moves the arm before the policy (the position
+    servo's steady-state error under gravity can exceed `tolerance`; the arm then holds still
+    at the goal until this)."""
 
     def __post_init__(self) -> None:
         if not (0 < self.speed <= 1 and self.tolerance > 0 and self.settle >= 0 and self.max_steps >= 1):
