@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from loki_gym.envs.hand_transit import HandTransit
+from loki_gym.envs.hand_transit import HandTransit, StraightHandMove
 from loki_gym.envs.skill_env import SkillEnv
 from loki_gym.kitchen import make_kitchen
 from loki_gym.motion.scene import KITCHEN_START_POSTURE, Scene
@@ -58,10 +58,15 @@ def test_it_goes_down_first_to_a_goal_well_below_the_hand():
 
 
 def test_skill_env_moves_the_hand_before_every_approach(tiny_library):
+    """The run's movers: the straight hand move, then the joint-space approach; none without one."""
     skill = int(tiny_library.initiation.skills[1])
     env = SkillEnv(tiny_library, tasks_to_complete="MKSH")
     obs, _ = env.reset(seed=0)
-    approaching = SkillRun(tiny_library, skill, obs[:59], Approach())
-    assert isinstance(env.unwrapped._transit(approaching), HandTransit)
-    assert env.unwrapped._transit(SkillRun(tiny_library, skill, obs[:59])) is None  # no approach
+    (mover,) = env.unwrapped._movers()
+    assert isinstance(mover, StraightHandMove)
+    run = SkillRun(tiny_library, skill, obs[:59], Approach(), movers=[mover])
+    assert isinstance(mover.begin(run, obs[:59]), HandTransit) and run.movers[-1] == Approach()
+    run.action(obs[:59])
+    assert isinstance(run._moves[0], HandTransit)  # the hand move acts first
     env.close()
+    assert SkillEnv(tiny_library, tasks_to_complete="MKSH", approach=None)._movers() == ()
