@@ -32,9 +32,8 @@ from _machine import machine, write_record  # noqa: E402
 def main() -> None:
     from loki_gym.data.generate import generate, style_config
     from loki_gym.data.load import DatasetError, open_dataset
-    from loki_gym.kitchen_discovery import DiscoverConfig
+    from loki_gym.kitchen_discovery import DiscoverConfig, recipe_for_dataset
     from loki_gym.players import worker_pool
-    from loki_gym.recipe import KITCHEN
     from loki_gym.recording_styles import STYLES
     from loki_gym.scorecard import spread_by
     from loki_gym.stages import Stages
@@ -60,7 +59,7 @@ def main() -> None:
                 open_dataset(style.dataset_id)
             except DatasetError:
                 generate(style_config(style))
-            recipe = KITCHEN.for_style(style).to_dict()  # what `discover` records
+            recipe = recipe_for_dataset(style.dataset_id).to_dict()  # what `discover` fits with
             settings = {"dataset_id": style.dataset_id, "episodes": args.episodes, "orders": args.orders}
             settings["recipe"] = recipe
             for seed in args.seeds:

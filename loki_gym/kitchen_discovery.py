@@ -101,6 +101,12 @@ def at_most_per_task(trajectories: Sequence[Trajectory], n: int | None) -> list[
     return [t for t in trajectories if t.episode_id in chosen]
 
 
+def recipe_for_dataset(dataset_id: str, base: Recipe = KITCHEN) -> Recipe:
+    """The recipe `discover` fits `dataset_id` with: `base` set for the recording style the
+    dataset's metadata names (`Recipe.for_style`)."""
+    return base.for_style(recorded_style(dataset_id))
+
+
 def discover(
     config: DiscoverConfig,
     out: str | os.PathLike,
@@ -129,7 +135,7 @@ def discover(
     _reference_switches(references)  # a wrong name is refused before the training, too
     with claim(out, OUTPUT_MANIFEST, "discovery output", DiscoveryError, OUTPUT_FILES, force) as out:
         trajectories = load_trajectories(config.dataset_id)
-        recipe = (recipe or KITCHEN).for_style(recorded_style(config.dataset_id))
+        recipe = recipe_for_dataset(config.dataset_id, recipe or KITCHEN)
         train, test = split_episodes(trajectories, config.test_fraction, config.seed)
         train = at_most_per_task(train, config.train_per_task)
         model = discovery or recipe.discovery(config.seed, progress)
