@@ -66,7 +66,7 @@ def main() -> None:
                 folder = libraries / f"{name}_s{seed}"
 
                 config = DiscoverConfig(dataset_id=style.dataset_id, seed=seed)
-                measure = partial(_measure, folder, config, recipe, args.episodes, args.orders, pool)
+                measure = partial(_measure, name, folder, config, recipe, args.episodes, args.orders, pool)
                 rows.append(stages.run(folder.name, settings, measure))
                 print(f"{name}, seed {seed}: {describe(rows[-1])}", flush=True)
     print("\nper style, over the seeds (median, lowest-highest):")
@@ -90,7 +90,7 @@ def main() -> None:
     print(f"wrote {path} (the rows took {seconds:.0f} s)")
 
 
-def _measure(folder: Path, config, recipe: dict, episodes: int, orders: int, pool) -> dict:
+def _measure(style: str, folder: Path, config, recipe: dict, episodes: int, orders: int, pool) -> dict:
     """Fit (or take the discovery `folder` holds of `config` and `recipe`) and score one library."""
     from loki_gym.kitchen_discovery import discover
     from loki_gym.scorecard import Scorecard, score
@@ -102,7 +102,7 @@ def _measure(folder: Path, config, recipe: dict, episodes: int, orders: int, poo
     fit = time.perf_counter() - t
     card = Scorecard.from_results(score(library, 2 * episodes, episodes, orders, pool=pool))
     seconds = {"fit_seconds": round(fit, 1), "seconds": round(time.perf_counter() - t, 1)}
-    return {"style": folder.name.rsplit("_s", 1)[0], "seed": config.seed} | card.to_row() | seconds
+    return {"style": style, "seed": config.seed} | card.to_row() | seconds
 
 
 def _fitted(folder: Path, config, recipe: dict):

@@ -25,7 +25,7 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import partial
 
 import gymnasium as gym
@@ -53,7 +53,7 @@ class Setting:
     how the skills approach their starts (None: from wherever the arm is)."""
 
     protocol: EvaluationProtocol = PROTOCOL
-    approach: Approach | None = field(default=DEFAULT_APPROACH)
+    approach: Approach | None = DEFAULT_APPROACH
 
     @property
     def perturb_start(self) -> int:

@@ -58,21 +58,26 @@ def test_the_house_has_no_import_loop_hidden_or_not_and_the_toolkit_no_kitchen()
     assert not [
         (m, t) for m, ts in graph.items() if m.startswith("skills") for t in ts if t.startswith("loki_gym")
     ]
+    assert_no_loop(graph)
+
+
+def assert_no_loop(graph: dict[str, set[str]]) -> None:
+    """AssertionError naming the loop if `graph` (node -> the nodes it imports) has one."""
     state: dict[str, int] = {}  # 1: on the path being walked, 2: done
 
-    def walk(module: str, path: list[str]) -> None:
-        state[module] = 1
-        for target in sorted(graph[module]):
+    def walk(node: str, path: list[str]) -> None:
+        state[node] = 1
+        for target in sorted(graph.get(node, ())):
             if state.get(target) == 1:
                 loop = path[path.index(target) :] + [target]
                 raise AssertionError(f"import loop: {' -> '.join(loop)}")
             if target not in state:
                 walk(target, [*path, target])
-        state[module] = 2
+        state[node] = 2
 
-    for module in sorted(graph):
-        if module not in state:
-            walk(module, [module])
+    for node in sorted(graph):
+        if node not in state:
+            walk(node, [node])
 
 
 def test_the_toolkit_never_names_the_application():
@@ -136,20 +141,7 @@ def draw(graph: dict[str, set[str]]) -> str:
 def test_the_boxes_import_downwards_only():
     """No loop between sub-packages either: an arrow back up would make one."""
     for toolkit_as_one in (True, False):
-        graph = import_graph(toolkit_as_one)
-        state: dict[str, int] = {}
-
-        def walk(box: str, path: list[str], graph=graph, state=state) -> None:
-            state[box] = 1
-            for target in sorted(graph.get(box, ())):
-                assert state.get(target) != 1, f"import loop: {' -> '.join([*path, target])}"
-                if target not in state:
-                    walk(target, [*path, target])
-            state[box] = 2
-
-        for box in sorted(graph):
-            if box not in state:
-                walk(box, [box])
+        assert_no_loop(import_graph(toolkit_as_one))
 
 
 def test_the_design_notes_draw_the_import_graph_as_it_is():
